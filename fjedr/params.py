@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -22,6 +25,7 @@ import numpy as np
 __all__ = [
     "ParamError",
     "param",
+    "table",
     "from_mapping",
     "load_toml",
     "JointParams",
@@ -83,6 +87,12 @@ def param(unit: str, doc: str, *, rule: str = "finite", vector: bool = False,
     return dataclasses.field(default=default, metadata=meta)
 
 
+def table(cls, doc: str):
+    """A dataclass field holding a nested parameter table of type ``cls`` (TOML sub-table)."""
+    meta = {"unit": "-", "doc": doc, "rule": "table", "vector": False, "choices": None, "cls": cls}
+    return dataclasses.field(default_factory=cls, metadata=meta)
+
+
 _RULE_TEXT = {
     "finite": "must be a finite number",
     "positive": "must be > 0",
@@ -108,6 +118,8 @@ def _check_scalar(x: Any, rule: str) -> bool:
 def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file, key: str):
     meta = f.metadata
     rule = meta["rule"]
+    if rule == "table":
+        return from_mapping(meta["cls"], raw, file=file, prefix=key + ".", n=n)
     what = f" ({meta['doc']}, {meta['unit']})" if meta["unit"] not in ("", "-") else f" ({meta['doc']})"
     if rule == "text":
         if not isinstance(raw, str):
@@ -160,7 +172,9 @@ def from_mapping(cls, data: Mapping[str, Any], *, file=None, prefix: str = "", n
         if name not in data:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:  # type: ignore[misc]
                 raise ParamError(file, key, None, f"missing required key ({f.metadata['doc']}, {f.metadata['unit']})")
-            if f.metadata.get("vector") == "broadcast":
+            if f.metadata.get("rule") == "table":
+                values[name] = from_mapping(f.metadata["cls"], {}, file=file, prefix=key + ".", n=n)
+            elif f.metadata.get("vector") == "broadcast":
                 values[name] = _convert(cls.__name__, f, f.default, n, file, key)
             continue
         values[name] = _convert(cls.__name__, f, data[name], n, file, key)

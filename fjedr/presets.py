@@ -1,0 +1,59 @@
+"""Controller presets: from a ``--controller`` value to a ready controller.
+
+``NAME`` is one of
+
+* ``baseline``: the P-PI cascade with ``models/<plant>.baseline.toml`` (defaults if absent);
+* ``fat``: the FAT controller with the tuned preset ``models/<plant>.fat.toml``;
+* ``paper``: the FAT controller with the paper's gains, ``models/fat_paper.toml``;
+* a path to a TOML file whose ``controller`` key says ``"fat"`` (default) or ``"baseline"``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .params import MODELS_DIR, ParamError, PlantParams, load_toml
+
+__all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
+
+CONTROLLER_NAMES = ("baseline", "fat", "paper")
+
+
+def controller_file(spec: str, plant: PlantParams) -> Path | None:
+    """The preset file a controller spec refers to (None: built-in defaults)."""
+    if spec == "baseline":
+        p = MODELS_DIR / f"{plant.name}.baseline.toml"
+        return p if p.exists() else None
+    if spec == "fat":
+        p = MODELS_DIR / f"{plant.name}.fat.toml"
+        if not p.exists():
+            raise ParamError(p, "<file>", spec, f"no tuned FAT preset for plant {plant.name!r}")
+        return p
+    if spec == "paper":
+        return MODELS_DIR / "fat_paper.toml"
+    p = Path(spec)
+    if not p.exists():
+        raise ParamError(spec, "--controller", spec,
+                         f"must be one of {list(CONTROLLER_NAMES)} or an existing TOML file")
+    return p
+
+
+def make_controller(spec: str, plant: PlantParams, ts: float):
+    """Build the controller named by ``spec`` for ``plant`` at sample time ``ts``.
+
+    Returns ``(controller, label, kind)`` where kind is "fat" or "baseline".
+    """
+    path = controller_file(spec, plant)
+    data = load_toml(path) if path else {}
+    kind = data.pop("controller", "baseline" if spec == "baseline" else "fat")
+    label = spec if spec in CONTROLLER_NAMES else Path(spec).stem
+    if kind == "baseline":
+        from .baseline import BaselineController, load_baseline
+
+        p = load_baseline(data, plant.n, file=path)
+        return BaselineController(p, plant.n, ts, plant.joint.r, plant.joint.u_max), label, kind
+    if kind == "fat":
+        from .controller import FatController, load_controller
+
+        p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
+        return FatController(p, plant.n, ts), label, kind
+    raise ParamError(path, "controller", kind, 'must be "fat" or "baseline"')

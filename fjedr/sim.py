@@ -1,0 +1,156 @@
+"""In-process closed loop (no FMI): the oracle the FMUs must match.
+
+Sample-and-hold timing, the same as a fixed-step co-simulation master whose plant
+outputs at t_k feed the controller at t_k:
+
+    for k = 0 .. N:   t_k = k * ts                      (from the step count)
+        y_k  = measure(x_k)                              (sensor model, sample k)
+        u_k  = controller.step(t_k, y_k)                 (command, clipped to +-u_max)
+        x_k+1 = integrate x over [t_k, t_k+1] with sat(u_k) and phi(t_k) held
+
+Row k of the result holds x_k, u_k and the controller's diagnostics at t_k; the
+last row's command is computed but not applied.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .integrate import Integrator
+from .params import PlantParams
+from .plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
+
+__all__ = ["Result", "simulate", "summarize", "write_result", "column_names"]
+
+
+@dataclass
+class Result:
+    """A run: ``time`` plus named columns (FMU variable names), and its summary."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    summary: dict = field(default_factory=dict)
+
+    def joint(self, name: str, n: int) -> np.ndarray:
+        """Columns ``name[1..n]`` stacked as an array of shape (samples, n)."""
+        return np.column_stack([self.columns[f"{name}[{i + 1}]"] for i in range(n)])
+
+
+def column_names(name: str, value) -> list[str]:
+    """FMI structured names of a diagnostic: ``e[1]``, ``D_hat[1,2]``, or ``norm_W_D``."""
+    a = np.asarray(value)
+    if a.ndim == 0:
+        return [name]
+    if a.ndim == 1:
+        return [f"{name}[{i + 1}]" for i in range(a.size)]
+    return [f"{name}[{i + 1},{j + 1}]" for i in range(a.shape[0]) for j in range(a.shape[1])]
+
+
+def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts: float = 0.01,
+             x0=None, velocity_measured: bool = False) -> Result:
+    """Run the sampled closed loop from ``x0`` (default: at rest, theta = 0) to ``stop_time``.
+
+    Parameters
+    ----------
+    plant_params : PlantParams
+    controller : object with ``step(t, theta, theta_m, dtheta=None)`` and ``diagnostics()``
+    stop_time, ts : float
+        Run length and sample time, s.  The number of samples is round(stop_time / ts).
+    velocity_measured : bool
+        Pass the true link velocity to the controller (else it must estimate it).
+    """
+    plant = Plant(plant_params)
+    integ = Integrator(plant)
+    n = plant.n
+    steps = int(round(stop_time / ts))
+    if not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"stop_time = {stop_time} s is not a whole number of samples ts = {ts} s")
+    phi = make_disturbance(plant_params.disturbance, n)
+    x = np.zeros(5 * n) if x0 is None else np.asarray(x0, float)
+    time = np.arange(steps + 1) * ts
+    rows_x, rows_u, rows_ua, diags = [], [], [], []
+    for k in range(steps + 1):
+        t = time[k]
+        th, dth, thm, _, _ = unpack(x, n)
+        th_meas, thm_meas = measure(th, thm, plant_params.measurement, k)
+        u = controller.step(t, th_meas, thm_meas, dtheta=dth.copy() if velocity_measured else None)
+        rows_x.append(x)
+        rows_u.append(np.asarray(u, float))
+        rows_ua.append(sat(u, plant.u_max))
+        diags.append({k_: np.array(v, float) for k_, v in controller.diagnostics().items()})
+        if k < steps:
+            x = integ.step(x, ts, u, phi(t))
+    X = np.array(rows_x)
+    cols: dict[str, np.ndarray] = {}
+    for b, name in enumerate(STATE_NAMES):
+        for i in range(n):
+            cols[f"{name}[{i + 1}]"] = X[:, b * n + i]
+    U, UA = np.array(rows_u), np.array(rows_ua)
+    for i in range(n):
+        cols[f"u[{i + 1}]"] = U[:, i]
+        cols[f"u_applied[{i + 1}]"] = UA[:, i]
+    for name in diags[0]:
+        stacked = np.array([d[name] for d in diags]).reshape(len(diags), -1)
+        for j, cname in enumerate(column_names(name, diags[0][name])):
+            cols[cname] = stacked[:, j]
+    res = Result(time, cols)
+    res.summary = summarize(res, plant_params, ts, stop_time)
+    return res
+
+
+def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: float) -> dict:
+    """Metrics of a run, per joint: errors over the second half, saturation, weights.
+
+    ``saturation_fraction`` is the share of samples whose unclipped command exceeded
+    u_max (from the controller's ``u_unsat``); ``..._after_2s`` ignores the start-up.
+    """
+    n = plant_params.n
+    t = res.time
+    u_max = np.asarray(plant_params.joint.u_max)
+    e = res.joint("theta", n) - res.joint("theta_d", n)
+    half = t >= 0.5 * stop_time - 1e-12
+    u = res.joint("u", n)
+    u_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else u
+    over = np.abs(u_unsat) > u_max * (1 + 1e-12)
+    after2 = t > 2.0
+    finite = bool(np.all(np.isfinite(e)))
+    s = {
+        "plant": plant_params.name,
+        "ts": ts,
+        "stop_time": stop_time,
+        "samples": int(t.size),
+        "finite": finite,
+        "rms_error": np.sqrt(np.mean(e[half] ** 2, axis=0)).tolist(),
+        "max_abs_error": np.max(np.abs(e[half]), axis=0).tolist(),
+        "max_abs_u": np.max(np.abs(u), axis=0).tolist(),
+        "u_max": u_max.tolist(),
+        "saturation_fraction": np.mean(over, axis=0).tolist(),
+        "saturation_fraction_after_2s": np.mean(over[after2], axis=0).tolist() if after2.any() else [0.0] * n,
+    }
+    norms = {k: float(np.max(np.abs(v))) for k, v in res.columns.items() if k.startswith("norm_W")}
+    if norms:
+        s["max_weight_norm"] = norms
+    return s
+
+
+def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = None) -> Path:
+    """Write ``result.csv`` (time first) and ``summary.json`` into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(res.columns)
+    with open(out / "result.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", *names])
+        data = np.column_stack([res.time, *(res.columns[k] for k in names)])
+        for row in data:
+            w.writerow([repr(float(v)) for v in row])
+    summary = {**res.summary, **(extra_summary or {})}
+    with open(out / "summary.json", "w") as fh:
+        json.dump(summary, fh, indent=2, allow_nan=True)
+        fh.write("\n")
+    return out
