@@ -10,11 +10,14 @@ constant linear part:
 
 Why: the stiff parts of an FJEDR are linear.  The electrical pole -Ra/La (69 us on
 the Quanser SRV02) and the motor/spring coupling of eqs. (2)-(3) enter ``A``
-exactly and are integrated by the matrix exponential, whatever the step.  What is
+exactly and are integrated by the matrix exponential, whatever the step.  In fact
+eqs. (2)-(3) and d(theta)/dt = dtheta are linear with constant coefficients, so N is
+zero in every row but the link accelerations of eq. (1); the held voltage and
+disturbance are a constant forcing b, integrated exactly (h phi_1(hA) b).  What is
 left in N is the rigid-body nonlinearity (gravity, the variation of D(theta),
 Coriolis), which is slow.  So the substep is set by the flexible mode, not by
 La/Ra: ``h <= SUBSTEP_PER_PERIOD * 2 pi / omega_max`` where omega_max is the largest
-modulus among the eigenvalues of A that are not the electrical poles (and is at
+modulus among the eigenvalues of A that are not the n electrical poles (and h is at
 most the communication interval).  A classical RK4 would instead need
 h < 2.8 La/Ra for stability alone.
 
@@ -30,7 +33,7 @@ from scipy.linalg import expm
 
 from .plant import Plant, sat
 
-__all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "jacobian"]
+__all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "jacobian", "linear_part"]
 
 SUBSTEP_PER_PERIOD = 1.0 / 40.0
 """Substep as a fraction of the shortest non-electrical period 2 pi / omega_max."""
@@ -45,6 +48,32 @@ def jacobian(f, x0, eps: float = 1e-6):
         dx[j] = eps
         cols.append((f(x0 + dx) - f(x0 - dx)) / (2 * eps))
     return np.array(cols).T
+
+
+def linear_part(plant: Plant) -> np.ndarray:
+    """A of dx/dt = A x + N(x): eqs. (2)-(3) exactly, eq. (1) linearised at rest (theta = 0).
+
+    Only the link-acceleration rows (eq. 1) are approximate; N makes up the difference.
+    """
+    n = plant.n
+    J, K, r, La = plant.J, plant.K, plant.r, plant.La
+    A = np.zeros((5 * n, 5 * n))
+    th, dth, thm, dthm, ia = (slice(b * n, (b + 1) * n) for b in range(5))
+    eye = np.eye(n)
+    A[th, dth] = eye
+    A[thm, dthm] = eye
+
+    def accel(y):
+        return plant.link_acceleration(y[:n], y[n:2 * n], K * (r * y[2 * n:3 * n] - y[:n]))
+
+    A[dth, :3 * n] = jacobian(accel, np.zeros(3 * n))
+    A[dthm, th] = np.diag(r * K / J)
+    A[dthm, thm] = np.diag(-r * r * K / J)
+    A[dthm, dthm] = np.diag(-plant.B / J)
+    A[dthm, ia] = np.diag(plant.Km / J)
+    A[ia, dthm] = np.diag(-plant.Kb / La)
+    A[ia, ia] = np.diag(-plant.Ra / La)
+    return A
 
 
 def _phi_functions(hA):
@@ -66,13 +95,14 @@ class Integrator:
     def __init__(self, plant: Plant, substep_per_period: float = SUBSTEP_PER_PERIOD):
         self.plant = plant
         n = plant.n
-        zero_u = np.zeros(n)
-        self.A = jacobian(lambda x: plant.rhs(x, zero_u), np.zeros(5 * n))
+        self.A = linear_part(plant)
         eig = np.linalg.eigvals(self.A)
         electrical = np.sort(np.abs(eig))[-n:]           # the n fastest poles are the -Ra/La ones
         slow = np.abs(eig)[np.abs(eig) < electrical.min() * (1 - 1e-9)]
         self.omega_max = float(slow.max()) if slow.size else 1.0
         self.h_max = substep_per_period * 2 * math.pi / self.omega_max
+        self._link = slice(n, 2 * n)
+        self._A_link = self.A[self._link].copy()
         self._cache: dict[float, tuple] = {}
 
     def substeps(self, dt: float) -> int:
@@ -84,7 +114,11 @@ class Integrator:
         if c is None:
             E, p1, p2, p3 = _phi_functions(h * self.A)
             E2, q1, _, _ = _phi_functions(0.5 * h * self.A)
-            c = (E, E2, 0.5 * h * q1, h * (p1 - 3 * p2 + 4 * p3), 2 * h * (p2 - 2 * p3), h * (4 * p3 - p2))
+            Q = 0.5 * h * q1
+            F1, F2, F3 = h * (p1 - 3 * p2 + 4 * p3), 2 * h * (p2 - 2 * p3), h * (4 * p3 - p2)
+            L = self._link
+            # columns acting on the link-acceleration residual, and the constant-forcing maps
+            c = (E, E2, Q[:, L], F1[:, L], F2[:, L], F3[:, L], Q, h * p1)
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[h] = c
@@ -95,22 +129,25 @@ class Integrator:
         x = np.asarray(x, float)
         if dt <= 0:
             return x.copy()
-        ua = sat(np.asarray(u, float), self.plant.u_max)
-        phi = np.asarray(phi, float)
+        plant, n = self.plant, self.plant.n
         m = self.substeps(dt)
-        E, E2, Q, F1, F2, F3 = self._coefficients(dt / m)
-        A, rhs = self.A, self.plant.rhs
+        E, E2, Ql, F1l, F2l, F3l, Q, Hp1 = self._coefficients(dt / m)
+        # b is zero but in the current rows: only those columns of Q and h phi_1 act on it
+        b = (sat(np.asarray(u, float), plant.u_max) - phi) / plant.La
+        Qb, Hb = Q[:, 4 * n:] @ b, Hp1[:, 4 * n:] @ b
+        A_link, K, r = self._A_link, plant.K, plant.r
 
-        def N(y):
-            return rhs(y, ua, phi) - A @ y
+        def N(y):  # residual of the link-acceleration rows, eq. (1)
+            th, dth, thm = y[:n], y[n:2 * n], y[2 * n:3 * n]
+            return plant.link_acceleration(th, dth, K * (r * thm - th)) - A_link @ y
 
         for _ in range(m):
             Nx = N(x)
-            a = E2 @ x + Q @ Nx
+            E2x = E2 @ x + Qb
+            a = E2x + Ql @ Nx
             Na = N(a)
-            b = E2 @ x + Q @ Na
-            Nb = N(b)
-            c = E2 @ a + Q @ (2 * Nb - Nx)
+            Nb = N(E2x + Ql @ Na)
+            c = E2 @ a + Ql @ (2 * Nb - Nx) + Qb
             Nc = N(c)
-            x = E @ x + F1 @ Nx + F2 @ (Na + Nb) + F3 @ Nc
+            x = E @ x + F1l @ Nx + F2l @ (Na + Nb) + F3l @ Nc + Hb
         return x

@@ -29,12 +29,13 @@ STATE_NAMES = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")
 
 def sat(u, u_max):
     """Hard saturation, eq. (4): clip every u_i to [-u_max_i, u_max_i] (V)."""
-    return np.clip(u, -np.asarray(u_max), np.asarray(u_max))
+    u_max = np.asarray(u_max)
+    return np.minimum(np.maximum(u, -u_max), u_max)
 
 
 def dzn(u, u_max):
     """Dead-zone part of the saturation: dzn(u) = u - sat(u), eq. (4)."""
-    return np.asarray(u) - sat(u, u_max)
+    return np.asarray(u) - sat(np.asarray(u), u_max)
 
 
 def unpack(x, n: int):
@@ -56,13 +57,20 @@ class Plant:
             setattr(self, key, params.vec(key))
 
     # ------------------------------------------------------------------ dynamics
+    def link_acceleration(self, theta, dtheta, tau_s):
+        """ddtheta from eq. (1) for the spring torque ``tau_s`` = K (r theta_m - theta) (N*m)."""
+        rg = self.rigid
+        rhs = tau_s - rg.C(theta, dtheta) @ dtheta - rg.g(theta)
+        if self.n == 1:
+            return rhs / rg.D(theta)[0, 0]
+        return np.linalg.solve(rg.D(theta), rhs)
+
     def rhs(self, x, u_applied, phi=0.0):
         """dx/dt for the applied (already saturated) voltage ``u_applied`` (V) and disturbance ``phi`` (V)."""
         n = self.n
         th, dth, thm, dthm, ia = unpack(x, n)
         tau_s = self.K * (self.r * thm - th)                      # spring torque, link side (N*m)
-        rg = self.rigid
-        ddth = np.linalg.solve(rg.D(th), tau_s - rg.C(th, dth) @ dth - rg.g(th))
+        ddth = self.link_acceleration(th, dth, tau_s)
         ddthm = (self.Km * ia - self.B * dthm - self.r * tau_s) / self.J
         dia = (u_applied - phi - self.Ra * ia - self.Kb * dthm) / self.La
         return np.concatenate((dth, ddth, dthm, ddthm, dia))
