@@ -10,6 +10,12 @@ outputs at t_k feed the controller at t_k:
 
 Row k of the result holds x_k, u_k and the controller's diagnostics at t_k; the
 last row's command is computed but not applied.
+
+``delay=1`` holds u_{k-1} over [t_k, t_k+1] instead (u_{-1} = 0): the one-sample
+delay of a Jacobi co-simulation master, where every FMU steps with the outputs of
+the previous macro step, and of a real controller that writes its output one
+sample after reading its inputs.  Column ``u_applied`` is always the voltage that
+actually reached the motor over [t_k, t_k+1].
 """
 from __future__ import annotations
 
@@ -52,7 +58,7 @@ def column_names(name: str, value) -> list[str]:
 
 
 def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts: float = 0.01,
-             x0=None, velocity_measured: bool = False) -> Result:
+             x0=None, velocity_measured: bool = False, delay: int = 0) -> Result:
     """Run the sampled closed loop from ``x0`` (default: at rest, theta = 0) to ``stop_time``.
 
     Parameters
@@ -63,7 +69,11 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
         Run length and sample time, s.  The number of samples is round(stop_time / ts).
     velocity_measured : bool
         Pass the true link velocity to the controller (else it must estimate it).
+    delay : {0, 1}
+        Samples between a command and its application (see the module docstring).
     """
+    if delay not in (0, 1):
+        raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
     plant = Plant(plant_params)
     integ = Integrator(plant)
     n = plant.n
@@ -74,17 +84,21 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
     x = np.zeros(5 * n) if x0 is None else np.asarray(x0, float)
     time = np.arange(steps + 1) * ts
     rows_x, rows_u, rows_ua, diags = [], [], [], []
+    u_held = np.zeros(n)
     for k in range(steps + 1):
         t = time[k]
         th, dth, thm, _, _ = unpack(x, n)
         th_meas, thm_meas = measure(th, thm, plant_params.measurement, k)
         u = controller.step(t, th_meas, thm_meas, dtheta=dth.copy() if velocity_measured else None)
+        u = np.asarray(u, float)
+        u_now = u if delay == 0 else u_held
         rows_x.append(x)
-        rows_u.append(np.asarray(u, float))
-        rows_ua.append(sat(u, plant.u_max))
+        rows_u.append(u)
+        rows_ua.append(sat(u_now, plant.u_max))
         diags.append({k_: np.array(v, float) for k_, v in controller.diagnostics().items()})
         if k < steps:
-            x = integ.step(x, ts, u, phi(t))
+            x = integ.step(x, ts, u_now, phi(t))
+        u_held = u
     X = np.array(rows_x)
     cols: dict[str, np.ndarray] = {}
     for b, name in enumerate(STATE_NAMES):
