@@ -45,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 
@@ -425,9 +425,7 @@ class FatController:
         self._zeros = np.zeros(self.n)
         self._zeros.setflags(write=False)
         self._measured = params.velocity == "measured"
-        tv, tm = float(params.tau_v), float(params.tau_md)
-        self._av, self._bv = tv / (tv + self.ts), 1.0 / (tv + self.ts)
-        self._am, self._bm = tm / (tm + self.ts), 1.0 / (tm + self.ts)
+        self._tau_v, self._tau_md = float(params.tau_v), float(params.tau_md)
         self._ref = make_reference(params.reference)
         self._W0 = np.zeros((self.n, 2 * self.n + 2, g.beta))
         jj = np.arange(self.n)
@@ -561,14 +559,16 @@ class FatController:
                 raise ValueError("step: velocity = 'measured' needs the input 'dtheta'")
             dth = self._vec(dtheta, "dtheta")
         else:
-            dth = self._zeros if first else self._av * self._dtheta_est + self._bv * (theta - self._theta_prev)
+            dth = self._zeros if first else filtered_derivative(theta, self._theta_prev, self._dtheta_est,
+                                                                 self._tau_v, self.ts)
 
         z = np.sin(g.kw * t + g.phase)
         z[0] = 1.0
         D_hat, C_hat, g_hat, eta_hat = estimates(self._W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat,
                                                    g_hat, g.K_D, g.Lambda, g.r_inv)
-        dtheta_md = self._zeros if first else self._am * self._dtheta_md + self._bm * (theta_md - self._theta_md_prev)
+        dtheta_md = self._zeros if first else filtered_derivative(theta_md, self._theta_md_prev, self._dtheta_md,
+                                                                   self._tau_md, self.ts)
         u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
         check = u_unsat.sum() if (self._measured or dtheta is None) else u_unsat.sum() + np.sum(dtheta)
         if not math.isfinite(check):
