@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from .differentiator import Differentiator
+from .differentiator import filtered_derivative
 from .params import from_mapping, param, table
 from .reference import ReferenceParams, make_reference
 
@@ -53,12 +53,12 @@ class BaselineController:
         self.u_max = np.asarray(u_max, float) * np.ones(n)
         self.kp, self.kv, self.Ti = (np.asarray(getattr(params, k), float) for k in ("kp", "kv", "Ti"))
         self.reference = make_reference(params.reference)
-        self.diff = Differentiator(n, ts, params.tau_v)
         self.reset()
 
     def reset(self) -> None:
         self.x_I = np.zeros(self.n)
-        self.diff.reset()
+        self.theta_m_prev = None        # previous motor angle; None before the first sample
+        self.w_m = np.zeros(self.n)     # differentiated motor angle (motor side), rad/s
         self._diag: dict = {}
 
     def step(self, t, theta, theta_m, dtheta=None, theta_d=None, dtheta_d=None, ddtheta_d=None):
@@ -71,7 +71,10 @@ class BaselineController:
                 raise ValueError("reference kind is 'external' but no theta_d was given")
             theta_d, dtheta_d, _ = self.reference(t)
         dtheta_d = np.zeros(self.n) if dtheta_d is None else np.asarray(dtheta_d, float)
-        w = self.r * self.diff(theta_m)
+        if self.theta_m_prev is not None:
+            self.w_m = filtered_derivative(theta_m, self.theta_m_prev, self.w_m, self.params.tau_v, self.ts)
+        self.theta_m_prev = theta_m.copy()
+        w = self.r * self.w_m
         w_ref = dtheta_d + self.kp * (theta_d - theta)
         ew = w_ref - w
         u = self.kv * ew + self.x_I
@@ -86,8 +89,10 @@ class BaselineController:
         return self._diag
 
     def get_state(self) -> dict:
-        return {"x_I": self.x_I.tolist(), "diff": self.diff.get_state()}
+        prev = None if self.theta_m_prev is None else self.theta_m_prev.tolist()
+        return {"x_I": self.x_I.tolist(), "theta_m_prev": prev, "w_m": self.w_m.tolist()}
 
     def set_state(self, s: dict) -> None:
         self.x_I = np.array(s["x_I"], float)
-        self.diff.set_state(s["diff"])
+        self.theta_m_prev = None if s["theta_m_prev"] is None else np.array(s["theta_m_prev"], float)
+        self.w_m = np.array(s["w_m"], float)

@@ -50,6 +50,7 @@ from typing import Mapping
 import numpy as np
 
 from .basis import DEFAULT_BETA, DEFAULT_OMEGA, harmonics
+from .differentiator import filtered_derivative
 from .params import ParamError, from_mapping, load_toml, param, resolve_model_file, table
 from .reference import ReferenceParams, make_reference
 
@@ -68,7 +69,6 @@ __all__ = [
     "weight_rates",
     "update_rates",
     "lyapunov",
-    "filtered_derivative",
 ]
 
 
@@ -343,11 +343,6 @@ def update_rates(z, S, v, dv, e_theta, W_D, W_C, W_g, W_eta, params: FatParams):
     rates = weight_rates(np.asarray(z, float), S, np.atleast_1d(v), np.atleast_1d(dv),
                          np.atleast_1d(e_theta), W, g.inv_q, g.sigma)
     return tuple(np.array(x) for x in unpack_weights(rates))
-
-
-def filtered_derivative(x, x_prev, y_prev, tau: float, ts: float):
-    """Backward-Euler discretisation of s/(tau s + 1): y = (tau y_prev + x - x_prev) / (tau + ts)."""
-    return (tau * y_prev + (x - x_prev)) / (tau + ts)
 
 
 def p_matrix(K_D, Kb_hat, alpha, gamma: float = 1.0) -> np.ndarray:
