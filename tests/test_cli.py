@@ -1,0 +1,80 @@
+"""The fjedr command line: defaults, outputs, and one-line errors with exit code 2."""
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from fjedr.cli import main
+
+BAD_JOINT = """name = "bad"
+n = 1
+[rigid]
+kind = "single_link"
+m = 0.3
+lc = 0.1
+I = 1e-3
+[joint]
+K = [-2.0]
+J = [2e-3]
+B = [0.0]
+r = [1.0]
+Km = [0.2]
+Kb = [0.2]
+La = [1e-3]
+Ra = [2.0]
+u_max = [12.0]
+"""
+
+
+def test_simulate_defaults_write_csv_and_summary(tmp_path, capsys):
+    assert main(["simulate", "--stop-time", "2", "--out", str(tmp_path)]) == 0
+    with open(tmp_path / "result.csv") as fh:
+        header = next(csv.reader(fh))
+        rows = list(csv.reader(fh))
+    assert header[0] == "time"
+    for col in ("theta[1]", "dtheta[1]", "theta_m[1]", "i_a[1]", "u[1]", "theta_d[1]"):
+        assert col in header
+    assert len(rows) == 201 and float(rows[-1][0]) == pytest.approx(2.0)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("plant", "controller", "ts", "stop_time", "rms_error", "max_abs_error", "max_abs_u",
+                "saturation_fraction"):
+        assert key in s
+    assert s["plant"] == "single_link_rig" and s["controller"] == "baseline" and s["ts"] == 0.01
+    assert len(s["rms_error"]) == 1 and s["max_abs_u"][0] <= 12.0
+    assert "rms" in capsys.readouterr().out
+
+
+def test_bad_plant_file_is_one_line_on_stderr_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BAD_JOINT)
+    assert main(["simulate", "--plant", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(bad) in err and "joint.K" in err and "-2.0" in err and "> 0" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_unknown_plant_and_controller_names_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--plant", "no_such_plant", "--out", str(tmp_path)]) == 2
+    assert "no_such_plant" in capsys.readouterr().err
+    assert main(["simulate", "--controller", "no_such_controller", "--out", str(tmp_path)]) == 2
+    assert "--controller" in capsys.readouterr().err
+
+
+def test_console_entry_prints_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BAD_JOINT.replace("K = [-2.0]", "K = [2.0]").replace("Ra = [2.0]", "Ra = [nan]"))
+    p = subprocess.run([sys.executable, "-m", "fjedr.cli", "simulate", "--plant", str(bad)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr and "joint.Ra" in p.stderr and "nan" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_bad_numbers_on_the_command_line_are_usage_errors(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--ts", "-1"])
+    assert exc.value.code == 2
+    assert "positive" in capsys.readouterr().err
