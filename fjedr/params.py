@@ -101,18 +101,19 @@ _RULE_TEXT = {
 }
 
 
-def _check_scalar(x: Any, rule: str) -> bool:
+def _violation(x: Any, rule: str) -> str | None:
+    """None if ``x`` satisfies ``rule``, else the rule text to report."""
     if isinstance(x, bool) or not isinstance(x, (int, float)):
-        return False
+        return "must be a number" if rule != "int>=1" else _RULE_TEXT[rule]
     if rule == "int>=1":
-        return isinstance(x, int) and x >= 1
+        return None if isinstance(x, int) and x >= 1 else _RULE_TEXT[rule]
     if not math.isfinite(x):
-        return False
-    if rule == "positive":
-        return x > 0
-    if rule == "nonnegative":
-        return x >= 0
-    return True
+        return "must be a finite number (NaN and inf are not allowed)"
+    if rule == "positive" and not x > 0:
+        return _RULE_TEXT[rule]
+    if rule == "nonnegative" and not x >= 0:
+        return _RULE_TEXT[rule]
+    return None
 
 
 def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file, key: str):
@@ -136,8 +137,9 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
             raise ParamError(file, key, raw, "must be a file path string" + what)
         return raw
     if meta["vector"] == "broadcast" and not isinstance(raw, (list, tuple)):
-        if not _check_scalar(raw, rule):
-            raise ParamError(file, key, raw, _RULE_TEXT[rule] + what)
+        bad = _violation(raw, rule)
+        if bad:
+            raise ParamError(file, key, raw, bad + what)
         return (float(raw),) * (n or 1)
     if meta["vector"]:
         if not isinstance(raw, (list, tuple)):
@@ -145,11 +147,13 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
         if n is not None and len(raw) != n:
             raise ParamError(file, key, raw, f"must have length n = {n} (one entry per joint), got {len(raw)}")
         for x in raw:
-            if not _check_scalar(x, rule):
-                raise ParamError(file, key, raw, "every entry " + _RULE_TEXT[rule] + what)
+            bad = _violation(x, rule)
+            if bad:
+                raise ParamError(file, key, raw, "every entry " + bad + what)
         return tuple(float(x) for x in raw)
-    if not _check_scalar(raw, rule):
-        raise ParamError(file, key, raw, _RULE_TEXT[rule] + what)
+    bad = _violation(raw, rule)
+    if bad:
+        raise ParamError(file, key, raw, bad + what)
     return int(raw) if rule == "int>=1" else float(raw)
 
 
