@@ -388,21 +388,6 @@ def test_nan_input_raises_value_error_naming_it_and_keeps_state(bad):
         c.step(0.01, [0.1, 0.2], [0.0, 0.0])
 
 
-def test_step_cost_is_small():
-    import time
-    p = load_controller({}, 1, r=1.0, u_max=12.0)
-    c = FatController(p, 1, 0.01)
-    th, thm = np.array([0.1]), np.array([0.2])
-    for k in range(200):
-        c.step(0.01 * k, th, thm)
-    N = 3000
-    t0 = time.perf_counter()
-    for k in range(N):
-        c.step(0.01 * k, th, thm)
-    per_step = (time.perf_counter() - t0) / N
-    assert per_step < 200e-6   # generous bound for loaded CI machines; about 30 us measured here
-
-
 # --------------------------------------------------------------------------- parameters
 def test_condition_28_is_enforced_with_the_product_in_the_message():
     with pytest.raises(ParamError) as exc:

@@ -1,0 +1,147 @@
+"""Shared helpers of the FMU integration tests: build every FMU once per session, load them with fmpy.
+
+The FMUs are built by ``build_fmu.py`` in a subprocess (so the CLI is exercised and this
+process imports the FMUs' Python code the way a host does), once per test session, into
+pytest's session temp dir; the result is cached at module level, so every test module
+that imports :func:`fmu_dir` shares one build.
+"""
+from __future__ import annotations
+
+import ctypes
+import itertools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+CONTROLLER_NS = (1, 2, 3)
+
+_cache: dict[str, object] = {}
+
+
+def plant_model_names() -> list[str]:
+    from fjedr.fmu_build import plant_models
+
+    return plant_models()
+
+
+def all_fmu_names() -> list[str]:
+    return [f"fjedr_controller_n{n}" for n in CONTROLLER_NS] + [f"fjedr_plant_{m}" for m in plant_model_names()]
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """Directory with every built FMU and the regenerated port reference ``fmu.md``."""
+    if "dir" not in _cache:
+        out = tmp_path_factory.mktemp("fmu")
+        proc = subprocess.run([sys.executable, str(REPO / "build_fmu.py"), "--out", str(out), "--docs",
+                               str(out / "fmu.md")], capture_output=True, text=True, cwd=str(out))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        _cache["build_output"] = proc.stdout + proc.stderr
+        _cache["dir"] = out
+    return _cache["dir"]
+
+
+class LoadedFmu:
+    """One extracted FMU: model description, value references, log capture, fmpy instances."""
+
+    def __init__(self, path: Path):
+        from fmpy import extract, read_model_description
+
+        self.path = Path(path)
+        self.md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self._instances: set[str] = set()
+
+    def names(self, base: str) -> list[str]:
+        """``base[1]``, ``base[2]``, ... (or ``base[1,1]``, ``base[1,2]``, ...) in model order; ``[base]`` for a scalar."""
+        if base in self.vr:
+            return [base]
+        return [v.name for v in self.md.modelVariables if v.name.startswith(base + "[")]
+
+    def refs(self, base: str) -> list[int]:
+        return [self.vr[n] for n in self.names(base)]
+
+    @property
+    def messages(self) -> list[tuple[int, str]]:
+        """(status, message) logged by the instances of this FMU, oldest first."""
+        return [(status, msg) for inst, status, msg in _LOG if inst in self._instances]
+
+    def clear_messages(self) -> None:
+        _LOG[:] = [entry for entry in _LOG if entry[0] not in self._instances]
+
+    def instance(self, name: str = "inst", *, init: bool = True, params: dict | None = None, start: float = 0.0):
+        """A new fmpy FMU2Slave with logging on; its messages appear in ``self.messages``."""
+        from fmpy.fmi2 import FMU2Slave
+
+        name = f"{name}#{next(_COUNTER)}"  # unique instance names: the log is shared
+        self._instances.add(name)
+        fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+        if init:
+            initialize(self, fmu, params or {}, start)
+        return fmu
+
+
+_LOG: list[tuple[str, int, str]] = []
+_COUNTER = itertools.count()
+
+
+def _callbacks():
+    """One fmi2CallbackFunctions for every instance: fmpy's logger proxy is a single global."""
+    if "callbacks" not in _cache:
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        def logger(env, instance, status, category, message):
+            _LOG.append((instance.decode("utf-8", "replace"), int(status), message.decode("utf-8", "replace")))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        _cache["callbacks"] = cb  # keeps the ctypes callbacks alive for the session
+    return _cache["callbacks"]
+
+
+def set_values(lf: LoadedFmu, fmu, values: dict) -> None:
+    for name, value in values.items():
+        t = lf.var[name].type
+        if t == "Real":
+            fmu.setReal([lf.vr[name]], [float(value)])
+        elif t == "Integer":
+            fmu.setInteger([lf.vr[name]], [int(value)])
+        elif t == "Boolean":
+            fmu.setBoolean([lf.vr[name]], [bool(value)])
+        else:
+            fmu.setString([lf.vr[name]], [str(value)])
+
+
+def initialize(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
+    set_values(lf, fmu, params)
+    fmu.setupExperiment(startTime=start)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+
+
+def loaded(fmu_dir: Path, name: str) -> LoadedFmu:
+    """The extracted FMU ``name`` (extracted once per session)."""
+    key = f"loaded:{name}"
+    if key not in _cache:
+        _cache[key] = LoadedFmu(fmu_dir / f"{name}.fmu")
+    return _cache[key]  # type: ignore[return-value]
+
+
+def clean_env() -> dict:
+    """Environment without PYTHONPATH: a subprocess then sees only what the FMU bundles."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return env
