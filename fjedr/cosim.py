@@ -1,0 +1,770 @@
+"""Fixed-step co-simulation master for a controller FMU and a plant FMU (fmpy ``FMU2Slave``).
+
+The loop's wiring comes from an SSP ``SystemStructure.ssd`` (:mod:`fjedr.ssp`):
+by default the shipped ``models/ssp/<plant model>.ssd``; its parameter bindings are
+applied before initialisation, then the ``parameters`` argument on top.
+
+Time grid and macro step
+------------------------
+N = round(stop_time / step) steps, communication points t_k = k * step (from the
+step count, never a running sum), k = 0 .. N.  Every FMU is stepped with
+``doStep(t_k, step)``.  Per macro step k:
+
+``order="gauss-seidel"`` (sequential, controller first)::
+
+    y_k = plant outputs at t_k        -> set on the controller
+    controller.doStep(t_k)            -> u_k = controller outputs
+    u_k                               -> set on the plant
+    plant.doStep(t_k)                 (x_k -> x_k+1 with u_k held)
+
+u_k is applied over [t_k, t_k+1]: this is :func:`fjedr.sim.simulate` with
+``delay=0``, bit for bit when the FMUs run the same fjedr code.
+
+``order="jacobi"`` (parallel)::
+
+    y_k = plant outputs at t_k, u_k-1 = controller outputs after its step at t_k-1
+    y_k -> controller, u_k-1 -> plant (u_-1 = the controller's initial output u = 0)
+    controller.doStep(t_k); plant.doStep(t_k)
+
+The plant holds u_k-1 over [t_k, t_k+1]: one sample of extra delay, which is
+``simulate(delay=1)``.  This is the timing of libcosim's fixed-step algorithm and of
+a non-sequential ``fmucontainer`` container (see docs/cosim.md).
+
+The last point t_N gets a controller step (so that row N holds u_N, as in
+``simulate``) but no plant step.  Experiments are set up without a stop time,
+because that last controller step ends at t_N + step.
+
+Result rows and columns
+-----------------------
+Row k holds the plant's outputs at t_k (read after its inputs for step k are set,
+so ``u_applied`` = sat of the voltage it holds over [t_k, t_k+1]) and the
+controller's outputs after its step at t_k.  Columns are the FMU variable names,
+renamed where ``simulate`` uses another name for the same quantity
+(:data:`COLUMN_RENAMES`): the plant's true ``theta_true[i]``, ``theta_m_true[i]``
+become ``theta[i]``, ``theta_m[i]``; its measured ``theta[i]``, ``theta_m[i]``
+become ``theta_meas[i]``, ``theta_m_meas[i]``; the controller's ``theta_d_used[i]``
+becomes ``theta_d[i]``.  :func:`fjedr.sim.summarize` and
+:func:`fjedr.sim.write_result` therefore apply unchanged.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import shutil
+import tempfile
+import time as _time
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .params import MODELS_DIR, PlantParams, load_plant
+from .sim import Result, summarize, write_result
+from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
+
+__all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcosim", "build_container",
+           "run_container", "ORDERS", "COLUMN_RENAMES", "DEFAULT_FMU_DIR", "default_fmus",
+           "add_arguments", "cmd_cosim"]
+
+ORDERS = ("gauss-seidel", "jacobi")
+"""Macro-step orders: sequential (controller then plant) or parallel (one-step delay)."""
+
+DEFAULT_FMU_DIR = MODELS_DIR.parent / "build" / "fmu"
+"""Where ``build_fmu.py`` puts the FMUs (``build/fmu/`` of the project)."""
+
+COLUMN_RENAMES = {
+    (PLANT, "theta_true"): "theta",
+    (PLANT, "theta_m_true"): "theta_m",
+    (PLANT, "theta"): "theta_meas",
+    (PLANT, "theta_m"): "theta_m_meas",
+    (CONTROLLER, "theta_d_used"): "theta_d",
+}
+"""(component, FMU variable base name) -> result column base name (``[i]`` suffixes kept)."""
+
+_STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class CosimError(RuntimeError):
+    """An FMU failed during the co-simulation: names the FMU, the call, the time and the FMU's message."""
+
+
+# ------------------------------------------------------------------------------------------------ one FMU
+_LOG_SINKS: dict[str, list] = {}
+_INSTANCE_COUNTER = itertools.count(1)
+_CALLBACKS: list = []
+
+
+def _callbacks():
+    """The fmi2CallbackFunctions of every instance this module creates (made once).
+
+    fmpy's C logger proxy (which formats the variadic message) keeps one Python
+    logger per process, so one logger serves all instances and routes each
+    message by instance name.
+    """
+    if not _CALLBACKS:
+        from ctypes import byref
+
+        from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+
+        def log(env, instance, status, category, message):
+            name = instance.decode("utf-8", "replace") if instance else ""
+            text = message.decode("utf-8", "replace") if message else ""
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            _LOG_SINKS.get(name, []).append((label, text))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))
+        except Exception:  # noqa: BLE001 - without the proxy the raw format string is logged
+            pass
+        _CALLBACKS.append((cb, log))
+    return _CALLBACKS[0][0]
+
+
+class _Slave:
+    """One FMU instance under fmpy, with a logger that keeps the FMU's messages."""
+
+    def __init__(self, role: str, path: Path, workdir: Path):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.role, self.path = role, Path(path)
+        self.messages: list[tuple[str, str]] = []
+        self.fmu = None
+        self.instantiated = False
+        self.initialized = False
+        if not self.path.exists():
+            raise CosimError(f"{role} FMU {self.path}: no such file")
+        try:
+            self.md = read_model_description(str(self.path), validate=False)
+        except Exception as exc:  # noqa: BLE001 - any unreadable FMU
+            raise CosimError(f"{role} FMU {self.path}: cannot read modelDescription.xml: {exc}") from exc
+        if self.md.coSimulation is None:
+            raise CosimError(f"{role} FMU {self.path}: not a co-simulation FMU")
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.label = f"{role} FMU {self.path.name} ({self.md.modelName})"
+        unzip = extract(str(self.path), unzipdir=str(workdir / role))
+        self.unzip = Path(unzip)
+
+        self.instance_name = f"{role}_{next(_INSTANCE_COUNTER)}"
+        _LOG_SINKS[self.instance_name] = self.messages
+        self._callbacks = _callbacks()
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=self.instance_name)
+
+    def errors(self) -> list[str]:
+        return [m for s, m in self.messages if s in ("ERROR", "FATAL", "DISCARD")]
+
+    def fail(self, call: str, t: float | None, exc: BaseException | None) -> CosimError:
+        msgs = self.errors() or [m for _, m in self.messages[-3:]]
+        when = f" at t = {t:.6g} s" if t is not None else ""
+        what = f": {exc}" if exc is not None else ""
+        tail = f"; FMU says: {' | '.join(msgs[-3:])}" if msgs else ""
+        return CosimError(f"{self.label}: {call}{when} failed{what}{tail}")
+
+    def call(self, call: str, t: float | None, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises FMICallException, ctypes errors, ...
+            raise self.fail(call, t, exc) from exc
+
+    def var(self, name: str, *, causality: str | Sequence[str] | None = None):
+        v = self.vars.get(name)
+        if v is None:
+            raise CosimError(f"{self.label}: no variable {name!r}")
+        if causality is not None:
+            allowed = (causality,) if isinstance(causality, str) else tuple(causality)
+            if v.causality not in allowed:
+                raise CosimError(f"{self.label}: {name!r} has causality {v.causality}, expected {' or '.join(allowed)}")
+        return v
+
+    def set_value(self, name: str, value) -> None:
+        v = self.var(name, causality=("parameter", "input"))
+        f = {"Real": (self.fmu.setReal, float), "Integer": (self.fmu.setInteger, int),
+             "Enumeration": (self.fmu.setInteger, int), "Boolean": (self.fmu.setBoolean, bool),
+             "String": (self.fmu.setString, str)}[v.type]
+        self.call(f"setting {name} = {value!r}", None, f[0], [v.valueReference], [f[1](value)])
+
+    def cleanup(self) -> None:
+        if self.fmu is None:
+            return
+        _LOG_SINKS.pop(self.instance_name, None)
+        if self.instantiated:
+            if self.initialized:
+                try:
+                    self.fmu.terminate()
+                except Exception:  # noqa: BLE001 - the FMU may already be in an error state
+                    pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+        self.fmu = None
+
+
+class _Link:
+    """The Real connections from one component to another, as value-reference lists."""
+
+    def __init__(self, src: _Slave, dst: _Slave, conns: list[Connection]):
+        self.src, self.dst = src, dst
+        for c in conns:
+            sv = src.var(c.start_connector, causality="output")
+            dv = dst.var(c.end_connector, causality="input")
+            if sv.type != "Real" or dv.type != "Real":
+                raise CosimError(f"connection {c}: only Real connections are supported ({sv.type} -> {dv.type})")
+        self.src_vr = [src.vars[c.start_connector].valueReference for c in conns]
+        self.dst_vr = [dst.vars[c.end_connector].valueReference for c in conns]
+
+    def transfer(self, values: Sequence[float], t: float) -> None:
+        if self.dst_vr:
+            self.dst.call("setReal of its inputs", t, self.dst.fmu.setReal, self.dst_vr, list(values))
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+_GUARDED: list = []
+
+
+def is_pythonfmu(md, unzip_dir: str | Path | None = None) -> bool:
+    """Whether an FMU (fmpy model description, extracted directory) was made with PythonFMU."""
+    if "pythonfmu" in (md.generationTool or "").lower():
+        return True
+    return unzip_dir is not None and (Path(unzip_dir) / "resources" / "slavemodule.txt").exists()
+
+
+def guard_pythonfmu(unzip_dir: str | Path) -> None:
+    """Make one more instantiation of an extracted PythonFMU FMU safe in this Python process.
+
+    PythonFMU 0.7.0's ``fmi2Instantiate`` (``findClass`` in PySlaveInstance.cpp)
+    calls ``Py_DECREF`` on the *borrowed* dict of the FMU's Python module, once per
+    instantiation.  In a Python host (fmpy, libcosimpy) the module stays in
+    ``sys.modules``, so the second instantiation of the same FMU in one process
+    fails ("module has no attribute <class>") or crashes the process.  The host
+    can compensate: right before each ``fmi2Instantiate``, import the FMU's module
+    afresh (from the FMU's resources; a module left by an earlier instance is kept
+    referenced, never touched) and hold one extra reference to its dict, which the
+    instantiation then consumes.  Call this before every instantiation of the FMU
+    in this process, also those made by another master here (libcosim).
+    """
+    import ctypes
+    import importlib
+    import sys
+
+    res = Path(unzip_dir) / "resources"
+    name = (res / "slavemodule.txt").read_text().splitlines()[0].strip()
+    old = sys.modules.pop(name, None)
+    if old is not None:
+        _GUARDED.append(old)  # possibly damaged by an unguarded instantiation: keep it alive, do not touch it
+    sys.path.insert(0, str(res))
+    try:
+        importlib.invalidate_caches()
+        module = importlib.import_module(name)
+    finally:
+        sys.path.remove(str(res))
+    _GUARDED.append(module)  # the module must outlive every instance made from it
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(module.__dict__))
+
+
+def _system_for(connections, controller_fmu: Path, plant_fmu: Path, plant_model: str | None) -> SystemStructure:
+    if isinstance(connections, SystemStructure):
+        return connections
+    if isinstance(connections, (str, Path)):
+        return read_ssd(connections)
+    if connections is not None:  # explicit (start_element, start_connector, end_element, end_connector) tuples
+        s = loop_system(controller_fmu, plant_fmu)
+        s.connections = [c if isinstance(c, Connection) else Connection(*c) for c in connections]
+        for comp in s.components.values():
+            comp.parameters.clear()
+        return s.check()
+    if plant_model in LOOPS and shipped_ssd(plant_model).exists():
+        s = read_ssd(shipped_ssd(plant_model))
+        if Path(s.components[CONTROLLER].source).name == controller_fmu.name:
+            return s
+    return loop_system(controller_fmu, plant_fmu)
+
+
+def _parameter_values(parameters) -> dict[str, dict[str, object]]:
+    """``{"controller": {...}, "plant": {...}}`` from that form or from ``{"plant.joint.K[1]": 2.0}``."""
+    out: dict[str, dict[str, object]] = {CONTROLLER: {}, PLANT: {}}
+    for key, value in (parameters or {}).items():
+        if isinstance(value, Mapping):
+            if key not in out:
+                raise CosimError(f"parameters: unknown component {key!r} (use 'controller' or 'plant')")
+            out[key].update(value)
+        else:
+            comp, _, var = str(key).partition(".")
+            if comp not in out or not var:
+                raise CosimError(f"parameters: key {key!r} must be 'controller.<variable>' or 'plant.<variable>'")
+            out[comp][var] = value
+    return out
+
+
+def _plant_model(md) -> str:
+    return md.modelName.removeprefix("fjedr_plant_")
+
+
+def _column(role: str, name: str) -> str:
+    base, sep, idx = name.partition("[")
+    return COLUMN_RENAMES.get((role, base), base) + sep + idx
+
+
+def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> PlantParams:
+    """The plant's parameters for the summary, with u_max as actually set in the FMU."""
+    if plant_params is None:
+        model = _plant_model(pl.md)
+        try:
+            plant_params = load_plant(model)
+        except Exception as exc:  # noqa: BLE001
+            raise CosimError(f"{pl.label}: cannot load the plant parameters of model {model!r} for the summary "
+                             f"({exc}); pass plant_params") from exc
+    names = [f"joint.u_max[{i + 1}]" for i in range(plant_params.n)]
+    if all(n in pl.vars for n in names):
+        u_max = pl.call("getReal of joint.u_max", None, pl.fmu.getReal, [pl.vars[n].valueReference for n in names])
+        plant_params = dataclasses.replace(plant_params,
+                                           joint=dataclasses.replace(plant_params.joint, u_max=tuple(u_max)))
+    return plant_params
+
+
+# ------------------------------------------------------------------------------------------------ master
+def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None = None, stop_time: float = 20.0,
+          step: float = 0.01, order: str = "gauss-seidel", parameters: Mapping | None = None,
+          connections=None, plant_params: PlantParams | None = None) -> Result:
+    """Co-simulate a controller FMU and a plant FMU with a fixed macro step.
+
+    Parameters
+    ----------
+    controller_fmu, plant_fmu : path, optional
+        The FMUs (default: the paper case in :data:`DEFAULT_FMU_DIR`,
+        ``fjedr_controller_n1.fmu`` and ``fjedr_plant_single_link_rig.fmu``).
+    stop_time, step : float, s
+        Run length and macro step; stop_time must be a whole number of steps.
+    order : {"gauss-seidel", "jacobi"}
+        Macro-step order (module docstring): gauss-seidel reproduces
+        ``simulate(delay=0)``, jacobi ``simulate(delay=1)``.
+    parameters : mapping, optional
+        Start values set before initialisation, after the SSD's parameter bindings:
+        ``{"controller": {"K_D[1]": 2.0}, "plant": {...}}`` or
+        ``{"controller.K_D[1]": 2.0}``.
+    connections : path of a .ssd / .ssp, :class:`fjedr.ssp.SystemStructure`, or list of
+        ``(start_element, start_connector, end_element, end_connector)``, optional
+        Default: the shipped ``models/ssp/<plant model>.ssd`` if it names this
+        controller FMU, else the standard loop derived from the model descriptions.
+        Element names are ``controller`` and ``plant``.
+    plant_params : PlantParams, optional
+        For the summary (default: loaded from the plant FMU's model name; u_max is
+        read back from the FMU).
+
+    Returns
+    -------
+    fjedr.sim.Result
+        Rows k = 0..N at t_k = k*step; columns as described in the module docstring;
+        ``summary`` = :func:`fjedr.sim.summarize` plus the master's settings and the
+        FMUs' warnings.
+
+    Raises
+    ------
+    CosimError
+        An FMU call failed (naming the FMU, the call, the time and the FMU's log),
+        or the description does not fit the FMUs.  Both FMUs are terminated and
+        freed first.
+    """
+    if order not in ORDERS:
+        raise ValueError(f"order = {order!r}: must be one of {', '.join(ORDERS)}")
+    if not (step > 0 and math.isfinite(step)):
+        raise ValueError(f"step = {step!r} s: must be a positive finite number")
+    steps = int(round(stop_time / step))
+    if steps < 1 or not math.isclose(steps * step, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of steps of {step} s")
+    if controller_fmu is None or plant_fmu is None:
+        c_def, p_def = default_fmus()
+        controller_fmu = controller_fmu or c_def
+        plant_fmu = plant_fmu or p_def
+    controller_fmu, plant_fmu = Path(controller_fmu), Path(plant_fmu)
+
+    workdir = Path(tempfile.mkdtemp(prefix="fjedr_cosim_"))
+    slaves: list[_Slave] = []
+    wall0 = _time.perf_counter()
+    try:
+        ct = _Slave(CONTROLLER, controller_fmu, workdir)
+        slaves.append(ct)
+        pl = _Slave(PLANT, plant_fmu, workdir)
+        slaves.append(pl)
+        system = _system_for(connections, controller_fmu, plant_fmu, _plant_model(pl.md))
+        by_role = {CONTROLLER: ct, PLANT: pl}
+        for name in system.components:
+            if name not in by_role:
+                raise CosimError(f"{system.path or system.name}: component {name!r} is not 'controller' or 'plant'")
+        p2c = _Link(pl, ct, [c for c in system.connections if c.start_element == PLANT and c.end_element == CONTROLLER])
+        c2p = _Link(ct, pl, [c for c in system.connections if c.start_element == CONTROLLER and c.end_element == PLANT])
+        if len(system.connections) != len(p2c.src_vr) + len(c2p.src_vr):
+            raise CosimError(f"{system.path or system.name}: only controller <-> plant connections are supported")
+        values = _parameter_values({k: dict(v.parameters) for k, v in system.components.items()})
+        for role, extra in _parameter_values(parameters).items():
+            values[role].update(extra)
+
+        for s in slaves:
+            if is_pythonfmu(s.md, s.unzip):
+                s.call("importing the FMU's Python module", None, guard_pythonfmu, s.unzip)
+            s.call("fmi2Instantiate", None, s.fmu.instantiate, False, s._callbacks, True)
+            s.instantiated = True
+            s.call("fmi2SetupExperiment", 0.0, s.fmu.setupExperiment, None, 0.0, None)
+            for name, value in values[s.role].items():
+                s.set_value(name, value)
+            s.call("fmi2EnterInitializationMode", 0.0, s.fmu.enterInitializationMode)
+            s.call("fmi2ExitInitializationMode", 0.0, s.fmu.exitInitializationMode)
+            s.initialized = True
+            if s.errors():
+                raise s.fail("initialisation", 0.0, None)
+
+        rec = {}
+        for s in slaves:
+            outs = [v for v in s.md.modelVariables if v.causality == "output" and v.type in ("Real", "Integer")]
+            rec[s.role] = ([v for v in outs if v.type == "Real"], [v for v in outs if v.type == "Integer"])
+        rows = {CONTROLLER: [], PLANT: []}
+
+        def record(s: _Slave, t: float) -> None:
+            reals, ints = rec[s.role]
+            row = s.call("getReal of its outputs", t, s.fmu.getReal, [v.valueReference for v in reals]) if reals else []
+            if ints:
+                row = list(row) + list(s.call("getInteger of its outputs", t, s.fmu.getInteger,
+                                              [v.valueReference for v in ints]))
+            rows[s.role].append(row)
+
+        def get(link: _Link, t: float):
+            return link.src.call("getReal of its outputs", t, link.src.fmu.getReal, link.src_vr) if link.src_vr else []
+
+        sequential = order == "gauss-seidel"
+        for k in range(steps + 1):
+            t = k * step
+            if sequential:
+                p2c.transfer(get(p2c, t), t)
+                ct.call("fmi2DoStep", t, ct.fmu.doStep, t, step)
+                c2p.transfer(get(c2p, t), t)
+            else:
+                y, u_prev = get(p2c, t), get(c2p, t)
+                p2c.transfer(y, t)
+                c2p.transfer(u_prev, t)
+                ct.call("fmi2DoStep", t, ct.fmu.doStep, t, step)
+            record(pl, t)  # state at t_k, u_applied of the voltage held over [t_k, t_k+1]
+            record(ct, t)  # controller outputs computed at t_k
+            if k < steps:
+                pl.call("fmi2DoStep", t, pl.fmu.doStep, t, step)
+        plant_params = _plant_params_from_fmu(pl, plant_params)
+        warnings = [f"{s.role}: {m}" for s in slaves for st, m in s.messages if st != "OK"]
+    finally:
+        for s in reversed(slaves):
+            s.cleanup()
+        shutil.rmtree(workdir, ignore_errors=True)
+    wall = _time.perf_counter() - wall0
+
+    time = np.arange(steps + 1) * step
+    cols: dict[str, np.ndarray] = {}
+    for role in (PLANT, CONTROLLER):
+        reals, ints = rec[role]
+        data = np.array(rows[role], float).reshape(steps + 1, -1)
+        for j, v in enumerate(reals + ints):
+            cols[_column(role, v.name)] = data[:, j]
+    res = Result(time, cols)
+    res.summary = summarize(res, plant_params, step, stop_time)
+    res.summary.update({
+        "master": "fjedr.cosim (fmpy FMU2Slave)",
+        "order": order,
+        "command_delay_samples": 0 if sequential else 1,
+        "controller_fmu": str(controller_fmu),
+        "plant_fmu": str(plant_fmu),
+        "system": system.path or system.name,
+        "wall_time_s": wall,
+        "fmu_warnings": warnings[:50],
+    })
+    return res
+
+
+# ------------------------------------------------------------------------------------------------ other masters
+def _shifted(role: str, v, md) -> bool:
+    """Whether an output read after a master's step ending at t_k+1 belongs to row k.
+
+    The controller's outputs after doStep(t_k) are those computed at t_k; so are
+    the plant's outputs that depend directly on its inputs (``u_applied``: the
+    voltage held over the step just taken).  The plant's state outputs after the
+    step are those of t_k+1.
+    """
+    if role == CONTROLLER:
+        return True
+    inputs = {x.name for x in md.modelVariables if x.causality == "input"}
+    for unknown in md.outputs:
+        if unknown.variable is v:
+            return any(d is not None and d.name in inputs for d in (unknown.dependencies or []))
+    return False
+
+
+def _external_result(samples: Mapping[tuple[str, str], np.ndarray], mds: Mapping[str, object], steps: int,
+                     step: float, stop_time: float, plant_params: PlantParams | None, info: dict) -> Result:
+    """Rows 0..N of a run recorded by another master at t_0 .. t_N+1 (samples[(role, var)], N+2 values)."""
+    cols: dict[str, np.ndarray] = {}
+    for role in (PLANT, CONTROLLER):
+        md = mds[role]
+        for v in md.modelVariables:
+            if (role, v.name) not in samples:
+                continue
+            data = np.asarray(samples[(role, v.name)], float)
+            cols[_column(role, v.name)] = data[1:steps + 2] if _shifted(role, v, md) else data[:steps + 1]
+    res = Result(np.arange(steps + 1) * step, cols)
+    if plant_params is None:
+        plant_params = load_plant(_plant_model(mds[PLANT]))
+    res.summary = summarize(res, plant_params, step, stop_time)
+    res.summary.update(info)
+    return res
+
+
+def _steps(stop_time: float, step: float) -> int:
+    steps = int(round(stop_time / step))
+    if steps < 1 or not math.isclose(steps * step, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of steps of {step} s")
+    return steps
+
+
+def _fmus_of_ssp(ssp: Path, system: SystemStructure, workdir: Path) -> dict[str, Path]:
+    import zipfile
+
+    out = {}
+    with zipfile.ZipFile(ssp) as z:
+        for comp in system.components.values():
+            dest = workdir / Path(comp.source).name
+            dest.write_bytes(z.read(comp.source))
+            out[comp.name] = dest
+    return out
+
+
+def run_libcosim(ssp: str | Path, stop_time: float = 20.0, step: float = 0.01,
+                 plant_params: PlantParams | None = None) -> Result:
+    """Run a loop's .ssp archive with libcosim (libcosimpy), in this process.
+
+    libcosim loads the SSP itself (components, connections, parameter bindings);
+    its fixed-step algorithm steps every FMU from t_k to t_k+1 with the inputs it
+    got after the previous step, then transfers the connected outputs: a Jacobi
+    scheme, so the plant holds u_k-1 over [t_k, t_k+1] (``simulate(delay=1)``).
+    The loop is run to t_N+1 so that row N has the controller's u_N.  Returns a
+    :class:`fjedr.sim.Result` laid out as :func:`cosim`'s.
+    """
+    from fmpy import extract, read_model_description
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy._internal import get_last_error_message
+
+    ssp = Path(ssp)
+    steps = _steps(stop_time, step)
+    ns = int(round(step * 1e9))
+    if not math.isclose(ns * 1e-9, step, rel_tol=1e-12):
+        raise ValueError(f"step = {step} s is not a whole number of nanoseconds (libcosim's time unit)")
+    system = read_ssd(ssp)
+    workdir = Path(tempfile.mkdtemp(prefix="fjedr_libcosim_"))
+    try:
+        fmus = _fmus_of_ssp(ssp, system, workdir)
+        mds = {role: read_model_description(str(f), validate=False) for role, f in fmus.items()}
+        for role, f in fmus.items():
+            unzip = Path(extract(str(f), unzipdir=str(workdir / role)))
+            if is_pythonfmu(mds[role], unzip):
+                guard_pythonfmu(unzip)  # libcosim instantiates each component once
+        log_output_level(CosimLogLevel.ERROR)
+        wall0 = _time.perf_counter()
+        ex = CosimExecution.from_ssp_file(str(ssp), step_size=ns)
+        index = {info.name.decode(): info.index for info in ex.slave_infos()}
+        obs = CosimObserver.create_time_series()
+        ex.add_observer(obs)
+        watched = []
+        for role, md in mds.items():
+            for v in md.modelVariables:
+                if v.causality == "output" and v.type == "Real":
+                    obs.start_time_series(index[role], v.valueReference, CosimVariableType.REAL)
+                    watched.append((role, v))
+        if not ex.step(steps + 1):
+            raise CosimError(f"libcosim: {ssp}: step failed: {get_last_error_message()}")
+        wall = _time.perf_counter() - wall0
+        samples = {}
+        for role, v in watched:
+            # libcosimpy 0.0.6 drops one sample per step number 0 it returns: read step 0 apart
+            _, n0, first = obs.time_series_real_samples(index[role], v.valueReference, 0, 2)
+            _, nums, rest = obs.time_series_real_samples(index[role], v.valueReference, 1, steps + 1)
+            if list(n0[:1]) != [0] or list(nums) != list(range(1, steps + 2)):
+                raise CosimError(f"libcosim: {role}.{v.name}: expected samples of steps 0..{steps + 1}, "
+                                 f"got {list(n0[:1]) + list(nums[:3])}...")
+            samples[(role, v.name)] = [first[0], *rest]
+        del ex
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+    return _external_result(samples, mds, steps, step, stop_time, plant_params, {
+        "master": "libcosim (libcosimpy, fixed-step algorithm)", "order": "jacobi", "command_delay_samples": 1,
+        "system": str(ssp), "wall_time_s": wall})
+
+
+def build_container(ssd: str | Path, fmu_dir: str | Path, out: str | Path, *, order: str = "jacobi",
+                    step: float = 0.01, fmucontainer: str | Path | None = None) -> Path:
+    """Assemble the loop of ``ssd`` into one container FMU with ``fmucontainer`` (a subprocess).
+
+    The description handed to fmucontainer is JSON (:func:`fjedr.ssp.container_description`):
+    the SSD's connections as links, its parameter bindings as start values, every
+    output of both FMUs exposed as ``plant.<name>`` / ``controller.<name>``.
+    ``order="gauss-seidel"`` builds a *sequential* container (controller, then plant:
+    no extra delay), ``"jacobi"`` the default parallel one (one-step delay).
+    """
+    import json
+    import subprocess
+    import sys
+
+    from .ssp import container_description, model_variables
+
+    if order not in ORDERS:
+        raise ValueError(f"order = {order!r}: must be one of {', '.join(ORDERS)}")
+    system = read_ssd(ssd)
+    fmu_dir, out = Path(fmu_dir).resolve(), Path(out).resolve()
+    outputs = []
+    for comp in system.components.values():
+        fmu = fmu_dir / Path(comp.source).name
+        if not fmu.exists():
+            raise CosimError(f"{ssd}: component {comp.name} needs {fmu}, which does not exist")
+        _, variables = model_variables(fmu)
+        outputs += [(comp.name, name, f"{comp.name}.{name}") for name, v in variables.items()
+                    if v.causality == "output"]
+    desc = container_description(system, sequential=order == "gauss-seidel", step_size=step, outputs=outputs,
+                                 name=out.name)
+    work = Path(tempfile.mkdtemp(prefix="fjedr_container_"))
+    try:
+        for comp in system.components.values():
+            shutil.copy2(fmu_dir / Path(comp.source).name, work / Path(comp.source).name)
+        (work / "loop.json").write_text(json.dumps(desc, indent=2))
+        exe = fmucontainer or Path(sys.executable).with_name("fmucontainer")
+        proc = subprocess.run([str(exe), "-container", "loop.json", "-fmu-directory", str(work)],
+                              capture_output=True, text=True)
+        built = work / out.name
+        if proc.returncode != 0 or not built.exists():
+            raise CosimError(f"fmucontainer failed (exit {proc.returncode}) on {ssd}:\n{proc.stdout}{proc.stderr}")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(built), out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def run_container(container_fmu: str | Path, stop_time: float = 20.0, step: float = 0.01,
+                  plant_params: PlantParams | None = None, fmpy_cli: str | Path | None = None,
+                  order: str | None = None) -> Result:
+    """Run a container FMU made by :func:`build_container` with the plain ``fmpy simulate`` command.
+
+    ``fmpy simulate <fmu> --output-interval <step> --stop-time <t_N+1>`` in a
+    subprocess; its CSV rows at t_0 .. t_N+1 are laid out as :func:`cosim`'s result.
+    """
+    import csv
+    import subprocess
+    import sys
+    import zipfile
+
+    from fmpy import read_model_description
+
+    steps = _steps(stop_time, step)
+    container_fmu = Path(container_fmu)
+    work = Path(tempfile.mkdtemp(prefix="fjedr_container_run_"))
+    try:
+        # the embedded FMUs' model descriptions, to lay the columns out
+        mds = {}
+        with zipfile.ZipFile(container_fmu) as z:
+            embedded = [n for n in z.namelist() if n.endswith("/modelDescription.xml") and n.count("/") >= 2]
+            for name in embedded:
+                path = work / name.replace("/", "_")
+                path.write_bytes(z.read(name))
+                md = read_model_description(str(path), validate=False)
+                role = PLANT if md.modelName.startswith("fjedr_plant_") else CONTROLLER
+                mds[role] = md
+        if set(mds) != {PLANT, CONTROLLER}:
+            raise CosimError(f"{container_fmu}: expected an embedded controller and plant FMU, found {sorted(mds)}")
+        csv_path = work / "result.csv"
+        exe = fmpy_cli or Path(sys.executable).with_name("fmpy")
+        cmd = [str(exe), "simulate", str(container_fmu), "--output-interval", repr(step),
+               "--stop-time", repr((steps + 1) * step), "--output-file", str(csv_path)]
+        wall0 = _time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = _time.perf_counter() - wall0
+        if proc.returncode != 0 or not csv_path.exists():
+            raise CosimError(f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{proc.stdout}{proc.stderr}")
+        with open(csv_path, newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader)
+            data = np.array([[float(x) for x in row] for row in reader])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    if data.shape[0] != steps + 2 or not np.allclose(data[:, 0], np.arange(steps + 2) * step, atol=1e-9 * step):
+        raise CosimError(f"{container_fmu}: fmpy simulate gave {data.shape[0]} rows, expected {steps + 2} at "
+                         f"multiples of {step} s")
+    samples = {}
+    for j, name in enumerate(header[1:], start=1):
+        role, _, var = name.partition(".")
+        if role in (PLANT, CONTROLLER):
+            samples[(role, var)] = data[:, j]
+    return _external_result(samples, mds, steps, step, stop_time, plant_params, {
+        "master": "fmucontainer container FMU run by fmpy simulate", "order": order or "see container",
+        "command_delay_samples": {"gauss-seidel": 0, "jacobi": 1}.get(order), "system": str(container_fmu),
+        "wall_time_s": wall})
+
+
+# ------------------------------------------------------------------------------------------------ command line
+def default_fmus(fmu_dir: str | Path | None = None, build: bool = False) -> tuple[Path, Path]:
+    """The paper case's FMUs (controller n1, plant single_link_rig) in ``fmu_dir``; build them if asked and missing."""
+    d = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
+    c, p = d / "fjedr_controller_n1.fmu", d / "fjedr_plant_single_link_rig.fmu"
+    if build and not (c.exists() and p.exists()):
+        from .fmu_build import build_all
+
+        print(f"building the FMUs into {d} ...")
+        build_all(d)
+    return c, p
+
+
+def add_arguments(ap) -> None:
+    """Add the ``fjedr cosim`` options to an argparse parser."""
+    ap.add_argument("--controller", default=None,
+                    help=f"controller FMU (default: {DEFAULT_FMU_DIR}/fjedr_controller_n1.fmu, built if missing)")
+    ap.add_argument("--plant", default=None,
+                    help=f"plant FMU (default: {DEFAULT_FMU_DIR}/fjedr_plant_single_link_rig.fmu, built if missing)")
+    ap.add_argument("--ssd", default=None, help="SystemStructure.ssd or .ssp giving the connections and parameter "
+                    "bindings (default: models/ssp/<plant model>.ssd)")
+    ap.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
+    ap.add_argument("--step", type=float, default=0.01, help="macro step in s (default: 0.01)")
+    ap.add_argument("--order", choices=ORDERS, default="gauss-seidel",
+                    help="gauss-seidel: controller then plant, no extra delay (= simulate); "
+                         "jacobi: parallel, one-step command delay (default: gauss-seidel)")
+    ap.add_argument("--out", default="out", help="output directory (default: out/)")
+
+
+def cmd_cosim(args) -> int:
+    """``fjedr cosim``: run the loop, write result.csv + summary.json, print a one-line summary."""
+    controller, plant = args.controller, args.plant
+    if controller is None or plant is None:
+        c_def, p_def = default_fmus(build=True)
+        controller, plant = controller or c_def, plant or p_def
+    try:
+        res = cosim(controller, plant, stop_time=args.stop_time, step=args.step, order=args.order,
+                    connections=getattr(args, "ssd", None))
+    except (CosimError, ValueError) as exc:
+        import sys
+
+        print(f"fjedr cosim: error: {exc}", file=sys.stderr)
+        return 1
+    out = write_result(res, args.out)
+    s = res.summary
+
+    def f(xs, fmt="{:.4f}"):
+        return ", ".join(fmt.format(x) for x in xs)
+
+    print(f"cosim {Path(str(controller)).stem} + {Path(str(plant)).stem} ({args.order}, step {args.step:g} s, "
+          f"{s['samples']} samples, {s['wall_time_s']:.2f} s wall): rms|e| [rad] {f(s['rms_error'])}   "
+          f"max|e| [rad] {f(s['max_abs_error'])}   max|u| [V] {f(s['max_abs_u'], '{:.2f}')}   "
+          f"saturated {f(s['saturation_fraction'], '{:.1%}')} -> {out / 'result.csv'}")
+    return 0
