@@ -41,7 +41,25 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-REPRODUCE_PRESETS = ("fat", "paper")
+REPRODUCE_PRESETS = (("fat", "tuned"), ("paper", "paper"))
+"""(controller spec, run label) of the two runs of ``fjedr reproduce``."""
+
+
+def _reproduce_fmus(plant, out):
+    """Build the controller FMU for plant.n joints and the plant FMU into ``out`` (fresh every time)."""
+    from .fmu_build import build_all, plant_models
+    from .params import ParamError
+
+    if plant.name not in plant_models():
+        raise ParamError("--plant", "--plant", plant.name, "the FMU engine needs a shipped model "
+                         f"({', '.join(plant_models())}); use --engine inprocess for a plant file")
+    print(f"building the FMUs into {out} ...", flush=True)
+    ctrl_fmu, plant_fmu = build_all(out, docs=None, n_values=(plant.n,), models=[plant.name])
+    return ctrl_fmu, plant_fmu
+
+
+def _max_theta_difference(a, b, n) -> float:
+    return float(max(abs(a.joint("theta", n) - b.joint("theta", n)).max(), 0.0))
 
 
 def cmd_reproduce(args) -> int:
@@ -56,16 +74,62 @@ def cmd_reproduce(args) -> int:
     plant = load_plant(args.plant)
     out = Path(args.out)
     print(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
-          f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms")
-    for preset in REPRODUCE_PRESETS:
-        ctrl, label, kind = make_controller(preset, plant, args.ts)
-        res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
-        label = "tuned" if preset == "fat" else preset
-        write_result(res, out / label, {"controller": label, "controller_kind": kind})
+          f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
+    fmus = _reproduce_fmus(plant, out / "fmu") if args.engine == "fmu" else None
+    rows = []
+    for preset, label in REPRODUCE_PRESETS:
+        ctrl, _, kind = make_controller(preset, plant, args.ts)
+        oracle = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+        extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
+        res = oracle
+        if fmus:
+            from .cosim import cosim
+            from .fmu_build import controller_start_values
+
+            start = {"Ts": args.ts, **controller_start_values(ctrl.params)}
+            res = cosim(fmus[0], fmus[1], stop_time=args.stop_time, step=args.ts, order="gauss-seidel",
+                        parameters={"controller": start})
+            extra["fmus"] = [str(p) for p in fmus]
+            extra["max_abs_theta_difference_vs_inprocess"] = _max_theta_difference(res, oracle, plant.n)
+        run_dir = write_result(res, out / label, extra)
         figs = paper_figures(res, out / "figures", label, plant.joint.u_max)
         _print_summary(f"{plant.name} / {label}", res.summary)
-        print(f"  -> {out / label}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
+        print(f"  -> {run_dir}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
+        if fmus:
+            print(f"  FMU co-simulation vs in-process loop: max |theta difference| = "
+                  f"{extra['max_abs_theta_difference_vs_inprocess']:.3g} rad")
+        verdict = None
+        if args.points > 0:
+            from .linear import analyze
+            from .report import write_report
+
+            print(f"  linearising the loop at {args.points} points ...", flush=True)
+            analysis, run = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
+                                    return_result=True)
+            report = write_report(analysis, run, out / label / "analysis")
+            verdict = analysis["verdict"]
+            print(f"  analysis: {verdict}\n  -> {report}")
+        rows.append((label, res.summary, verdict))
+    print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
+    for label, s, verdict in rows:
+        print(f"{label:<8} {s['rms_error'][0]:12.4f}  {s['max_abs_error'][0]:12.4f}  {s['max_abs_u'][0]:10.2f}  "
+              f"{s['saturation_fraction_after_2s'][0]:19.1%}  {verdict or '-'}")
     return 0
+
+
+def cmd_build_fmu(args) -> int:
+    from .fmu_build import build_all
+
+    paths = build_all(args.out, docs=None)
+    for p in paths:
+        print(p)
+    return 0
+
+
+def cmd_cosim(args) -> int:
+    from .cosim import cmd_cosim as run
+
+    return run(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,12 +146,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="out", help="output directory (default: out/)")
     sp.set_defaults(func=cmd_simulate)
 
-    rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset")
+    rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
+                        "through the FMUs, with the linear analysis report of each")
     rp.add_argument("--plant", default=DEFAULT_PLANT, help=f"plant (default: {DEFAULT_PLANT}, the paper's rig)")
     rp.add_argument("--stop-time", type=_positive, default=20.0, help="run length in s (default: 20)")
     rp.add_argument("--ts", type=_positive, default=0.01, help="controller sample time in s (default: 0.01)")
+    rp.add_argument("--engine", choices=("fmu", "inprocess"), default="fmu",
+                    help="fmu: build the FMUs into OUT/fmu and co-simulate them with fjedr's fmpy master "
+                         "(checked against the in-process loop); inprocess: fjedr.sim only (default: fmu)")
+    rp.add_argument("--points", type=int, default=50,
+                    help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
     rp.add_argument("--out", default="out", help="output directory (default: out/)")
     rp.set_defaults(func=cmd_reproduce)
+
+    bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model)")
+    bp.add_argument("--out", default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.set_defaults(func=cmd_build_fmu)
+
+    from .cosim import add_arguments as add_cosim_arguments
+
+    cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
+    add_cosim_arguments(cp)
+    cp.set_defaults(func=cmd_cosim)
     return ap
 
 

@@ -78,3 +78,45 @@ def test_bad_numbers_on_the_command_line_are_usage_errors(capsys):
         main(["simulate", "--ts", "-1"])
     assert exc.value.code == 2
     assert "positive" in capsys.readouterr().err
+
+
+def test_reproduce_runs_both_presets_through_the_fmus(tmp_path, capsys):
+    # A short reproduction: FMUs built into OUT/fmu, co-simulated, checked against the
+    # in-process loop, figures and an analysis report per preset.
+    assert main(["reproduce", "--stop-time", "2", "--points", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert {p.name for p in (tmp_path / "fmu").glob("*.fmu")} == {"fjedr_controller_n1.fmu",
+                                                                   "fjedr_plant_single_link_rig.fmu"}
+    for label in ("tuned", "paper"):
+        s = json.loads((tmp_path / label / "summary.json").read_text())
+        assert s["engine"] == "fmu" and s["controller"] == label and s["samples"] == 201
+        assert s["max_abs_theta_difference_vs_inprocess"] <= 1e-9
+        assert (tmp_path / label / "analysis" / "report.html").exists()
+        a = json.loads((tmp_path / label / "analysis" / "analysis.json").read_text())
+        assert a["verdict"] in out
+        for fig in ("fig4_tracking", "fig5_S", "fig6_voltage", "fig7_D_hat", "fig8_C_hat", "fig9_g_hat",
+                    "fig10_eta_hat"):
+            assert (tmp_path / "figures" / f"{label}_{fig}.png").stat().st_size > 1000
+    assert "tuned" in out and "paper" in out and "max |theta difference|" in out
+
+
+def test_reproduce_engine_fmu_refuses_a_plant_file_with_exit_2(tmp_path, capsys):
+    from fjedr.params import MODELS_DIR
+
+    plant = tmp_path / "my_rig.toml"
+    plant.write_text((MODELS_DIR / "single_link_rig.toml").read_text().replace('name = "single_link_rig"',
+                                                                             'name = "my_rig"'))
+    assert main(["reproduce", "--plant", str(plant), "--stop-time", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fjedr: error:") and "--engine inprocess" in err and len(err.splitlines()) == 1
+
+
+def test_build_fmu_then_cosim_from_the_command_line(tmp_path, capsys):
+    fmu_dir = tmp_path / "fmu"
+    assert main(["build-fmu", "--out", str(fmu_dir)]) == 0
+    assert (fmu_dir / "fjedr_controller_n1.fmu").exists() and (fmu_dir / "fjedr_plant_arm3.fmu").exists()
+    assert main(["cosim", "--controller", str(fmu_dir / "fjedr_controller_n1.fmu"), "--plant",
+                 str(fmu_dir / "fjedr_plant_single_link_rig.fmu"), "--stop-time", "1", "--out",
+                 str(tmp_path / "run")]) == 0
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["samples"] == 101 and s["plant"] == "single_link_rig"
