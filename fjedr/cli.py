@@ -132,6 +132,12 @@ def cmd_cosim(args) -> int:
     return run(args)
 
 
+def cmd_campaign(args) -> int:
+    from .campaign import cmd_campaign as run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
                                  "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
@@ -168,6 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
     add_cosim_arguments(cp)
     cp.set_defaults(func=cmd_cosim)
+
+    from .campaign import add_arguments as add_campaign_arguments
+
+    kp = sub.add_parser("campaign", help="robustness campaign: perturbed plants and a disturbance on dask workers")
+    add_campaign_arguments(kp)
+    kp.set_defaults(func=cmd_campaign)
     return ap
 
 
