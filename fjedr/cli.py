@@ -84,9 +84,9 @@ def cmd_reproduce(args) -> int:
         res = oracle
         if fmus:
             from .cosim import cosim
-            from .fmu_build import controller_start_values
+            from .ssp import fmu_parameter_values
 
-            start = {"Ts": args.ts, **controller_start_values(ctrl.params)}
+            start = {"Ts": args.ts, **fmu_parameter_values(ctrl.params)}
             res = cosim(fmus[0], fmus[1], stop_time=args.stop_time, step=args.ts, order="gauss-seidel",
                         parameters={"controller": start})
             extra["fmus"] = [str(p) for p in fmus]
@@ -118,9 +118,12 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_build_fmu(args) -> int:
+    """Every FMU, and one SSP archive per default loop (the shipped .ssd with its two FMUs)."""
     from .fmu_build import build_all
+    from .ssp import LOOPS, build_loop_ssp
 
     paths = build_all(args.out, docs=None)
+    paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
     for p in paths:
         print(p)
     return 0
@@ -165,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="out", help="output directory (default: out/)")
     rp.set_defaults(func=cmd_reproduce)
 
-    bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model)")
+    bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
+                        "and an SSP archive per default loop")
     bp.add_argument("--out", default="build/fmu", help="output directory (default: build/fmu/)")
     bp.set_defaults(func=cmd_build_fmu)
 

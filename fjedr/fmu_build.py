@@ -34,7 +34,7 @@ from . import __version__
 from .params import MODELS_DIR, ParamError, load_plant, load_toml
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
-           "postprocess", "write_docs", "controller_start_values", "unit_definition", "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
+           "postprocess", "write_docs", "unit_definition", "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_SRC = REPO / "fmu_src"
@@ -111,33 +111,6 @@ def controller_defaults(n: int):
         table = collapse(table)
     params = load_controller(table, n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
     return params, f"{source}; r, u_max of models/{plant_name}.toml unless set there"
-
-
-def controller_start_values(params) -> dict[str, object]:
-    """FMU start values ``{"K_D[1]": 0.16, "velocity": 2, "reference.offset[1]": 1.0, ...}`` of a FatParams.
-
-    The inverse of what the controller FMU does in initialisation: every parameter
-    variable of ``fjedr_controller_n<n>.fmu`` with its value in ``params`` (text choices
-    as their Integer codes).  Setting these on the FMU reproduces ``FatController(params)``.
-    """
-    added = str(FMU_SRC) not in sys.path
-    if added:
-        sys.path.insert(0, str(FMU_SRC))
-    try:
-        from fjedr_fmu_base import _get_path, specs_from_dataclass
-        from fjedr_fmu_controller import _SKIP
-    finally:
-        if added:
-            sys.path.remove(str(FMU_SRC))
-    table = dataclasses.asdict(params)
-    out: dict[str, object] = {}
-    for spec in specs_from_dataclass(type(params), skip=_SKIP):
-        value = spec.to_code(_get_path(table, spec.path))
-        if spec.vector:
-            out.update({f"{spec.name}[{i + 1}]": v for i, v in enumerate(value)})
-        else:
-            out[spec.name] = value
-    return out
 
 
 def plant_defaults(stem: str) -> dict:

@@ -357,3 +357,28 @@ def load_plant(name_or_path: str | Path) -> PlantParams:
     """Load and validate a plant file: a path, or the name of a shipped model in ``models/``."""
     path = resolve_model_file(name_or_path)
     return plant_from_dict(load_toml(path), file=path)
+
+
+# --------------------------------------------------------------------------- perturbation
+PERTURBED_JOINT_KEYS = ("K", "J", "B", "Km", "Kb", "La", "Ra")
+"""Joint parameters a robustness study varies; r and u_max (gear ratio, amplifier limit) are known."""
+
+
+def perturb_plant(p: PlantParams, rel: float, seed: int) -> PlantParams:
+    """A copy of ``p`` with every uncertain physical parameter scaled by U(1 - rel, 1 + rel).
+
+    Joint parameters: :data:`PERTURBED_JOINT_KEYS`, independently per joint.  Rigid-body
+    parameters of the closed-form models (masses, lengths, inertias; not g0) likewise;
+    a URDF arm's rigid part is left as it is.  Deterministic for a given ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+
+    def scale(x):
+        return tuple(float(v) for v in np.asarray(x, float) * rng.uniform(1 - rel, 1 + rel, np.size(x)))
+
+    joint = dataclasses.replace(p.joint, **{k: scale(getattr(p.joint, k)) for k in PERTURBED_JOINT_KEYS})
+    rigid = p.rigid
+    if p.kind != "urdf":
+        rigid = dataclasses.replace(rigid, **{f.name: scale(getattr(rigid, f.name))[0]
+                                               for f in dataclasses.fields(rigid) if f.name != "g0"})
+    return dataclasses.replace(p, joint=joint, rigid=rigid, name=f"{p.name}_perturbed_{seed}")

@@ -115,6 +115,8 @@ def test_build_fmu_then_cosim_from_the_command_line(tmp_path, capsys):
     fmu_dir = tmp_path / "fmu"
     assert main(["build-fmu", "--out", str(fmu_dir)]) == 0
     assert (fmu_dir / "fjedr_controller_n1.fmu").exists() and (fmu_dir / "fjedr_plant_arm3.fmu").exists()
+    assert {p.name for p in fmu_dir.glob("*.ssp")} == {f"fjedr_loop_{m}.ssp" for m in
+                                                      ("single_link_rig", "quanser_rotflex", "two_link_planar", "arm3")}
     assert main(["cosim", "--controller", str(fmu_dir / "fjedr_controller_n1.fmu"), "--plant",
                  str(fmu_dir / "fjedr_plant_single_link_rig.fmu"), "--stop-time", "1", "--out",
                  str(tmp_path / "run")]) == 0
