@@ -24,7 +24,7 @@ import numpy as np
 
 from .linear import to_jsonable
 
-__all__ = ["write_report", "figures"]
+__all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
 
 _SAT_COLOR = "#f4b183"
 _SAT_LABEL = "|u| > u_max (linear model not valid)"
@@ -275,9 +275,13 @@ def _html(a: dict, imgs: dict) -> str:
         f"<p class='small'>n = {a['n']} joint(s), controller kind {e(a['controller_kind'])}, "
         f"Ts = {a['ts'] * 1e3:g} ms, run of {a['stop_time']:g} s, {len(a['points'])} analysis points.</p>",
         f"<div class='verdict {cls}'><b>Verdict:</b> {e(a['verdict'])}</div>",
+        *(["<p>Why:</p><ul>"] + [f"<li>{e(x)}</li>" for x in a.get("verdict_reasons") or []] + ["</ul>"]
+          if a.get("verdict_reasons") else []),
         f"<p>Continuous model: {e(a['verdict_continuous'])}.<br>"
         f"Run: {'stable' if a['run']['stable'] else 'not stable'} ({e(a['run']['stable_rule'])}); "
-        f"the verdict {'agrees' if a['run']['agrees_with_verdict'] else '<b>disagrees</b>'} with it. "
+        f"the verdict {'agrees' if a['run']['agrees_with_verdict'] else '<b>disagrees</b>'} with it; "
+        + (f"tracking {'within' if a['run']['tracks'] else '<b>outside</b>'} the bounds "
+           f"({e(a['run']['tracking_rule'])}). " if "tracks" in a["run"] else "") +
         f"Saturated samples: {sat['fraction']:.1%} of the run ({sat['points_saturated']} of "
         f"{len(a['points'])} analysis points).</p>",
         "<h2>Worst values along the trajectory</h2><table>",
@@ -306,6 +310,7 @@ def _html(a: dict, imgs: dict) -> str:
     if "run" in imgs:
         parts += ["<h2>The run</h2>", _img(imgs, "run", "tracking and command of the run")]
     parts += _paper_html(a)
+    parts += _fmu_html(a)
     m = a["model"]
     parts += ["<h2>Modelling choices</h2><ul>"]
     for k, v in m.items():
@@ -331,6 +336,41 @@ def _html(a: dict, imgs: dict) -> str:
                  f"{_fmt(tm.get('run'), '{:.3g}')} s). Data: analysis.json next to this file.</p>")
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _fmu_html(a: dict) -> list[str]:
+    e = html.escape
+    fc = a.get("fmu_check")
+    if not fc:
+        return []
+    out = ["<h2>Cross-check of the plant linearisation against the plant FMU</h2>"]
+    if fc.get("skipped"):
+        return out + [f"<p>Skipped: {e(fc['skipped'])}.</p>"]
+    cls = "stable" if fc["passes"] else "unstable"
+    out.append(f"<div class='verdict {cls}'>FMU {e(Path(fc['fmu']).name)}: largest entry-wise relative "
+               f"disagreement {fc['max_rel']:.3g} (tolerance {fc['tolerance']:g}, floor {fc['floor']:g} max|J|): "
+               f"{'agrees' if fc['passes'] else '<b>disagrees</b>'}.</div>")
+    out.append("<table><tr><th>where</th><th>t [s]</th><th>check: Phi</th><th>check: Gamma</th>"
+               "<th>frozen ZOH vs one doStep: Phi</th><th>Gamma</th><th>FMU Ts step vs fine: Phi</th>"
+               "<th>Gamma</th></tr>")
+    for c in fc["checks"]:
+        chk = c.get("along_vs_fmu_fine", c["frozen_vs_fmu"])
+        fine = c.get("fmu_vs_fmu_fine")
+        out.append(
+            f"<tr><td class='l'>{e(c['where'])}</td><td>{c['t']:.3g}</td><td>{_fmt(chk['Phi']['max'], '{:.2e}')}</td>"
+            f"<td>{_fmt(chk['Gamma']['max'], '{:.2e}')}</td><td>{_fmt(c['frozen_vs_fmu']['Phi']['max'], '{:.2e}')}</td>"
+            f"<td>{_fmt(c['frozen_vs_fmu']['Gamma']['max'], '{:.2e}')}</td>"
+            f"<td>{_fmt(None if fine is None else fine['Phi']['max'], '{:.2e}')}</td>"
+            f"<td>{_fmt(None if fine is None else fine['Gamma']['max'], '{:.2e}')}</td></tr>")
+    out.append("</table>")
+    if fc.get("points_note"):
+        out.append(f"<p>{e(fc['points_note'])}.</p>")
+    out.append(f"<p class='small'>Check: {e(fc['criterion'])}. At rest the step does not move the state, so the "
+               "ZOH at the point is the step's Jacobian. Away from rest the ZOH at the sample's state (the "
+               "analysis's sampled plant) differs from the step's Jacobian by how much the linearisation changes "
+               "along the {a['ts'] * 1e3:g} ms step: that column measures the frozen-point approximation, not an error of the "
+               "linearisation. The last columns are the FMU integrator's own discretisation error at Ts.</p>")
+    return out
 
 
 def _paper_html(a: dict) -> list[str]:
@@ -362,3 +402,97 @@ def _paper_html(a: dict) -> list[str]:
     out += [f"<li><b>{e(v['what'])}</b>: {e(v['detail'])}</li>" for v in pc["violations"]]
     out.append("</ul>")
     return out
+
+
+# --------------------------------------------------------------------------- command line
+DEFAULT_OUT = "out/analysis"
+
+
+def _positive_float(text: str) -> float:
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 2")
+    return v
+
+
+def add_analyze_arguments(parser) -> None:
+    """The options of ``fjedr analyze`` (see :func:`cmd_analyze`)."""
+    parser.add_argument("--plant", default="single_link_rig",
+                        help="shipped model name or plant TOML file (default: single_link_rig)")
+    parser.add_argument("--controller", default="fat",
+                        help="baseline | fat | paper | controller TOML file (default: fat, the tuned preset)")
+    parser.add_argument("--stop-time", type=_positive_float, default=20.0, help="run length in s (default: 20)")
+    parser.add_argument("--ts", type=_positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    parser.add_argument("--points", type=_positive_int, default=50,
+                        help="number of linearisation points along the run (default: 50)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")
+    parser.add_argument("--fmu-dir", default=None,
+                        help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
+                             "cross-check the plant linearisation against finite differences of the FMU")
+
+
+def verdict_lines(a: dict) -> list[str]:
+    """A few lines that say what the analysis found (printed by :func:`cmd_analyze`)."""
+    r = a["run"]
+    lines = [a["verdict"], a["verdict_continuous"]]
+    lines.append(f"run: rms|e| {max(r['rms_error']):.3g} rad, max|e| {max(r['max_abs_error']):.3g} rad over the "
+                 f"second half, saturated {max(r['saturation_fraction']):.1%} of the samples: "
+                 f"{'tracks' if r.get('tracks') else 'does not track'} ({r.get('tracking_rule', '')}); "
+                 f"{'stable' if r['stable'] else 'not stable'}, the verdict "
+                 f"{'agrees' if r['agrees_with_verdict'] else 'DISAGREES'}")
+    lines += [f"  because {x}" for x in a.get("verdict_reasons") or []]
+    fc = a.get("fmu_check")
+    if fc:
+        if fc.get("skipped"):
+            lines.append(f"FMU cross-check skipped: {fc['skipped']}")
+        else:
+            lines.append(f"FMU cross-check ({Path(fc['fmu']).name}): linearisation vs FMU step Jacobian, largest "
+                         f"entry-wise relative disagreement {fc['max_rel']:.3g} (tolerance {fc['tolerance']:g}): "
+                         f"{'agrees' if fc['passes'] else 'DISAGREES'}; frozen-point ZOH vs one doStep "
+                         f"{fc['frozen_point_max_rel']:.3g}")
+    return lines
+
+
+def cmd_analyze(args) -> int:
+    """``fjedr analyze``: linearised analysis of one run, written as DIR/report.html and DIR/analysis.json.
+
+    Progress goes to stderr, the verdict lines to stdout.  Returns 0 (the exit
+    status does not depend on the verdict).
+    """
+    import sys
+    import time
+
+    from .linear import analyze
+    from .params import load_plant
+
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    plant = load_plant(args.plant)
+    analysis, run = analyze(plant, args.controller, stop_time=args.stop_time, ts=args.ts, points=args.points,
+                            return_result=True, fmu_dir=args.fmu_dir, progress=progress)
+    progress("writing the report")
+    path = write_report(analysis, run, args.out)
+    for line in verdict_lines(analysis):
+        print(line)
+    print(f"wrote {path} and {Path(args.out) / 'analysis.json'}")
+    return 0

@@ -303,3 +303,38 @@ def test_analyze_reports_saturation_and_paper_conditions():
     if any(sat_flags):
         assert a["saturation"]["segments"]
     assert a["run"]["agrees_with_verdict"] == (a["run"]["stable"] == (a["verdict_class"] != "unstable"))
+
+
+# --------------------------------------------------------------------------- verdicts on the presets
+def test_verdict_on_the_tuned_single_link_preset():
+    """The tuned preset (whatever models/single_link_rig.fat.toml holds now): the sampled loop is stable
+    along the trajectory AND the run meets the tracking bounds over 10-20 s."""
+    a, res = L.analyze("single_link_rig", "fat", stop_time=20.0, ts=0.01, points=50, return_result=True)
+    s = res.summary
+    assert s["finite"]
+    assert max(s["rms_error"]) <= 0.02, s["rms_error"]
+    assert max(s["max_abs_error"]) <= 0.05, s["max_abs_error"]
+    assert a["run"]["tracks"] and a["run"]["stable"]
+    assert a["verdict"].startswith("sampled loop at Ts = 10 ms stable along the trajectory"), a["verdict"]
+    assert a["verdict_class"] in ("stable", "marginal")     # "marginal": slow frozen-time mode, growth < x2
+    assert a["run"]["agrees_with_verdict"]
+
+
+def test_verdict_on_the_paper_preset_agrees_with_the_run_and_says_why():
+    """The paper's gains on the rig: the command saturates ~100 % and the arm does not track; the verdict
+    says unstable, agrees with the run, and the reasons give the numbers."""
+    a, res = L.analyze("single_link_rig", "paper", stop_time=20.0, ts=0.01, points=50, return_result=True)
+    s = res.summary
+    assert max(s["saturation_fraction"]) >= 0.95
+    assert max(s["rms_error"]) > 0.1 and not a["run"]["tracks"] and not a["run"]["stable"]
+    assert a["verdict_class"] == "unstable" and a["run"]["agrees_with_verdict"]
+    assert a["verdict"].startswith("sampled loop unstable at Ts = 10 ms")
+    assert "saturated" in a["verdict"]                      # the linear model does not hold there, and it says so
+    reasons = " | ".join(a["verdict_reasons"])
+    assert f"exceeds u_max in {a['saturation']['fraction']:.1%} of the samples" in reasons
+    assert "S-loop pole K_D/D_i" in reasons and "Nyquist frequency" in reasons
+    D_i = (0.00265 + 0.353 * 0.15 ** 2) / 2.0               # D / (r K) of models/single_link_rig.toml
+    assert f"K_D/D_i = {200.0 / D_i:.3g} rad/s" in reasons
+    assert f"spectral radius reaches {a['worst']['spectral_radius']:.3g}" in reasons
+    assert a["worst"]["spectral_radius"] > 1.0
+    assert "does not track" in reasons

@@ -82,3 +82,100 @@ def test_saturated_segments_are_shaded_on_every_time_plot(tmp_path):
     text = path.read_text(encoding="utf-8")
     assert "Assumption 2" in text and "delta of (32)" in text
     _strict((tmp_path / "analysis.json").read_text())
+
+
+# --------------------------------------------------------------------------- headless browser
+CHROMIUM = "/usr/bin/chromium"
+
+
+def _png_ok(data: bytes) -> bool:
+    return data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 100
+
+
+def test_report_renders_in_headless_chromium(baseline_report, tmp_path):
+    """The report as a browser shows it: exit status 0, a screenshot that is not blank, valid embedded PNGs."""
+    import os
+    import shutil
+    import subprocess
+
+    import numpy as np
+    from matplotlib import image as mpimg
+
+    _, path, _ = baseline_report
+    text = path.read_text(encoding="utf-8")
+    tags = _Tags()
+    tags.feed(text)
+    assert tags.imgs and all(src.startswith("data:image/png;base64,") for src in tags.imgs)
+    for src in tags.imgs:
+        png = base64.b64decode(src.split(",", 1)[1], validate=True)
+        assert _png_ok(png)
+        img = mpimg.imread(__import__("io").BytesIO(png), format="png")
+        assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
+
+    exe = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
+    if not exe:
+        pytest.skip(f"chromium is not installed ({CHROMIUM} missing; CI installs it with apt-get install -y chromium)")
+    shot = tmp_path / "report.png"
+    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
+           f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1100,2400",
+           path.resolve().as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert shot.exists() and _png_ok(shot.read_bytes())
+    img = mpimg.imread(str(shot))
+    assert img.shape[:2] == (2400, 1100)
+    rgb = np.round(img[..., :3] * 255).astype(np.uint8).reshape(-1, 3)
+    colours = np.unique(rgb, axis=0)
+    not_white = np.mean(np.any(rgb < 245, axis=1))
+    assert len(colours) > 200, len(colours)          # text, figures, the verdict box: many colours
+    assert not_white > 0.05, not_white                # not a blank page
+    # the verdict box (green for a stable verdict, #e2f0d9) is on the screen
+    assert np.any(np.all(np.abs(rgb.astype(int) - [0xE2, 0xF0, 0xD9]) <= 2, axis=1))
+
+
+# --------------------------------------------------------------------------- fjedr analyze
+def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
+    import argparse
+
+    from fjedr.report import add_analyze_arguments, cmd_analyze
+
+    ap = argparse.ArgumentParser(prog="fjedr analyze")
+    add_analyze_arguments(ap)
+    defaults = ap.parse_args([])
+    assert (defaults.plant, defaults.controller, defaults.stop_time, defaults.ts, defaults.points,
+            defaults.out, defaults.fmu_dir) == ("single_link_rig", "fat", 20.0, 0.01, 50, "out/analysis", None)
+    out = tmp_path / "an"
+    args = ap.parse_args(["--controller", "baseline", "--stop-time", "3", "--points", "5", "--out", str(out)])
+    assert cmd_analyze(args) == 0
+    cap = capsys.readouterr()
+    assert (out / "report.html").exists() and (out / "analysis.json").exists()
+    data = _strict((out / "analysis.json").read_text())
+    lines = cap.out.splitlines()
+    assert lines[0] == data["verdict"] and lines[0].startswith("sampled loop at Ts = 10 ms stable")
+    assert any(line.startswith("run: rms|e|") for line in lines)
+    assert f"wrote {out / 'report.html'}" in cap.out
+    assert "linearising at 5 points" in cap.err and "writing the report" in cap.err   # progress on stderr
+    assert data["verdict"] not in cap.err
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--points", "0"])
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--ts", "-1"])
+
+
+def test_cmd_analyze_with_fmu_dir(tmp_path, capsys):
+    import argparse
+
+    from fjedr.fmu_build import build_all
+    from fjedr.report import add_analyze_arguments, cmd_analyze
+
+    fmus = tmp_path / "fmu"
+    build_all(fmus, docs=None, n_values=(), models=["single_link_rig"])
+    ap = argparse.ArgumentParser()
+    add_analyze_arguments(ap)
+    args = ap.parse_args(["--controller", "baseline", "--stop-time", "2", "--points", "4", "--out",
+                          str(tmp_path / "an"), "--fmu-dir", str(fmus)])
+    assert cmd_analyze(args) == 0
+    cap = capsys.readouterr()
+    assert "FMU cross-check (fjedr_plant_single_link_rig.fmu)" in cap.out and ": agrees;" in cap.out
+    data = _strict((tmp_path / "an" / "analysis.json").read_text())
+    assert data["fmu_check"]["passes"]
