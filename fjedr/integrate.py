@@ -104,6 +104,8 @@ class Integrator:
         self._link = slice(n, 2 * n)
         self._A_link = self.A[self._link].copy()
         self._cache: dict[float, tuple] = {}
+        self._plans: dict[float, tuple] = {}
+        self._neg_u_max = -plant.u_max
 
     def substeps(self, dt: float) -> int:
         """Number of equal substeps used for an interval of length dt (s)."""
@@ -124,30 +126,48 @@ class Integrator:
             self._cache[h] = c
         return c
 
+    def _plan(self, dt: float):
+        """(substep count, coefficients, forcing maps) for an interval dt, cached per dt."""
+        plan = self._plans.get(dt)
+        if plan is None:
+            m = self.substeps(dt)
+            E, E2, Ql, F1l, F2l, F3l, Q, Hp1 = self._coefficients(dt / m)
+            # b is zero but in the current rows: only those columns of Q and h phi_1 act on it
+            i_a = slice(4 * self.plant.n, None)
+            plan = (m, (E, E2, Ql, F1l, F2l, F3l), Q[:, i_a], Hp1[:, i_a])
+            if len(self._plans) > 64:
+                self._plans.clear()
+            self._plans[dt] = plan
+        return plan
+
+    def residual(self, y):
+        """N(y) in the link-acceleration rows: eq. (1) minus its linear part ``A[dtheta rows] @ y``."""
+        plant, n = self.plant, self.plant.n
+        th = y[:n]
+        tau_s = plant.K * (plant.r * y[2 * n:3 * n] - th)
+        return plant.link_acceleration(th, y[n:2 * n], tau_s) - self._A_link.dot(y)
+
     def step(self, x, dt: float, u, phi=0.0):
-        """State after ``dt`` seconds from ``x`` with voltage command ``u`` held (saturated here, eq. 4)."""
+        """State after ``dt`` seconds from ``x`` with voltage command ``u`` held (saturated here, eq. 4).
+
+        ``M.dot(v)`` is ``M @ v`` (the same BLAS call) with less dispatch overhead.
+        """
         x = np.asarray(x, float)
         if dt <= 0:
             return x.copy()
-        plant, n = self.plant, self.plant.n
-        m = self.substeps(dt)
-        E, E2, Ql, F1l, F2l, F3l, Q, Hp1 = self._coefficients(dt / m)
-        # b is zero but in the current rows: only those columns of Q and h phi_1 act on it
-        b = (sat(np.asarray(u, float), plant.u_max) - phi) / plant.La
-        Qb, Hb = Q[:, 4 * n:] @ b, Hp1[:, 4 * n:] @ b
-        A_link, K, r = self._A_link, plant.K, plant.r
-
-        def N(y):  # residual of the link-acceleration rows, eq. (1)
-            th, dth, thm = y[:n], y[n:2 * n], y[2 * n:3 * n]
-            return plant.link_acceleration(th, dth, K * (r * thm - th)) - A_link @ y
-
+        plant = self.plant
+        m, (E, E2, Ql, F1l, F2l, F3l), Q_ia, Hp1_ia = self._plan(dt)
+        u_sat = np.minimum(np.maximum(np.asarray(u, float), self._neg_u_max), plant.u_max)  # sat, eq. (4)
+        b = (u_sat - phi) / plant.La
+        Qb, Hb = Q_ia.dot(b), Hp1_ia.dot(b)
+        N = self.residual
         for _ in range(m):
             Nx = N(x)
-            E2x = E2 @ x + Qb
-            a = E2x + Ql @ Nx
+            E2x = E2.dot(x) + Qb
+            a = E2x + Ql.dot(Nx)
             Na = N(a)
-            Nb = N(E2x + Ql @ Na)
-            c = E2 @ a + Ql @ (2 * Nb - Nx) + Qb
+            Nb = N(E2x + Ql.dot(Na))
+            c = E2.dot(a) + Ql.dot(2 * Nb - Nx) + Qb
             Nc = N(c)
-            x = E @ x + F1l @ Nx + F2l @ (Na + Nb) + F3l @ Nc + Hb
+            x = E.dot(x) + F1l.dot(Nx) + F2l.dot(Na + Nb) + F3l.dot(Nc) + Hb
         return x

@@ -55,6 +55,10 @@ class Plant:
             raise ValueError(f"{params.source}: n = {self.n} but the rigid model has {self.rigid.n} joints")
         for key in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max"):
             setattr(self, key, params.vec(key))
+        # a rigid model may solve eq. (1) in closed form (the single link does)
+        closed_form = getattr(self.rigid, "link_acceleration", None)
+        if closed_form is not None:
+            self.link_acceleration = closed_form
 
     # ------------------------------------------------------------------ dynamics
     def link_acceleration(self, theta, dtheta, tau_s):

@@ -20,7 +20,11 @@ __all__ = ["SingleLink", "Planar2Link", "UrdfArm", "make_rigid"]
 
 
 class SingleLink:
-    """D = I + m lc^2, C = 0, g = m g0 lc sin(theta)."""
+    """D = I + m lc^2, C = 0, g = m g0 lc sin(theta).
+
+    Also offers the closed-form :meth:`link_acceleration`, which
+    :class:`fjedr.plant.Plant` uses instead of assembling and solving eq. (1).
+    """
 
     n = 1
 
@@ -29,6 +33,8 @@ class SingleLink:
         self._D = np.array([[p.I + p.m * p.lc**2]])
         self._mgl = p.m * p.g0 * p.lc
         self._C = np.zeros((1, 1))
+        # (1,) arrays: numpy multiplies array by array faster than by a Python float
+        self._D_1, self._mgl_1 = self._D[0], np.array([self._mgl])
 
     def D(self, theta):
         return self._D
@@ -38,6 +44,10 @@ class SingleLink:
 
     def g(self, theta):
         return np.array([self._mgl * np.sin(theta[0])])
+
+    def link_acceleration(self, theta, dtheta, tau_s):
+        """ddtheta of eq. (1) in closed form: (tau_s - m g0 lc sin(theta)) / D (C = 0)."""
+        return (tau_s - self._mgl_1 * np.sin(theta)) / self._D_1
 
     def potential(self, theta):
         """Gravity potential energy in J, zero hanging down."""
