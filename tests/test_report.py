@@ -8,6 +8,8 @@ from html.parser import HTMLParser
 
 import pytest
 
+from fmu_fixtures import fmu_dir  # noqa: F401
+
 from fjedr.linear import analyze
 from fjedr.report import figures, write_report
 
@@ -162,14 +164,12 @@ def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
         ap.parse_args(["--ts", "-1"])
 
 
-def test_cmd_analyze_with_fmu_dir(tmp_path, capsys):
+def test_cmd_analyze_with_fmu_dir(fmu_dir, tmp_path, capsys):
     import argparse
 
-    from fjedr.fmu_build import build_all
     from fjedr.report import add_analyze_arguments, cmd_analyze
 
-    fmus = tmp_path / "fmu"
-    build_all(fmus, docs=None, n_values=(), models=["single_link_rig"])
+    fmus = fmu_dir                     # the session's FMUs (tests/fmu_fixtures.py), built once by build_fmu.py
     ap = argparse.ArgumentParser()
     add_analyze_arguments(ap)
     args = ap.parse_args(["--controller", "baseline", "--stop-time", "2", "--points", "4", "--out",
