@@ -291,7 +291,7 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     v = dtheta_d - Lambda * e
     dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
     S = dtheta - v
-    theta_md = D_hat @ dv + C_hat @ v + g_hat + r_inv * theta - K_D * S
+    theta_md = np.dot(D_hat, dv) + np.dot(C_hat, v) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
     return theta_md, e, S, v, dv
 
 
@@ -421,7 +421,7 @@ class FatController:
         self._zeros.setflags(write=False)
         self._measured = params.velocity == "measured"
         self._tau_v, self._tau_md = float(params.tau_v), float(params.tau_md)
-        self._ref = make_reference(params.reference)
+        self._ref = make_reference(params.reference, self.n)
         self._W0 = np.zeros((self.n, 2 * self.n + 2, g.beta))
         jj = np.arange(self.n)
         self._W0[jj, jj, 0] = _per_joint(params.D_hat0, self.n)
@@ -541,9 +541,6 @@ class FatController:
             if self._ref is None:
                 raise ValueError("step: reference kind is 'external' but no theta_d was given")
             theta_d, dtheta_d, ddtheta_d = self._ref(t)
-            if np.shape(theta_d) != self._shape:
-                theta_d, dtheta_d, ddtheta_d = (np.broadcast_to(x, self._shape) for x in (theta_d, dtheta_d,
-                                                                                            ddtheta_d))
         else:
             theta_d = self._vec(theta_d, "theta_d")
             dtheta_d = self._zeros if dtheta_d is None else self._vec(dtheta_d, "dtheta_d")
@@ -595,8 +592,14 @@ class FatController:
         """
         d = {k: np.array(v) for k, v in self._last.items()}
         W_D, W_C, W_g, W_eta = unpack_weights(self._W)
-        d["norm_W_D"] = np.float64(np.linalg.norm(W_D))
-        d["norm_W_C"] = np.float64(np.linalg.norm(W_C))
-        d["norm_W_g"] = np.float64(np.linalg.norm(W_g))
-        d["norm_W_eta"] = np.float64(np.linalg.norm(W_eta))
+        d["norm_W_D"] = _frobenius(W_D)
+        d["norm_W_C"] = _frobenius(W_C)
+        d["norm_W_g"] = _frobenius(W_g)
+        d["norm_W_eta"] = _frobenius(W_eta)
         return d
+
+
+def _frobenius(a: np.ndarray) -> np.float64:
+    """np.linalg.norm(a) (sqrt of the dot product of the flattened array), without its generic dispatch."""
+    a = a.ravel()
+    return np.float64(math.sqrt(a.dot(a)))

@@ -32,40 +32,54 @@ class ReferenceParams:
     t1: float = param("s", "quintic end time", rule="positive", default=2.0)
 
 
-def paper_sinusoid(offset, amplitude, frequency):
-    """theta_d = offset - amplitude sin(w t), w = 2 pi frequency (paper, section 5)."""
-    c, a = np.asarray(offset, float), np.asarray(amplitude, float)
-    w = 2.0 * math.pi * np.asarray(frequency, float)
+def _vector(x, n):
+    """x as a float array, broadcast to shape (n,) if n is given."""
+    x = np.asarray(x, float)
+    return x if n is None else np.array(np.broadcast_to(x, (n,)))
+
+
+def paper_sinusoid(offset, amplitude, frequency, n: int | None = None):
+    """theta_d = offset - amplitude sin(w t), w = 2 pi frequency (paper, section 5).
+
+    With ``n`` the parameters are broadcast to n joints once, so every call returns shape (n,).
+    """
+    c, a = _vector(offset, n), _vector(amplitude, n)
+    w = 2.0 * math.pi * _vector(frequency, n)
+    neg_a_w, a_w_w = -a * w, a * w * w  # constant factors of dtheta_d and ddtheta_d
 
     def ref(t: float):
-        s, co = np.sin(w * t), np.cos(w * t)
-        return c - a * s, -a * w * co, a * w * w * s
+        wt = w * t
+        s = np.sin(wt)
+        return c - a * s, neg_a_w * np.cos(wt), a_w_w * s
 
     return ref
 
 
-def quintic(q0, q1, t0: float, t1: float):
-    """Rest-to-rest quintic q0 -> q1 over [t0, t1], constant outside."""
-    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+def quintic(q0, q1, t0: float, t1: float, n: int | None = None):
+    """Rest-to-rest quintic q0 -> q1 over [t0, t1], constant outside (``n``: see :func:`paper_sinusoid`)."""
+    q0, q1 = _vector(q0, n), _vector(q1, n)
     T = t1 - t0
     if T <= 0:
         raise ParamError(None, "reference.t1", t1, "must be > reference.t0")
+    d = q1 - q0
 
     def ref(t: float):
         s = min(max((t - t0) / T, 0.0), 1.0)
         p = 10 * s**3 - 15 * s**4 + 6 * s**5
         dp = (30 * s**2 - 60 * s**3 + 30 * s**4) / T
         ddp = (60 * s - 180 * s**2 + 120 * s**3) / T**2
-        d = q1 - q0
         return q0 + d * p, d * dp, d * ddp
 
     return ref
 
 
-def make_reference(p: ReferenceParams):
-    """The callable for a built-in reference (``kind = "external"`` has none: returns None)."""
+def make_reference(p: ReferenceParams, n: int | None = None):
+    """The callable for a built-in reference (``kind = "external"`` has none: returns None).
+
+    With ``n`` it always returns arrays of shape (n,).
+    """
     if p.kind == "sinusoid":
-        return paper_sinusoid(p.offset, p.amplitude, p.frequency)
+        return paper_sinusoid(p.offset, p.amplitude, p.frequency, n)
     if p.kind == "quintic":
-        return quintic(p.q0, p.q1, p.t0, p.t1)
+        return quintic(p.q0, p.q1, p.t0, p.t1, n)
     return None
