@@ -319,20 +319,22 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     Parameters
     ----------
     z : (beta,) basis at time t.  S, v, dv, e_theta : (n,) signals of eqs. (7), (13), (15).
-    W : (n, 2n+2, beta) packed weights.  inv_q, sigma : (n, 2n+2, 1), see :class:`FatGains`.
+    W : (n, 2n+2, beta) packed weights.  inv_q, sigma : (n, 2n+2, 1), see :class:`FatGains`;
+    ``sigma=None`` means no leakage (as zeros, up to the sign of zero entries of the result).
     out : optional array like W to write the result into.
     """
     n = S.shape[0]
-    phi = np.empty((n, 2 * n + 2))
-    np.multiply.outer(S, dv, out=phi[:, :n])
-    np.multiply.outer(S, v, out=phi[:, n:2 * n])
-    phi[:, 2 * n] = S
+    phi = S[:, None] * np.concatenate((dv, v, _ONE_ZERO))  # [S dv, S v, S, -]; S * 1 is exact
     phi[:, 2 * n + 1] = e_theta
     out = np.multiply(phi[:, :, None], z, out=out)
-    out += sigma * W
+    if sigma is not None:
+        out += sigma * W
     out *= inv_q
     np.negative(out, out=out)
     return out
+
+
+_ONE_ZERO = np.array([1.0, 0.0])
 
 
 def update_rates(z, S, v, dv, e_theta, W_D, W_C, W_g, W_eta, params: FatParams):
@@ -420,7 +422,10 @@ class FatController:
         self._zeros = np.zeros(self.n)
         self._zeros.setflags(write=False)
         self._measured = params.velocity == "measured"
-        self._tau_v, self._tau_md = float(params.tau_v), float(params.tau_md)
+        # scalars as (1,) arrays: numpy combines arrays faster than an array with a Python float
+        self._tau_v, self._tau_md, self._ts_1 = (np.array([float(x)]) for x in (params.tau_v, params.tau_md, ts))
+        # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
+        self._sigma = g.sigma if np.any(g.sigma) else None
         self._ref = make_reference(params.reference, self.n)
         self._W0 = np.zeros((self.n, 2 * self.n + 2, g.beta))
         jj = np.arange(self.n)
@@ -552,7 +557,7 @@ class FatController:
             dth = self._vec(dtheta, "dtheta")
         else:
             dth = self._zeros if first else filtered_derivative(theta, self._theta_prev, self._dtheta_est,
-                                                                 self._tau_v, self.ts)
+                                                                 self._tau_v, self._ts_1)
 
         z = np.sin(g.kw * t + g.phase)
         z[0] = 1.0
@@ -560,7 +565,7 @@ class FatController:
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat,
                                                    g_hat, g.K_D, g.Lambda, g.r_inv)
         dtheta_md = self._zeros if first else filtered_derivative(theta_md, self._theta_md_prev, self._dtheta_md,
-                                                                   self._tau_md, self.ts)
+                                                                   self._tau_md, self._ts_1)
         u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
         check = u_unsat.sum() if (self._measured or dtheta is None) else u_unsat.sum() + np.sum(dtheta)
         if not math.isfinite(check):
@@ -568,8 +573,8 @@ class FatController:
                                        dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
         u = np.minimum(np.maximum(u_unsat, self._neg_umax), g.u_max)
 
-        rates = weight_rates(z, S, v, dv, e_theta, self._W, g.inv_q, g.sigma, out=self._rates)
-        rates *= self.ts
+        rates = weight_rates(z, S, v, dv, e_theta, self._W, g.inv_q, self._sigma, out=self._rates)
+        rates *= self._ts_1
         self._W += rates
 
         self._k += 1
