@@ -196,6 +196,28 @@ def _script(spec: FmuSpec, build_id: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _use_installed_pythonfmu() -> None:
+    """Make the build import the installed pythonfmu and ``fmu_src/``, not copies bundled in an FMU.
+
+    A pythonfmu FMU instantiated in this process (fmpy, libcosim) puts its extracted
+    resources folder at the front of ``sys.path`` and imports the pythonfmu copy and the
+    wrapper modules it bundles from there; building with those gives FMUs without
+    binaries or with stale wrappers.  Forget such modules (the running FMU keeps its own
+    references) and drop folders holding a pythonfmu copy from ``sys.path``.
+    """
+    from importlib.metadata import distribution
+
+    installed = Path(distribution("pythonfmu").locate_file("pythonfmu")).resolve()
+    own = {"pythonfmu": installed, "fjedr_fmu_": FMU_SRC.resolve()}
+    for name in list(sys.modules):
+        home = next((h for prefix, h in own.items() if name.startswith(prefix)), None)
+        f = getattr(sys.modules[name], "__file__", None) if home else None
+        if f and not Path(f).resolve().is_relative_to(home):
+            del sys.modules[name]
+    sys.path[:] = [p for p in sys.path
+                   if not (Path(p or ".") / "pythonfmu").is_dir() or (Path(p or ".") / "pythonfmu").resolve() == installed]
+
+
 def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: str, out_dir: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
@@ -224,6 +246,7 @@ def build_all(out_dir=DEFAULT_OUT, *, docs=DEFAULT_DOCS, n_values=CONTROLLER_N, 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = fmu_specs(n_values, models)
+    _use_installed_pythonfmu()
     added = str(FMU_SRC) not in sys.path
     if added:
         sys.path.insert(0, str(FMU_SRC))

@@ -192,3 +192,30 @@ def test_docs_are_generated_and_current(fmu_dir):
     marker = "## Reference"
     assert fresh.split(marker, 1)[1] == repo.split(marker, 1)[1], \
         "docs/fmu.md is out of date: run `python build_fmu.py`"
+
+
+def test_build_in_a_process_that_already_runs_an_fmu(fmu_dir, tmp_path):
+    """An FMU instantiated in-process imports its bundled pythonfmu; a later build must not use that copy."""
+    script = textwrap.dedent(f"""
+        import sys, zipfile
+        from pathlib import Path
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        from fjedr.fmu_build import build_all
+        path = str(Path({str(fmu_dir)!r}) / "fjedr_plant_single_link_rig.fmu")
+        md = read_model_description(path)
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="running")
+        f.instantiate()
+        import pythonfmu
+        bundled = Path(pythonfmu.__file__).resolve()
+        out = build_all({str(tmp_path / "again")!r}, docs=None, n_values=(1,), models=["single_link_rig"])
+        for p in out:
+            names = zipfile.ZipFile(p).namelist()
+            assert any(n.startswith("binaries/linux64/") for n in names), (p, bundled)
+        print("BUNDLED", bundled)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=clean_env())
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    # the premise: the running FMU really had put its own pythonfmu copy in charge
+    assert "resources" in proc.stdout.split("BUNDLED", 1)[1], proc.stdout
