@@ -135,6 +135,12 @@ def cmd_cosim(args) -> int:
     return run(args)
 
 
+def cmd_analyze(args) -> int:
+    from .report import cmd_analyze as run
+
+    return run(args)
+
+
 def cmd_campaign(args) -> int:
     from .campaign import cmd_campaign as run
 
@@ -178,6 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
     add_cosim_arguments(cp)
     cp.set_defaults(func=cmd_cosim)
+
+    from .report import add_analyze_arguments
+
+    ap_ = sub.add_parser("analyze", help="linearised checks of the loop along the run; report.html + analysis.json")
+    add_analyze_arguments(ap_)
+    ap_.set_defaults(func=cmd_analyze)
 
     from .campaign import add_arguments as add_campaign_arguments
 

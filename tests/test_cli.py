@@ -122,3 +122,10 @@ def test_build_fmu_then_cosim_from_the_command_line(tmp_path, capsys):
                  str(tmp_path / "run")]) == 0
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["samples"] == 101 and s["plant"] == "single_link_rig"
+
+
+def test_analyze_from_the_command_line(tmp_path, capsys):
+    assert main(["analyze", "--controller", "baseline", "--stop-time", "2", "--points", "3",
+                 "--out", str(tmp_path)]) == 0
+    a = json.loads((tmp_path / "analysis.json").read_text())
+    assert a["verdict"] in capsys.readouterr().out and (tmp_path / "report.html").exists()
