@@ -116,6 +116,8 @@ def test_report_renders_in_headless_chromium(baseline_report, tmp_path):
 
     exe = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
     if not exe:
+        if os.environ.get("FJEDR_REQUIRE_CHROMIUM"):
+            pytest.fail(f"chromium is required (FJEDR_REQUIRE_CHROMIUM is set) but {CHROMIUM} is missing")
         pytest.skip(f"chromium is not installed ({CHROMIUM} missing; CI installs it with apt-get install -y chromium)")
     shot = tmp_path / "report.png"
     cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
