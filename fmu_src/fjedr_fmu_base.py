@@ -360,7 +360,10 @@ class SlaveBase(Fmi2Slave):
 
     def check_inputs(self, buf: np.ndarray, names: list[str]) -> str | None:
         """None if every input is finite, else a message naming the offending input variables."""
-        if np.isfinite(buf).all():
+        total = buf.sum()
+        if total - total == 0.0:  # a finite sum: every entry is finite (NaN and +-Inf propagate)
+            return None
+        if np.isfinite(buf).all():  # finite entries whose sum overflowed
             return None
         bad = [f"{names[j]} = {float(buf[j])!r}" for j in np.flatnonzero(~np.isfinite(buf))]
         return f"{self.modelName}: input {', '.join(bad)} is not finite; step rejected, state unchanged"

@@ -91,6 +91,7 @@ class ControllerSlave(SlaveBase):
         self._ctrl: FatController | None = None
         self._ext_ref = False
         self._measured = False
+        self._diag_pending = False  # diagnostic outputs are copied from the controller when first read
 
         self.add_parameters([Ts_SPEC], {"Ts": float(self.TS)}, n)
         self.add_parameters(specs_from_dataclass(FatParams, skip=_SKIP), self.DEFAULTS, n)
@@ -115,7 +116,12 @@ class ControllerSlave(SlaveBase):
         j = 0
         for name, key, shape, unit, doc in OUTPUTS:
             sl = slice(j, j + sizes[shape])
-            self._out_map.append((sl, key))
+            if key == "u":
+                self._u_slice = sl
+                get = lambda jj: self._out[jj]  # noqa: E731 - set by every step
+            else:
+                self._out_map.append((sl, key))
+                get = lambda jj: self._outputs()[jj]  # noqa: E731 - diagnostics, refreshed on demand
             if shape == "vec":
                 names = [(f"{name}[{i + 1}]", f"{doc} (joint {i + 1})") for i in range(n)]
             elif shape == "mat":
@@ -124,7 +130,7 @@ class ControllerSlave(SlaveBase):
             else:
                 names = [(name, doc)]
             for m, (vname, vdoc) in enumerate(names):
-                self.add("Real", vname, "output", "discrete", vdoc, (lambda jj=j + m: self._out[jj]), unit=unit)
+                self.add("Real", vname, "output", "discrete", vdoc, (lambda jj=j + m, get=get: get(jj)), unit=unit)
             j = sl.stop
 
     # ------------------------------------------------------------------ library object
@@ -154,25 +160,35 @@ class ControllerSlave(SlaveBase):
             self._warn_once("multi", f"{self.modelName}: communication step {dt!r} s covers {k1 - k0} samples "
                                      f"of Ts = {ts!r} s; the inputs are held over the step")
         v = self._views
+        # the controller keeps no reference to theta and theta_m (it copies theta); the other inputs it
+        # may keep, and the input buffer changes with the next fmi2SetReal: those are copied
         args = dict(dtheta=v["dtheta"].copy() if self._measured else None)
         if self._ext_ref:
             args.update(theta_d=v["theta_d"].copy(), dtheta_d=v["dtheta_d"].copy(), ddtheta_d=v["ddtheta_d"].copy())
         for k in range(k0, k1):
-            u = self._ctrl.step(k * ts, v["theta"].copy(), v["theta_m"].copy(), **args)
-        diag = self._ctrl.diagnostics()
-        diag["u"] = u
-        for sl, key in self._out_map:
-            if key in diag:
-                self._out[sl] = np.ravel(diag[key])
+            u = self._ctrl.step(k * ts, v["theta"], v["theta_m"], **args)
+        self._out[self._u_slice] = u
+        self._diag_pending = True
         return True
+
+    def _outputs(self) -> np.ndarray:
+        """The output buffer, with the diagnostics of the last step copied in if not done yet."""
+        if self._diag_pending:
+            diag = self._ctrl.diagnostics()
+            for sl, key in self._out_map:
+                if key in diag:
+                    self._out[sl] = np.ravel(diag[key])
+            self._diag_pending = False
+        return self._out
 
     # ------------------------------------------------------------------ state
     def _lib_state(self) -> dict:
-        return {"inputs": self._in.tolist(), "outputs": self._out.tolist(),
+        return {"inputs": self._in.tolist(), "outputs": self._outputs().tolist(),
                 "controller": None if self._ctrl is None else self._ctrl.get_state()}
 
     def _restore_lib_state(self, s: dict) -> None:
         self._in[:] = s["inputs"]
         self._out[:] = s["outputs"]
+        self._diag_pending = False
         if s["controller"] is not None and self._ctrl is not None:
             self._ctrl.set_state(s["controller"])
