@@ -1,0 +1,653 @@
+"""Gain assistant for the FAT controller: ``fjedr tune``.
+
+A tuned preset must meet the acceptance bounds of ``tests/test_presets.py`` (at
+Ts = 10 ms, theta(0) = 0, 20 s, errors over 10-20 s): rms(e) <= 0.02 rad,
+max|e| <= 0.05 rad, command saturated in <= 5 % of the samples after 2 s, weights
+bounded; on perturbed plants (+-20 %) and with a constant disturbance of 10 % of
+u_max the same bounds relaxed 2x.  This module searches for such gains:
+
+* :func:`case_cost` -- the cost of one run summary, normalised by its bounds::
+
+      J = rms/(RMS r) + max|e|/(MAX r) + 10 max(0, sat/(SAT r) - 1)   (r: relaxation)
+
+  (+100 if a weight norm reaches :data:`WEIGHT_BOUND`, :data:`FAIL_COST` if the run
+  is not finite or the controller cannot be built);
+* :func:`make_cases` / :func:`evaluate` -- the plants a candidate is run on: the
+  nominal plant (r = 1), ``robust`` seeded perturbed plants from
+  :func:`fjedr.params.perturb_plant` and the nominal plant with a constant
+  disturbance (both r = 2).  The total is the worst case plus a tenth of the mean
+  (the mean only breaks ties between equally bad worst cases);
+* :func:`search` -- Nelder-Mead (``scipy.optimize.minimize``) in log-parameter
+  space, v = v0 exp(x) per searched key (one factor per key, shared by all
+  joints so their ratios are kept).  Keys whose start value is 0 stay 0 (log
+  space cannot leave 0).  The best point seen, the start included, is kept,
+  so the search never returns something worse than its start;
+* :func:`round_table` -- the written values are rounded (3 significant digits)
+  and measured again after rounding; if rounding made the cost exceed the
+  start's, 4 and then 6 digits are tried, and failing that the start is written;
+* :func:`linear_check` -- :func:`fjedr.linear.analyze` of the written gains on the
+  nominal plant: worst spectral radius of the sampled loop with the weights
+  frozen and with the weight dynamics, worst sampled margins;
+* :func:`prior_weights` -- optional: the constant-term initial weights g_hat0 and
+  eta_hat0 from the nominal model (the mean spring twist g_i = r^-1 K^-1 g(theta_d)
+  and the mean holding voltage Ra r g(theta_d) / Km over the reference).
+
+The seeds of the perturbed plants in the search are ``seed + 1 .. seed + robust``
+(default seed 1000), distinct from the acceptance sample (seeds 1..20), so the
+acceptance test is a check on plants the search has not seen.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .params import DisturbanceParams, ParamError, PlantParams, load_plant, load_toml, perturb_plant
+
+__all__ = [
+    "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
+    "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
+    "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
+    "add_tune_arguments", "cmd_tune",
+]
+
+RMS, MAX, SAT = 0.02, 0.05, 0.05
+"""Acceptance bounds: rms(e) and max|e| over the second half (rad), saturated share after 2 s."""
+WEIGHT_BOUND = 1e3
+"""A weight norm at or above this counts as unbounded."""
+FAIL_COST = 1e3
+"""Cost of a run that is not finite or of gains the controller rejects."""
+DEFAULT_KEYS = ("K_D", "alpha", "Lambda", "Q_D", "Q_g", "Q_eta", "tau_v", "tau_md")
+"""Searched keys (Q_C follows Q_D when both start equal, see :func:`search`)."""
+SIGMA_KEYS = ("sigma_D", "sigma_C", "sigma_g", "sigma_eta")
+
+
+# --------------------------------------------------------------------------- cases and cost
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One plant a candidate is run on, and the relaxation of the bounds there."""
+
+    label: str
+    plant: PlantParams
+    relax: float = 1.0
+
+
+def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float = 0.2,
+               disturbance: float = 0.1) -> list[Case]:
+    """Nominal plant, ``robust`` perturbed plants (seeds seed+1..seed+robust), disturbed nominal plant.
+
+    ``disturbance`` is the constant voltage disturbance as a fraction of the
+    smallest u_max (0: no disturbed case).
+    """
+    if isinstance(robust, bool) or not isinstance(robust, (int, np.integer)) or robust < 0:
+        raise ParamError("--robust", "--robust", robust, "must be an integer >= 0 (number of perturbed plants)")
+    if not (isinstance(rel, (int, float)) and 0 <= rel < 1):
+        raise ParamError("--rel", "--rel", rel, "must be a number in [0, 1) (relative parameter spread)")
+    if not (isinstance(disturbance, (int, float)) and math.isfinite(disturbance) and disturbance >= 0):
+        raise ParamError("--disturbance", "--disturbance", disturbance, "must be a finite number >= 0 "
+                         "(fraction of u_max)")
+    cases = [Case("nominal", plant, 1.0)]
+    cases += [Case(f"perturbed seed {seed + i}", perturb_plant(plant, rel, seed + i), 2.0)
+              for i in range(1, robust + 1)]
+    if disturbance > 0:
+        amp = float(disturbance * np.min(plant.joint.u_max))
+        cases.append(Case(f"disturbance {amp:g} V", dataclasses.replace(
+            plant, disturbance=DisturbanceParams(kind="constant", amplitude=amp)), 2.0))
+    return cases
+
+
+def case_cost(summary: dict | None, relax: float = 1.0) -> float:
+    """Cost of one run summary (see the module docstring); <= 2 with every term <= 1 meets the bounds."""
+    if not summary or not summary.get("finite", False):
+        return FAIL_COST
+    rms = max(summary["rms_error"]) / (RMS * relax)
+    mx = max(summary["max_abs_error"]) / (MAX * relax)
+    sat = max(summary["saturation_fraction_after_2s"]) / (SAT * relax)
+    c = rms + mx + 10.0 * max(0.0, sat - 1.0)
+    if max(summary.get("max_weight_norm", {}).values(), default=0.0) >= WEIGHT_BOUND:
+        c += 100.0
+    return float(min(c, FAIL_COST)) if math.isfinite(c) else FAIL_COST
+
+
+def meets_bounds(summary: dict | None, relax: float = 1.0) -> bool:
+    """Whether a run summary meets the acceptance bounds relaxed by ``relax``."""
+    if not summary or not summary.get("finite", False):
+        return False
+    return (max(summary["rms_error"]) <= RMS * relax and max(summary["max_abs_error"]) <= MAX * relax
+            and max(summary["saturation_fraction_after_2s"]) <= SAT * relax
+            and max(summary.get("max_weight_norm", {}).values(), default=0.0) < WEIGHT_BOUND)
+
+
+def _controller(table: dict, plant: PlantParams, ts: float):
+    from .controller import FatController, load_controller
+
+    data = {k: v for k, v in table.items() if k != "controller"}
+    p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
+    return FatController(p, plant.n, ts)
+
+
+def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0) -> tuple[float, dict | None]:
+    """Run one case; returns (cost, summary).  Rejected gains or a numeric blow-up cost FAIL_COST."""
+    from .sim import simulate
+
+    try:
+        ctrl = _controller(table, case.plant, ts)
+    except ParamError:
+        return FAIL_COST, None
+    try:
+        with np.errstate(all="ignore"):
+            res = simulate(case.plant, ctrl, stop_time=stop_time, ts=ts)
+    except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError):
+        return FAIL_COST, None
+    return case_cost(res.summary, case.relax), res.summary
+
+
+def evaluate(table: dict, cases: Sequence[Case], ts: float = 0.01, stop_time: float = 20.0,
+             stop_above: float | None = None) -> dict:
+    """Run ``table`` on every case: ``total`` = worst cost + mean/10, plus per-case costs and summaries.
+
+    ``stop_above``: stop after a case whose cost alone exceeds it (the total is
+    then a lower bound; used by the search to skip hopeless points early).
+    """
+    costs, summaries = [], []
+    for case in cases:
+        c, s = run_case(table, case, ts, stop_time)
+        costs.append(c)
+        summaries.append(s)
+        if stop_above is not None and c > stop_above:
+            break
+    total = max(costs) + 0.1 * float(np.mean(costs))
+    return {"total": float(total), "costs": costs, "summaries": summaries,
+            "complete": len(costs) == len(cases)}
+
+
+# --------------------------------------------------------------------------- search
+def _values(table: dict, key: str) -> np.ndarray:
+    from .controller import FatParams
+
+    if key in table:
+        return np.atleast_1d(np.asarray(table[key], float))
+    f = {f.name: f for f in dataclasses.fields(FatParams)}[key]
+    return np.atleast_1d(np.asarray(f.default, float))
+
+
+def _set(table: dict, key: str, vals: np.ndarray) -> None:
+    vals = np.asarray(vals, float)
+    table[key] = float(vals[0]) if vals.size == 1 else [float(v) for v in vals]
+
+
+def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEYS, max_evals: int = 100,
+           ts: float = 0.01, stop_time: float = 20.0, step: float = 0.3, progress_every: int = 5,
+           log: Callable[[str], None] | None = None, margin_plants: Sequence[PlantParams] = (),
+           min_decay: float = 1.0) -> dict:
+    """Nelder-Mead over log factors of ``keys``; returns the best table seen (the start included).
+
+    Parameters
+    ----------
+    start : controller table (top-level keys of :class:`fjedr.controller.FatParams`)
+    cases : plants to run on (:func:`make_cases`)
+    keys : keys to scale; keys whose start values are all 0 are left out.  If Q_D
+        is searched and Q_C starts equal to it, Q_C follows Q_D.
+    max_evals : evaluations of the objective, the start included
+    step : initial simplex size in log space (0.3: +-35 %)
+    margin_plants, min_decay : the objective adds :func:`margin_penalty` of the worst
+        :func:`loop_decay` over these plants (none: no margin term)
+
+    Returns
+    -------
+    dict with ``table`` (best), ``result`` (its :func:`evaluate`), ``start_result``,
+    ``evaluations``, ``keys`` (actually searched), ``history`` (total per evaluation).
+    """
+    from scipy.optimize import minimize
+
+    if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
+        raise ParamError("--max-evals", "--max-evals", max_evals, "must be an integer >= 1")
+    from .controller import FatParams
+
+    known = {f.name for f in dataclasses.fields(FatParams)}
+    for k in keys:
+        if k not in known or k in ("beta", "omega", "velocity", "name", "description", "reference", "r", "u_max"):
+            raise ParamError("--keys", "--keys", k, "must be a positive gain of the FAT controller "
+                             f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))})")
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    v0 = {k: _values(start, k) for k in keys}
+    keys = [k for k in keys if np.any(v0[k] != 0)]
+    tie_C = ("Q_D" in keys and "Q_C" not in keys
+             and np.allclose(_values(start, "Q_C"), _values(start, "Q_D")))
+
+    def table_of(x) -> dict:
+        t = dict(start)
+        for k, xi in zip(keys, x):
+            _set(t, k, v0[k] * math.exp(float(np.clip(xi, -30, 30))))
+        if tie_C:
+            t["Q_C"] = t["Q_D"]
+        return t
+
+    cache: dict[tuple, float] = {}
+    state = {"n": 0, "best": None, "best_total": math.inf, "best_res": None, "history": [], "t0": time.time()}
+
+    def objective(x):
+        key = tuple(np.round(np.asarray(x, float), 12))
+        if key in cache:
+            return cache[key]
+        t = table_of(x)
+        # a point already twice as bad as the best is not run on every case
+        stop = None if state["best"] is None else 2.0 * state["best_total"]
+        r = evaluate(t, cases, ts, stop_time, stop_above=stop)
+        if margin_plants:
+            r["decay"] = min(loop_decay(q, t, ts) for q in margin_plants)
+            r["total"] += margin_penalty(r["decay"], min_decay)
+        state["n"] += 1
+        state["history"].append(r["total"])
+        if r["complete"] and r["total"] < state["best_total"]:
+            state.update(best=t, best_total=r["total"], best_res=r)
+        if state["n"] == 1:
+            state["start_res"] = r
+        if state["n"] % progress_every == 0 or state["n"] == 1:
+            shown = ", ".join(f"{k} {_values(state['best'] or t, k)[0]:.4g}" for k in keys)
+            dec = f"  decay {r['decay']:.3g} 1/s" if "decay" in r else ""
+            log(f"tune: eval {state['n']:4d}  cost {r['total']:8.4f}{dec}  best {state['best_total']:8.4f}  "
+                f"({time.time() - state['t0']:.0f} s)  best: {shown}")
+        cache[key] = r["total"]
+        return r["total"]
+
+    x0 = np.zeros(len(keys))
+    objective(x0)
+    if keys and max_evals > 1:  # x0 is cached: scipy counts it, so maxfev = max_evals
+        simplex = np.vstack([x0] + [x0 + step * np.eye(len(keys))[i] for i in range(len(keys))])
+        minimize(objective, x0, method="Nelder-Mead",
+                 options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-4})
+    best = state["best"] if state["best"] is not None else dict(start)
+    best_res = state["best_res"] if state["best_res"] is not None else state["start_res"]
+    return {"table": best, "result": best_res, "start_result": state["start_res"], "evaluations": state["n"],
+            "keys": keys, "tie_Q_C": tie_C, "history": state["history"]}
+
+
+# --------------------------------------------------------------------------- rounding
+def round_sig(x: float, digits: int = 3) -> float:
+    """``x`` rounded to ``digits`` significant digits."""
+    x = float(x)
+    if x == 0 or not math.isfinite(x):
+        return x
+    return float(f"{x:.{digits - 1}e}")
+
+
+def round_table(table: dict, keys: Sequence[str], digits: int = 3) -> dict:
+    """A copy of ``table`` with ``keys`` rounded to ``digits`` significant digits."""
+    t = dict(table)
+    for k in keys:
+        if k in t:
+            v = np.atleast_1d(np.asarray(t[k], float))
+            _set(t, k, np.array([round_sig(a, digits) for a in v]))
+    return t
+
+
+# --------------------------------------------------------------------------- prior weights
+def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: float = 0.01) -> dict:
+    """Constant-term initial weights from the nominal model, averaged over the reference.
+
+    g_hat0 = mean of r^-1 K^-1 g(theta_d(t)) (rad, the spring twist that holds
+    gravity) and eta_hat0 = mean of Ra r g(theta_d(t)) / Km (V, the voltage that
+    holds it at rest), per joint, over [0, stop_time].  Zero for a plant without
+    gravity.  The reference is the table's ``[reference]`` (default: the paper's).
+    """
+    from .reference import ReferenceParams, make_reference
+    from .params import from_mapping
+    from .rigid import make_rigid
+
+    ref_p = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=plant.n)
+    ref = make_reference(ref_p)
+    if ref is None:
+        raise ParamError("--prior-weights", "reference.kind", "external",
+                         "prior weights need a built-in reference (sinusoid or quintic)")
+    rg = make_rigid(plant)
+    n = plant.n
+    g = np.array([rg.g(np.broadcast_to(np.asarray(ref(t)[0], float), (n,)).copy())
+                  for t in np.arange(0.0, stop_time + 0.5 * ts, ts)])
+    gm = g.mean(axis=0)
+    r, K, Ra, Km = (plant.vec(k) for k in ("r", "K", "Ra", "Km"))
+    g_i = gm / (r * K)
+    eta = Ra * r * gm / Km
+    out = {}
+    _set(out, "g_hat0", np.array([round_sig(v, 3) for v in g_i]))
+    _set(out, "eta_hat0", np.array([round_sig(v, 3) for v in eta]))
+    return out
+
+
+# --------------------------------------------------------------------------- linear check
+def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: float = 20.0,
+                 points: int = 20) -> dict:
+    """:func:`fjedr.linear.analyze` on the nominal plant, weights frozen and adaptive: worst numbers."""
+    from .linear import analyze
+
+    out = {}
+    for weights in ("frozen", "adaptive"):
+        a = analyze(plant, _controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
+                    weights=weights, bode_points=0)
+        w = a["worst"]
+        out[weights] = {"spectral_radius": float(w["spectral_radius"]),
+                        "t_max_spectral_radius": float(w["t_max_spectral_radius"]),
+                        "gm_db_sampled": float(w["gm_db_sampled"]), "pm_sampled": float(w["pm_sampled"]),
+                        "dm_sampled": float(w["dm_sampled"]), "verdict": a["verdict"]}
+    return out
+
+
+# --------------------------------------------------------------------------- linear margin
+def _rest_thetas(table: dict, n: int) -> list[np.ndarray]:
+    """Link angles to linearise at: the extremes and the middle of the table's sinusoid reference."""
+    from .params import from_mapping
+    from .reference import ReferenceParams
+
+    ref = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=n)
+    if ref.kind == "sinusoid":
+        c, a = np.asarray(ref.offset, float), np.asarray(ref.amplitude, float)
+        return [c - a, c, c + a]
+    if ref.kind == "quintic":
+        return [np.asarray(ref.q0, float), np.asarray(ref.q1, float)]
+    return [np.zeros(n)]
+
+
+def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, fast: float = 2.0) -> float:
+    """Worst decay rate (1/s) of the sampled loop linearised at rest, with the weight dynamics.
+
+    At each link angle of ``thetas`` (default :func:`_rest_thetas`) the plant is
+    linearised at its equilibrium (:meth:`fjedr.plant.Plant.equilibrium`) and
+    discretised with a zero-order hold; the controller's own step map is
+    linearised with the weights as states and a constant reference there
+    (:func:`fjedr.linear.sampled_loop`, decoupled weight modes removed).  The
+    result is the smallest -Re(s), s = ln(lambda)/Ts, over the modes with
+    |s| >= ``fast`` (the learning modes along z(t) are slower and are counted
+    only if they grow faster than 1e-3 1/s).  Negative: unstable.  This is the margin the search
+    keeps: the feedback through the quantised angles excites the poorly damped
+    motor-on-spring mode, and a preset at an edge of stability fails on
+    perturbed plants.
+    """
+    from .linear import sampled_loop
+    from .plant import Plant
+
+    n = plant.n
+    P = Plant(plant)
+    worst = math.inf
+    for th in (thetas if thetas is not None else _rest_thetas(table, n)):
+        th = np.broadcast_to(np.asarray(th, float), (n,)).copy()
+        x0, u0 = P.equilibrium(th)
+        m = 5 * n
+        Ap = np.empty((m, m))
+        for j in range(m):
+            h = 1e-6 * max(1.0, abs(x0[j]))
+            d = np.zeros(m)
+            d[j] = h
+            Ap[:, j] = (P.rhs(x0 + d, u0) - P.rhs(x0 - d, u0)) / (2 * h)
+        Bp = np.zeros((m, n))
+        Bp[4 * n:, :] = np.diag(1.0 / P.La)
+        Cy = np.zeros((2 * n, m))
+        Cy[np.arange(n), np.arange(n)] = 1.0
+        Cy[n + np.arange(n), 2 * n + np.arange(n)] = 1.0
+        t = dict(table)
+        t["reference"] = {"kind": "sinusoid", "offset": th.tolist(), "amplitude": 0.0}
+        try:
+            ctrl = _controller(t, plant, ts)
+        except ParamError:
+            return -math.inf
+        thm = x0[2 * n:3 * n]
+        for _ in range(2):
+            ctrl.step(0.0, th, thm)
+        rec = {"t": 0.0, "state": ctrl.get_state(), "theta": th, "theta_m": thm, "dtheta": None}
+        g = ctrl.gains
+        z = np.sin(g.kw * 0.0 + g.phase)
+        z[0] = 1.0
+        M = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights="adaptive", z=z)["M"]
+        ev = np.linalg.eigvals(M)
+        ev = ev[np.abs(ev) > 1e-9]
+        s = np.log(ev.astype(complex)) / ts
+        big = s[np.abs(s) >= fast]
+        d = -float(big.real.max()) if big.size else math.inf
+        grow = float(s.real.max())
+        # modes on the unit circle to rounding (sigma = 0 learning directions) are not growth
+        worst = min(worst, d, -grow if grow > 1e-3 else math.inf)
+    return worst
+
+
+def margin_penalty(decay: float, min_decay: float) -> float:
+    """2 max(0, 1 - decay/min_decay): a loop with no decay margin costs as much as two bounds at their limit."""
+    if not min_decay > 0:
+        return 0.0
+    if not math.isfinite(decay):
+        return 0.0 if decay > 0 else 2.0 * FAIL_COST
+    return 2.0 * max(0.0, 1.0 - decay / min_decay)
+
+
+# --------------------------------------------------------------------------- writing
+def _fmt_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _fmt_summary(s: dict | None) -> str:
+    if not s:
+        return "failed (not finite or gains rejected)"
+    f = lambda xs, fmt="{:.4f}": "/".join(fmt.format(x) for x in xs)  # noqa: E731
+    return (f"rms {f(s['rms_error'])} rad, max {f(s['max_abs_error'])} rad, "
+            f"saturated {f(s['saturation_fraction_after_2s'], '{:.1%}')} after 2 s")
+
+
+def _worst(summaries) -> dict | None:
+    ok = [s for s in summaries if s]
+    if len(ok) < len(summaries) or not ok:
+        return None
+    n = len(ok[0]["rms_error"])
+    return {k: [max(s[k][j] for s in ok) for j in range(n)]
+            for k in ("rms_error", "max_abs_error", "saturation_fraction_after_2s")}
+
+
+def format_preset(table: dict, header: Sequence[str]) -> str:
+    """TOML text of a controller table, with ``header`` lines as the leading comment."""
+    from .controller import FatParams
+
+    lines = [("# " + h).rstrip() for h in header]
+    order = [f.name for f in dataclasses.fields(FatParams)]
+    body = {k: v for k, v in table.items() if k != "reference"}
+    first = [k for k in ("controller", "name", "description") if k in body]
+    rest = [k for k in order if k in body and k not in first] + [k for k in body if k not in order and k not in first]
+    lines += [f"{k} = {_fmt_value(body[k])}" for k in first + rest]
+    if "reference" in table:
+        lines += ["", "[reference]"] + [f"{k} = {_fmt_value(v)}" for k, v in table["reference"].items()]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- driver
+def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 100, seed: int = 1000,
+         keys: Sequence[str] = DEFAULT_KEYS, rel: float = 0.2, disturbance: float = 0.1, ts: float = 0.01,
+         stop_time: float = 20.0, use_prior: bool = False, analyze_points: int = 20, step: float = 0.3,
+         progress_every: int = 5, log: Callable[[str], None] | None = None, margin: int = 0,
+         min_decay: float = 1.0) -> dict:
+    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes."""
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    start = dict(start)
+    if use_prior:
+        start.update(prior_weights(plant, start, stop_time, ts))
+    for k in SIGMA_KEYS:
+        if k in keys and not np.any(_values(start, k) > 0):
+            log(f"tune: {k} starts at 0 and is not searched (log space); set it > 0 in the start preset")
+    cases = make_cases(plant, robust, seed, rel, disturbance)
+    log(f"tune: {plant.name}: {len(cases)} cases ({', '.join(c.label for c in cases)}), "
+        f"at most {max_evals} evaluations")
+    if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
+        raise ParamError("--margin", "--margin", margin, "must be an integer >= 0 (plants of the linear margin)")
+    if not (isinstance(min_decay, (int, float)) and math.isfinite(min_decay) and min_decay > 0):
+        raise ParamError("--min-decay", "--min-decay", min_decay, "must be a positive finite rate in 1/s")
+    mplants = ([plant] + [perturb_plant(plant, rel, seed + 500 + i) for i in range(1, margin + 1)]) if margin else []
+
+    def total(t, r):
+        if mplants:
+            r["decay"] = min(loop_decay(q, t, ts) for q in mplants)
+            r["total"] += margin_penalty(r["decay"], min_decay)
+        return r
+
+    s = search(start, cases, keys, max_evals, ts, stop_time, step, progress_every, log, mplants, min_decay)
+    searched = list(s["keys"]) + (["Q_C"] if s["tie_Q_C"] else [])
+    start_total = s["start_result"]["total"]
+    chosen, chosen_res, digits = None, None, None
+    for d in (3, 4, 6):
+        t = round_table(s["table"], searched, d)
+        r = total(t, evaluate(t, cases, ts, stop_time))
+        if r["total"] <= start_total:
+            chosen, chosen_res, digits = t, r, d
+            break
+        log(f"tune: rounded to {d} digits the cost is {r['total']:.4f} > start {start_total:.4f}")
+    if chosen is None:
+        chosen, chosen_res, digits = dict(start), s["start_result"], None
+        log("tune: no rounded point beats the start; writing the start values")
+    log(f"tune: cost start {start_total:.4f} -> written {chosen_res['total']:.4f}; linear check ...")
+    lin = linear_check(plant, chosen, ts, stop_time, analyze_points) if analyze_points > 0 else None
+    return {"table": chosen, "result": chosen_res, "start_result": s["start_result"], "cases": cases,
+            "search": s, "digits": digits, "linear": lin, "start_total": start_total,
+            "margin": {"plants": len(mplants), "min_decay": min_decay, "seeds": f"{seed + 501}..{seed + 500 + margin}"}
+            if mplants else None}
+
+
+def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> list[str]:
+    res, cases = out["result"], out["cases"]
+    rob = [s for c, s in zip(cases, res["summaries"]) if c.relax != 1.0]
+    w = _worst(rob) if rob else None
+    how = (f"values rounded to {out['digits']} significant digits and measured again after rounding "
+           "(the numbers below are those of the written values)." if out["digits"]
+           else "no rounded point beat the start, so the start values were kept.")
+    h = [f"FAT preset for {plant.name}, written by `fjedr tune`.",
+         "",
+         f"How it was tuned: Nelder-Mead in log-parameter space (v = v0 exp(x)) over "
+         f"{', '.join(out['search']['keys'])}"
+         + (" (Q_C = Q_D)" if out["search"]["tie_Q_C"] else "") + f", from `{start_spec}`,",
+         "minimising, over the cases below, the worst of",
+         "    rms(e)/(0.02 r) + max|e|/(0.05 r) + 10 max(0, sat/(0.05 r) - 1)   (r = 1 nominal, 2 otherwise)",
+         "plus a tenth of the mean; errors over 10-20 s of a 20 s run from theta(0) = 0;"
+         + (f" plus 2 max(0, 1 - d/{out['margin']['min_decay']:g}) with d the worst decay rate (1/s) of the"
+            f" sampled loop linearised at rest (fjedr.tune.loop_decay) over the nominal plant and"
+            f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']});"
+            if out["margin"] else ""),
+         how,
+         f"Reproduce: {command}",
+         "",
+         f"Cost: start {out['start_total']:.4f}, written {res['total']:.4f} "
+         f"({out['search']['evaluations']} evaluations).",
+         f"Nominal: {_fmt_summary(res['summaries'][0])}."]
+    if "decay" in res:
+        h.append(f"Worst linear decay rate over the margin plants: {res['decay']:.3g} 1/s.")
+    for c, s, cost in zip(cases[1:], res["summaries"][1:], res["costs"][1:]):
+        h.append(f"{c.label}: {_fmt_summary(s)}.")
+    if w:
+        h.append(f"Worst over the {len(rob)} search cases: {_fmt_summary(w)} (bounds x2: 0.04, 0.1, 10 %).")
+    lin = out["linear"]
+    if lin:
+        for k in ("frozen", "adaptive"):
+            L = lin[k]
+            h.append(f"fjedr.linear.analyze, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
+                     f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
+                     f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")
+    return h
+
+
+def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``fjedr tune``."""
+    parser.add_argument("--plant", default="single_link_rig",
+                        help="plant TOML file or shipped model name (default: single_link_rig)")
+    parser.add_argument("--start", default=None,
+                        help="start preset: fat | paper | TOML file (default: fat if the plant has a tuned "
+                             "preset, else paper)")
+    parser.add_argument("--robust", type=int, default=3,
+                        help="number of perturbed plants in the search (default: 3)")
+    parser.add_argument("--max-evals", type=int, default=100,
+                        help="evaluations of the objective, the start included (default: 100)")
+    parser.add_argument("--seed", type=int, default=1000,
+                        help="perturbed plants use seeds SEED+1..SEED+ROBUST (default: 1000)")
+    parser.add_argument("--rel", type=float, default=0.2, help="relative parameter spread (default: 0.2)")
+    parser.add_argument("--disturbance", type=float, default=0.1,
+                        help="constant disturbance case as a fraction of u_max, 0 = none (default: 0.1)")
+    parser.add_argument("--keys", default=",".join(DEFAULT_KEYS),
+                        help=f"comma-separated keys to search (default: {','.join(DEFAULT_KEYS)})")
+    parser.add_argument("--prior-weights", action="store_true",
+                        help="start g_hat0, eta_hat0 from the nominal model's gravity over the reference")
+    parser.add_argument("--margin", type=int, default=0,
+                        help="perturbed plants (seeds SEED+501..) whose worst linear decay rate enters the cost, "
+                             "0 = no margin term (default: 0)")
+    parser.add_argument("--min-decay", type=float, default=1.0,
+                        help="decay rate (1/s) of the linearised loop below which the cost rises (default: 1)")
+    parser.add_argument("--ts", type=float, default=0.01, help="sample time in s (default: 0.01)")
+    parser.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
+    parser.add_argument("--analyze-points", type=int, default=20,
+                        help="points of the linear check, 0 = none (default: 20)")
+    parser.add_argument("--out", default=None, help="output preset (default: out/<plant>.fat.toml)")
+
+
+def cmd_tune(args) -> int:
+    """``fjedr tune``: search gains, write the preset with the measured numbers in its header."""
+    from .presets import controller_file
+
+    plant = load_plant(args.plant)
+    for name in ("ts", "stop_time"):
+        v = getattr(args, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ParamError("--" + name.replace("_", "-"), "--" + name.replace("_", "-"), v,
+                             "must be a positive finite number of seconds")
+    if args.analyze_points < 0:
+        raise ParamError("--analyze-points", "--analyze-points", args.analyze_points, "must be >= 0")
+    spec = args.start
+    if spec is None:
+        from .params import MODELS_DIR
+
+        spec = "fat" if (MODELS_DIR / f"{plant.name}.fat.toml").exists() else "paper"
+    path = controller_file(spec, plant)
+    start = load_toml(path)
+    if start.get("controller", "fat") != "fat":
+        raise ParamError(path, "controller", start.get("controller"), 'the tuner tunes "fat" presets only')
+    keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
+    if not keys:
+        raise ParamError("--keys", "--keys", args.keys, "must name at least one key")
+    out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
+    _controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
+    out = tune(plant, start, robust=args.robust, max_evals=args.max_evals, seed=args.seed, keys=keys,
+               rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
+               use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
+               min_decay=args.min_decay)
+    table = dict(out["table"])
+    table["name"] = f"{plant.name}_fat"
+    table["description"] = f"FAT preset tuned for {plant.name} at Ts = {args.ts * 1e3:g} ms (fjedr tune)"
+    cmd = ["fjedr", "tune", "--plant", str(args.plant), "--start", str(spec), "--robust", str(args.robust),
+           "--max-evals", str(args.max_evals), "--seed", str(args.seed)]
+    if args.keys != ",".join(DEFAULT_KEYS):
+        cmd += ["--keys", args.keys]
+    if args.prior_weights:
+        cmd += ["--prior-weights"]
+    for opt, val, dflt in (("--margin", args.margin, 0), ("--min-decay", args.min_decay, 1.0),
+                           ("--rel", args.rel, 0.2), ("--disturbance", args.disturbance, 0.1),
+                           ("--ts", args.ts, 0.01), ("--stop-time", args.stop_time, 20.0)):
+        if val != dflt:
+            cmd += [opt, f"{val:g}"]
+    cmd += ["--out", str(out_path)]
+    text = format_preset(table, _header(out, plant, shlex.join(cmd), str(spec)))
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        out_path.write_text(text)
+    except OSError as exc:
+        raise ParamError(out_path, "--out", str(out_path), f"cannot write the preset: {exc.strerror}") from None
+    r = out["result"]
+    print(f"{plant.name}: cost {out['start_total']:.4f} (start) -> {r['total']:.4f}; nominal "
+          f"{_fmt_summary(r['summaries'][0])}")
+    print(f"wrote {out_path}")
+    return 0

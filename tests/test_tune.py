@@ -1,0 +1,126 @@
+"""The gain assistant ``fjedr tune``: pure pieces, and a real bounded run on the rig."""
+import argparse
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from fjedr import tune as T
+from fjedr.params import ParamError, load_plant, load_toml
+from fjedr.presets import make_controller
+
+
+def _summary(rms=0.01, mx=0.02, sat=0.0, finite=True, w=1.0):
+    return {"finite": finite, "rms_error": [rms], "max_abs_error": [mx], "saturation_fraction_after_2s": [sat],
+            "max_weight_norm": {"norm_W_g": w}}
+
+
+def test_case_cost_is_normalised_by_the_bounds():
+    assert T.case_cost(_summary(0.02, 0.05, 0.05)) == pytest.approx(2.0)
+    assert T.case_cost(_summary(0.04, 0.10, 0.10), relax=2.0) == pytest.approx(2.0)
+    # saturation beyond the bound is penalised ten times its excess
+    assert T.case_cost(_summary(0.0, 0.0, 0.10)) == pytest.approx(10.0)
+    assert T.case_cost(_summary(finite=False)) == T.FAIL_COST
+    assert T.case_cost(None) == T.FAIL_COST
+    assert T.case_cost(_summary(w=2e3)) >= 100.0
+
+
+def test_meets_bounds():
+    assert T.meets_bounds(_summary(0.019, 0.049, 0.04))
+    assert not T.meets_bounds(_summary(0.021))
+    assert T.meets_bounds(_summary(0.03, 0.09, 0.09), relax=2.0)
+    assert not T.meets_bounds(_summary(w=1e3))
+
+
+def test_make_cases_seeds_and_disturbance():
+    p = load_plant("single_link_rig")
+    cases = T.make_cases(p, robust=2, seed=1000)
+    assert [c.relax for c in cases] == [1.0, 2.0, 2.0, 2.0]
+    assert cases[1].plant.name.endswith("_1001") and cases[2].plant.name.endswith("_1002")
+    assert cases[-1].plant.disturbance.kind == "constant"
+    assert cases[-1].plant.disturbance.amplitude == pytest.approx(1.2)
+    assert len(T.make_cases(p, robust=0, disturbance=0.0)) == 1
+    with pytest.raises(ParamError, match="--robust"):
+        T.make_cases(p, robust=-1)
+    with pytest.raises(ParamError, match="--rel"):
+        T.make_cases(p, rel=1.5)
+
+
+def test_round_sig_and_table():
+    assert T.round_sig(0.123456) == 0.123
+    assert T.round_sig(98765.0, 2) == 99000.0
+    assert T.round_sig(0.0) == 0.0
+    t = T.round_table({"K_D": [0.12345, 6.789], "alpha": 3.14159, "name": "x"}, ["K_D", "alpha"])
+    assert t == {"K_D": [0.123, 6.79], "alpha": 3.14, "name": "x"}
+
+
+def test_prior_weights_rig_and_no_gravity():
+    p = load_plant("single_link_rig")
+    w = T.prior_weights(p, {})
+    # m g lc sin(theta_d) averaged over the paper reference, over r K; and Ra r g / Km
+    g_mean = 0.353 * 9.81 * 0.15 * np.mean([math.sin(1 - 0.5 * math.sin(0.4 * math.pi * t))
+                                             for t in np.arange(0, 20.001, 0.01)])
+    assert w["g_hat0"] == pytest.approx(g_mean / 2.0, rel=2e-3)
+    assert w["eta_hat0"] == pytest.approx(2.5 * g_mean / 0.234, rel=2e-3)
+    q = T.prior_weights(load_plant("quanser_rotflex"), {})
+    assert q == {"g_hat0": 0.0, "eta_hat0": 0.0}
+
+
+def test_format_preset_round_trips_through_toml():
+    table = {"name": "x", "K_D": [0.1, 0.2], "alpha": 3.0, "velocity": "estimated", "beta": 5,
+             "reference": {"kind": "sinusoid", "offset": [1.0, 0.5]}}
+    text = T.format_preset(table, ["a header", "", "second line"])
+    assert text.startswith("# a header\n#\n# second line\n")
+    assert tomllib.loads(text) == table
+
+
+def test_bad_inputs_raise_param_error(tmp_path):
+    ap = argparse.ArgumentParser()
+    T.add_tune_arguments(ap)
+    with pytest.raises(ParamError):
+        T.cmd_tune(ap.parse_args(["--plant", "no_such_plant"]))
+    with pytest.raises(ParamError, match="--max-evals"):
+        T.cmd_tune(ap.parse_args(["--max-evals", "0", "--analyze-points", "0", "--out", str(tmp_path / "a.toml")]))
+    with pytest.raises(ParamError, match="--robust"):
+        T.cmd_tune(ap.parse_args(["--robust", "-2", "--out", str(tmp_path / "a.toml")]))
+    with pytest.raises(ParamError, match="--keys"):
+        T.cmd_tune(ap.parse_args(["--keys", "bogus", "--out", str(tmp_path / "a.toml")]))
+    with pytest.raises(ParamError, match="existing TOML file"):
+        T.cmd_tune(ap.parse_args(["--start", str(tmp_path / "missing.toml")]))
+
+
+def test_search_keeps_the_start_when_nothing_is_better():
+    """With one evaluation the search can only return its start."""
+    p = load_plant("single_link_rig")
+    start = load_toml(T.__file__.replace("fjedr/tune.py", "models/single_link_rig.fat.toml"))
+    cases = T.make_cases(p, robust=0, disturbance=0.0)
+    s = T.search(start, cases, max_evals=1, stop_time=4.0, log=lambda m: None)
+    assert s["evaluations"] == 1
+    assert s["table"] == start
+    assert s["result"]["total"] == s["start_result"]["total"]
+
+
+def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path):
+    """A real bounded run (nominal + 1 perturbed + disturbed plant, 6 evaluations, 5-point linear check)."""
+    out = tmp_path / "rig.fat.toml"
+    ap = argparse.ArgumentParser()
+    T.add_tune_arguments(ap)
+    args = ap.parse_args(["--plant", "single_link_rig", "--start", "paper", "--robust", "1", "--max-evals", "6",
+                          "--analyze-points", "3", "--out", str(out)])
+    assert T.cmd_tune(args) == 0
+    text = out.read_text()
+    plant = load_plant("single_link_rig")
+    ctrl, _, kind = make_controller(str(out), plant, 0.01)
+    assert kind == "fat"
+    # the header carries the measured numbers and the command that reproduces the file
+    assert "Reproduce: fjedr tune --plant single_link_rig --start paper --robust 1 --max-evals 6" in text
+    assert "# Nominal: rms " in text and "worst spectral radius" in text
+    assert "perturbed seed 1001: rms" in text and "disturbance 1.2 V: rms" in text
+    # the written preset costs no more than the start, measured again here on the same cases
+    cases = T.make_cases(plant, robust=1, seed=1000)
+    written = T.evaluate({k: v for k, v in load_toml(out).items()}, cases)
+    start = T.evaluate(load_toml(T.__file__.replace("fjedr/tune.py", "models/fat_paper.toml")), cases)
+    assert written["total"] <= start["total"] + 1e-12
+    header_nominal = [ln for ln in text.splitlines() if ln.startswith("# Nominal:")][0]
+    assert f"rms {written['summaries'][0]['rms_error'][0]:.4f} rad" in header_nominal
