@@ -7,7 +7,7 @@ sampled at 1 ms).  Accuracy of every candidate is measured against a tight refer
 method/tolerance reaching it is the comparison.  Times are measured in this run, side by
 side, and printed as ratios.
 
-    python benchmarks/bench_integrator.py [--plant single_link_rig] [--intervals 1000]
+    python benchmarks/bench_integrator.py [--plant single_link_rig] [--intervals 1000] [--repeat 5]
 """
 from __future__ import annotations
 
@@ -56,6 +56,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plant", default="single_link_rig")
     ap.add_argument("--intervals", type=int, default=1000, help="number of 1 ms intervals (default 1000)")
+    ap.add_argument("--repeat", type=int, default=5, help="alternating re-timings of the ratio pairs (default 5)")
     args = ap.parse_args()
     pp = load_plant(args.plant)
     plant, n = Plant(pp), pp.n
@@ -87,6 +88,14 @@ def main() -> None:
         best = min(ok, key=lambda r: r[3])
         print(f"RATIO at {what} ({target:.1e} rad): cheapest solve_ivp = {best[0]} rtol {best[1]:.0e} "
               f"{best[3] * 1e6:.1f} us vs fjedr {t_ours / len(U) * 1e6:.1f} us -> fjedr {best[3] / (t_ours / len(U)):.1f}x faster")
+        # the single timings above are noisy on a shared machine: time both again, alternately, and
+        # compare the best of --repeat runs each
+        t_s, t_f = [], []
+        for _ in range(args.repeat):
+            t_s.append(run_scipy(plant, x0, U, best[0], best[1], best[1] * 1e-2)[1] / len(U))
+            t_f.append(run_ours(integ, x0, U)[1] / len(U))
+        print(f"  best of {args.repeat} alternating runs: solve_ivp {min(t_s) * 1e6:.1f} us vs fjedr "
+              f"{min(t_f) * 1e6:.1f} us -> fjedr {min(t_s) / min(t_f):.1f}x faster")
 
 
 if __name__ == "__main__":
