@@ -56,6 +56,8 @@ def violations(summary: dict, relax: float = 1.0) -> list[str]:
         return ["states not finite (the run diverged)"]
     out = [f"{key} = {max(summary[key]):.4g} > {relax * bound:.4g}"
            for key, bound in BOUNDS.items() if max(summary[key]) > relax * bound]
+    out += [f"max_abs_u[{i + 1}] = {u:.4g} V > u_max = {um:.4g} V"
+            for i, (u, um) in enumerate(zip(summary["max_abs_u"], summary["u_max"])) if u > um]
     worst_w = max(summary.get("max_weight_norm", {}).values(), default=0.0)
     if not worst_w < WEIGHT_BOUND:
         out.append(f"max weight norm = {worst_w:.4g} >= {WEIGHT_BOUND:g}")
@@ -65,7 +67,15 @@ def violations(summary: dict, relax: float = 1.0) -> list[str]:
 def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 20, rel: float = 0.2,
                      disturbance: float = 0.1, seed: int = 1, stop_time: float = 20.0,
                      ts: float = 0.01) -> list[Case]:
-    """Nominal, ``count`` perturbed plants (seeds seed .. seed+count-1) and the disturbed nominal plant."""
+    """Nominal, ``count`` perturbed plants (seeds seed .. seed+count-1) and the disturbed nominal plant.
+
+    A preset name (``fat``: the tuned preset of ``plant``) is resolved to its file once,
+    so that every perturbed plant runs the nominal plant's preset.
+    """
+    from .presets import controller_file
+
+    preset = controller_file(controller, plant) if controller in ("fat", "paper") else None
+    controller = str(preset) if preset else controller
     cases = [Case("nominal", plant, controller, stop_time, ts)]
     cases += [Case(f"perturbed_{s}", perturb_plant(plant, rel, s), controller, stop_time, ts)
               for s in range(seed, seed + count)]

@@ -141,6 +141,12 @@ def cmd_analyze(args) -> int:
     return run(args)
 
 
+def cmd_tune(args) -> int:
+    from .tune import cmd_tune as run
+
+    return run(args)
+
+
 def cmd_campaign(args) -> int:
     from .campaign import cmd_campaign as run
 
@@ -190,6 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap_ = sub.add_parser("analyze", help="linearised checks of the loop along the run; report.html + analysis.json")
     add_analyze_arguments(ap_)
     ap_.set_defaults(func=cmd_analyze)
+
+    from .tune import add_tune_arguments
+
+    tp = sub.add_parser("tune", help="gain assistant: robust search of the FAT gains, checked by the linear "
+                        "analysis; writes a preset")
+    add_tune_arguments(tp)
+    tp.set_defaults(func=cmd_tune)
 
     from .campaign import add_arguments as add_campaign_arguments
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from fjedr.campaign import BOUNDS, Case, robustness_cases, run_campaign, violations, write_campaign
-from fjedr.params import load_plant
+from fjedr.params import MODELS_DIR, load_plant
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +29,7 @@ def test_robustness_cases_are_seeded_and_complete():
     for c in cases[1:4]:
         ratio = c.plant.joint.K[0] / plant.joint.K[0]
         assert 0.8 <= ratio <= 1.2 and ratio != 1.0
+    assert all(c.controller == str(MODELS_DIR / "single_link_rig.fat.toml") for c in cases)
     assert cases[-1].plant.disturbance.kind == "constant" and cases[-1].plant.disturbance.amplitude == pytest.approx(1.2)
 
 
@@ -54,10 +55,11 @@ def test_failed_run_is_recorded_and_the_campaign_goes_on(client, tmp_path):
 
 def test_violations_name_the_bound_and_the_value():
     good = {"finite": True, "rms_error": [0.01], "max_abs_error": [0.03], "saturation_fraction_after_2s": [0.0],
-            "max_weight_norm": {"W_g": 3.0}}
+            "max_abs_u": [12.0], "u_max": [12.0], "max_weight_norm": {"W_g": 3.0}}
     assert violations(good) == []
     bad = dict(good, rms_error=[0.03], max_weight_norm={"W_g": 5e3})
     v = violations(bad)
     assert v[0] == f"rms_error = 0.03 > {BOUNDS['rms_error']:.4g}" and "weight norm" in v[1]
     assert violations(bad, relax=2.0) == [v[1]]
+    assert violations(dict(good, max_abs_u=[12.5])) == ["max_abs_u[1] = 12.5 V > u_max = 12 V"]
     assert violations(dict(good, finite=False)) == ["states not finite (the run diverged)"]
