@@ -23,8 +23,8 @@ from fjedr.controller import FatController
 from fjedr.cosim import CosimError, cmd_cosim, cosim
 from fjedr.params import MODELS_DIR, load_plant
 from fjedr.sim import simulate, write_result
-from fjedr.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, default_loop_system, loop_controller_params,
-                       loop_fmu_names, read_ssd, shipped_ssd, ssd_text)
+from fjedr.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, default_loop_system, fmu_parameter_values,
+                       loop_controller_params, loop_fmu_names, read_ssd, shipped_ssd, ssd_text)
 
 TS = 0.01
 TOL = 1e-9  # rad, the acceptance bound; the runs below are in fact bit-identical
@@ -145,9 +145,13 @@ def test_default_loops_reproduce_simulate(fmu_dir, loop):
     assert res.summary["system"] == str(shipped_ssd(loop))
 
 
-def test_quanser_loop_binds_the_controller_voltage_limit(fmu_dir):
+def test_quanser_loop_binds_the_voltage_limit_and_its_own_preset(fmu_dir):
     s = read_ssd(shipped_ssd("quanser_rotflex"))
-    assert s.components["controller"].parameters == {"u_max[1]": 10.0}
+    bound = s.components["controller"].parameters
+    assert bound["u_max[1]"] == 10.0
+    own = fmu_parameter_values(loop_controller_params("quanser_rotflex"))
+    assert bound and all(own[k] == v for k, v in bound.items())   # the quanser preset, not the rig's
+    assert bound["Kb_hat[1]"] == own["Kb_hat[1]"]
     c, p = fmus(fmu_dir, "quanser_rotflex")
     res = cosim(c, p, stop_time=2.0, step=TS)
     assert np.max(np.abs(res.columns["u[1]"])) <= 10.0
