@@ -360,8 +360,7 @@ class SlaveBase(Fmi2Slave):
 
     def check_inputs(self, buf: np.ndarray, names: list[str]) -> str | None:
         """None if every input is finite, else a message naming the offending input variables."""
-        total = buf.sum()
-        if total - total == 0.0:  # a finite sum: every entry is finite (NaN and +-Inf propagate)
+        if math.isfinite(buf.sum()):  # a finite sum: every entry is finite (NaN and +-Inf propagate)
             return None
         if np.isfinite(buf).all():  # finite entries whose sum overflowed
             return None
