@@ -112,9 +112,39 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
         stacked = np.array([d[name] for d in diags]).reshape(len(diags), -1)
         for j, cname in enumerate(column_names(name, diags[0][name])):
             cols[cname] = stacked[:, j]
+    fat = getattr(controller, "params", None)
+    if hasattr(fat, "Kb_hat") and "S[1]" in cols:
+        cols["V_tracking"] = tracking_lyapunov(plant, X, _joint_columns(cols, "S", n),
+                                               _joint_columns(cols, "e_theta", n), fat)
     res = Result(time, cols)
     res.summary = summarize(res, plant_params, ts, stop_time)
     return res
+
+
+def _joint_columns(cols: dict, name: str, n: int) -> np.ndarray:
+    return np.column_stack([cols[f"{name}[{i + 1}]"] for i in range(n)])
+
+
+def tracking_lyapunov(plant: Plant, X: np.ndarray, S: np.ndarray, e_theta: np.ndarray, params) -> np.ndarray:
+    """The S/e_theta part of V of eq. (21) along a run, with the true plant's D(theta).
+
+    V_tracking = 1/2 S^T D(theta) S + 1/2 e_theta^T (rK) Kb_hat e_theta, i.e.
+    :func:`fjedr.controller.lyapunov` with the row weighting M = rK and the weight
+    errors W~ set to zero: the true weights W of the Fourier approximation are not
+    defined on a real plant (only on the ideal plant of the tests, where the full V is
+    checked).  Per row of ``X`` (states), ``S``, ``e_theta`` (n columns each); ``params``:
+    the controller's FatParams (its Kb_hat).
+    """
+    from .controller import lyapunov
+
+    n = plant.n
+    rK = np.asarray(plant.params.joint.r, float) * np.asarray(plant.params.joint.K, float)
+    zero_w = np.zeros((n, 1))
+    out = np.empty(len(X))
+    for k, x in enumerate(X):
+        D_i = plant.rigid.D(x[:n]) / rK[:, None]
+        out[k] = lyapunov(S[k], e_theta[k], D_i, params.Kb_hat, zero_w, zero_w, zero_w, zero_w, params, rK=rK)
+    return out
 
 
 def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: float) -> dict:

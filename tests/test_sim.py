@@ -55,3 +55,25 @@ def test_column_names_follow_fmi_structured_naming():
     assert column_names("e", np.zeros(2)) == ["e[1]", "e[2]"]
     assert column_names("D_hat", np.zeros((2, 2))) == ["D_hat[1,1]", "D_hat[1,2]", "D_hat[2,1]", "D_hat[2,2]"]
     assert column_names("norm_W_D", 1.0) == ["norm_W_D"]
+
+
+def test_fat_run_records_the_tracking_part_of_V():
+    from fjedr.controller import lyapunov
+    from fjedr.plant import Plant
+    from fjedr.presets import make_controller
+
+    pp = load_plant("two_link_planar")
+    ctrl, _, _ = make_controller("paper", pp, 0.01)
+    res = simulate(pp, ctrl, stop_time=0.5, ts=0.01)
+    V = res.columns["V_tracking"]
+    assert V.shape == res.time.shape and np.all(V >= 0) and V.max() > 0
+    # row 20 by hand: 1/2 S^T D S + 1/2 sum rK Kb_hat e_theta^2
+    k, plant = 20, Plant(pp)
+    S = res.joint("S", 2)[k]
+    et = res.joint("e_theta", 2)[k]
+    D = plant.rigid.D(res.joint("theta", 2)[k])
+    rK = np.asarray(pp.joint.r) * np.asarray(pp.joint.K)
+    hand = 0.5 * S @ D @ S + 0.5 * np.sum(rK * np.asarray(ctrl.params.Kb_hat) * et ** 2)
+    assert V[k] == pytest.approx(hand, rel=1e-12)
+    z = np.zeros((2, 1))
+    assert V[k] == lyapunov(S, et, D / rK[:, None], ctrl.params.Kb_hat, z, z, z, z, ctrl.params, rK=rK)
