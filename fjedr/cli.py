@@ -91,13 +91,6 @@ def cmd_reproduce(args) -> int:
                         parameters={"controller": start})
             extra["fmus"] = [str(p) for p in fmus]
             extra["max_abs_theta_difference_vs_inprocess"] = _max_theta_difference(res, oracle, plant.n)
-        run_dir = write_result(res, out / label, extra)
-        figs = paper_figures(res, out / "figures", label, plant.joint.u_max)
-        _print_summary(f"{plant.name} / {label}", res.summary)
-        print(f"  -> {run_dir}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
-        if fmus:
-            print(f"  FMU co-simulation vs in-process loop: max |theta difference| = "
-                  f"{extra['max_abs_theta_difference_vs_inprocess']:.3g} rad")
         verdict = None
         if args.points > 0:
             from .linear import analyze
@@ -108,6 +101,16 @@ def cmd_reproduce(args) -> int:
                                     return_result=True)
             report = write_report(analysis, run, out / label / "analysis")
             verdict = analysis["verdict"]
+            extra["analysis_verdict"] = verdict
+            extra["analysis_reasons"] = analysis.get("verdict_reasons", [])
+        run_dir = write_result(res, out / label, extra)
+        figs = paper_figures(res, out / "figures", label, plant.joint.u_max)
+        _print_summary(f"{plant.name} / {label}", res.summary)
+        print(f"  -> {run_dir}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
+        if fmus:
+            print(f"  FMU co-simulation vs in-process loop: max |theta difference| = "
+                  f"{extra['max_abs_theta_difference_vs_inprocess']:.3g} rad")
+        if verdict:
             print(f"  analysis: {verdict}\n  -> {report}")
         rows.append((label, res.summary, verdict))
     print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")

@@ -93,7 +93,7 @@ def test_reproduce_runs_both_presets_through_the_fmus(tmp_path, capsys):
         assert s["max_abs_theta_difference_vs_inprocess"] <= 1e-9
         assert (tmp_path / label / "analysis" / "report.html").exists()
         a = json.loads((tmp_path / label / "analysis" / "analysis.json").read_text())
-        assert a["verdict"] in out
+        assert a["verdict"] in out and s["analysis_verdict"] == a["verdict"]
         for fig in ("fig4_tracking", "fig5_S", "fig6_voltage", "fig7_D_hat", "fig8_C_hat", "fig9_g_hat",
                     "fig10_eta_hat"):
             assert (tmp_path / "figures" / f"{label}_{fig}.png").stat().st_size > 1000
