@@ -170,15 +170,17 @@ def add_arguments(ap) -> None:
     """The ``fjedr campaign`` options."""
     ap.add_argument("--plant", default="single_link_rig", help="plant TOML file or model name (default: single_link_rig)")
     ap.add_argument("--controller", default="fat", help="baseline | fat | paper | TOML file (default: fat)")
-    ap.add_argument("--samples", type=int, default=20, help="number of perturbed plants (default: 20)")
-    ap.add_argument("--rel", type=float, default=0.2, help="relative parameter perturbation (default: 0.2 = +-20 %%)")
+    from .argtypes import int_at_least, positive_float
+
+    ap.add_argument("--samples", type=int_at_least(0), default=20, help="number of perturbed plants (default: 20)")
+    ap.add_argument("--rel", type=positive_float, default=0.2, help="relative parameter perturbation (default: 0.2 = +-20 %%)")
     ap.add_argument("--disturbance", type=float, default=0.1,
                     help="constant disturbance as a share of u_max, 0 = none (default: 0.1)")
-    ap.add_argument("--relax", type=float, default=2.0, help="factor on the tracking bounds (default: 2)")
+    ap.add_argument("--relax", type=positive_float, default=2.0, help="factor on the tracking bounds (default: 2)")
     ap.add_argument("--seed", type=int, default=1, help="first perturbation seed (default: 1)")
-    ap.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
-    ap.add_argument("--ts", type=float, default=0.01, help="controller sample time in s (default: 0.01)")
-    ap.add_argument("--workers", type=int, default=2, help="dask worker processes (default: 2)")
+    ap.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
+    ap.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    ap.add_argument("--workers", type=int_at_least(1), default=2, help="dask worker processes (default: 2)")
     ap.add_argument("--out", default="out/campaign", help="output directory (default: out/campaign/)")
 
 

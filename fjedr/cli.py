@@ -4,19 +4,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .argtypes import int_at_least, positive_float
+
 __all__ = ["main"]
 
 DEFAULT_PLANT = "single_link_rig"
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number of seconds")
-    return v
 
 
 def _print_summary(label: str, s: dict) -> None:
@@ -165,20 +157,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--plant", default=DEFAULT_PLANT, help="plant TOML file or shipped model name "
                     f"(default: {DEFAULT_PLANT})")
     sp.add_argument("--controller", default="baseline", help="baseline | fat | paper | TOML file (default: baseline)")
-    sp.add_argument("--stop-time", type=_positive, default=20.0, help="run length in s (default: 20)")
-    sp.add_argument("--ts", type=_positive, default=0.01, help="controller sample time in s (default: 0.01)")
+    sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
+    sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     sp.add_argument("--out", default="out", help="output directory (default: out/)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
                         "through the FMUs, with the linear analysis report of each")
     rp.add_argument("--plant", default=DEFAULT_PLANT, help=f"plant (default: {DEFAULT_PLANT}, the paper's rig)")
-    rp.add_argument("--stop-time", type=_positive, default=20.0, help="run length in s (default: 20)")
-    rp.add_argument("--ts", type=_positive, default=0.01, help="controller sample time in s (default: 0.01)")
+    rp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
+    rp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     rp.add_argument("--engine", choices=("fmu", "inprocess"), default="fmu",
                     help="fmu: build the FMUs into OUT/fmu and co-simulate them with fjedr's fmpy master "
                          "(checked against the in-process loop); inprocess: fjedr.sim only (default: fmu)")
-    rp.add_argument("--points", type=int, default=50,
+    rp.add_argument("--points", type=int_at_least(0), default=50,
                     help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
     rp.add_argument("--out", default="out", help="output directory (default: out/)")
     rp.set_defaults(func=cmd_reproduce)

@@ -729,14 +729,16 @@ def default_fmus(fmu_dir: str | Path | None = None, build: bool = False) -> tupl
 
 def add_arguments(ap) -> None:
     """Add the ``fjedr cosim`` options to an argparse parser."""
+    from .argtypes import positive_float
+
     ap.add_argument("--controller", default=None,
                     help=f"controller FMU (default: {DEFAULT_FMU_DIR}/fjedr_controller_n1.fmu, built if missing)")
     ap.add_argument("--plant", default=None,
                     help=f"plant FMU (default: {DEFAULT_FMU_DIR}/fjedr_plant_single_link_rig.fmu, built if missing)")
     ap.add_argument("--ssd", default=None, help="SystemStructure.ssd or .ssp giving the connections and parameter "
                     "bindings (default: models/ssp/<plant model>.ssd)")
-    ap.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
-    ap.add_argument("--step", type=float, default=0.01, help="macro step in s (default: 0.01)")
+    ap.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
+    ap.add_argument("--step", type=positive_float, default=0.01, help="macro step in s (default: 0.01)")
     ap.add_argument("--order", choices=ORDERS, default="gauss-seidel",
                     help="gauss-seidel: controller then plant, no extra delay (= simulate); "
                          "jacobi: parallel, one-step command delay (default: gauss-seidel)")

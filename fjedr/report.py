@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .argtypes import int_at_least, positive_float
 from .linear import to_jsonable
 
 __all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
@@ -408,39 +409,15 @@ def _paper_html(a: dict) -> list[str]:
 DEFAULT_OUT = "out/analysis"
 
 
-def _positive_float(text: str) -> float:
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 2:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 2")
-    return v
-
-
 def add_analyze_arguments(parser) -> None:
     """The options of ``fjedr analyze`` (see :func:`cmd_analyze`)."""
     parser.add_argument("--plant", default="single_link_rig",
                         help="shipped model name or plant TOML file (default: single_link_rig)")
     parser.add_argument("--controller", default="fat",
                         help="baseline | fat | paper | controller TOML file (default: fat, the tuned preset)")
-    parser.add_argument("--stop-time", type=_positive_float, default=20.0, help="run length in s (default: 20)")
-    parser.add_argument("--ts", type=_positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    parser.add_argument("--points", type=_positive_int, default=50,
+    parser.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
+    parser.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    parser.add_argument("--points", type=int_at_least(2), default=50,
                         help="number of linearisation points along the run (default: 50)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")
     parser.add_argument("--fmu-dir", default=None,

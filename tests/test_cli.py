@@ -73,11 +73,20 @@ def test_console_entry_prints_no_traceback(tmp_path):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
-def test_bad_numbers_on_the_command_line_are_usage_errors(capsys):
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "--ts", "-1"], "positive"),
+    (["reproduce", "--stop-time", "nan"], "positive"),
+    (["reproduce", "--points", "-3"], "integer >= 0"),
+    (["cosim", "--step", "0"], "positive"),
+    (["analyze", "--points", "1"], "integer >= 2"),
+    (["campaign", "--workers", "0"], "integer >= 1"),
+    (["campaign", "--rel", "ten"], "not a number"),
+])
+def test_bad_numbers_on_the_command_line_are_usage_errors(capsys, argv, words):
     with pytest.raises(SystemExit) as exc:
-        main(["simulate", "--ts", "-1"])
+        main(argv)
     assert exc.value.code == 2
-    assert "positive" in capsys.readouterr().err
+    assert words in capsys.readouterr().err
 
 
 def test_reproduce_runs_both_presets_through_the_fmus(tmp_path, capsys):
