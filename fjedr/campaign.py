@@ -29,7 +29,7 @@ import numpy as np
 
 from .params import DisturbanceParams, PlantParams, load_plant, perturb_plant
 
-__all__ = ["Case", "BOUNDS", "violations", "robustness_cases", "run_case", "run_campaign", "write_campaign",
+__all__ = ["Case", "BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "robustness_cases", "run_case", "run_campaign", "write_campaign",
            "add_arguments", "cmd_campaign"]
 
 BOUNDS = {"rms_error": 0.02, "max_abs_error": 0.05, "saturation_fraction_after_2s": 0.05}
@@ -57,11 +57,17 @@ def violations(summary: dict, relax: float = 1.0) -> list[str]:
     out = [f"{key} = {max(summary[key]):.4g} > {relax * bound:.4g}"
            for key, bound in BOUNDS.items() if max(summary[key]) > relax * bound]
     out += [f"max_abs_u[{i + 1}] = {u:.4g} V > u_max = {um:.4g} V"
-            for i, (u, um) in enumerate(zip(summary["max_abs_u"], summary["u_max"])) if u > um]
+            for i, (u, um) in enumerate(zip(summary.get("max_abs_u", ()), summary.get("u_max", ()))) if u > um]
     worst_w = max(summary.get("max_weight_norm", {}).values(), default=0.0)
     if not worst_w < WEIGHT_BOUND:
         out.append(f"max weight norm = {worst_w:.4g} >= {WEIGHT_BOUND:g}")
     return out
+
+
+def disturbed_plant(plant: PlantParams, share: float) -> PlantParams:
+    """``plant`` with a constant disturbance phi of ``share`` times its smallest u_max (V)."""
+    amp = float(share * np.min(plant.joint.u_max))
+    return dataclasses.replace(plant, disturbance=DisturbanceParams(kind="constant", amplitude=amp))
 
 
 def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 20, rel: float = 0.2,
@@ -80,9 +86,8 @@ def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 2
     cases += [Case(f"perturbed_{s}", perturb_plant(plant, rel, s), controller, stop_time, ts)
               for s in range(seed, seed + count)]
     if disturbance > 0:
-        amp = float(disturbance * np.min(plant.joint.u_max))
-        disturbed = dataclasses.replace(plant, disturbance=DisturbanceParams(kind="constant", amplitude=amp))
-        cases.append(Case(f"disturbance_{amp:g}V", disturbed, controller, stop_time, ts))
+        disturbed = disturbed_plant(plant, disturbance)
+        cases.append(Case(f"disturbance_{disturbed.disturbance.amplitude:g}V", disturbed, controller, stop_time, ts))
     return cases
 
 

@@ -477,11 +477,9 @@ def _table(groups: list[dict], with_start: bool = True, with_limits: bool = Fals
 
 def reference_markdown(fmus: list[Path], specs: list[FmuSpec] | None = None) -> str:
     """The generated part of docs/fmu.md: ports and parameters of every FMU, from its modelDescription."""
-    src = {s.name: s.source for s in specs or []}
     out = []
     for fmu in fmus:
         root = _read_md(fmu)
-        name = root.get("modelName")
         co = root.find("CoSimulation")
         de = root.find("DefaultExperiment")
         rows = _rows(root)

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from .plant import Plant, sat
+from .plant import Plant
 
 __all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "jacobian", "linear_part"]
 

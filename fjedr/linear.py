@@ -50,7 +50,6 @@ removed exactly by a change of basis before eigenvalues and margins are computed
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import math

@@ -49,7 +49,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .params import DisturbanceParams, ParamError, PlantParams, load_plant, load_toml, perturb_plant
+from .campaign import BOUNDS, WEIGHT_BOUND, disturbed_plant, violations
+from .params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
 
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
@@ -58,10 +59,8 @@ __all__ = [
     "add_tune_arguments", "cmd_tune",
 ]
 
-RMS, MAX, SAT = 0.02, 0.05, 0.05
-"""Acceptance bounds: rms(e) and max|e| over the second half (rad), saturated share after 2 s."""
-WEIGHT_BOUND = 1e3
-"""A weight norm at or above this counts as unbounded."""
+RMS, MAX, SAT = BOUNDS["rms_error"], BOUNDS["max_abs_error"], BOUNDS["saturation_fraction_after_2s"]
+"""Acceptance bounds (:data:`fjedr.campaign.BOUNDS`): rms(e), max|e| over the second half (rad), saturated share."""
 FAIL_COST = 1e3
 """Cost of a run that is not finite or of gains the controller rejects."""
 DEFAULT_KEYS = ("K_D", "alpha", "Lambda", "Q_D", "Q_g", "Q_eta", "tau_v", "tau_md")
@@ -97,9 +96,8 @@ def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float
     cases += [Case(f"perturbed seed {seed + i}", perturb_plant(plant, rel, seed + i), 2.0)
               for i in range(1, robust + 1)]
     if disturbance > 0:
-        amp = float(disturbance * np.min(plant.joint.u_max))
-        cases.append(Case(f"disturbance {amp:g} V", dataclasses.replace(
-            plant, disturbance=DisturbanceParams(kind="constant", amplitude=amp)), 2.0))
+        disturbed = disturbed_plant(plant, disturbance)
+        cases.append(Case(f"disturbance {disturbed.disturbance.amplitude:g} V", disturbed, 2.0))
     return cases
 
 
@@ -118,11 +116,7 @@ def case_cost(summary: dict | None, relax: float = 1.0) -> float:
 
 def meets_bounds(summary: dict | None, relax: float = 1.0) -> bool:
     """Whether a run summary meets the acceptance bounds relaxed by ``relax``."""
-    if not summary or not summary.get("finite", False):
-        return False
-    return (max(summary["rms_error"]) <= RMS * relax and max(summary["max_abs_error"]) <= MAX * relax
-            and max(summary["saturation_fraction_after_2s"]) <= SAT * relax
-            and max(summary.get("max_weight_norm", {}).values(), default=0.0) < WEIGHT_BOUND)
+    return bool(summary) and not violations(summary, relax)
 
 
 def _controller(table: dict, plant: PlantParams, ts: float):
