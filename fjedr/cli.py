@@ -220,6 +220,11 @@ def main(argv=None) -> int:
     except ParamError as exc:
         print(f"fjedr: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. `head`: the reader left, the work is done
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":
