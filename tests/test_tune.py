@@ -124,3 +124,21 @@ def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path):
     assert written["total"] <= start["total"] + 1e-12
     header_nominal = [ln for ln in text.splitlines() if ln.startswith("# Nominal:")][0]
     assert f"rms {written['summaries'][0]['rms_error'][0]:.4f} rad" in header_nominal
+
+
+def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
+    """`fjedr tune` from the shipped rig preset: the preset it writes meets the controller issue's bounds
+    nominally and, relaxed 2x, on acceptance plants the search never saw (seeds 1-4) and the disturbance."""
+    from fjedr.campaign import robustness_cases, run_case, violations
+
+    out = tmp_path / "rig.fat.toml"
+    ap = argparse.ArgumentParser()
+    T.add_tune_arguments(ap)
+    args = ap.parse_args(["--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",
+                          "--analyze-points", "0", "--out", str(out)])
+    assert T.cmd_tune(args) == 0
+    cases = robustness_cases(load_plant("single_link_rig"), str(out), count=4)
+    records = [run_case(c) for c in cases]
+    assert all(r["status"] == "ok" for r in records), [r.get("error") for r in records]
+    assert violations(records[0]["summary"]) == []
+    assert {r["name"]: violations(r["summary"], 2.0) for r in records[1:]} == {r["name"]: [] for r in records[1:]}
