@@ -21,8 +21,26 @@ modulus among the eigenvalues of A that are not the n electrical poles (and h is
 most the communication interval).  A classical RK4 would instead need
 h < 2.8 La/Ra for stability alone.
 
-The phi-functions e^{hA}, phi_1..phi_3 are computed once per substep length by
-one matrix exponential of an augmented matrix and cached.
+With E = e^{hA}, E2 = e^{hA/2}, Q = (h/2) phi_1(hA/2) and b the forcing, one substep
+from x is
+
+    a  = E2 x + Q (N(x) + b)
+    b' = E2 x + Q (N(a) + b)
+    c  = E2 a + Q (2 N(b') - N(x) + b)
+    x+ = E x + F1 N(x) + F2 (N(a) + N(b')) + F3 N(c) + h phi_1(hA) b
+
+with F1 = h (phi_1 - 3 phi_2 + 4 phi_3), F2 = 2 h (phi_2 - 2 phi_3), F3 = h (4 phi_3 - phi_2)
+of hA.  The phi-functions come from one matrix exponential of an augmented matrix.
+
+Evaluation: every stage value is linear in z = [x, b_i, N(x), N(a), N(b'), N(c)], where
+b_i = (sat(u) - phi) / La is b in the current rows (its other rows are zero), and each
+stage needs only the entries of z filled before it.  So each stage is one product of a
+precomputed matrix with the leading part of z, then one evaluation of N, stored in z; x+ is
+one more product.  N only needs a few linear functions S y of the stage value y (theta,
+dtheta, the spring torque and A y in the link rows; for a rigid model that splits off the
+nonlinear part of eq. (1) in closed form, such as the single link, just theta), so the
+stage matrices are S times the stage maps.  They are built once per interval length dt
+and cached.
 """
 from __future__ import annotations
 
@@ -54,6 +72,10 @@ def linear_part(plant: Plant) -> np.ndarray:
     """A of dx/dt = A x + N(x): eqs. (2)-(3) exactly, eq. (1) linearised at rest (theta = 0).
 
     Only the link-acceleration rows (eq. 1) are approximate; N makes up the difference.
+    Where the plant splits off the nonlinear part of eq. (1) in closed form
+    (``plant.nonlinear_acceleration``, zero with its slope at rest), those rows are the
+    Jacobian of the remainder, which is linear: A x + N(x) is then f to rounding with
+    N = that nonlinear part.
     """
     n = plant.n
     J, K, r, La = plant.J, plant.K, plant.r, plant.La
@@ -64,7 +86,8 @@ def linear_part(plant: Plant) -> np.ndarray:
     A[thm, dthm] = eye
 
     def accel(y):
-        return plant.link_acceleration(y[:n], y[n:2 * n], K * (r * y[2 * n:3 * n] - y[:n]))
+        a = plant.link_acceleration(y[:n], y[n:2 * n], K * (r * y[2 * n:3 * n] - y[:n]))
+        return a if plant.nonlinear_acceleration is None else a - plant.nonlinear_acceleration(y[:n])
 
     A[dth, :3 * n] = jacobian(accel, np.zeros(3 * n))
     A[dthm, th] = np.diag(r * K / J)
@@ -90,7 +113,11 @@ def _phi_functions(hA):
 
 
 class Integrator:
-    """ETDRK4 integrator of a :class:`~fjedr.plant.Plant` over communication intervals."""
+    """ETDRK4 integrator of a :class:`~fjedr.plant.Plant` over communication intervals.
+
+    :meth:`step` works in buffers owned by the integrator: one instance must not be
+    stepped from two threads at once.
+    """
 
     def __init__(self, plant: Plant, substep_per_period: float = SUBSTEP_PER_PERIOD):
         self.plant = plant
@@ -101,9 +128,22 @@ class Integrator:
         slow = np.abs(eig)[np.abs(eig) < electrical.min() * (1 - 1e-9)]
         self.omega_max = float(slow.max()) if slow.size else 1.0
         self.h_max = substep_per_period * 2 * math.pi / self.omega_max
-        self._link = slice(n, 2 * n)
-        self._A_link = self.A[self._link].copy()
-        self._cache: dict[float, tuple] = {}
+        # S: what N needs of a state y (module docstring), and N as a function of S y (into out=)
+        self._N = plant.nonlinear_acceleration
+        if self._N is None:
+            zero = np.zeros((n, n))
+            tau_s = np.hstack((-np.diag(plant.K), zero, np.diag(plant.K * plant.r), zero, zero))
+            self._S = np.vstack((np.eye(2 * n, 5 * n), tau_s, self.A[n:2 * n]))
+            self._N = self._residual_of_link_rows
+        else:
+            self._S = np.eye(n, 5 * n)
+        # z = [x, b_i, N(x), N(a), N(b'), N(c)]; the stage giving N(x) reads x, the one giving
+        # N(a) also b_i and N(x), and so on: each reads the entries filled before it
+        self._z = np.zeros(10 * n)
+        self._z_x, self._z_b = self._z[:5 * n], self._z[5 * n:6 * n]
+        self._z_in = [self._z[:5 * n]] + [self._z[:(6 + k) * n] for k in range(1, 4)]
+        self._z_N = [self._z[(6 + k) * n:(7 + k) * n] for k in range(4)]
+        self._Sy = np.empty(self._S.shape[0])
         self._plans: dict[float, tuple] = {}
         self._neg_u_max = -plant.u_max
 
@@ -111,63 +151,61 @@ class Integrator:
         """Number of equal substeps used for an interval of length dt (s)."""
         return max(1, math.ceil(dt / self.h_max - 1e-9))
 
-    def _coefficients(self, h: float):
-        c = self._cache.get(h)
-        if c is None:
+    def _plan(self, dt: float):
+        """(substep count, the four stage matrices, the update matrix) for an interval dt, cached per dt."""
+        plan = self._plans.get(dt)
+        if plan is None:
+            n = self.plant.n
+            m = self.substeps(dt)
+            h = dt / m
             E, p1, p2, p3 = _phi_functions(h * self.A)
             E2, q1, _, _ = _phi_functions(0.5 * h * self.A)
             Q = 0.5 * h * q1
             F1, F2, F3 = h * (p1 - 3 * p2 + 4 * p3), 2 * h * (p2 - 2 * p3), h * (4 * p3 - p2)
-            L = self._link
-            # columns acting on the link-acceleration residual, and the constant-forcing maps
-            c = (E, E2, Q[:, L], F1[:, L], F2[:, L], F3[:, L], Q, h * p1)
-            if len(self._cache) > 64:
-                self._cache.clear()
-            self._cache[h] = c
-        return c
-
-    def _plan(self, dt: float):
-        """(substep count, coefficients, forcing maps) for an interval dt, cached per dt."""
-        plan = self._plans.get(dt)
-        if plan is None:
-            m = self.substeps(dt)
-            E, E2, Ql, F1l, F2l, F3l, Q, Hp1 = self._coefficients(dt / m)
-            # b is zero but in the current rows: only those columns of Q and h phi_1 act on it
-            i_a = slice(4 * self.plant.n, None)
-            plan = (m, (E, E2, Ql, F1l, F2l, F3l), Q[:, i_a], Hp1[:, i_a])
+            link, i_a = slice(n, 2 * n), slice(4 * n, 5 * n)
+            # N acts on the link rows only, b on the current rows only
+            Qn, Qb, Hb = Q[:, link], Q[:, i_a], h * p1[:, i_a]
+            zero = np.zeros((5 * n, n))
+            # Y_s: the stage value s as a map of the leading part of z (module docstring)
+            Y_a = np.hstack((E2, Qb, Qn))
+            Y_b = np.hstack((E2, Qb, zero, Qn))
+            Y_c = np.hstack((E2 @ E2, E2 @ Qb + Qb, E2 @ Qn - Qn, zero, 2 * Qn))   # E2 a + ...
+            Y_new = np.hstack((E, Hb, F1[:, link], F2[:, link], F2[:, link], F3[:, link]))
+            stages = [self._S] + [self._S @ Y for Y in (Y_a, Y_b, Y_c)]
+            plan = (m, stages, Y_new)
             if len(self._plans) > 64:
                 self._plans.clear()
             self._plans[dt] = plan
         return plan
 
+    def _residual_of_link_rows(self, Sy, out=None):
+        """N in the link rows from S y = [theta, dtheta, spring torque, A[dtheta rows] y]."""
+        n = self.plant.n
+        ddtheta = self.plant.link_acceleration(Sy[:n], Sy[n:2 * n], Sy[2 * n:3 * n])
+        return np.subtract(ddtheta, Sy[3 * n:], out=out)
+
     def residual(self, y):
         """N(y) in the link-acceleration rows: eq. (1) minus its linear part ``A[dtheta rows] @ y``."""
-        plant, n = self.plant, self.plant.n
-        th = y[:n]
-        tau_s = plant.K * (plant.r * y[2 * n:3 * n] - th)
-        return plant.link_acceleration(th, y[n:2 * n], tau_s) - self._A_link.dot(y)
+        return self._N(self._S.dot(np.asarray(y, float)))
 
     def step(self, x, dt: float, u, phi=0.0):
         """State after ``dt`` seconds from ``x`` with voltage command ``u`` held (saturated here, eq. 4).
 
-        ``M.dot(v)`` is ``M @ v`` (the same BLAS call) with less dispatch overhead.
+        ``M.dot(v, out)`` is ``M @ v`` (the same BLAS call) with less dispatch overhead.
         """
         x = np.asarray(x, float)
         if dt <= 0:
             return x.copy()
         plant = self.plant
-        m, (E, E2, Ql, F1l, F2l, F3l), Q_ia, Hp1_ia = self._plan(dt)
-        u_sat = np.minimum(np.maximum(np.asarray(u, float), self._neg_u_max), plant.u_max)  # sat, eq. (4)
-        b = (u_sat - phi) / plant.La
-        Qb, Hb = Q_ia.dot(b), Hp1_ia.dot(b)
-        N = self.residual
+        m, stages, Y_new = self._plan(dt)
+        b, Sy, N = self._z_b, self._Sy, self._N
+        np.minimum(np.maximum(u, self._neg_u_max, out=b), plant.u_max, out=b)  # sat, eq. (4)
+        np.subtract(b, phi, out=b)
+        np.divide(b, plant.La, out=b)  # not 1/La folded into Q: a phi beyond float range gives inf here
         for _ in range(m):
-            Nx = N(x)
-            E2x = E2.dot(x) + Qb
-            a = E2x + Ql.dot(Nx)
-            Na = N(a)
-            Nb = N(E2x + Ql.dot(Na))
-            c = E2.dot(a) + Ql.dot(2 * Nb - Nx) + Qb
-            Nc = N(c)
-            x = E.dot(x) + F1l.dot(Nx) + F2l.dot(Na + Nb) + F3l.dot(Nc) + Hb
+            self._z_x[...] = x
+            for G, z_in, z_N in zip(stages, self._z_in, self._z_N):
+                G.dot(z_in, out=Sy)
+                N(Sy, out=z_N)
+            x = Y_new.dot(self._z)
         return x

@@ -59,6 +59,8 @@ class Plant:
         closed_form = getattr(self.rigid, "link_acceleration", None)
         if closed_form is not None:
             self.link_acceleration = closed_form
+        # and may split off the part of it that is nonlinear at rest (the integrator's N)
+        self.nonlinear_acceleration = getattr(self.rigid, "nonlinear_acceleration", None)
 
     # ------------------------------------------------------------------ dynamics
     def link_acceleration(self, theta, dtheta, tau_s):

@@ -23,7 +23,8 @@ class SingleLink:
     """D = I + m lc^2, C = 0, g = m g0 lc sin(theta).
 
     Also offers the closed-form :meth:`link_acceleration`, which
-    :class:`fjedr.plant.Plant` uses instead of assembling and solving eq. (1).
+    :class:`fjedr.plant.Plant` uses instead of assembling and solving eq. (1), and
+    its part that is nonlinear at rest, :meth:`nonlinear_acceleration`.
     """
 
     n = 1
@@ -35,6 +36,7 @@ class SingleLink:
         self._C = np.zeros((1, 1))
         # (1,) arrays: numpy multiplies array by array faster than by a Python float
         self._D_1, self._mgl_1 = self._D[0], np.array([self._mgl])
+        self._mgl_D_1 = self._mgl_1 / self._D_1
 
     def D(self, theta):
         return self._D
@@ -48,6 +50,11 @@ class SingleLink:
     def link_acceleration(self, theta, dtheta, tau_s):
         """ddtheta of eq. (1) in closed form: (tau_s - m g0 lc sin(theta)) / D (C = 0)."""
         return (tau_s - self._mgl_1 * np.sin(theta)) / self._D_1
+
+    def nonlinear_acceleration(self, theta, out=None):
+        """The part of :meth:`link_acceleration` that is not linear in the state:
+        m g0 lc (theta - sin theta) / D, zero with its slope at theta = 0 (into ``out`` if given)."""
+        return np.multiply(self._mgl_D_1, theta - np.sin(theta), out=out)
 
     def potential(self, theta):
         """Gravity potential energy in J, zero hanging down."""

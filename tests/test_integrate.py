@@ -108,6 +108,20 @@ def test_linear_part_is_jacobian_at_rest(model_name):
     np.testing.assert_allclose(integ.A, A_fd, rtol=1e-6, atol=1e-6 * np.abs(A_fd).max())
 
 
+def test_linear_part_plus_residual_is_rhs(model_name):
+    # A x + N(x) = f(x), N zero but in the link-acceleration rows, away from rest too.
+    plant = plant_of(model_name)
+    integ = Integrator(plant)
+    n = plant.n
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = rng.uniform(-1.0, 1.0, 5 * n) * np.repeat([2.0, 5.0, 20.0, 50.0, 1.0], n)
+        f = plant.rhs(x, np.zeros(n))
+        Ax_N = integ.A @ x
+        Ax_N[n:2 * n] += integ.residual(x)
+        np.testing.assert_allclose(Ax_N, f, rtol=1e-12, atol=1e-12 * np.abs(f).max())
+
+
 def test_substeps_formula(model_name):
     """h = dt / m <= SUBSTEP_PER_PERIOD * 2 pi / omega_max with m as small as that allows.
 
