@@ -49,6 +49,21 @@ def _col(points, key):
     return np.array([np.nan if p.get(key) is None else p[key] for p in points], float)
 
 
+def _time_figure(plt, t, y, segs, label, ylabel, title, *, limit, color):
+    """One quantity along the run, saturated segments shaded, its stability limit as a line."""
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    _shade(ax, segs)
+    ax.plot(t, y, "o-", ms=3, color=color, label=label)
+    ax.axhline(limit, color="k", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def figures(analysis: dict, run_result=None) -> dict:
     """Matplotlib figures of an analysis: name -> Figure.
 
@@ -64,30 +79,13 @@ def figures(analysis: dict, run_result=None) -> dict:
     ts = analysis["ts"]
     figs = {}
 
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    _shade(ax, segs)
-    ax.plot(t, _col(pts, "max_real_eig"), "o-", ms=3, label="max Re(eig), continuous model")
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("max Re(eig) [1/s]")
-    ax.set_title("Frozen-time closed-loop eigenvalues (continuous model)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    figs["eigs"] = fig
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    _shade(ax, segs)
-    ax.plot(t, _col(pts, "spectral_radius"), "o-", ms=3, color="C3",
-            label=f"spectral radius, sampled loop (Ts = {ts * 1e3:g} ms)")
-    ax.axhline(1.0, color="k", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("spectral radius")
-    ax.set_title("Sampled-data loop: ZOH plant with the discrete controller step")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    figs["rho"] = fig
+    figs["eigs"] = _time_figure(plt, t, _col(pts, "max_real_eig"), segs, "max Re(eig), continuous model",
+                                "max Re(eig) [1/s]", "Frozen-time closed-loop eigenvalues (continuous model)",
+                                limit=0.0, color="C0")
+    figs["rho"] = _time_figure(plt, t, _col(pts, "spectral_radius"), segs,
+                               f"spectral radius, sampled loop (Ts = {ts * 1e3:g} ms)", "spectral radius",
+                               "Sampled-data loop: ZOH plant with the discrete controller step", limit=1.0,
+                               color="C3")
 
     fig, axs = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
     gm_ct = 20 * np.log10(_col(pts, "gm"))

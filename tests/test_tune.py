@@ -75,19 +75,24 @@ def test_format_preset_round_trips_through_toml():
     assert tomllib.loads(text) == table
 
 
-def test_bad_inputs_raise_param_error(tmp_path):
+def run_tune(*argv) -> int:
+    """``fjedr tune`` with these options, in this process."""
     ap = argparse.ArgumentParser()
     T.add_tune_arguments(ap)
+    return T.cmd_tune(ap.parse_args(list(argv)))
+
+
+def test_bad_inputs_raise_param_error(tmp_path):
     with pytest.raises(ParamError):
-        T.cmd_tune(ap.parse_args(["--plant", "no_such_plant"]))
+        run_tune("--plant", "no_such_plant")
     with pytest.raises(ParamError, match="--max-evals"):
-        T.cmd_tune(ap.parse_args(["--max-evals", "0", "--analyze-points", "0", "--out", str(tmp_path / "a.toml")]))
+        run_tune("--max-evals", "0", "--analyze-points", "0", "--out", str(tmp_path / "a.toml"))
     with pytest.raises(ParamError, match="--robust"):
-        T.cmd_tune(ap.parse_args(["--robust", "-2", "--out", str(tmp_path / "a.toml")]))
+        run_tune("--robust", "-2", "--out", str(tmp_path / "a.toml"))
     with pytest.raises(ParamError, match="--keys"):
-        T.cmd_tune(ap.parse_args(["--keys", "bogus", "--out", str(tmp_path / "a.toml")]))
+        run_tune("--keys", "bogus", "--out", str(tmp_path / "a.toml"))
     with pytest.raises(ParamError, match="existing TOML file"):
-        T.cmd_tune(ap.parse_args(["--start", str(tmp_path / "missing.toml")]))
+        run_tune("--start", str(tmp_path / "missing.toml"))
 
 
 def test_search_keeps_the_start_when_nothing_is_better():
@@ -104,11 +109,8 @@ def test_search_keeps_the_start_when_nothing_is_better():
 def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path):
     """A real bounded run (nominal + 1 perturbed + disturbed plant, 6 evaluations, 5-point linear check)."""
     out = tmp_path / "rig.fat.toml"
-    ap = argparse.ArgumentParser()
-    T.add_tune_arguments(ap)
-    args = ap.parse_args(["--plant", "single_link_rig", "--start", "paper", "--robust", "1", "--max-evals", "6",
-                          "--analyze-points", "3", "--out", str(out)])
-    assert T.cmd_tune(args) == 0
+    assert run_tune("--plant", "single_link_rig", "--start", "paper", "--robust", "1", "--max-evals", "6",
+                    "--analyze-points", "3", "--out", str(out)) == 0
     text = out.read_text()
     plant = load_plant("single_link_rig")
     ctrl, _, kind = make_controller(str(out), plant, 0.01)
@@ -132,11 +134,8 @@ def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     from fjedr.campaign import robustness_cases, run_case, violations
 
     out = tmp_path / "rig.fat.toml"
-    ap = argparse.ArgumentParser()
-    T.add_tune_arguments(ap)
-    args = ap.parse_args(["--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",
-                          "--analyze-points", "0", "--out", str(out)])
-    assert T.cmd_tune(args) == 0
+    assert run_tune("--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",
+                    "--analyze-points", "0", "--out", str(out)) == 0
     cases = robustness_cases(load_plant("single_link_rig"), str(out), count=4)
     records = [run_case(c) for c in cases]
     assert all(r["status"] == "ok" for r in records), [r.get("error") for r in records]
