@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+import numpy as np
+
 from .argtypes import int_at_least, positive_float
 
 __all__ = ["main"]
@@ -50,61 +52,67 @@ def _reproduce_fmus(plant, out):
     return ctrl_fmu, plant_fmu
 
 
-def _max_theta_difference(a, b, n) -> float:
-    return float(max(abs(a.joint("theta", n) - b.joint("theta", n)).max(), 0.0))
+def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
+    """One run of ``fjedr reproduce``: the in-process loop (with the analysis when asked), the FMUs, the files.
+
+    Returns the run's summary and the analysis verdict (None without analysis).
+    """
+    from .figures import paper_figures
+    from .presets import make_controller
+    from .sim import simulate, write_result
+
+    ctrl, _, kind = make_controller(preset, plant, args.ts)
+    extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
+    verdict = None
+    if args.points > 0:
+        from .linear import analyze
+        from .report import write_report
+
+        print(f"  linearising the loop at {args.points} points ...", flush=True)
+        # analyze runs the in-process loop itself; that run is the oracle of the FMU check too
+        analysis, oracle = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
+                                   return_result=True)
+        report = write_report(analysis, oracle, out / label / "analysis")
+        verdict = analysis["verdict"]
+        extra["analysis_verdict"] = verdict
+        extra["analysis_reasons"] = analysis.get("verdict_reasons", [])
+    else:
+        oracle = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+    res = oracle
+    if fmus:
+        from .cosim import cosim
+        from .ssp import fmu_parameter_values
+
+        start = {"Ts": args.ts, **fmu_parameter_values(ctrl.params)}
+        res = cosim(fmus[0], fmus[1], stop_time=args.stop_time, step=args.ts, order="gauss-seidel",
+                    parameters={"controller": start})
+        extra["fmus"] = [str(p) for p in fmus]
+        extra["max_abs_theta_difference_vs_inprocess"] = float(
+            np.max(np.abs(res.joint("theta", plant.n) - oracle.joint("theta", plant.n))))
+    run_dir = write_result(res, out / label, extra)
+    figs = paper_figures(res, out / "figures", label, plant.joint.u_max)
+    _print_summary(f"{plant.name} / {label}", res.summary)
+    print(f"  -> {run_dir}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
+    if fmus:
+        print(f"  FMU co-simulation vs in-process loop: max |theta difference| = "
+              f"{extra['max_abs_theta_difference_vs_inprocess']:.3g} rad")
+    if verdict:
+        print(f"  analysis: {verdict}\n  -> {report}")
+    return res.summary, verdict
 
 
 def cmd_reproduce(args) -> int:
     """Section 5 of the paper: single_link_rig, theta(0) = 0, 20 s, Ts = 10 ms, tuned and paper presets."""
     from pathlib import Path
 
-    from .figures import paper_figures
     from .params import load_plant
-    from .presets import make_controller
-    from .sim import simulate, write_result
 
     plant = load_plant(args.plant)
     out = Path(args.out)
     print(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
           f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
     fmus = _reproduce_fmus(plant, out / "fmu") if args.engine == "fmu" else None
-    rows = []
-    for preset, label in REPRODUCE_PRESETS:
-        ctrl, _, kind = make_controller(preset, plant, args.ts)
-        oracle = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
-        extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
-        res = oracle
-        if fmus:
-            from .cosim import cosim
-            from .ssp import fmu_parameter_values
-
-            start = {"Ts": args.ts, **fmu_parameter_values(ctrl.params)}
-            res = cosim(fmus[0], fmus[1], stop_time=args.stop_time, step=args.ts, order="gauss-seidel",
-                        parameters={"controller": start})
-            extra["fmus"] = [str(p) for p in fmus]
-            extra["max_abs_theta_difference_vs_inprocess"] = _max_theta_difference(res, oracle, plant.n)
-        verdict = None
-        if args.points > 0:
-            from .linear import analyze
-            from .report import write_report
-
-            print(f"  linearising the loop at {args.points} points ...", flush=True)
-            analysis, run = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                                    return_result=True)
-            report = write_report(analysis, run, out / label / "analysis")
-            verdict = analysis["verdict"]
-            extra["analysis_verdict"] = verdict
-            extra["analysis_reasons"] = analysis.get("verdict_reasons", [])
-        run_dir = write_result(res, out / label, extra)
-        figs = paper_figures(res, out / "figures", label, plant.joint.u_max)
-        _print_summary(f"{plant.name} / {label}", res.summary)
-        print(f"  -> {run_dir}/result.csv, summary.json, {len(figs)} figures in {out / 'figures'}")
-        if fmus:
-            print(f"  FMU co-simulation vs in-process loop: max |theta difference| = "
-                  f"{extra['max_abs_theta_difference_vs_inprocess']:.3g} rad")
-        if verdict:
-            print(f"  analysis: {verdict}\n  -> {report}")
-        rows.append((label, res.summary, verdict))
+    rows = [(label, *_reproduce_run(plant, preset, label, args, fmus, out)) for preset, label in REPRODUCE_PRESETS]
     print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
     for label, s, verdict in rows:
         print(f"{label:<8} {s['rms_error'][0]:12.4f}  {s['max_abs_error'][0]:12.4f}  {s['max_abs_u'][0]:10.2f}  "

@@ -61,6 +61,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .campaign import BOUNDS
 from .params import PlantParams, load_plant
 from .plant import Plant, make_disturbance, sat, unpack
 
@@ -842,6 +843,11 @@ class _Recorder:
     def __init__(self, ctrl, indices):
         self.ctrl, self.indices, self.k, self.records = ctrl, set(int(i) for i in indices), 0, {}
 
+    @property
+    def params(self):
+        """The wrapped controller's parameters (``simulate`` records what they allow, e.g. V_tracking)."""
+        return self.ctrl.params
+
     def reset(self):
         self.ctrl.reset()
         self.k = 0
@@ -1104,7 +1110,7 @@ def paper_conditions(plant_params: PlantParams, ctrl, res, ts: float) -> dict:
                    f"{out['approximation']['eta_components_max_abs_V']['La*di_a']:.3g} V inside eta")})
     violations.append({
         "what": "eta of (16) is not a function of time alone",
-        "detail": (f"eta contains La dI_a, Ra I_a, (Kb_hat - Kb) dtheta_m and dzn(u) (maxima "
+        "detail": ("eta contains La dI_a, Ra I_a, (Kb_hat - Kb) dtheta_m and dzn(u) (maxima "
                    + ", ".join(f"{k_} {v_:.3g} V" for k_, v_ in out["approximation"]["eta_components_max_abs_V"].items())
                    + f"), all functions of the state and the command; the best fit on z(t) explains "
                    f"R^2 = {out['approximation']['eta_fit_r2']:.3f} of its variance and leaves "
@@ -1462,7 +1468,7 @@ def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
     return ctrl, getattr(getattr(ctrl, "params", None), "name", type(ctrl).__name__)
 
 
-TRACK_RMS, TRACK_MAX = 0.02, 0.05
+TRACK_RMS, TRACK_MAX = BOUNDS["rms_error"], BOUNDS["max_abs_error"]
 """Tracking bounds (rad) on rms|e| and max|e| over the run's second half (10-20 s of the paper's run)."""
 
 

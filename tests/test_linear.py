@@ -338,3 +338,17 @@ def test_verdict_on_the_paper_preset_agrees_with_the_run_and_says_why():
     assert f"spectral radius reaches {a['worst']['spectral_radius']:.3g}" in reasons
     assert a["worst"]["spectral_radius"] > 1.0
     assert "does not track" in reasons
+
+
+def test_the_analysed_run_is_the_in_process_run():
+    """analyze's own run is fjedr.sim.simulate's, column for column (fjedr reproduce uses it as the oracle)."""
+    from fjedr.presets import make_controller
+    from fjedr.sim import simulate
+
+    plant = load_plant("single_link_rig")
+    _, run = L.analyze(plant, "fat", stop_time=1.0, ts=0.01, points=3, return_result=True)
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    ref = simulate(plant, ctrl, stop_time=1.0, ts=0.01)
+    assert set(run.columns) == set(ref.columns) and "V_tracking" in run.columns
+    for name, col in ref.columns.items():
+        np.testing.assert_array_equal(run.columns[name], col, err_msg=name)
