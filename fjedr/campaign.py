@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .argtypes import int_at_least, positive_float
 from .params import DisturbanceParams, PlantParams, load_plant, perturb_plant
 
-__all__ = ["Case", "BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "robustness_cases", "run_case", "run_campaign", "write_campaign",
-           "add_arguments", "cmd_campaign"]
+__all__ = ["Case", "BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "robustness_cases", "run_case",
+           "run_campaign", "write_campaign", "add_arguments", "cmd_campaign"]
 
 BOUNDS = {"rms_error": 0.02, "max_abs_error": 0.05, "saturation_fraction_after_2s": 0.05}
 """Tracking bounds of the controller issue (rad, rad, share of samples), per joint, errors over 10-20 s."""
@@ -175,8 +176,6 @@ def add_arguments(ap) -> None:
     """The ``fjedr campaign`` options."""
     ap.add_argument("--plant", default="single_link_rig", help="plant TOML file or model name (default: single_link_rig)")
     ap.add_argument("--controller", default="fat", help="baseline | fat | paper | TOML file (default: fat)")
-    from .argtypes import int_at_least, positive_float
-
     ap.add_argument("--samples", type=int_at_least(0), default=20, help="number of perturbed plants (default: 20)")
     ap.add_argument("--rel", type=positive_float, default=0.2, help="relative parameter perturbation (default: 0.2 = +-20 %%)")
     ap.add_argument("--disturbance", type=float, default=0.1,

@@ -112,17 +112,12 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
         stacked = np.array([d[name] for d in diags]).reshape(len(diags), -1)
         for j, cname in enumerate(column_names(name, diags[0][name])):
             cols[cname] = stacked[:, j]
+    res = Result(time, cols)
     fat = getattr(controller, "params", None)
     if hasattr(fat, "Kb_hat") and "S[1]" in cols:
-        cols["V_tracking"] = tracking_lyapunov(plant, X, _joint_columns(cols, "S", n),
-                                               _joint_columns(cols, "e_theta", n), fat)
-    res = Result(time, cols)
+        res.columns["V_tracking"] = tracking_lyapunov(plant, X, res.joint("S", n), res.joint("e_theta", n), fat)
     res.summary = summarize(res, plant_params, ts, stop_time)
     return res
-
-
-def _joint_columns(cols: dict, name: str, n: int) -> np.ndarray:
-    return np.column_stack([cols[f"{name}[{i + 1}]"] for i in range(n)])
 
 
 def tracking_lyapunov(plant: Plant, X: np.ndarray, S: np.ndarray, e_theta: np.ndarray, params) -> np.ndarray:
