@@ -31,7 +31,7 @@ import zipfile
 from pathlib import Path
 
 from . import __version__
-from .params import MODELS_DIR, ParamError, load_plant, load_toml
+from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
            "postprocess", "write_docs", "unit_definition", "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
@@ -66,9 +66,8 @@ class FmuSpec:
             ("fjedr_fmu_plant", "PlantSlave")
 
 
-def plant_models() -> list[str]:
-    """Stems of every ``models/*.toml`` that has a ``[rigid]`` table (plants, not controller presets)."""
-    return [p.stem for p in sorted(MODELS_DIR.glob("*.toml")) if "rigid" in load_toml(p)]
+plant_models = shipped_plant_models
+"""The models that get a plant FMU: :func:`fjedr.params.shipped_plant_models`."""
 
 
 def _tuplist(x):

@@ -37,6 +37,7 @@ __all__ = [
     "PlantParams",
     "load_plant",
     "resolve_model_file",
+    "shipped_plant_models",
     "MODELS_DIR",
 ]
 
@@ -197,15 +198,19 @@ def load_toml(path: str | Path) -> dict:
         raise ParamError(path, "<file>", str(path), f"invalid TOML: {exc}") from None
 
 
-def resolve_model_file(name_or_path: str | Path, suffix: str = ".toml") -> Path:
-    """A path as given if it exists, else ``models/<name><suffix>``."""
+def resolve_model_file(name_or_path: str | Path, suffix: str = ".toml", known=None) -> Path:
+    """A path as given if it exists, else ``models/<name><suffix>``.
+
+    ``known``: a callable giving the shipped names to list when neither exists
+    (default: every ``models/*<suffix>`` without a second dot in its stem).
+    """
     p = Path(name_or_path)
     if p.exists():
         return p
     cand = MODELS_DIR / f"{name_or_path}{suffix}"
     if cand.exists():
         return cand
-    known = sorted(q.stem for q in MODELS_DIR.glob(f"*{suffix}") if "." not in q.stem)
+    known = known() if known else sorted(q.stem for q in MODELS_DIR.glob(f"*{suffix}") if "." not in q.stem)
     raise ParamError(name_or_path, "<file>", str(name_or_path),
                      f"no such file and no shipped model of that name (shipped: {', '.join(known)})")
 
@@ -355,8 +360,13 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
 
 def load_plant(name_or_path: str | Path) -> PlantParams:
     """Load and validate a plant file: a path, or the name of a shipped model in ``models/``."""
-    path = resolve_model_file(name_or_path)
+    path = resolve_model_file(name_or_path, known=shipped_plant_models)
     return plant_from_dict(load_toml(path), file=path)
+
+
+def shipped_plant_models() -> list[str]:
+    """Stems of every ``models/*.toml`` that has a ``[rigid]`` table (plants, not controller presets)."""
+    return [p.stem for p in sorted(MODELS_DIR.glob("*.toml")) if "rigid" in load_toml(p)]
 
 
 # --------------------------------------------------------------------------- perturbation

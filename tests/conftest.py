@@ -1,25 +1,16 @@
 """Shared test fixtures: the shipped plant models and the ``slow`` marker."""
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import pytest
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+from fjedr.params import shipped_plant_models
+
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
 
-def _shipped_plant_models() -> list[str]:
-    names = []
-    for path in sorted(MODELS_DIR.glob("*.toml")):
-        with open(path, "rb") as fh:
-            if "rigid" in tomllib.load(fh):
-                names.append(path.stem)
-    return names
-
-
-SHIPPED_MODELS = _shipped_plant_models()
+SHIPPED_MODELS = shipped_plant_models()
 """Every ``models/*.toml`` with a ``[rigid]`` table (i.e. a plant, not a controller preset)."""
 
 

@@ -58,7 +58,9 @@ def test_bad_plant_file_is_one_line_on_stderr_and_exit_2(tmp_path, capsys):
 
 def test_unknown_plant_and_controller_names_exit_2(tmp_path, capsys):
     assert main(["simulate", "--plant", "no_such_plant", "--out", str(tmp_path)]) == 2
-    assert "no_such_plant" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    # the shipped plants are listed, not the controller presets beside them in models/
+    assert "no_such_plant" in err and "(shipped: arm3, quanser_rotflex, single_link_rig, two_link_planar)" in err
     assert main(["simulate", "--controller", "no_such_controller", "--out", str(tmp_path)]) == 2
     assert "--controller" in capsys.readouterr().err
 
