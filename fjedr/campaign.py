@@ -49,6 +49,8 @@ class Case:
     controller: str = "fat"
     stop_time: float = 20.0
     ts: float = 0.01
+    delay: int = 0
+    """Samples between command and application (:func:`fjedr.sim.simulate`)."""
 
 
 def violations(summary: dict, relax: float = 1.0) -> list[str]:
@@ -73,7 +75,7 @@ def disturbed_plant(plant: PlantParams, share: float) -> PlantParams:
 
 def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 20, rel: float = 0.2,
                      disturbance: float = 0.1, seed: int = 1, stop_time: float = 20.0,
-                     ts: float = 0.01) -> list[Case]:
+                     ts: float = 0.01, delay: int = 0) -> list[Case]:
     """Nominal, ``count`` perturbed plants (seeds seed .. seed+count-1) and the disturbed nominal plant.
 
     A preset name (``fat``: the tuned preset of ``plant``) is resolved to its file once,
@@ -83,12 +85,13 @@ def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 2
 
     preset = controller_file(controller, plant) if controller in ("fat", "paper") else None
     controller = str(preset) if preset else controller
-    cases = [Case("nominal", plant, controller, stop_time, ts)]
-    cases += [Case(f"perturbed_{s}", perturb_plant(plant, rel, s), controller, stop_time, ts)
+    cases = [Case("nominal", plant, controller, stop_time, ts, delay)]
+    cases += [Case(f"perturbed_{s}", perturb_plant(plant, rel, s), controller, stop_time, ts, delay)
               for s in range(seed, seed + count)]
     if disturbance > 0:
         disturbed = disturbed_plant(plant, disturbance)
-        cases.append(Case(f"disturbance_{disturbed.disturbance.amplitude:g}V", disturbed, controller, stop_time, ts))
+        cases.append(Case(f"disturbance_{disturbed.disturbance.amplitude:g}V", disturbed, controller, stop_time, ts,
+                          delay))
     return cases
 
 
@@ -101,7 +104,7 @@ def run_case(case: Case) -> dict:
     record = {"name": case.name, "plant": case.plant.name, "controller": case.controller}
     try:
         ctrl, _, _ = make_controller(case.controller, case.plant, case.ts)
-        summary = simulate(case.plant, ctrl, stop_time=case.stop_time, ts=case.ts).summary
+        summary = simulate(case.plant, ctrl, stop_time=case.stop_time, ts=case.ts, delay=case.delay).summary
     except Exception as exc:  # recorded, not fatal: the campaign goes on
         record.update(status="failed", error=f"{type(exc).__name__}: {exc}",
                       traceback=traceback.format_exc(limit=4))
@@ -184,6 +187,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--seed", type=int, default=1, help="first perturbation seed (default: 1)")
     ap.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     ap.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    ap.add_argument("--delay", type=int, choices=(0, 1), default=0,
+                    help="samples between command and application, 0 or 1 (default: 0)")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="dask worker processes (default: 2)")
     ap.add_argument("--out", default="out/campaign", help="output directory (default: out/campaign/)")
 
@@ -192,7 +197,7 @@ def cmd_campaign(args) -> int:
     """Run the robustness campaign; exit 0 when every case ran and met the (relaxed) bounds, else 1."""
     plant = load_plant(args.plant)
     cases = robustness_cases(plant, args.controller, args.samples, args.rel, args.disturbance, args.seed,
-                             args.stop_time, args.ts)
+                             args.stop_time, args.ts, args.delay)
     print(f"campaign: {len(cases)} runs of {args.controller} on {plant.name} (+-{args.rel:.0%} parameters, "
           f"disturbance {args.disturbance:.0%} of u_max) on {args.workers} dask workers", flush=True)
     records = run_campaign(cases, workers=args.workers)

@@ -65,11 +65,16 @@ __all__ = [
     "unpack_weights",
     "estimates",
     "fictitious_control",
+    "regressor_signals",
     "voltage_control",
     "weight_rates",
     "update_rates",
     "lyapunov",
 ]
+
+
+REGRESSORS = ("measured", "desired")
+"""Choices of :attr:`FatParams.regressor`."""
 
 
 # --------------------------------------------------------------------------- parameters
@@ -120,6 +125,12 @@ class FatParams:
                          rule="nonnegative", default=0.0)
     tau_md: float = param("s", "time constant of the filter on dtheta_md (0 = none)", rule="nonnegative",
                           default=0.0)
+    regressor: str = param("-", "signals multiplying D_hat and C_hat in eq. (13) and in their update laws: "
+                           "'measured' = dv, v of eq. (7) (the paper), 'desired' = ddtheta_d, dtheta_d "
+                           "(no differentiated angles; docs/derivation.md section 8)",
+                           rule="text", default="measured", choices=REGRESSORS)
+    hold_saturated: bool = param("-", "hold the weights of joint j while its command is clipped to +-u_max "
+                                 "(docs/derivation.md section 8)", rule="bool", default=False)
     D_hat0: tuple = param("s^2", "initial constant-term weight of the diagonal entry D_hat[j, j]",
                           vector="broadcast", default=0.0)
     C_hat0: tuple = param("s", "initial constant-term weight of the diagonal entry C_hat[j, j]",
@@ -275,13 +286,28 @@ def estimates(W: np.ndarray, z: np.ndarray):
     return est[:, :n], est[:, n:2 * n], est[:, 2 * n], est[:, 2 * n + 1]
 
 
-def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv):
+def regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor: str = "measured"):
+    """The signals (a, w) that multiply D_hat and C_hat, in eq. (13) and in their update laws.
+
+    ``"measured"`` (the paper): a = dv (rad/s^2), w = v (rad/s) of eq. (7), which
+    contain the estimated link velocity.  ``"desired"``: a = ddtheta_d, w = dtheta_d,
+    the reference alone (docs/derivation.md section 8).
+    """
+    if regressor == "desired":
+        return ddtheta_d, dtheta_d
+    return dv, v
+
+
+def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv,
+                       regressor: str = "measured"):
     """Desired motor angle theta_md of eq. (13) and the error signals of eq. (7).
 
-    theta_md = D_hat dv + C_hat v + g_hat + r^-1 theta - K_D S, with
+    theta_md = D_hat a + C_hat w + g_hat + r^-1 theta - K_D S, with
     e = theta - theta_d, v = dtheta_d - Lambda e, dv = ddtheta_d - Lambda (dtheta - dtheta_d),
-    S = dtheta - v.  (Eq. (9) prints ``D_hat v``; substituting it into (8) does not
-    give the error equation (10), ``D_hat dv`` of (13) does.)
+    S = dtheta - v, and (a, w) = (dv, v) as in (13) or the reference's (ddtheta_d,
+    dtheta_d), see :func:`regressor_signals`.  (Eq. (9) prints ``D_hat v``;
+    substituting it into (8) does not give the error equation (10), ``D_hat dv`` of
+    (13) does.)
 
     Returns
     -------
@@ -291,7 +317,8 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     v = dtheta_d - Lambda * e
     dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
     S = dtheta - v
-    theta_md = np.dot(D_hat, dv) + np.dot(C_hat, v) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+    a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor)
+    theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
     return theta_md, e, S, v, dv
 
 
@@ -422,6 +449,8 @@ class FatController:
         self._zeros = np.zeros(self.n)
         self._zeros.setflags(write=False)
         self._measured = params.velocity == "measured"
+        self._regressor = params.regressor
+        self._hold = bool(params.hold_saturated)
         # scalars as (1,) arrays: numpy combines arrays faster than an array with a Python float
         self._tau_v, self._tau_md, self._ts_1 = (np.array([float(x)]) for x in (params.tau_v, params.tau_md, ts))
         # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
@@ -563,7 +592,7 @@ class FatController:
         z[0] = 1.0
         D_hat, C_hat, g_hat, eta_hat = estimates(self._W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat,
-                                                   g_hat, g.K_D, g.Lambda, g.r_inv)
+                                                   g_hat, g.K_D, g.Lambda, g.r_inv, self._regressor)
         dtheta_md = self._zeros if first else filtered_derivative(theta_md, self._theta_md_prev, self._dtheta_md,
                                                                    self._tau_md, self._ts_1)
         u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
@@ -573,8 +602,11 @@ class FatController:
                                        dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
         u = np.minimum(np.maximum(u_unsat, self._neg_umax), g.u_max)
 
-        rates = weight_rates(z, S, v, dv, e_theta, self._W, g.inv_q, self._sigma, out=self._rates)
+        a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, self._regressor)
+        rates = weight_rates(z, S, w, a, e_theta, self._W, g.inv_q, self._sigma, out=self._rates)
         rates *= self._ts_1
+        if self._hold:
+            rates[u != u_unsat] = 0.0  # rows of the clipped joints
         self._W += rates
 
         self._k += 1

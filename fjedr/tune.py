@@ -55,7 +55,7 @@ from .params import ParamError, PlantParams, load_plant, load_toml, perturb_plan
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
     "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
-    "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
+    "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
     "add_tune_arguments", "cmd_tune",
 ]
 
@@ -76,15 +76,32 @@ class Case:
     label: str
     plant: PlantParams
     relax: float = 1.0
+    delay: int = 0
+    """Samples between command and application, see :func:`fjedr.sim.simulate`."""
+
+
+def parse_delays(text) -> tuple[int, ...]:
+    """``"0,1"`` -> (0, 1): the loop delays (samples) every case is run with."""
+    try:
+        vals = tuple(int(x) for x in str(text).split(",") if x.strip())
+    except ValueError:
+        vals = ()
+    if not vals or any(v not in (0, 1) for v in vals) or len(set(vals)) != len(vals):
+        raise ParamError("--delay", "--delay", text, "must be 0, 1 or 0,1 (samples between command and "
+                         "application; each listed delay is checked)")
+    return vals
 
 
 def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float = 0.2,
-               disturbance: float = 0.1) -> list[Case]:
+               disturbance: float = 0.1, delays: Sequence[int] = (0,)) -> list[Case]:
     """Nominal plant, ``robust`` perturbed plants (seeds seed+1..seed+robust), disturbed nominal plant.
 
     ``disturbance`` is the constant voltage disturbance as a fraction of the
-    smallest u_max (0: no disturbed case).
+    smallest u_max (0: no disturbed case).  Every case is run once per entry of
+    ``delays`` (samples of loop delay, see :func:`fjedr.sim.simulate`); labels of
+    delayed cases end in ", delay 1".
     """
+    delays = parse_delays(",".join(str(d) for d in delays))
     if isinstance(robust, bool) or not isinstance(robust, (int, np.integer)) or robust < 0:
         raise ParamError("--robust", "--robust", robust, "must be an integer >= 0 (number of perturbed plants)")
     if not (isinstance(rel, (int, float)) and 0 <= rel < 1):
@@ -98,7 +115,8 @@ def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float
     if disturbance > 0:
         disturbed = disturbed_plant(plant, disturbance)
         cases.append(Case(f"disturbance {disturbed.disturbance.amplitude:g} V", disturbed, 2.0))
-    return cases
+    return [dataclasses.replace(c, label=c.label + (f", delay {d}" if d else ""), delay=d)
+            for d in delays for c in cases]
 
 
 def case_cost(summary: dict | None, relax: float = 1.0) -> float:
@@ -137,7 +155,7 @@ def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0)
         return FAIL_COST, None
     try:
         with np.errstate(all="ignore"):
-            res = simulate(case.plant, ctrl, stop_time=stop_time, ts=ts)
+            res = simulate(case.plant, ctrl, stop_time=stop_time, ts=ts, delay=case.delay)
     except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError):
         return FAIL_COST, None
     return case_cost(res.summary, case.relax), res.summary
@@ -470,8 +488,12 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
          keys: Sequence[str] = DEFAULT_KEYS, rel: float = 0.2, disturbance: float = 0.1, ts: float = 0.01,
          stop_time: float = 20.0, use_prior: bool = False, analyze_points: int = 20, step: float = 0.3,
          progress_every: int = 5, log: Callable[[str], None] | None = None, margin: int = 0,
-         min_decay: float = 1.0) -> dict:
-    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes."""
+         min_decay: float = 1.0, delays: Sequence[int] = (0,)) -> dict:
+    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes.
+
+    The start is checked linearly too (``start_linear``), so that the written
+    preset's margins can be shown next to the start's (:func:`compare_lines`).
+    """
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     start = dict(start)
     if use_prior:
@@ -479,7 +501,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     for k in SIGMA_KEYS:
         if k in keys and not np.any(_values(start, k) > 0):
             log(f"tune: {k} starts at 0 and is not searched (log space); set it > 0 in the start preset")
-    cases = make_cases(plant, robust, seed, rel, disturbance)
+    cases = make_cases(plant, robust, seed, rel, disturbance, delays)
     log(f"tune: {plant.name}: {len(cases)} cases ({', '.join(c.label for c in cases)}), "
         f"at most {max_evals} evaluations")
     if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
@@ -510,7 +532,9 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
         log("tune: no rounded point beats the start; writing the start values")
     log(f"tune: cost start {start_total:.4f} -> written {chosen_res['total']:.4f}; linear check ...")
     lin = linear_check(plant, chosen, ts, stop_time, analyze_points) if analyze_points > 0 else None
+    start_lin = linear_check(plant, start, ts, stop_time, analyze_points) if analyze_points > 0 else None
     return {"table": chosen, "result": chosen_res, "start_result": s["start_result"], "cases": cases,
+            "start_linear": start_lin,
             "search": s, "digits": digits, "linear": lin, "start_total": start_total,
             "margin": {"plants": len(mplants), "min_decay": min_decay, "seeds": f"{seed + 501}..{seed + 500 + margin}"}
             if mplants else None}
@@ -546,7 +570,8 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
     for c, s, cost in zip(cases[1:], res["summaries"][1:], res["costs"][1:]):
         h.append(f"{c.label}: {_fmt_summary(s)}.")
     if w:
-        h.append(f"Worst over the {len(rob)} search cases: {_fmt_summary(w)} (bounds x2: 0.04, 0.1, 10 %).")
+        h.append(f"Worst over the {len(rob)} perturbed/disturbed cases (of {len(cases)} search cases): "
+                 f"{_fmt_summary(w)} (bounds x2: 0.04, 0.1, 10 %).")
     lin = out["linear"]
     if lin:
         for k in ("frozen", "adaptive"):
@@ -555,6 +580,57 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
                      f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
                      f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")
     return h
+
+
+def _verdict(res: dict, cases: Sequence[Case]) -> str:
+    """"meets the bounds" or the labels of the cases that do not (relaxed bounds where relaxed)."""
+    bad = [c.label for c, sm in zip(cases, res["summaries"]) if not meets_bounds(sm, c.relax)]
+    return "meets the bounds on every case" if not bad else "FAILS on " + "; ".join(bad)
+
+
+_MARGINS = (  # (label, key in linear_check()["frozen"], unit, larger is better)
+    ("worst spectral radius, weights frozen", "spectral_radius", "", False),
+    ("worst sampled gain margin", "gm_db_sampled", "dB", True),
+    ("worst sampled phase margin", "pm_sampled", "deg", True),
+    ("worst sampled delay margin", "dm_sampled", "s", True),
+)
+
+
+def compare_lines(out: dict) -> list[str]:
+    """Terminal table: start preset vs written preset (cost, verdict, margins), then a warning per worse margin.
+
+    A margin that got worse is never silent: every entry of the linear check and
+    the decay rate of the cost that is worse for the written preset than for the
+    start gives a ``WARNING`` line.
+    """
+    cases, a, b = out["cases"], out["start_result"], out["result"]
+    rows = [("cost", f"{a['total']:.4f}", f"{b['total']:.4f}")]
+    rows.append(("nominal", _fmt_summary(a["summaries"][0]), _fmt_summary(b["summaries"][0])))
+    rob = [i for i, c in enumerate(cases) if c.relax != 1.0]
+    if rob:
+        wa = _worst([a["summaries"][i] for i in rob]) if a["complete"] else None
+        wb = _worst([b["summaries"][i] for i in rob])
+        rows.append((f"worst of {len(rob)} perturbed/disturbed",
+                     _fmt_summary(wa) if wa else "not run (search skipped the rest)", _fmt_summary(wb)))
+    rows.append(("verdict", _verdict(a, cases) if a["complete"] else "-", _verdict(b, cases)))
+    worse = []
+    if "decay" in b and "decay" in a:
+        rows.append(("worst linear decay rate (1/s)", f"{a['decay']:.3g}", f"{b['decay']:.3g}"))
+        if b["decay"] < a["decay"]:
+            worse.append(("worst linear decay rate", a["decay"], b["decay"], "1/s"))
+    la, lb = out.get("start_linear"), out.get("linear")
+    if la and lb:
+        for label, key, unit, larger in _MARGINS:
+            va, vb = la["frozen"][key], lb["frozen"][key]
+            rows.append((f"{label}{' (' + unit + ')' if unit else ''}", f"{va:.4g}", f"{vb:.4g}"))
+            if math.isnan(vb) and not math.isnan(va) or (vb < va if larger else vb > va):
+                worse.append((label, va, vb, unit))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows + [("", "start")])
+    lines = [f"{'':{w0}}  {'start':{w1}}  written"] + [f"{r[0]:{w0}}  {r[1]:{w1}}  {r[2]}" for r in rows]
+    lines += [f"WARNING: the written preset's {label} is worse than the start's: {va:.4g} -> {vb:.4g} {unit}".rstrip()
+              for label, va, vb, unit in worse]
+    return lines
 
 
 def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
@@ -582,6 +658,8 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                              "0 = no margin term (default: 0)")
     parser.add_argument("--min-decay", type=float, default=1.0,
                         help="decay rate (1/s) of the linearised loop below which the cost rises (default: 1)")
+    parser.add_argument("--delay", default="0",
+                        help="loop delays (samples) each case is run with: 0, 1 or 0,1 (default: 0)")
     parser.add_argument("--ts", type=float, default=0.01, help="sample time in s (default: 0.01)")
     parser.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
     parser.add_argument("--analyze-points", type=int, default=20,
@@ -613,12 +691,13 @@ def cmd_tune(args) -> int:
     keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
     if not keys:
         raise ParamError("--keys", "--keys", args.keys, "must name at least one key")
+    delays = parse_delays(args.delay)
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
     _controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
     out = tune(plant, start, robust=args.robust, max_evals=args.max_evals, seed=args.seed, keys=keys,
                rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
                use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
-               min_decay=args.min_decay)
+               min_decay=args.min_decay, delays=delays)
     table = dict(out["table"])
     table["name"] = f"{plant.name}_fat"
     table["description"] = f"FAT preset tuned for {plant.name} at Ts = {args.ts * 1e3:g} ms (fjedr tune)"
@@ -628,6 +707,8 @@ def cmd_tune(args) -> int:
         cmd += ["--keys", args.keys]
     if args.prior_weights:
         cmd += ["--prior-weights"]
+    if delays != (0,):
+        cmd += ["--delay", ",".join(map(str, delays))]
     for opt, val, dflt in (("--margin", args.margin, 0), ("--min-decay", args.min_decay, 1.0),
                            ("--rel", args.rel, 0.2), ("--disturbance", args.disturbance, 0.1),
                            ("--ts", args.ts, 0.01), ("--stop-time", args.stop_time, 20.0)):
@@ -640,8 +721,8 @@ def cmd_tune(args) -> int:
         out_path.write_text(text)
     except OSError as exc:
         raise ParamError(out_path, "--out", str(out_path), f"cannot write the preset: {exc.strerror}") from None
-    r = out["result"]
-    print(f"{plant.name}: cost {out['start_total']:.4f} (start) -> {r['total']:.4f}; nominal "
-          f"{_fmt_summary(r['summaries'][0])}")
+    print(f"{plant.name}: start {spec} vs written {out_path}")
+    for line in compare_lines(out):
+        print(line)
     print(f"wrote {out_path}")
     return 0

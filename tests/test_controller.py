@@ -11,6 +11,7 @@ from scipy.linalg import expm
 from fjedr.basis import fourier_basis
 from fjedr.controller import (FatController, FatGains, FatParams, check_condition_28, estimates,
                               fictitious_control, load_controller, lyapunov, p_matrix, pack_weights,
+                              regressor_signals,
                               unpack_weights, update_rates, voltage_control, weight_rates)
 from fjedr.params import MODELS_DIR, ParamError
 from fjedr.reference import paper_sinusoid
@@ -440,3 +441,99 @@ def test_paper_preset():
     assert p.reference.amplitude == (0.5,) and p.reference.frequency == (0.2,)
     c = FatController(p, 1, 0.01)
     assert np.all(c.W == 0.0)
+
+
+# --------------------------------------------------------------------------- options of docs/derivation.md section 8
+def test_regressor_signals_and_desired_theta_md():
+    """regressor = "desired": D_hat and C_hat multiply ddtheta_d and dtheta_d, not dv and v."""
+    v, dv, dthd, ddthd = (np.array([x]) for x in (0.5, -0.2, 0.2, -0.5))
+    assert regressor_signals(v, dv, dthd, ddthd) == (dv, v)
+    assert regressor_signals(v, dv, dthd, ddthd, "desired") == (ddthd, dthd)
+    args = ([0.3], [0.1], [0.4], [0.2], [-0.5], np.array([[0.05]]), np.array([[0.02]]), [0.1], 2.0, 3.0, 0.5)
+    md_m, e, S, v, dv = fictitious_control(*(np.asarray(a, float) for a in args))
+    md_d = fictitious_control(*(np.asarray(a, float) for a in args), regressor="desired")[0]
+    # same e, S, v, dv as the hand step above; theta_md differs by D_hat (ddtheta_d - dv) + C_hat (dtheta_d - v)
+    assert md_m[0] == pytest.approx(0.05 * -0.2 + 0.02 * 0.5 + 0.1 + 0.15 + 0.8, abs=1e-15)
+    assert md_d[0] - md_m[0] == pytest.approx(0.05 * (-0.5 + 0.2) + 0.02 * (0.2 - 0.5), abs=1e-15)
+
+
+def test_desired_regressor_drives_the_D_C_laws_with_the_reference():
+    p = load_controller(dict(HAND, regressor="desired"), 1, r=2.0, u_max=1e3)
+    c = FatController(p, 1, 0.01)
+    c.step(0.25, [0.3], [0.5], dtheta=[0.1], theta_d=[0.4], dtheta_d=[0.2], ddtheta_d=[-0.5])
+    z = np.array([1.0, math.sin(0.5), math.cos(0.5)])
+    S = c.diagnostics()["S"][0]
+    W_D, W_C, _, _ = c.weights()
+    # dW_D = -(1/q_D)(z ddtheta_d S + sigma_D W_D), dW_C = -(1/q_C)(z dtheta_d S)
+    np.testing.assert_allclose(W_D[0, 0], [0.05, 0, 0] - 0.01 / 2.0 * (z * -0.5 * S + 0.1 * np.r_[0.05, 0, 0]),
+                               rtol=0, atol=1e-16)
+    np.testing.assert_allclose(W_C[0, 0], -0.01 / 4.0 * (z * 0.2 * S + 0.2 * 0.0), rtol=0, atol=1e-16)
+
+
+def test_hold_saturated_freezes_only_the_clipped_joint():
+    """hold_saturated = true: a joint whose command is clipped keeps its weights for that sample."""
+    base = dict(K_D=1.0, Kb_hat=0.5, alpha=4.0, velocity="measured")
+    args = (0.1, [0.3, 0.3], [0.5, 2.0], [0.1, 0.1], [0.4, 0.4], [0.2, 0.2], [-0.5, -0.5])
+    ref = FatController(load_controller(base, 2, r=2.0, u_max=[5.0, 0.1]), 2, 0.01)
+    held = FatController(load_controller(dict(base, hold_saturated=True), 2, r=2.0, u_max=[5.0, 0.1]), 2, 0.01)
+    u_ref, u_held = ref.step(*args), held.step(*args)
+    d = held.diagnostics()
+    assert abs(d["u_unsat"][0]) < 5.0 and abs(d["u_unsat"][1]) > 0.1       # joint 2 clipped, joint 1 not
+    np.testing.assert_array_equal(u_ref, u_held)                          # the command itself is unchanged
+    np.testing.assert_array_equal(held.W[0], ref.W[0])                     # joint 1 learns as without the option
+    np.testing.assert_array_equal(held.W[1], np.zeros_like(held.W[1]))     # joint 2 held at its start
+    assert np.any(ref.W[1] != 0)
+
+
+class DesiredIdealPlant(IdealPlant):
+    """The ideal plant with regressor = "desired" in theta_md and in the D/C laws."""
+
+    def md(self, t, th, dth, W):
+        z = fourier_basis(t, self.g.beta, self.p.omega)
+        D_hat, C_hat, g_hat, eta_hat = estimates(W, z)
+        thd, dthd, ddthd = self.ref(t)
+        return fictitious_control(th, dth, thd, dthd, ddthd, D_hat, C_hat, g_hat, self.g.K_D, self.g.Lambda,
+                                  self.g.r_inv, "desired"), z, eta_hat
+
+    def rhs(self, t, x, h=1e-6):
+        g = self.g
+        th, dth, thm, W = self.split(x)
+        (thmd, e, S, v, dv), z, eta_hat = self.md(t, th, dth, W)
+        ddth = self.D_i_inv @ (thm - self.r_inv * th)
+        _, dthd, ddthd = self.ref(t)
+        dW = weight_rates(z, S, np.atleast_1d(dthd), np.atleast_1d(ddthd), thm - thmd, W, g.inv_q, g.sigma)
+        a = self.md(t + h, th + h * dth, dth + h * ddth, W + h * dW)[0][0]
+        b = self.md(t - h, th - h * dth, dth - h * ddth, W - h * dW)[0][0]
+        u, _ = voltage_control(thm, thmd, (a - b) / (2 * h), eta_hat, g.Kb_hat, g.alpha)
+        return np.concatenate([dth, ddth, u / self.Kb, dW.ravel()])
+
+
+def test_desired_regressor_V_dot_of_section_8():
+    """Section 8 of docs/derivation.md, n = 1, C = 0: with V' = V + 1/2 Lambda^2 D_i e^2,
+    dV'/dt = -(K_D - Lambda D_i) S^2 + S e_theta - Kb_hat alpha e_theta^2 - Lambda^3 D_i e^2."""
+    p = load_controller(dict(IDEAL, regressor="desired"), 1, r=2.0, u_max=1e9)
+    plant = DesiredIdealPlant(p, **IDEAL_SISO)
+    lam, D_i = float(p.Lambda[0]), 0.01
+
+    def V1(t, x):
+        V, S, e_theta = plant.V(t, x)
+        e = float(np.ravel(x[0] - plant.ref(t)[0])[0])
+        return V + 0.5 * lam ** 2 * D_i * e ** 2, S[0], e_theta[0], e
+
+    sol, ts, _ = _run(plant, 5.0, 3)
+    h = 1e-6
+    for t in (0.05, 0.5, 1.9, 4.5):
+        x = sol.sol(t)
+        dx = plant.rhs(t, x)
+        Vd = (V1(t + h, x + h * dx)[0] - V1(t - h, x - h * dx)[0]) / (2 * h)
+        _, S, eth, e = V1(t, x)
+        expected = (-(p.K_D[0] - lam * D_i) * S ** 2 + S * eth - p.Kb_hat[0] * p.alpha[0] * eth ** 2
+                    - lam ** 3 * D_i * e ** 2)
+        assert Vd == pytest.approx(expected, rel=1e-5, abs=1e-10)
+    V = np.array([V1(t, sol.sol(t))[0] for t in np.linspace(0, 5.0, 501)])
+    assert np.max(np.diff(V)) <= 1e-9 * V[0] and V[-1] < 0.05 * V[0]
+
+
+def test_default_options_are_the_papers_form():
+    p = FatParams(r=(2.0,), u_max=(12.0,))
+    assert p.regressor == "measured" and p.hold_saturated is False
