@@ -150,6 +150,12 @@ def cmd_tune(args) -> int:
     return run(args)
 
 
+def cmd_ablate(args) -> int:
+    from .ablate import cmd_ablate as run
+
+    return run(args)
+
+
 def cmd_campaign(args) -> int:
     from .campaign import cmd_campaign as run
 
@@ -206,6 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "analysis; writes a preset")
     add_tune_arguments(tp)
     tp.set_defaults(func=cmd_tune)
+
+    from .ablate import add_ablate_arguments
+
+    bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
+                        "learning term alone, paper gains, baseline, at delay 0 and 1")
+    add_ablate_arguments(bl)
+    bl.set_defaults(func=cmd_ablate)
 
     from .campaign import add_arguments as add_campaign_arguments
 

@@ -1,0 +1,202 @@
+"""Ablation of a FAT preset: ``fjedr ablate``.
+
+Which part of the controller does the work?  The preset is run, at Ts = 10 ms from
+theta(0) = 0 for 20 s (errors over 10-20 s, as in the acceptance bounds of
+:data:`fjedr.campaign.BOUNDS`), in each of these variants, each with every loop
+delay asked for (:func:`fjedr.sim.simulate`'s ``delay``):
+
+============================  ==========================================================
+as shipped                    the preset file itself
+frozen adaptation             every Q = 1e30: the weights stay at their start values
+zero priors                   D_hat0 = C_hat0 = g_hat0 = eta_hat0 = 0 (the paper's start)
+only g learns                 Q of the other three terms = 1e30 (likewise for eta, D/C)
+no D/C learning               Q_D = Q_C = 1e30, the rest as shipped
+paper regressor               ``regressor = "measured"`` (dv, v of eq. (7)), the rest as shipped
+                              (only when the preset uses ``"desired"``)
+with model priors             ``models/<plant>.fat_priors.toml`` (only if it exists)
+paper gains                   ``models/fat_paper.toml`` (eqs. (39)-(40))
+baseline                      the P-PI cascade (``--controller baseline``)
+============================  ==========================================================
+
+A Q of 1e30 makes the rate of every weight at least 1e28 times smaller than with
+the shipped Q, i.e. that term does not learn within a run.  The table has one row
+per variant and delay, with the per-joint numbers and whether the run meets the
+bounds; it is written as CSV, JSON and Markdown (:func:`write_ablation`).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .campaign import violations
+from .params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
+
+__all__ = ["FROZEN_Q", "LEARNING", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
+           "add_ablate_arguments", "cmd_ablate"]
+
+FROZEN_Q = 1e30
+"""Learning weight that stands for "this term does not learn" (rates divided by 1e30)."""
+LEARNING = {"g": ("Q_g",), "eta": ("Q_eta",), "D/C": ("Q_D", "Q_C")}
+"""The learning terms of the FAT controller and their learning-weight keys."""
+PRIOR_KEYS = ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")
+
+
+def _freeze(table: dict, keys: Sequence[str]) -> dict:
+    t = dict(table)
+    for k in keys:
+        t[k] = FROZEN_Q
+    return t
+
+
+def variants(table: dict, plant: PlantParams) -> list[tuple[str, object]]:
+    """(label, controller) per variant: a FAT table (dict) or a preset spec (str) for ``make_controller``."""
+    out: list[tuple[str, object]] = [("as shipped", dict(table))]
+    out.append(("frozen adaptation", _freeze(table, [k for ks in LEARNING.values() for k in ks])))
+    out.append(("zero priors", {**table, **{k: 0.0 for k in PRIOR_KEYS}}))
+    for term, keys in LEARNING.items():
+        others = [k for t, ks in LEARNING.items() if t != term for k in ks]
+        out.append((f"only {term} learns", _freeze(table, others)))
+    out.append(("no D/C learning", _freeze(table, LEARNING["D/C"])))
+    if table.get("regressor", "measured") == "desired":
+        out.append(("paper regressor (dv, v)", {**table, "regressor": "measured"}))
+    priors = MODELS_DIR / f"{plant.name}.fat_priors.toml"
+    if priors.exists():
+        out.append(("with model priors", str(priors)))
+    out.append(("paper gains", "paper"))
+    out.append(("baseline", "baseline"))
+    return out
+
+
+def run_variant(plant: PlantParams, controller, delay: int = 0, ts: float = 0.01,
+                stop_time: float = 20.0) -> dict | None:
+    """Summary (:func:`fjedr.sim.summarize`) of one run, None if the controller rejects the gains."""
+    from .controller import FatController, load_controller
+    from .presets import make_controller
+    from .sim import simulate
+
+    if isinstance(controller, dict):
+        data = {k: v for k, v in controller.items() if k != "controller"}
+        p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
+        ctrl = FatController(p, plant.n, ts)
+    else:
+        ctrl = make_controller(controller, plant, ts)[0]
+    with np.errstate(all="ignore"):
+        try:
+            return simulate(plant, ctrl, stop_time=stop_time, ts=ts, delay=delay).summary
+        except ValueError as exc:  # the controller refuses a non-finite state: a diverged run
+            return {"finite": False, "error": str(exc)}
+
+
+def _row(label: str, delay: int, s: dict | None, n: int) -> dict:
+    nan = [math.nan] * n
+    ok = bool(s) and s.get("finite", False)
+    row = {"variant": label, "delay": delay,
+           "rms_error": s["rms_error"] if ok else nan,
+           "max_abs_error": s["max_abs_error"] if ok else nan,
+           "saturation_fraction_after_2s": s["saturation_fraction_after_2s"] if ok else nan,
+           "max_weight_norm": max(s.get("max_weight_norm", {}).values(), default=math.nan) if ok else math.nan,
+           "finite": ok}
+    row["meets_bounds"] = ok and not violations(s)
+    row["violations"] = "; ".join(violations(s)) if ok else "diverged"
+    return row
+
+
+def ablate(plant: PlantParams, table: dict, delays: Sequence[int] = (0, 1), ts: float = 0.01,
+           stop_time: float = 20.0, log: Callable[[str], None] | None = None) -> list[dict]:
+    """Every variant of :func:`variants` at every delay: one row dict each (see :func:`_row`)."""
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    rows = []
+    for label, ctrl in variants(table, plant):
+        for d in delays:
+            s = run_variant(plant, ctrl, d, ts, stop_time)
+            rows.append(_row(label, d, s, plant.n))
+            log(f"ablate: {label}, delay {d}: {'meets the bounds' if rows[-1]['meets_bounds'] else rows[-1]['violations']}")
+    return rows
+
+
+def _joints(xs, fmt: str) -> str:
+    return "/".join("nan" if not math.isfinite(x) else fmt.format(x) for x in xs)
+
+
+def markdown_table(rows: Sequence[dict]) -> str:
+    """The rows as a Markdown table (per joint values separated by /)."""
+    lines = ["| variant | delay | rms \\|e\\| [rad] | max \\|e\\| [rad] | saturated after 2 s | max weight norm | "
+             "meets bounds |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        w = r["max_weight_norm"]
+        lines.append(f"| {r['variant']} | {r['delay']} | {_joints(r['rms_error'], '{:.4f}')} | "
+                     f"{_joints(r['max_abs_error'], '{:.4f}')} | "
+                     f"{_joints(r['saturation_fraction_after_2s'], '{:.1%}')} | "
+                     f"{'nan' if not math.isfinite(w) else f'{w:.3g}'} | {'yes' if r['meets_bounds'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_ablation(rows: Sequence[dict], out_dir, meta: dict) -> Path:
+    """``ablation.csv``, ``ablation.json`` (rows plus ``meta``) and ``ablation.md`` in ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(rows[0]["rms_error"]) if rows else 0
+    per_joint = ("rms_error", "max_abs_error", "saturation_fraction_after_2s")
+    fields = ["variant", "delay"] + [f"{k}[{j + 1}]" for k in per_joint for j in range(n)] + [
+        "max_weight_norm", "finite", "meets_bounds", "violations"]
+    with open(out / "ablation.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            flat = {k: v for k, v in r.items() if k not in per_joint}
+            flat.update({f"{k}[{j + 1}]": r[k][j] for k in per_joint for j in range(n)})
+            w.writerow(flat)
+    (out / "ablation.json").write_text(json.dumps({**meta, "rows": list(rows)}, indent=1))
+    (out / "ablation.md").write_text(markdown_table(rows))
+    return out
+
+
+def add_ablate_arguments(parser) -> None:
+    """Options of ``fjedr ablate``."""
+    parser.add_argument("--plant", default="single_link_rig",
+                        help="plant TOML file or shipped model name (default: single_link_rig)")
+    parser.add_argument("--controller", default="fat", help="FAT preset to ablate: fat | TOML file (default: fat)")
+    parser.add_argument("--delay", default="0,1", help="loop delays (samples) to run: 0, 1 or 0,1 (default: 0,1)")
+    parser.add_argument("--ts", type=float, default=0.01, help="sample time in s (default: 0.01)")
+    parser.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
+    parser.add_argument("--out", default=None, help="output directory (default: out/ablate/<plant>)")
+
+
+def cmd_ablate(args) -> int:
+    """``fjedr ablate``: run the variants, print the Markdown table, write CSV/JSON/Markdown."""
+    from .presets import controller_file
+    from .tune import parse_delays
+
+    plant = load_plant(args.plant)
+    delays = parse_delays(args.delay)
+    for name in ("ts", "stop_time"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ParamError("--" + name.replace("_", "-"), "--" + name.replace("_", "-"), v,
+                             "must be a positive finite number of seconds")
+    if args.controller in ("baseline", "paper"):
+        raise ParamError("--controller", "--controller", args.controller, "must be a FAT preset to ablate "
+                         "(fat or a TOML file); paper gains and baseline are rows of the table")
+    path = controller_file(args.controller, plant)
+    table = load_toml(path)
+    if table.get("controller", "fat") != "fat":
+        raise ParamError(path, "controller", table.get("controller"), 'ablate takes "fat" presets only')
+    if not math.isclose(round(args.stop_time / args.ts) * args.ts, args.stop_time, rel_tol=1e-9):
+        raise ParamError("--stop-time", "--stop-time", args.stop_time, f"must be a whole number of samples "
+                         f"Ts = {args.ts:g} s")
+    run_variant(plant, table, 0, args.ts, args.ts)  # a bad preset fails here, with its own message
+    rows = ablate(plant, table, delays, args.ts, args.stop_time)
+    out = write_ablation(rows, args.out or Path("out") / "ablate" / plant.name,
+                         {"plant": plant.name, "controller": str(path), "ts": args.ts, "stop_time": args.stop_time,
+                          "delays": list(delays), "frozen_q": FROZEN_Q})
+    print(f"Ablation of {path} on {plant.name} (Ts = {args.ts * 1e3:g} ms, {args.stop_time:g} s from theta(0) = 0, "
+          f"errors over the second half; bounds rms 0.02, max 0.05 rad, saturated 5 %):\n")
+    print(markdown_table(rows))
+    print(f"wrote {out / 'ablation.csv'}, ablation.json, ablation.md")
+    return 0
