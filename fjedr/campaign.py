@@ -83,7 +83,7 @@ def robustness_cases(plant: PlantParams, controller: str = "fat", count: int = 2
     """
     from .presets import controller_file
 
-    preset = controller_file(controller, plant) if controller in ("fat", "paper") else None
+    preset = controller_file(controller, plant) if controller in ("fat", "fat_priors", "paper") else None
     controller = str(preset) if preset else controller
     cases = [Case("nominal", plant, controller, stop_time, ts, delay)]
     cases += [Case(f"perturbed_{s}", perturb_plant(plant, rel, s), controller, stop_time, ts, delay)

@@ -3,7 +3,10 @@
 ``NAME`` is one of
 
 * ``baseline``: the P-PI cascade with ``models/<plant>.baseline.toml`` (defaults if absent);
-* ``fat``: the FAT controller with the tuned preset ``models/<plant>.fat.toml``;
+* ``fat``: the FAT controller with the tuned model-free preset ``models/<plant>.fat.toml``
+  (zero initial weights);
+* ``fat_priors``: the comparison preset whose initial weights come from the nominal model,
+  ``models/<plant>.fat_priors.toml`` (single_link_rig, two_link_planar, arm3);
 * ``paper``: the FAT controller with the paper's gains, ``models/fat_paper.toml``;
 * a path to a TOML file whose ``controller`` key says ``"fat"`` (default) or ``"baseline"``.
 """
@@ -15,7 +18,7 @@ from .params import MODELS_DIR, ParamError, PlantParams, load_toml
 
 __all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
 
-CONTROLLER_NAMES = ("baseline", "fat", "paper")
+CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper")
 
 
 def controller_file(spec: str, plant: PlantParams) -> Path | None:
@@ -23,10 +26,10 @@ def controller_file(spec: str, plant: PlantParams) -> Path | None:
     if spec == "baseline":
         p = MODELS_DIR / f"{plant.name}.baseline.toml"
         return p if p.exists() else None
-    if spec == "fat":
-        p = MODELS_DIR / f"{plant.name}.fat.toml"
+    if spec in ("fat", "fat_priors"):
+        p = MODELS_DIR / f"{plant.name}.{spec}.toml"
         if not p.exists():
-            raise ParamError(p, "<file>", spec, f"no tuned FAT preset for plant {plant.name!r}")
+            raise ParamError(p, "<file>", spec, f"no tuned FAT preset {spec!r} for plant {plant.name!r}")
         return p
     if spec == "paper":
         return MODELS_DIR / "fat_paper.toml"

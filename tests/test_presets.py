@@ -1,15 +1,18 @@
-"""Acceptance of the tuned FAT presets (issue: FAT controller), and the paper preset reported as it is.
+"""Acceptance of the tuned model-free FAT presets, and the paper preset reported as it is.
 
 Bounds, at Ts = 10 ms from theta(0) = 0 on the paper's reference (or the preset's own):
 RMS(e) over 10-20 s <= 0.02 rad, max|e| over 10-20 s <= 0.05 rad, applied voltage
 within +-u_max, command saturated in <= 5 % of the samples after 2 s, weights bounded.
 Robustness: the same bounds relaxed 2x with every uncertain plant parameter off by up
 to +-20 % (seeded sample) and with a constant disturbance of 10 % of u_max.
+Every check runs with delay 0 and with one sample of loop delay (``simulate(delay=1)``).
+The ``fat`` presets are model-free: every initial weight is zero.
 """
 import numpy as np
 import pytest
 
 from fjedr.campaign import BOUNDS, robustness_cases, run_campaign, run_case, violations
+from fjedr.controller import FatController
 from fjedr.params import MODELS_DIR, load_plant
 from fjedr.presets import make_controller
 from fjedr.sim import simulate
@@ -17,10 +20,15 @@ from fjedr.sim import simulate
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))
 
 
-def run(plant, spec):
+DELAYS = (0, 1)
+CI_SAMPLE = {"arm3": 2}
+"""Perturbed plants of the CI-sized robustness check (4 unless listed: a 20 s arm3 run costs ~5 s)."""
+
+
+def run(plant, spec, delay=0):
     """20 s at Ts = 10 ms from rest at theta = 0; ``spec`` as for make_controller."""
     ctrl, _, _ = make_controller(spec, plant, 0.01)
-    return simulate(plant, ctrl, stop_time=20.0, ts=0.01)
+    return simulate(plant, ctrl, stop_time=20.0, ts=0.01, delay=delay)
 
 
 def assert_meets(records, relax):
@@ -35,27 +43,57 @@ def test_every_tracking_model_has_a_tuned_preset():
     assert {"single_link_rig", "quanser_rotflex", "two_link_planar"} <= set(TUNED)
 
 
+def test_the_four_shipped_plants_have_model_free_presets():
+    assert {"single_link_rig", "quanser_rotflex", "two_link_planar", "arm3"} <= set(TUNED)
+
+
 @pytest.mark.parametrize("model", TUNED)
-def test_tuned_preset_meets_the_tracking_bounds(model):
+def test_tuned_preset_is_model_free(model):
+    """Zero initial weights: the controller starts from W = 0, as in the paper's section 5."""
     plant = load_plant(model)
-    res = run(plant, "fat")
+    ctrl, _, kind = make_controller("fat", plant, 0.01)
+    assert kind == "fat" and isinstance(ctrl, FatController)
+    np.testing.assert_array_equal(ctrl.W, np.zeros_like(ctrl.W))
+    p = ctrl.params
+    assert all(np.all(np.asarray(getattr(p, k)) == 0.0) for k in ("D_hat0", "C_hat0", "g_hat0", "eta_hat0"))
+
+
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("model", TUNED)
+def test_tuned_preset_meets_the_tracking_bounds(model, delay):
+    plant = load_plant(model)
+    res = run(plant, "fat", delay)
     assert np.all(np.abs(res.joint("u_applied", plant.n)) <= np.asarray(plant.joint.u_max) + 1e-12)
     assert violations(res.summary) == []
 
 
+@pytest.mark.parametrize("delay", DELAYS)
 @pytest.mark.parametrize("model", TUNED)
-def test_tuned_preset_is_robust_bounded_sample(model):
-    """CI-sized sample, in this process: 4 perturbed plants and the disturbed nominal plant."""
-    cases = robustness_cases(load_plant(model), "fat", count=4)[1:]
+def test_tuned_preset_is_robust_bounded_sample(model, delay):
+    """CI-sized sample, in this process: 4 (arm3: 2) perturbed plants and the disturbed nominal plant."""
+    cases = robustness_cases(load_plant(model), "fat", count=CI_SAMPLE.get(model, 4), delay=delay)[1:]
     assert_meets([run_case(c) for c in cases], relax=2.0)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("delay", DELAYS)
 @pytest.mark.parametrize("model", TUNED)
-def test_tuned_preset_is_robust_full_sample(model):
+def test_tuned_preset_is_robust_full_sample(model, delay):
     """The acceptance sample, as a dask campaign: 20 seeded perturbed plants and the disturbed nominal plant."""
-    cases = robustness_cases(load_plant(model), "fat", count=20)[1:]
+    cases = robustness_cases(load_plant(model), "fat", count=20, delay=delay)[1:]
     assert_meets(run_campaign(cases, progress=False), relax=2.0)
+
+
+def test_priors_presets_are_named_as_such():
+    """The comparison presets with model priors are not the default and say so."""
+    from fjedr.params import load_toml
+
+    priors = sorted(MODELS_DIR.glob("*.fat_priors.toml"))
+    assert priors
+    for path in priors:
+        t = load_toml(path)
+        assert t["name"].endswith("_fat_priors") and "PRIORS" in t["description"]
+        assert any(np.any(np.asarray(t.get(k, 0.0)) != 0) for k in ("g_hat0", "eta_hat0"))
 
 
 def test_paper_preset_on_the_rig_is_reported_as_it_is():
