@@ -70,6 +70,7 @@ __all__ = [
     "weight_rates",
     "update_rates",
     "lyapunov",
+    "filtered_derivative_response",
 ]
 
 
@@ -423,6 +424,19 @@ def lyapunov(S, e_theta, D_i, Kb_hat, W_tilde_D, W_tilde_C, W_tilde_g, W_tilde_e
     V += 0.5 * np.sum(m * (qD * sq(W_tilde_D) + qC * sq(W_tilde_C) + qg * sq(W_tilde_g)
                            + gamma * qe * sq(W_tilde_eta)))
     return float(V)
+
+
+def filtered_derivative_response(tau: float, ts: float, omega: float) -> complex:
+    """Frequency response of the discrete filtered derivative relative to the exact derivative j omega.
+
+    The controller's y_k = (tau y_{k-1} + x_k - x_{k-1}) / (tau + Ts) is
+    H(z) = (1 - z^-1) / (tau + Ts - tau z^-1); returned is H(e^{j omega Ts}) / (j omega):
+    1 for an exact derivative, about exp(-j omega Ts/2) for tau = 0 (the half-sample
+    lag), about 1 / (1 + j omega tau) for tau >> Ts.  ``abs()`` is the gain, ``-angle``
+    the phase lag (rad) at ``omega`` (rad/s).
+    """
+    zi = np.exp(-1j * omega * ts)
+    return complex((1.0 - zi) / (tau + ts - tau * zi) / (1j * omega))
 
 
 # --------------------------------------------------------------------------- controller
