@@ -141,3 +141,35 @@ def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     assert all(r["status"] == "ok" for r in records), [r.get("error") for r in records]
     assert violations(records[0]["summary"]) == []
     assert {r["name"]: violations(r["summary"], 2.0) for r in records[1:]} == {r["name"]: [] for r in records[1:]}
+
+
+def test_parse_delays_and_delayed_cases():
+    assert T.parse_delays("0,1") == (0, 1) and T.parse_delays("1") == (1,)
+    for bad in ("2", "0,0", "", "x"):
+        with pytest.raises(ParamError, match="--delay"):
+            T.parse_delays(bad)
+    p = load_plant("single_link_rig")
+    cases = T.make_cases(p, robust=1, delays=(0, 1))
+    assert [c.delay for c in cases] == [0, 0, 0, 1, 1, 1]
+    assert cases[3].label == "nominal, delay 1" and cases[3].plant is cases[0].plant
+
+
+def _fake_out(gm_start, gm_written, decay_start=2.0, decay_written=2.0):
+    p = load_plant("single_link_rig")
+    cases = T.make_cases(p, robust=0, disturbance=0.0)
+    lin = lambda gm: {"frozen": {"spectral_radius": 0.98, "gm_db_sampled": gm, "pm_sampled": 40.0,  # noqa: E731
+                                 "dm_sampled": 0.05}}
+    res = lambda total, decay: {"total": total, "summaries": [_summary()], "complete": True, "decay": decay,  # noqa: E731
+                                "costs": [total]}
+    return {"cases": cases, "start_result": res(1.0, decay_start), "result": res(0.8, decay_written),
+            "start_linear": lin(gm_start), "linear": lin(gm_written)}
+
+
+def test_compare_lines_shows_start_and_written_and_warns_on_a_worse_margin():
+    lines = T.compare_lines(_fake_out(6.07, 3.08))
+    text = "\n".join(lines)
+    assert lines[0].split() == ["start", "written"]
+    assert "worst sampled gain margin (dB)" in text and "6.07" in text and "3.08" in text
+    assert "WARNING: the written preset's worst sampled gain margin is worse than the start's: 6.07 -> 3.08 dB" in text
+    assert "WARNING" not in "\n".join(T.compare_lines(_fake_out(3.0, 6.0)))
+    assert "worst linear decay rate is worse" in "\n".join(T.compare_lines(_fake_out(6.0, 6.0, 2.0, 1.0)))
