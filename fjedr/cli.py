@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--controller", default="baseline", help="baseline | fat | paper | TOML file (default: baseline)")
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    sp.add_argument("--out", default="out", help="output directory (default: out/)")
+    sp.add_argument("--out", default="out/simulate", help="output directory (default: out/simulate/)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "

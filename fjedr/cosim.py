@@ -38,13 +38,15 @@ Result rows and columns
 -----------------------
 Row k holds the plant's outputs at t_k (read after its inputs for step k are set,
 so ``u_applied`` = sat of the voltage it holds over [t_k, t_k+1]) and the
-controller's outputs after its step at t_k.  Columns are the FMU variable names,
-renamed where ``simulate`` uses another name for the same quantity
-(:data:`COLUMN_RENAMES`): the plant's true ``theta_true[i]``, ``theta_m_true[i]``
-become ``theta[i]``, ``theta_m[i]``; its measured ``theta[i]``, ``theta_m[i]``
-become ``theta_meas[i]``, ``theta_m_meas[i]``; the controller's ``theta_d_used[i]``
-becomes ``theta_d[i]``.  :func:`fjedr.sim.summarize` and
-:func:`fjedr.sim.write_result` therefore apply unchanged.
+controller's outputs after its step at t_k.  Columns are those of
+:mod:`fjedr.result_schema`, the same as ``simulate``'s: FMU variables are renamed
+where the FMU uses another name for the same quantity
+(:data:`fjedr.result_schema.FMU_RENAMES`): the plant's true ``theta_true[i]``,
+``theta_m_true[i]`` become ``theta[i]``, ``theta_m[i]``; its measured ``theta[i]``,
+``theta_m[i]`` become ``theta_meas[i]``, ``theta_m_meas[i]``; the controller's
+``theta_d_used[i]``, ``dtheta_used[i]`` become ``theta_d[i]``, ``dtheta_est[i]``.
+The errors of the summary are taken at the controller's samples (its ``Ts``), also
+when the macro step is finer.
 """
 from __future__ import annotations
 
@@ -60,7 +62,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .params import MODELS_DIR, PlantParams, load_plant
-from .sim import Result, summarize, write_result
+from .result_schema import FMU_RENAMES, ordered, result_column
+from .sim import Result, add_tracking_lyapunov, summarize, write_result
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
 
 __all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcosim", "build_container",
@@ -73,14 +76,8 @@ ORDERS = ("gauss-seidel", "jacobi")
 DEFAULT_FMU_DIR = MODELS_DIR.parent / "build" / "fmu"
 """Where ``build_fmu.py`` puts the FMUs (``build/fmu/`` of the project)."""
 
-COLUMN_RENAMES = {
-    (PLANT, "theta_true"): "theta",
-    (PLANT, "theta_m_true"): "theta_m",
-    (PLANT, "theta"): "theta_meas",
-    (PLANT, "theta_m"): "theta_m_meas",
-    (CONTROLLER, "theta_d_used"): "theta_d",
-}
-"""(component, FMU variable base name) -> result column base name (``[i]`` suffixes kept)."""
+COLUMN_RENAMES = FMU_RENAMES
+"""(component, FMU variable base name) -> result column base name: :data:`fjedr.result_schema.FMU_RENAMES`."""
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -310,9 +307,27 @@ def _plant_model(md) -> str:
     return md.modelName.removeprefix("fjedr_plant_")
 
 
-def _column(role: str, name: str) -> str:
-    base, sep, idx = name.partition("[")
-    return COLUMN_RENAMES.get((role, base), base) + sep + idx
+def _finish(cols: dict, steps: int, step: float, stop_time: float, plant_params: PlantParams,
+            controller: Mapping[str, float]) -> Result:
+    """The result of rows 0..N: schema order, V_tracking, the summary at the controller's samples.
+
+    ``controller``: the controller FMU's settings as run (``Ts``, ``Kb_hat[i]``, where known).
+    """
+    res = Result(np.arange(steps + 1) * step, cols)
+    kb = [controller.get(f"Kb_hat[{i + 1}]") for i in range(plant_params.n)]
+    if all(x is not None for x in kb):
+        add_tracking_lyapunov(res, plant_params, kb)
+    res.columns = ordered(res.columns)
+    res.summary = summarize(res, plant_params, step, stop_time, controller_ts=controller.get("Ts", step))
+    return res
+
+
+def _controller_settings(md, bindings: Mapping[str, object] | None = None) -> dict[str, float]:
+    """``Ts`` and ``Kb_hat[i]`` of a controller FMU: start values of ``md``, then the ``bindings``."""
+    out = {v.name: float(v.start) for v in md.modelVariables
+           if (v.name == "Ts" or v.name.startswith("Kb_hat[")) and v.start is not None}
+    out.update({k: float(v) for k, v in (bindings or {}).items() if k in out})
+    return out
 
 
 def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> PlantParams:
@@ -457,6 +472,9 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             if k < steps:
                 pl.call("fmi2DoStep", t, pl.fmu.doStep, t, step)
         plant_params = _plant_params_from_fmu(pl, plant_params)
+        settings = [n for n in _controller_settings(ct.md) if n in ct.vars]
+        ctrl_settings = dict(zip(settings, ct.call("getReal of Ts, Kb_hat", None, ct.fmu.getReal,
+                                                   [ct.vars[n].valueReference for n in settings])))
         warnings = [f"{s.role}: {m}" for s in slaves for st, m in s.messages if st != "OK"]
     finally:
         for s in reversed(slaves):
@@ -464,15 +482,15 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         shutil.rmtree(workdir, ignore_errors=True)
     wall = _time.perf_counter() - wall0
 
-    time = np.arange(steps + 1) * step
     cols: dict[str, np.ndarray] = {}
     for role in (PLANT, CONTROLLER):
         reals, ints = rec[role]
         data = np.array(rows[role], float).reshape(steps + 1, -1)
         for j, v in enumerate(reals + ints):
-            cols[_column(role, v.name)] = data[:, j]
-    res = Result(time, cols)
-    res.summary = summarize(res, plant_params, step, stop_time)
+            name = result_column(role, v.name)
+            if name is not None:
+                cols[name] = data[:, j]
+    res = _finish(cols, steps, step, stop_time, plant_params, ctrl_settings)
     res.summary.update({
         "master": "fjedr.cosim (fmpy FMU2Slave)",
         "order": order,
@@ -505,20 +523,24 @@ def _shifted(role: str, v, md) -> bool:
 
 
 def _external_result(samples: Mapping[tuple[str, str], np.ndarray], mds: Mapping[str, object], steps: int,
-                     step: float, stop_time: float, plant_params: PlantParams | None, info: dict) -> Result:
-    """Rows 0..N of a run recorded by another master at t_0 .. t_N+1 (samples[(role, var)], N+2 values)."""
+                     step: float, stop_time: float, plant_params: PlantParams | None, info: dict,
+                     bindings: Mapping[str, object] | None = None) -> Result:
+    """Rows 0..N of a run recorded by another master at t_0 .. t_N+1 (samples[(role, var)], N+2 values).
+
+    ``bindings``: the controller parameters the master set (e.g. the SSD's), over the FMU's start values.
+    """
     cols: dict[str, np.ndarray] = {}
     for role in (PLANT, CONTROLLER):
         md = mds[role]
         for v in md.modelVariables:
-            if (role, v.name) not in samples:
+            name = result_column(role, v.name)
+            if (role, v.name) not in samples or name is None:
                 continue
             data = np.asarray(samples[(role, v.name)], float)
-            cols[_column(role, v.name)] = data[1:steps + 2] if _shifted(role, v, md) else data[:steps + 1]
-    res = Result(np.arange(steps + 1) * step, cols)
+            cols[name] = data[1:steps + 2] if _shifted(role, v, md) else data[:steps + 1]
     if plant_params is None:
         plant_params = load_plant(_plant_model(mds[PLANT]))
-    res.summary = summarize(res, plant_params, step, stop_time)
+    res = _finish(cols, steps, step, stop_time, plant_params, _controller_settings(mds[CONTROLLER], bindings))
     res.summary.update(info)
     return res
 
@@ -601,9 +623,10 @@ def run_libcosim(ssp: str | Path, stop_time: float = 20.0, step: float = 0.01,
         del ex
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
+    ctrl = system.components.get(CONTROLLER)
     return _external_result(samples, mds, steps, step, stop_time, plant_params, {
         "master": "libcosim (libcosimpy, fixed-step algorithm)", "order": "jacobi", "command_delay_samples": 1,
-        "system": str(ssp), "wall_time_s": wall})
+        "system": str(ssp), "wall_time_s": wall}, bindings=ctrl.parameters if ctrl else None)
 
 
 def build_container(ssd: str | Path, fmu_dir: str | Path, out: str | Path, *, order: str = "jacobi",
@@ -742,7 +765,7 @@ def add_arguments(ap) -> None:
     ap.add_argument("--order", choices=ORDERS, default="gauss-seidel",
                     help="gauss-seidel: controller then plant, no extra delay (= simulate); "
                          "jacobi: parallel, one-step command delay (default: gauss-seidel)")
-    ap.add_argument("--out", default="out", help="output directory (default: out/)")
+    ap.add_argument("--out", default="out/cosim", help="output directory (default: out/cosim/)")
 
 
 def cmd_cosim(args) -> int:

@@ -272,12 +272,14 @@ class UrdfParams:
 
 @dataclasses.dataclass(frozen=True)
 class MeasurementParams:
-    """Angle sensors (the rig's potentiometers through a 12-bit A/D)."""
+    """Angle sensors: one on each link (theta), one on each motor (theta_m, motor side of r)."""
 
     noise_std: float = param("rad", "white noise standard deviation on measured angles", rule="nonnegative",
                              default=0.0)
-    quantum: float = param("rad", "quantisation step of measured angles (0 = none)", rule="nonnegative",
+    quantum: float = param("rad", "quantisation step of the link angle sensor (0 = none)", rule="nonnegative",
                            default=0.0)
+    quantum_m: float = param("rad", "quantisation step of the motor angle sensor, motor side of r (0 = none)",
+                             rule="nonnegative", default=0.0)
     seed: int = param("", "noise seed", rule="int>=1", default=1)
 
 

@@ -136,6 +136,9 @@ def make_disturbance(p: DisturbanceParams, n: int):
 def measure(theta, theta_m, p: MeasurementParams, k: int):
     """Measured (theta, theta_m) at sample ``k``: white noise then quantisation.
 
+    The link sensor rounds to multiples of ``p.quantum`` (rad, link side), the motor
+    sensor to multiples of ``p.quantum_m`` (rad, motor side of r).
+
     The noise of sample k is drawn from a generator seeded with (seed, k), so a
     measurement depends only on the sample index: runs are repeatable and an FMU
     needs no random-generator state.
@@ -145,5 +148,7 @@ def measure(theta, theta_m, p: MeasurementParams, k: int):
         w = np.random.default_rng((p.seed, k)).standard_normal((2, th.size)) * p.noise_std
         th, thm = th + w[0], thm + w[1]
     if p.quantum > 0.0:
-        th, thm = np.round(th / p.quantum) * p.quantum, np.round(thm / p.quantum) * p.quantum
+        th = np.round(th / p.quantum) * p.quantum
+    if p.quantum_m > 0.0:
+        thm = np.round(thm / p.quantum_m) * p.quantum_m
     return th, thm

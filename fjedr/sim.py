@@ -30,8 +30,10 @@ import numpy as np
 from .integrate import Integrator
 from .params import PlantParams
 from .plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
+from .result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
 
-__all__ = ["Result", "simulate", "summarize", "write_result", "column_names"]
+__all__ = ["Result", "simulate", "summarize", "write_result", "column_names", "add_tracking_lyapunov",
+           "controller_rows"]
 
 
 @dataclass
@@ -83,7 +85,7 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
     phi = make_disturbance(plant_params.disturbance, n)
     x = np.zeros(5 * n) if x0 is None else np.asarray(x0, float)
     time = np.arange(steps + 1) * ts
-    rows_x, rows_u, rows_ua, diags = [], [], [], []
+    rows_x, rows_meas, rows_u, rows_ua, diags = [], [], [], [], []
     u_held = np.zeros(n)
     for k in range(steps + 1):
         t = time[k]
@@ -93,6 +95,7 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
         u = np.asarray(u, float)
         u_now = u if delay == 0 else u_held
         rows_x.append(x)
+        rows_meas.append((th_meas, thm_meas))
         rows_u.append(u)
         rows_ua.append(sat(u_now, plant.u_max))
         diags.append({k_: np.array(v, float) for k_, v in controller.diagnostics().items()})
@@ -100,69 +103,91 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
             x = integ.step(x, ts, u_now, phi(t))
         u_held = u
     X = np.array(rows_x)
+    meas = np.array(rows_meas)
     cols: dict[str, np.ndarray] = {}
     for b, name in enumerate(STATE_NAMES):
         for i in range(n):
             cols[f"{name}[{i + 1}]"] = X[:, b * n + i]
+    tau_s = np.array([plant.spring_torque(x) for x in X])
+    cols["energy"] = np.array([plant.energy(x) for x in X])
     U, UA = np.array(rows_u), np.array(rows_ua)
     for i in range(n):
+        cols[f"tau_s[{i + 1}]"] = tau_s[:, i]
+        cols[f"theta_meas[{i + 1}]"] = meas[:, 0, i]
+        cols[f"theta_m_meas[{i + 1}]"] = meas[:, 1, i]
         cols[f"u[{i + 1}]"] = U[:, i]
         cols[f"u_applied[{i + 1}]"] = UA[:, i]
     for name in diags[0]:
         stacked = np.array([d[name] for d in diags]).reshape(len(diags), -1)
-        for j, cname in enumerate(column_names(name, diags[0][name])):
-            cols[cname] = stacked[:, j]
+        for j, cname in enumerate(column_names(DIAGNOSTIC_RENAMES.get(name, name), diags[0][name])):
+            cols.setdefault(cname, stacked[:, j])
     res = Result(time, cols)
     fat = getattr(controller, "params", None)
-    if hasattr(fat, "Kb_hat") and "S[1]" in cols:
-        res.columns["V_tracking"] = tracking_lyapunov(plant, X, res.joint("S", n), res.joint("e_theta", n), fat)
+    if hasattr(fat, "Kb_hat"):
+        add_tracking_lyapunov(res, plant_params, fat.Kb_hat)
+    res.columns = ordered(res.columns)
     res.summary = summarize(res, plant_params, ts, stop_time)
     return res
 
 
-def tracking_lyapunov(plant: Plant, X: np.ndarray, S: np.ndarray, e_theta: np.ndarray, params) -> np.ndarray:
-    """The S/e_theta part of V of eq. (21) along a run, with the true plant's D(theta).
+def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat) -> None:
+    """Add column ``V_tracking`` (J) to a FAT run: the S/e_theta part of V of eq. (21), true D(theta).
 
     V_tracking = 1/2 S^T D(theta) S + 1/2 e_theta^T (rK) Kb_hat e_theta, i.e.
-    :func:`fjedr.controller.lyapunov` with the row weighting M = rK and the weight
-    errors W~ set to zero: the true weights W of the Fourier approximation are not
-    defined on a real plant (only on the ideal plant of the tests, where the full V is
-    checked).  Per row of ``X`` (states), ``S``, ``e_theta`` (n columns each); ``params``:
-    the controller's FatParams (its Kb_hat).
-    """
-    from .controller import lyapunov
-
-    n = plant.n
-    rK = np.asarray(plant.params.joint.r, float) * np.asarray(plant.params.joint.K, float)
-    zero_w = np.zeros((n, 1))
-    out = np.empty(len(X))
-    for k, x in enumerate(X):
-        D_i = plant.rigid.D(x[:n]) / rK[:, None]
-        out[k] = lyapunov(S[k], e_theta[k], D_i, params.Kb_hat, zero_w, zero_w, zero_w, zero_w, params, rK=rK)
-    return out
-
-
-def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: float) -> dict:
-    """Metrics of a run, per joint: errors over the second half, saturation, weights.
-
-    ``saturation_fraction`` is the share of samples whose unclipped command exceeded
-    u_max (from the controller's ``u_unsat``); ``..._after_2s`` ignores the start-up.
+    :func:`fjedr.controller.lyapunov` with the row weighting M = rK (M D_i = D) and the
+    weight errors W~ set to zero: the true weights W of the Fourier approximation are
+    not defined on a real plant (only on the ideal plant of the tests, where the full
+    V is checked).  ``Kb_hat``: the controller's per-joint Kb_hat (V*s/rad).  Needs the
+    true ``theta[i]`` and the controller's ``S[i]``, ``e_theta[i]``; a result without
+    them is left unchanged.
     """
     n = plant_params.n
-    t = res.time
+    if "S[1]" not in res.columns or "e_theta[1]" not in res.columns:
+        return
+    plant = Plant(plant_params)
+    th, S, e_theta = res.joint("theta", n), res.joint("S", n), res.joint("e_theta", n)
+    weight = plant.r * plant.K * np.broadcast_to(np.asarray(Kb_hat, float), (n,))
+    DS = np.einsum("kij,kj->ki", np.array([plant.rigid.D(x) for x in th]), S)
+    res.columns["V_tracking"] = 0.5 * np.einsum("ki,ki->k", S, DS) + 0.5 * (e_theta ** 2) @ weight
+
+
+def controller_rows(time: np.ndarray, sample_time: float) -> np.ndarray:
+    """Boolean mask of the rows at the controller's samples t = k * sample_time (all rows if the grid is that)."""
+    k = np.round(time / sample_time)
+    return np.abs(time - k * sample_time) <= 1e-9 * max(sample_time, 1e-300)
+
+
+def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: float,
+              controller_ts: float | None = None) -> dict:
+    """Metrics of a run, per joint: errors over the second half, saturation, weights.
+
+    Errors e = theta - theta_d (true link angle against the reference) and the command
+    statistics are taken at the controller's samples t = k * ``controller_ts`` only
+    (default: ``ts``, every row): between two samples a co-simulation with a finer
+    step holds theta_d of the last sample, which is not the tracking error.
+    ``saturation_fraction`` is the share of samples whose unclipped command exceeded
+    u_max (from the controller's ``u_unsat``); ``..._after_2s`` ignores the start-up.
+    ``ts`` is the row spacing (the macro step of a co-simulation), s.
+    """
+    n = plant_params.n
+    cts = ts if controller_ts is None else controller_ts
+    rows = controller_rows(res.time, cts)
+    t = res.time[rows]
     u_max = np.asarray(plant_params.joint.u_max)
-    e = res.joint("theta", n) - res.joint("theta_d", n)
+    e = (res.joint("theta", n) - res.joint("theta_d", n))[rows]
     half = t >= 0.5 * stop_time - 1e-12
-    u = res.joint("u", n)
-    u_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else u
+    u = res.joint("u", n)[rows]
+    u_unsat = res.joint("u_unsat", n)[rows] if "u_unsat[1]" in res.columns else u
     over = np.abs(u_unsat) > u_max * (1 + 1e-12)
     after2 = t > 2.0
     finite = bool(np.all(np.isfinite(e)))
     s = {
         "plant": plant_params.name,
         "ts": ts,
+        "controller_ts": cts,
         "stop_time": stop_time,
-        "samples": int(t.size),
+        "samples": int(res.time.size),
+        "controller_samples": int(t.size),
         "finite": finite,
         "rms_error": np.sqrt(np.mean(e[half] ** 2, axis=0)).tolist(),
         "max_abs_error": np.max(np.abs(e[half]), axis=0).tolist(),
@@ -178,7 +203,7 @@ def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: floa
 
 
 def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = None) -> Path:
-    """Write ``result.csv`` (time first) and ``summary.json`` into ``out_dir``."""
+    """Write ``result.csv`` (time first) and ``summary.json`` (with a ``units`` map of the columns) into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(res.columns)
@@ -188,7 +213,7 @@ def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = 
         data = np.column_stack([res.time, *(res.columns[k] for k in names)])
         for row in data:
             w.writerow([repr(float(v)) for v in row])
-    summary = {**res.summary, **(extra_summary or {})}
+    summary = {**res.summary, **(extra_summary or {}), "units": units_of(["time", *names])}
     with open(out / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=2, allow_nan=True)
         fh.write("\n")

@@ -28,11 +28,9 @@ from fjedr.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, defau
 
 TS = 0.01
 TOL = 1e-9  # rad, the acceptance bound; the runs below are in fact bit-identical
-STATE_COLUMNS = ("theta", "theta_m", "dtheta_m", "i_a", "u", "u_applied", "theta_d", "e", "S", "e_theta",
-                 "theta_md", "eta_hat", "u_unsat")
-"""Columns that mean the same in cosim and simulate results.  (simulate's ``dtheta[i]``
-column holds the controller's velocity estimate, which overwrites the plant's true
-rate there; cosim names the estimate ``dtheta_used[i]``: compared separately.)"""
+STATE_COLUMNS = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a", "u", "u_applied", "theta_d", "e", "S", "e_theta",
+                 "theta_md", "eta_hat", "u_unsat", "dtheta_est", "theta_meas", "theta_m_meas")
+"""Columns that mean the same in cosim and simulate results (fjedr.result_schema)."""
 
 
 def fmus(fmu_dir: Path, loop: str) -> tuple[Path, Path]:
@@ -52,7 +50,6 @@ def max_diffs(res, ref, n: int) -> dict[str, float]:
         a, b = res.joint(base, n), ref.joint(base, n)
         assert a.shape == b.shape, base
         out[base] = float(np.max(np.abs(a - b)))
-    out["dtheta_used"] = float(np.max(np.abs(res.joint("dtheta_used", n) - ref.joint("dtheta", n))))
     for name in ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"):
         out[name] = float(np.max(np.abs(res.columns[name] - ref.columns[name])))
     return out

@@ -189,15 +189,27 @@ def test_measurement_ideal_is_identity():
     np.testing.assert_array_equal(mthm, thm)
 
 
-def test_measurement_quantisation():
-    q = 1.45e-3
-    p = MeasurementParams(quantum=q)
+def test_measurement_quantisation_per_sensor():
+    """The link sensor rounds to its quantum, the motor sensor to its own."""
+    q, q_m = 1.45e-3, 1.534e-3 / 4
+    p = MeasurementParams(quantum=q, quantum_m=q_m)
     rng = np.random.default_rng(2)
     th, thm = rng.uniform(-3, 3, 500), rng.uniform(-50, 50, 500)
     mth, mthm = measure(th, thm, p, k=0)
-    for true, meas in ((th, mth), (thm, mthm)):
-        assert np.all(np.abs(meas - true) <= q / 2 + 1e-12)
-        np.testing.assert_allclose(meas / q, np.round(meas / q), atol=1e-9)   # on the grid
+    for true, meas, step in ((th, mth, q), (thm, mthm, q_m)):
+        assert np.all(np.abs(meas - true) <= step / 2 + 1e-12)
+        np.testing.assert_allclose(meas / step, np.round(meas / step), atol=1e-9)   # on the grid
+    assert np.max(np.abs(mthm - thm)) > q_m / 4        # really quantised, not passed through
+    mth0, mthm0 = measure(th, thm, MeasurementParams(quantum=q), k=0)
+    np.testing.assert_array_equal(mthm0, thm)          # quantum_m = 0: the motor angle is exact
+    np.testing.assert_array_equal(mth0, mth)
+
+
+def test_shipped_models_give_each_sensor_its_resolution(model_name):
+    from fjedr.params import load_plant
+
+    m = load_plant(model_name).measurement
+    assert (m.quantum > 0) == (m.quantum_m > 0), m   # a model with angle sensors states both steps
 
 
 def test_measurement_noise_repeatable_per_sample():
