@@ -156,6 +156,12 @@ def cmd_campaign(args) -> int:
     return run(args)
 
 
+def cmd_plot(args) -> int:
+    from .plot import cmd_plot as run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
                                  "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
@@ -212,6 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
     kp = sub.add_parser("campaign", help="robustness campaign: perturbed plants and a disturbance on dask workers")
     add_campaign_arguments(kp)
     kp.set_defaults(func=cmd_campaign)
+
+    from .plot import add_arguments as add_plot_arguments
+
+    pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
+    add_plot_arguments(pp)
+    pp.set_defaults(func=cmd_plot)
     return ap
 
 

@@ -24,25 +24,15 @@ import numpy as np
 
 from .argtypes import int_at_least, positive_float
 from .linear import to_jsonable
+from .plot import pyplot as _plt, shade_saturation
 
 __all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
 
-_SAT_COLOR = "#f4b183"
 _SAT_LABEL = "|u| > u_max (linear model not valid)"
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _shade(ax, segments, label=True):
-    for i, (a, b) in enumerate(segments):
-        ax.axvspan(a, b, color=_SAT_COLOR, alpha=0.45, lw=0, label=_SAT_LABEL if (label and i == 0) else None)
+    shade_saturation(ax, segments, _SAT_LABEL if label else False)
 
 
 def _col(points, key):
