@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_float", "int_at_least"]
+__all__ = ["positive_float", "int_at_least", "out_dir"]
 
 
 def positive_float(text: str) -> float:
@@ -30,3 +30,21 @@ def int_at_least(low: int):
         return v
     parse.__name__ = f"integer >= {low}"
     return parse
+
+
+def out_dir(text: str) -> str:
+    """An output folder: an existing folder, or one that can be created (checked before any work is done)."""
+    import os
+    from pathlib import Path
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a folder")
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a folder")
+    parent = p
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text!r}: {parent} is not a writable folder")
+    return text

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from .argtypes import int_at_least, positive_float
+from .argtypes import int_at_least, out_dir, positive_float
 
 __all__ = ["main"]
 
@@ -156,8 +156,16 @@ def cmd_campaign(args) -> int:
     return run(args)
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with the usage error as one line, ``fjedr: error: simulate: argument --ts: ...``, exit 2."""
+
+    def error(self, message: str):
+        sub = self.prog.partition(" ")[2]
+        self.exit(2, f"fjedr: error: {sub + ': ' if sub else ''}{message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
+    ap = _OneLineParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
                                  "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -167,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--controller", default="baseline", help="baseline | fat | paper | TOML file (default: baseline)")
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    sp.add_argument("--out", default="out", help="output directory (default: out/)")
+    sp.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
@@ -180,12 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(checked against the in-process loop); inprocess: fjedr.sim only (default: fmu)")
     rp.add_argument("--points", type=int_at_least(0), default=50,
                     help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
-    rp.add_argument("--out", default="out", help="output directory (default: out/)")
+    rp.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
     rp.set_defaults(func=cmd_reproduce)
 
     bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
                         "and an SSP archive per default loop")
-    bp.add_argument("--out", default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.set_defaults(func=cmd_build_fmu)
 
     from .cosim import add_arguments as add_cosim_arguments
@@ -215,24 +223,47 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    from .params import ParamError
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+"""Exit codes: done; the run itself failed (an FMU error, a failed check); a bad command line,
+file, parameter, limit or runaway (one line ``fjedr: error: ...``); interrupted by SIGINT."""
 
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    if not getattr(args, "func", None):
-        ap.print_help()
-        return 0
+
+def _error(message: str) -> int:
+    print(f"fjedr: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv=None) -> int:
+    """Run one ``fjedr`` command; every expected failure ends in one line on stderr and an exit code.
+
+    A traceback is left only for what is a bug in fjedr itself.
+    """
+    from .params import ParamError
+    from .plant import RunawayError
+
     try:
+        ap = build_parser()
+        args = ap.parse_args(argv)
+        if not getattr(args, "func", None):
+            ap.print_help()
+            return EXIT_OK
         return args.func(args)
-    except ParamError as exc:
-        print(f"fjedr: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print("fjedr: interrupted (SIGINT); files already written are complete, the one being written was "
+              "not replaced", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ParamError, RunawayError) as exc:
+        return _error(str(exc))
+    except RecursionError:
+        return _error("input nested too deeply to be processed")
     except BrokenPipeError:  # output piped into e.g. `head`: the reader left, the work is done
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        return EXIT_OK
+    except OSError as exc:  # --out an existing file, an unwritable folder, a full disk ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}")
 
 
 if __name__ == "__main__":

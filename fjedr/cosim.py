@@ -59,8 +59,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .params import MODELS_DIR, PlantParams, load_plant
-from .sim import Result, summarize, write_result
+from .params import MODELS_DIR, ParamError, PlantParams, load_plant
+from .sim import Result, sample_count, summarize, write_result
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
 
 __all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcosim", "build_container",
@@ -379,9 +379,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         raise ValueError(f"order = {order!r}: must be one of {', '.join(ORDERS)}")
     if not (step > 0 and math.isfinite(step)):
         raise ValueError(f"step = {step!r} s: must be a positive finite number")
-    steps = int(round(stop_time / step))
-    if steps < 1 or not math.isclose(steps * step, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of steps of {step} s")
+    steps = _steps(stop_time, step)
     if controller_fmu is None or plant_fmu is None:
         c_def, p_def = default_fmus()
         controller_fmu = controller_fmu or c_def
@@ -524,10 +522,8 @@ def _external_result(samples: Mapping[tuple[str, str], np.ndarray], mds: Mapping
 
 
 def _steps(stop_time: float, step: float) -> int:
-    steps = int(round(stop_time / step))
-    if steps < 1 or not math.isclose(steps * step, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of steps of {step} s")
-    return steps
+    """Macro steps N of a co-simulation (:func:`fjedr.sim.sample_count`: whole, at most MAX_SAMPLES)."""
+    return sample_count(stop_time, step, "cosim")
 
 
 def _fmus_of_ssp(ssp: Path, system: SystemStructure, workdir: Path) -> dict[str, Path]:
@@ -729,7 +725,7 @@ def default_fmus(fmu_dir: str | Path | None = None, build: bool = False) -> tupl
 
 def add_arguments(ap) -> None:
     """Add the ``fjedr cosim`` options to an argparse parser."""
-    from .argtypes import positive_float
+    from .argtypes import out_dir, positive_float
 
     ap.add_argument("--controller", default=None,
                     help=f"controller FMU (default: {DEFAULT_FMU_DIR}/fjedr_controller_n1.fmu, built if missing)")
@@ -742,7 +738,7 @@ def add_arguments(ap) -> None:
     ap.add_argument("--order", choices=ORDERS, default="gauss-seidel",
                     help="gauss-seidel: controller then plant, no extra delay (= simulate); "
                          "jacobi: parallel, one-step command delay (default: gauss-seidel)")
-    ap.add_argument("--out", default="out", help="output directory (default: out/)")
+    ap.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
 
 
 def cmd_cosim(args) -> int:
@@ -754,6 +750,8 @@ def cmd_cosim(args) -> int:
     try:
         res = cosim(controller, plant, stop_time=args.stop_time, step=args.step, order=args.order,
                     connections=getattr(args, "ssd", None))
+    except ParamError:
+        raise  # a bad option or file: fjedr.cli prints it, exit 2
     except (CosimError, ValueError) as exc:
         import sys
 

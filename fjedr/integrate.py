@@ -49,6 +49,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from .limits import MAX_SUBSTEPS, LimitError
 from .plant import Plant
 
 __all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "jacobian", "linear_part"]
@@ -148,8 +149,21 @@ class Integrator:
         self._neg_u_max = -plant.u_max
 
     def substeps(self, dt: float) -> int:
-        """Number of equal substeps used for an interval of length dt (s)."""
-        return max(1, math.ceil(dt / self.h_max - 1e-9))
+        """Number of equal substeps used for an interval of length dt (s).
+
+        Raises :class:`~fjedr.limits.LimitError` beyond :data:`~fjedr.limits.MAX_SUBSTEPS`
+        (or for a non-finite dt) instead of looping for hours.
+        """
+        if not math.isfinite(dt):
+            raise LimitError(self.plant.params.source or self.plant.params.name, "interval", dt,
+                             "must be a finite number of seconds")
+        m = max(1, math.ceil(dt / self.h_max - 1e-9))
+        if m > MAX_SUBSTEPS:
+            raise LimitError(self.plant.params.source or self.plant.params.name, "substeps per interval", m,
+                             f"exceeds the limit of {MAX_SUBSTEPS} (interval {dt:.6g} s over the substep "
+                             f"{self.h_max:.3g} s = 1/40 of the fastest flexible-mode period; "
+                             "use a shorter interval)")
+        return m
 
     def _plan(self, dt: float):
         """(substep count, the four stage matrices, the update matrix) for an interval dt, cached per dt."""

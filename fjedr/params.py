@@ -155,6 +155,11 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
     bad = _violation(raw, rule)
     if bad:
         raise ParamError(file, key, raw, bad + what)
+    from .limits import FIELD_MAX, LimitError
+
+    limit = FIELD_MAX.get(f"{cls_name}.{f.name}")
+    if limit is not None and raw > limit:
+        raise LimitError(file, key, raw, f"exceeds the limit of {limit}{what}")
     return int(raw) if rule == "int>=1" else float(raw)
 
 
@@ -187,15 +192,39 @@ def from_mapping(cls, data: Mapping[str, Any], *, file=None, prefix: str = "", n
 
 
 def load_toml(path: str | Path) -> dict:
-    """Read a TOML file; a syntax error becomes a :class:`ParamError`."""
+    """Read a TOML file; any problem with the file becomes a :class:`ParamError`.
+
+    Refused: a missing file, a directory or device (``/dev/zero``), a file over
+    :data:`fjedr.limits.MAX_PARAM_FILE_BYTES`, invalid UTF-8, invalid TOML and nesting
+    too deep for the parser (a 20000-deep array).
+    """
+    from .limits import MAX_PARAM_FILE_BYTES
+
     path = Path(path)
     try:
+        if path.is_dir():
+            raise IsADirectoryError(path)
+        if path.exists() and not path.is_file():  # a device or a FIFO: opening may block, reading never end
+            raise ParamError(path, "<file>", str(path), "is not a regular file")
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            data = fh.read(MAX_PARAM_FILE_BYTES + 1)
     except FileNotFoundError:
         raise ParamError(path, "<file>", str(path), "file not found") from None
+    except IsADirectoryError:
+        raise ParamError(path, "<file>", str(path), "is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ParamError(path, "<file>", str(path), f"cannot be read: {exc.strerror or exc}") from None
+    if len(data) > MAX_PARAM_FILE_BYTES:
+        raise ParamError(path, "<file>", str(path), f"is larger than {MAX_PARAM_FILE_BYTES} bytes "
+                         "(the limit for a parameter file)")
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParamError(path, "<file>", str(path), f"is not valid UTF-8 (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParamError(path, "<file>", str(path), f"invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ParamError(path, "<file>", str(path), "invalid TOML: arrays or tables nested too deeply") from None
 
 
 def resolve_model_file(name_or_path: str | Path, suffix: str = ".toml", known=None) -> Path:
@@ -204,6 +233,8 @@ def resolve_model_file(name_or_path: str | Path, suffix: str = ".toml", known=No
     ``known``: a callable giving the shipped names to list when neither exists
     (default: every ``models/*<suffix>`` without a second dot in its stem).
     """
+    if not isinstance(name_or_path, (str, Path)) or not str(name_or_path).strip():
+        raise ParamError(None, "<file>", name_or_path, "must name a file or a shipped model (got an empty name)")
     p = Path(name_or_path)
     if p.exists():
         return p
@@ -266,7 +297,7 @@ class Planar2LinkParams:
 class UrdfParams:
     """A serial arm from a URDF file; D, C, g computed by Pinocchio."""
 
-    urdf: str = param("-", "URDF file, relative to the TOML file", rule="path")
+    urdf: str = param("-", "URDF file, relative to the TOML file and inside its folder", rule="path")
     g0: float = param("m/s^2", "gravitational acceleration along -z", rule="nonnegative", default=9.81)
 
 
@@ -342,11 +373,20 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
         raise ParamError(file, "n", n, f"rigid.kind = {kind!r} has {expected_n} joint(s)")
     rigid = from_mapping(_RIGID_KINDS[kind], {k: v for k, v in rigid_tab.items() if k != "kind"},
                          file=file, prefix="rigid.")
+    if kind == "single_link" and not rigid.I + rigid.m * rigid.lc ** 2 > 0:
+        raise ParamError(file, "rigid.I", rigid.I, f"the link inertia about the axis I + m lc^2 must be > 0 "
+                         f"(here lc = {rigid.lc!r} m)")
     if kind == "urdf":
+        from .limits import MAX_PARAM_FILE_BYTES
+        from .safezip import inside
+
         base = Path(file).parent if file else Path.cwd()
-        urdf_path = (base / rigid.urdf).resolve()
+        urdf_path = inside(base, rigid.urdf, str(file or "<params>"), "rigid.urdf")  # no absolute path, no '..'
         if not urdf_path.exists():
             raise ParamError(file, "rigid.urdf", rigid.urdf, f"file not found (looked at {urdf_path})")
+        if not urdf_path.is_file() or urdf_path.stat().st_size > MAX_PARAM_FILE_BYTES:
+            raise ParamError(file, "rigid.urdf", rigid.urdf, f"must be a regular file of at most "
+                             f"{MAX_PARAM_FILE_BYTES} bytes ({urdf_path})")
         rigid = dataclasses.replace(rigid, urdf=str(urdf_path))
     joint = from_mapping(JointParams, data["joint"], file=file, prefix="joint.", n=n)
     meas = from_mapping(MeasurementParams, data.get("measurement", {}), file=file, prefix="measurement.")

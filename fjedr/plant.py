@@ -18,10 +18,11 @@ import math
 
 import numpy as np
 
-from .params import DisturbanceParams, MeasurementParams, PlantParams
+from .params import DisturbanceParams, MeasurementParams, ParamError, PlantParams
 from .rigid import make_rigid
 
-__all__ = ["Plant", "sat", "dzn", "unpack", "STATE_NAMES", "make_disturbance", "measure"]
+__all__ = ["Plant", "sat", "dzn", "unpack", "STATE_NAMES", "STATE_UNITS", "make_disturbance", "measure",
+           "RunawayError", "plausible_state_bound", "ANGLE_BOUND", "RATE_FACTOR"]
 
 STATE_NAMES = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")
 """Names of the five per-joint state blocks, in state-vector order."""
@@ -52,15 +53,66 @@ class Plant:
         self.n = params.n
         self.rigid = make_rigid(params)
         if self.rigid.n != self.n:
-            raise ValueError(f"{params.source}: n = {self.n} but the rigid model has {self.rigid.n} joints")
+            raise ParamError(params.source, "n", self.n, f"the rigid model ({params.kind}) has {self.rigid.n} joints")
         for key in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max"):
             setattr(self, key, params.vec(key))
+        self._check_coefficients()
+        self.state_bound = plausible_state_bound(params)
+        """Largest plausible |x| per state entry (see :func:`plausible_state_bound`)."""
         # a rigid model may solve eq. (1) in closed form (the single link does)
         closed_form = getattr(self.rigid, "link_acceleration", None)
         if closed_form is not None:
             self.link_acceleration = closed_form
         # and may split off the part of it that is nonlinear at rest (the integrator's N)
         self.nonlinear_acceleration = getattr(self.rigid, "nonlinear_acceleration", None)
+
+    def _check_coefficients(self) -> None:
+        """Refuse parameters whose dynamics are not defined in floating point.
+
+        Each value may be valid alone and the model still meaningless: a link with no
+        inertia (single link ``lc = 0, I = 0``: D(theta) = 0) or a stiffness whose rate
+        overflows (``K = [1e308]``: r^2 K / J = inf).  Raises one :class:`ParamError`
+        naming the keys involved.
+        """
+        src = self.params.source
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            rates = {
+                "joint.K, joint.r, joint.J (r^2 K / J, 1/s^2)": self.r * self.r * self.K / self.J,
+                "joint.K, joint.r, joint.J (r K / J, 1/s^2)": self.r * self.K / self.J,
+                "joint.Km, joint.J (Km / J)": self.Km / self.J,
+                "joint.B, joint.J (B / J, 1/s)": self.B / self.J,
+                "joint.Kb, joint.La (Kb / La)": self.Kb / self.La,
+                "joint.Ra, joint.La (Ra / La, 1/s)": self.Ra / self.La,
+                "joint.u_max, joint.La (u_max / La, A/s)": self.u_max / self.La,
+            }
+        for keys, v in rates.items():
+            if not np.all(np.isfinite(v)):
+                raise ParamError(src, keys.split(" (")[0], v, f"the rate {keys.split(' (')[1][:-1]} overflows "
+                                 "floating point: the values are not a physical joint")
+        try:
+            D0 = np.asarray(self.rigid.D(np.zeros(self.n)), float)
+            ok = bool(np.all(np.isfinite(D0)))
+            if ok:
+                np.linalg.cholesky(D0)
+        except np.linalg.LinAlgError:
+            ok = False
+        if not ok or not np.all(np.isfinite(self.K / np.diag(D0))):
+            raise ParamError(src, "rigid", D0, "the link inertia matrix D(theta) at theta = 0 must be finite and "
+                             "positive definite (a single link needs I + m lc^2 > 0)")
+
+    def check_state(self, t: float, x) -> None:
+        """Raise :class:`RunawayError` if ``x`` at time ``t`` (s) is non-finite or beyond :attr:`state_bound`."""
+        x = np.asarray(x)
+        if np.all(np.abs(x) <= self.state_bound):  # False for NaN too
+            return
+        bad = int(np.flatnonzero(~(np.abs(x) <= self.state_bound))[0])
+        name = f"{STATE_NAMES[bad // self.n]}[{bad % self.n + 1}]"
+        unit = STATE_UNITS[bad // self.n]
+        why = ("is not finite" if not np.isfinite(x[bad]) else
+               f"exceeds the plausible bound {self.state_bound[bad]:.3g} {unit} of this model")
+        state = ", ".join(f"{STATE_NAMES[j // self.n]}[{j % self.n + 1}]={x[j]:.4g}" for j in range(x.size))
+        raise RunawayError(f"{self.params.name}: run stopped at t = {t:.6g} s: {name} = {x[bad]:.4g} {unit} {why} "
+                           f"(state: {state})", t=t, x=x.copy())
 
     # ------------------------------------------------------------------ dynamics
     def link_acceleration(self, theta, dtheta, tau_s):
@@ -104,6 +156,51 @@ class Plant:
         ia = self.r * tau / self.Km
         z = np.zeros(self.n)
         return np.concatenate((th, z, thm, z, ia)), self.Ra * ia
+
+
+# ---------------------------------------------------------------------- runaway
+STATE_UNITS = ("rad", "rad/s", "rad", "rad/s", "A")
+"""SI units of the five state blocks of :data:`STATE_NAMES`."""
+
+ANGLE_BOUND = 1.0e4
+"""Largest plausible |theta| in rad (about 1600 turns of the link; theta_m: this over r)."""
+
+RATE_FACTOR = 100.0
+"""How far beyond its no-load speed (rate) and stall current a plausible state may go."""
+
+
+class RunawayError(ArithmeticError):
+    """A run whose state became non-finite or implausible: the message names the time, the state and why.
+
+    ``t`` (s) and ``x`` (the state vector) are kept as attributes.
+    """
+
+    def __init__(self, message: str, t: float, x):
+        super().__init__(message)
+        self.t, self.x = t, x
+
+
+def plausible_state_bound(p: PlantParams) -> np.ndarray:
+    """Per-model bound on |x| (5n entries, state order), beyond which a run is a runaway.
+
+    With V = u_max + 4 |disturbance amplitude| (the largest voltage the motor sees):
+
+    * |theta| <= ANGLE_BOUND, |theta_m| <= ANGLE_BOUND / r;
+    * |dtheta_m| <= RATE_FACTOR * V / Kb  (no-load speed of the motor at V),
+      |dtheta| <= r times that;
+    * |i_a| <= RATE_FACTOR * V / Ra  (stall current at V).
+
+    No physical run of the model comes near these (the motor's own electrics bound
+    its speed and current); a diverging one passes them long before overflow.
+    """
+    j = p.joint
+    r, Kb, Ra = (np.asarray(getattr(j, k), float) for k in ("r", "Kb", "Ra"))
+    volts = np.asarray(j.u_max, float) + 4.0 * abs(p.disturbance.amplitude)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        speed_m = RATE_FACTOR * volts / Kb
+        bound = np.concatenate((np.full(p.n, ANGLE_BOUND), r * speed_m, ANGLE_BOUND / r, speed_m,
+                                RATE_FACTOR * volts / Ra))
+    return np.where(np.isfinite(bound), bound, np.finfo(float).max)
 
 
 # ---------------------------------------------------------------------- disturbance

@@ -20,18 +20,19 @@ actually reached the motor over [t_k, t_k+1].
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_open, strict_json, write_json
 from .integrate import Integrator
-from .params import PlantParams
+from .limits import MAX_SAMPLES, check_at_most
+from .params import ParamError, PlantParams
 from .plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
 
-__all__ = ["Result", "simulate", "summarize", "write_result", "column_names"]
+__all__ = ["Result", "simulate", "sample_count", "summarize", "write_result", "column_names"]
 
 
 @dataclass
@@ -57,6 +58,38 @@ def column_names(name: str, value) -> list[str]:
     return [f"{name}[{i + 1},{j + 1}]" for i in range(a.shape[0]) for j in range(a.shape[1])]
 
 
+def _check_controller_inputs(controller, velocity_measured: bool) -> None:
+    """Refuse, before the run, a controller that needs an input this loop does not provide."""
+    params = getattr(controller, "params", None)
+    if getattr(params, "velocity", None) == "measured" and not velocity_measured:
+        raise ParamError("controller", "velocity", "measured", "needs a measured link velocity, which this run does "
+                         'not provide (use velocity = "estimated", or simulate(velocity_measured=True))')
+    if getattr(getattr(params, "reference", None), "kind", None) == "external":
+        raise ParamError("controller", "reference.kind", "external", "needs theta_d from outside, which the "
+                         "in-process loop has no source of (use a built-in reference, or the controller FMU "
+                         "with a theta_d input)")
+
+
+def sample_count(stop_time: float, ts: float, what: str = "simulate") -> int:
+    """Number of intervals N = stop_time / ts of a run, checked.
+
+    Raises :class:`~fjedr.params.ParamError` if stop_time is not a whole positive number
+    of samples, or :class:`~fjedr.limits.LimitError` if the run would have more than
+    :data:`~fjedr.limits.MAX_SAMPLES` samples.
+    """
+    if not (ts > 0 and math.isfinite(ts)):
+        raise ParamError(what, "ts", ts, "must be a positive finite number of seconds")
+    if not (stop_time > 0 and math.isfinite(stop_time)):
+        raise ParamError(what, "stop_time", stop_time, "must be a positive finite number of seconds")
+    ratio = stop_time / ts
+    check_at_most(what, "samples (stop_time / ts + 1)", round(ratio) + 1 if ratio < 1e15 else ratio, MAX_SAMPLES,
+                  "every sample is a result row kept in memory")
+    steps = int(round(ratio))
+    if steps < 1 or not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+        raise ParamError(what, "stop_time", stop_time, f"must be a whole number (>= 1) of samples ts = {ts} s")
+    return steps
+
+
 def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts: float = 0.01,
              x0=None, velocity_measured: bool = False, delay: int = 0) -> Result:
     """Run the sampled closed loop from ``x0`` (default: at rest, theta = 0) to ``stop_time``.
@@ -74,14 +107,14 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
     """
     if delay not in (0, 1):
         raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    steps = sample_count(stop_time, ts)
+    _check_controller_inputs(controller, velocity_measured)
     plant = Plant(plant_params)
     integ = Integrator(plant)
     n = plant.n
-    steps = int(round(stop_time / ts))
-    if not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise ValueError(f"stop_time = {stop_time} s is not a whole number of samples ts = {ts} s")
     phi = make_disturbance(plant_params.disturbance, n)
     x = np.zeros(5 * n) if x0 is None else np.asarray(x0, float)
+    plant.check_state(0.0, x)
     time = np.arange(steps + 1) * ts
     rows_x, rows_u, rows_ua, diags = [], [], [], []
     u_held = np.zeros(n)
@@ -98,6 +131,7 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
         diags.append({k_: np.array(v, float) for k_, v in controller.diagnostics().items()})
         if k < steps:
             x = integ.step(x, ts, u_now, phi(t))
+            plant.check_state(time[k + 1], x)
         u_held = u
     X = np.array(rows_x)
     cols: dict[str, np.ndarray] = {}
@@ -178,18 +212,27 @@ def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: floa
 
 
 def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = None) -> Path:
-    """Write ``result.csv`` (time first) and ``summary.json`` into ``out_dir``."""
+    """Write ``result.csv`` (time first) and ``summary.json`` into ``out_dir``, each atomically.
+
+    The pair always belongs together: the previous ``summary.json`` is removed before
+    the new ``result.csv`` replaces the old one, and the new summary is written last,
+    so an interrupted write leaves either the old pair, or a new ``result.csv`` alone,
+    never a table next to another run's summary.  The summary is strict JSON:
+    non-finite numbers are written as null and their keys listed under
+    ``"non_finite_values"`` (absent when every number is finite).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(res.columns)
-    with open(out / "result.csv", "w", newline="") as fh:
+    summary, bad = strict_json({**res.summary, **(extra_summary or {})})
+    if bad:
+        summary["non_finite_values"] = bad
+    (out / "summary.json").unlink(missing_ok=True)
+    with atomic_open(out / "result.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time", *names])
         data = np.column_stack([res.time, *(res.columns[k] for k in names)])
         for row in data:
             w.writerow([repr(float(v)) for v in row])
-    summary = {**res.summary, **(extra_summary or {})}
-    with open(out / "summary.json", "w") as fh:
-        json.dump(summary, fh, indent=2, allow_nan=True)
-        fh.write("\n")
+    write_json(out / "summary.json", summary)
     return out

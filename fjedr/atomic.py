@@ -1,0 +1,98 @@
+"""Atomic file output: write to a temporary name in the same folder, then rename.
+
+A reader (or a run interrupted by SIGINT, a full disk, a crash) sees either the
+previous complete file or the new complete file, never a truncated one:
+``os.replace`` within one folder is atomic on POSIX and Windows.  The temporary
+file is removed if writing fails.
+
+Also here: :func:`strict_json`, JSON that every parser accepts (non-finite numbers
+become ``null``; Python's default writes ``Infinity``/``NaN``, which is not JSON).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+__all__ = ["atomic_open", "write_text", "write_bytes", "write_json", "strict_json"]
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w", **kwargs) -> Iterator[Any]:
+    """Open a temporary file next to ``path`` for writing; on success rename it to ``path``.
+
+    ``mode`` is ``"w"`` (text; ``kwargs`` go to :func:`open`, e.g. ``newline=""``) or
+    ``"wb"``.  On an exception (KeyboardInterrupt included) ``path`` is untouched and
+    the temporary file is deleted.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode = {mode!r}: must be 'w' or 'wb'")
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if mode == "w" and "encoding" not in kwargs else {}),
+                       **kwargs) as fh:
+            yield fh
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_open(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def _finite(obj: Any, where: str, bad: list[str]) -> Any:
+    if isinstance(obj, dict):
+        return {k: _finite(v, f"{where}.{k}" if where else str(k), bad) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v, f"{where}[{i}]", bad) for i, v in enumerate(obj)]
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist(), where, bad)
+    if isinstance(obj, (float, np.floating)):
+        if not math.isfinite(obj):
+            bad.append(where)
+            return None
+        return float(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def strict_json(obj: Any) -> tuple[Any, list[str]]:
+    """``obj`` with every non-finite float replaced by None, and the paths of those values.
+
+    Paths are written ``key.sub[0]``; numpy scalars and arrays become Python values.
+    """
+    bad: list[str] = []
+    return _finite(obj, "", bad), bad
+
+
+def write_json(path: str | Path, obj: Any) -> Path:
+    """Write ``obj`` as strict JSON (indent 2, newline at the end) atomically.
+
+    Non-finite numbers must have been replaced first (:func:`strict_json`): a NaN or
+    inf left in ``obj`` raises ``ValueError`` rather than writing invalid JSON.
+    """
+    return write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
