@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from fjedr.fmu_build import DEFAULT_DOCS, DEFAULT_OUT, build_all  # noqa: E402
+from fjedr.fmu_build import DEFAULT_DOCS, DEFAULT_OUT, BuildError, build_all  # noqa: E402
 from fjedr.params import ParamError  # noqa: E402
 
 
@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         paths = build_all(args.out, docs=None if args.no_docs else args.docs)
-    except ParamError as exc:
+    except (ParamError, BuildError) as exc:
         print(f"build_fmu: error: {exc}", file=sys.stderr)
         return 2
     for p in paths:

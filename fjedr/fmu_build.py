@@ -23,9 +23,13 @@ import importlib
 import json
 import pprint
 import re
+import os
 import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
+import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -34,7 +38,8 @@ from . import __version__
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
-           "postprocess", "write_docs", "unit_definition", "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
+           "postprocess", "content_guid", "compile_loader", "BuildError", "write_docs", "unit_definition",
+           "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_SRC = REPO / "fmu_src"
@@ -46,6 +51,14 @@ TS_DEFAULT = 0.01
 _N_PLANT = {1: "single_link_rig", 2: "two_link_planar", 3: "arm3"}
 """The plant whose r and u_max (and tuned preset, if any) give the defaults of the controller FMU with n joints."""
 _REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
+LOADER_SRC = FMU_SRC / "fjedr_fmi_loader.c"
+"""The native front of every linux64 FMU binary (libpython, status codes, state check, exit fix)."""
+_PYSTATE_SYMBOL = "_ZN12_GLOBAL__N_17pyStateE"
+"""pythonfmu 0.7.0's static interpreter handle (see the exit fix in fjedr_fmi_loader.c)."""
+
+
+class BuildError(RuntimeError):
+    """The FMUs cannot be built here (no C compiler, unexpected pythonfmu binary)."""
 
 
 # --------------------------------------------------------------------------- what to build
@@ -401,15 +414,99 @@ def postprocess(fmu: Path, slave) -> None:
             ET.SubElement(outs, "Unknown", index=str(index[name]), dependencies=deps)
 
     ET.indent(root, space="  ")
+    files = {name: data for name, data in entries if name != "modelDescription.xml"}
+    guid = content_guid(root, files)
+    root.set("guid", guid)
     xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+    model = cosim.get("modelIdentifier")
+    linux = f"binaries/linux64/{model}.so"
+    if linux in files:  # the pythonfmu binary goes behind the native loader
+        inner = f"binaries/linux64/{model}_pythonfmu.so"
+        files[inner] = files.pop(linux)
+        with tempfile.TemporaryDirectory(prefix="fjedr_loader_") as tmpdir:
+            so = Path(tmpdir) / "inner.so"
+            so.write_bytes(files[inner])
+            files[linux] = compile_loader(model, Path(inner).name, guid, _symbol_offset(so, _PYSTATE_SYMBOL),
+                                          Path(tmpdir) / "loader.so")
 
     tmp = fmu.with_name(fmu.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
-        for name, data in entries:
-            if name != "modelDescription.xml":
-                z.writestr(name, data)
+        for name in sorted(files):
+            z.writestr(name, files[name])
     tmp.replace(fmu)
+
+
+def content_guid(root: ET.Element, files: dict[str, bytes]) -> str:
+    """GUID of an FMU from what defines it: its modelDescription (without guid and date) and resources.
+
+    SHA-256 over the canonical modelDescription.xml with the ``guid`` and
+    ``generationDateAndTime`` attributes removed, then every ``resources/`` file
+    (name and bytes, sorted by name, ``__pycache__`` left out), shown as a UUID
+    in braces.  The same sources give the same GUID on every build; any change
+    to a variable, a start value, a unit, a bundled module or a model file gives
+    another.  The binaries are not hashed: they are made from these files.
+    """
+    md = ET.fromstring(ET.tostring(root))
+    for key in ("guid", "generationDateAndTime"):
+        md.attrib.pop(key, None)
+    h = hashlib.sha256(ET.tostring(md, encoding="utf-8"))
+    for name in sorted(files):
+        if name.startswith("resources/") and "__pycache__" not in name:
+            h.update(b"\0" + name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
+
+
+def _symbol_offset(so: Path, symbol: str) -> int:
+    """Address of ``symbol`` in the symbol table of the shared library ``so`` (via ``nm``)."""
+    try:
+        out = subprocess.run(["nm", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise BuildError(f"cannot read the symbols of the pythonfmu binary with nm (binutils): {exc}") from None
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == symbol:
+            return int(parts[0], 16)
+    raise BuildError(f"the pythonfmu binary has no symbol {symbol}: this loader is written for pythonfmu 0.7.0")
+
+
+def _libpython() -> tuple[str, str]:
+    """(soname, absolute path) of the libpython of the interpreter running the build."""
+    soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    path = os.path.join(libdir, soname) if soname and libdir else ""
+    return soname, (path if os.path.exists(path) else "")
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def compile_loader(model: str, inner: str, guid: str, pystate_offset: int, out: Path) -> bytes:
+    """Compile ``fmu_src/fjedr_fmi_loader.c`` for FMU ``model`` with the C compiler ($CC, else cc).
+
+    ``inner`` is the file name of the pythonfmu binary next to the loader, ``guid``
+    the GUID the loader accepts, ``pystate_offset`` the address of pythonfmu's
+    ``pyState`` in ``inner``.  Returns the shared library's bytes.
+    """
+    import fmpy
+
+    soname, path = _libpython()
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    defines = {"FJEDR_MODEL": _c_string(model), "FJEDR_INNER": _c_string(inner), "FJEDR_GUID": _c_string(guid),
+               "FJEDR_PYSTATE_OFFSET": hex(pystate_offset), "FJEDR_LIBPYTHON_SONAME": _c_string(soname),
+               "FJEDR_LIBPYTHON_PATH": _c_string(path)}
+    cmd = [os.environ.get("CC", "cc"), "-std=c99", "-O2", "-Wall", "-shared", "-fPIC", f"-I{headers}"]
+    cmd += [f"-D{k}={v}" for k, v in defines.items()]
+    cmd += ["-o", str(out), str(LOADER_SRC), "-ldl", "-lpthread"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"no C compiler for the FMU loader ({cmd[0]}: {exc}); install gcc or set CC") from None
+    if proc.returncode != 0:
+        raise BuildError(f"compiling {LOADER_SRC.name} failed: {proc.stderr.strip()}")
+    return out.read_bytes()
 
 
 # --------------------------------------------------------------------------- documentation

@@ -12,11 +12,16 @@ Facts about pythonfmu 0.7.0 that shape this module (read from its sources):
   normally;
 * ``do_step`` returning ``False`` gives ``fmi2Discard``; ``exit_initialization_mode``
   cannot return a status at all, so invalid parameters are logged there with
-  status error and every ``do_step`` then returns ``fmi2Discard`` with the same
-  message;
-* log messages are passed to the host's logger as a printf format string, so
-  ``%`` is escaped; they are only forwarded when the FMU was instantiated with
-  ``loggingOn``;
+  status error (``fmi2Error`` through the loader) and every ``do_step`` then
+  refuses with the same message;
+* log messages are queued in Python and passed to the host's logger as a
+  printf format string, so ``%`` is escaped; they are only forwarded when the
+  FMU was instantiated with ``loggingOn``.  The queue is bounded
+  (:data:`LOG_QUEUE_MAX`): a host that never drains it does not grow memory;
+* on linux64 the native loader (``fjedr_fmi_loader.c``) turns what this module
+  logs into the status of the call: a call that logs an error returns
+  ``fmi2Error``, one that logs a warning ``fmi2Warning``.  So every refusal here
+  is logged with status error, naming the variable;
 * ``fmi2Reset`` creates a fresh Python instance (parameters back to their
   start values);
 * the FMU state is whatever ``_get_fmu_state`` returns; here it is JSON-safe
@@ -31,18 +36,35 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import site
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Status
 
-import fjedr
-from fjedr import fmu_state
-from fjedr.params import ParamError
+def _process_pth_files() -> None:
+    """Read the ``.pth`` files of every site-packages folder on ``sys.path``.
 
-__all__ = ["SlaveBase", "ParamSpec", "specs_from_dataclass", "Ts_SPEC"]
+    A host that embeds Python and is given only ``PYTHONPATH=<site-packages>``
+    does not process that folder's ``.pth`` files; the ``pin`` wheel (Pinocchio,
+    used by the URDF arm plants) is found only through ``cmeel.pth``.
+    """
+    for p in list(sys.path):
+        if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir():
+            site.addsitedir(p)  # no-op for folders already processed
+
+
+_process_pth_files()
+
+import numpy as np  # noqa: E402
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String  # noqa: E402
+from pythonfmu.enums import Fmi2Status  # noqa: E402
+
+import fjedr  # noqa: E402
+from fjedr import fmu_state  # noqa: E402
+from fjedr.params import ParamError  # noqa: E402
+
+__all__ = ["SlaveBase", "ParamSpec", "specs_from_dataclass", "Ts_SPEC", "MAX_SAMPLES_PER_STEP", "LOG_QUEUE_MAX"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
@@ -50,6 +72,10 @@ _VARIABILITY = {v.name: v for v in Fmi2Variability}
 
 STEP_TOL = 1e-9
 """Relative tolerance (times Ts) when matching communication points to sample instants."""
+MAX_SAMPLES_PER_STEP = 100_000
+"""Most sample times Ts one fmi2DoStep may cover (bounded work per call: doStep(0, 1e9) is refused)."""
+LOG_QUEUE_MAX = 200
+"""Most log messages kept between two FMI calls; beyond, one message counts the dropped ones."""
 
 
 # --------------------------------------------------------------------------- parameter specs
@@ -268,6 +294,15 @@ class SlaveBase(Fmi2Slave):
     # ------------------------------------------------------------------ logging
     def _log(self, msg: str, status: Fmi2Status = Fmi2Status.ok) -> None:
         # pythonfmu hands the message to the host logger as a printf format string
+        q = self.log_queue
+        if len(q) >= LOG_QUEUE_MAX:
+            # keep the first messages and the worst status; count the rest in the last entry
+            self._dropped = getattr(self, "_dropped", 0) + 1
+            last = q[-1]
+            last.status = max(last.status, status, key=int)
+            last.msg = f"{self.modelName}: {self._dropped} more messages dropped (log queue full)"
+            return
+        self._dropped = 0
         self.log(str(msg).replace("%", "%%"), status)
 
     def _error(self, msg: str) -> None:
@@ -306,13 +341,19 @@ class SlaveBase(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._mode != "step":
-            self._error(f"do_step called before exitInitializationMode (mode {self._mode})")
+            self._error(f"{self.modelName}: fmi2DoStep called in mode {self._mode} (allowed only after "
+                        f"fmi2ExitInitializationMode and before fmi2Terminate)")
             return False
         if self._invalid is not None:
             self._error(self._invalid)
             return False
         try:
-            return bool(self._step(float(current_time), float(step_size)))
+            t, dt = float(current_time), float(step_size)
+            bad = self.check_step(t, dt, self._ts)
+            if bad:
+                self._error(bad)
+                return False
+            return bool(self._step(t, dt))
         except Exception as exc:  # noqa: BLE001
             self._error(f"{self.modelName}: do_step(t={current_time!r}, dt={step_size!r}) failed: {exc}")
             return False
@@ -358,6 +399,18 @@ class SlaveBase(Fmi2Slave):
     def set_string(self, vrs, values):
         self._guard_set("String", super().set_string, vrs, values)
 
+    def check_step(self, t: float, dt: float, ts: float) -> str | None:
+        """None if ``fmi2DoStep(t, dt)`` is a step this FMU takes, else the reason it is refused."""
+        where = f"{self.modelName}: fmi2DoStep(currentCommunicationPoint = {t!r}, communicationStepSize = {dt!r})"
+        if not (math.isfinite(t) and math.isfinite(dt)):
+            return f"{where}: time and step size must be finite"
+        if dt < 0:
+            return f"{where}: the communication step size must not be negative; step refused, state unchanged"
+        if dt > MAX_SAMPLES_PER_STEP * ts:
+            return (f"{where}: the step covers {dt / ts:.3g} sample times Ts = {ts!r} s, more than the limit "
+                    f"MAX_SAMPLES_PER_STEP = {MAX_SAMPLES_PER_STEP} (bounded work per call); take smaller steps")
+        return None
+
     def check_inputs(self, buf: np.ndarray, names: list[str]) -> str | None:
         """None if every input is finite, else a message naming the offending input variables."""
         if math.isfinite(buf.sum()):  # a finite sum: every entry is finite (NaN and +-Inf propagate)
@@ -379,21 +432,41 @@ class SlaveBase(Fmi2Slave):
             return {"error": str(exc)}
 
     def _set_fmu_state(self, state: dict) -> None:
+        """Apply a saved state all or nothing: on any problem the state before the call is put back."""
+        if isinstance(state, dict) and "error" in state and "format" not in state:
+            self._error(f"{self.modelName}: cannot restore the FMU state: {state['error']}")
+            return
         try:
-            if isinstance(state, dict) and "error" in state and "format" not in state:
-                raise fmu_state.StateError(state["error"])
             fmu_state.check_header(state, self.modelName)
-            s = fmu_state.from_jsonable(state)
-            par = s["params"]
-            if set(par) != set(self._par):
-                raise fmu_state.StateError("the state has a different parameter set (another FMU version?)")
-            self._par = {k: (list(v) if isinstance(v, list) else v) for k, v in par.items()}
-            self._mode, self._t_start, self._invalid = s["mode"], float(s["t_start"]), s["invalid"]
-            if self._mode in ("step", "terminated") and self._invalid is None and self._built_par != self._par_key():
-                self._initialize()
-            self._restore_lib_state(s)
         except Exception as exc:  # noqa: BLE001
             self._error(f"{self.modelName}: cannot restore the FMU state: {exc}")
+            return
+        before = self._get_fmu_state()
+        try:
+            self._apply_state(state)
+        except Exception as exc:  # noqa: BLE001
+            try:
+                self._apply_state(before)
+            except Exception as exc2:  # noqa: BLE001 - the state saved a moment ago does not apply: say so
+                self._invalid = f"{self.modelName}: the FMU state could not be restored nor rolled back: {exc2}"
+            self._error(f"{self.modelName}: cannot restore the FMU state (nothing changed): {exc}")
+
+    def _apply_state(self, state: dict) -> None:
+        s = fmu_state.from_jsonable(state)
+        par = s["params"]
+        if not isinstance(par, dict) or set(par) != set(self._par):
+            raise fmu_state.StateError("the state has a different parameter set (another FMU version?)")
+        for k, v in par.items():
+            if isinstance(self._par[k], list) != isinstance(v, list) or (
+                    isinstance(v, list) and len(v) != len(self._par[k])):
+                raise fmu_state.StateError(f"parameter {k} has the wrong shape in the state")
+        if s["mode"] not in ("instantiated", "initialization", "step", "terminated"):
+            raise fmu_state.StateError(f"unknown mode {s['mode']!r} in the state")
+        self._par = {k: (list(v) if isinstance(v, list) else v) for k, v in par.items()}
+        self._mode, self._t_start, self._invalid = s["mode"], float(s["t_start"]), s["invalid"]
+        if self._mode in ("step", "terminated") and self._invalid is None and self._built_par != self._par_key():
+            self._initialize()
+        self._restore_lib_state(s)
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
@@ -402,10 +475,11 @@ class SlaveBase(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001
             return fmu_state.to_bytes({"error": f"cannot serialize the FMU state: {exc}"})
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict:
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes) -> dict:
+        # called on the class by pythonfmu (no instance, no log): an error travels inside the state
         try:
-            return fmu_state.from_bytes(data)
+            return fmu_state.from_bytes(data, cls.MODEL_NAME or None)
         except Exception as exc:  # noqa: BLE001
             return {"error": str(exc)}
 
