@@ -65,7 +65,7 @@ def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
     extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
     verdict = None
     if args.points > 0:
-        from .linear import analyze
+        from .analysis import analyze
         from .report import write_report
 
         print(f"  linearising the loop at {args.points} points ...", flush=True)

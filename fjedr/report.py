@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import int_at_least, positive_float
-from .linear import to_jsonable
+from .analysis import to_jsonable
 
 __all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
 
@@ -454,7 +454,7 @@ def cmd_analyze(args) -> int:
     import sys
     import time
 
-    from .linear import analyze
+    from .analysis import analyze
     from .params import load_plant
 
     t0 = time.perf_counter()

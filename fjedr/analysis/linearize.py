@@ -1,0 +1,170 @@
+"""Linearisation along a run: recording the controller at chosen samples, and every linear check at one of them."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .margins import _freqresp, loop_margins
+from .models import Models, _basis_at, _kind, controller_op
+from .sampled import sampled_loop
+from .stepmap import reduce_weight_modes
+
+
+def _ss_parts(sys):
+    return (np.asarray(sys.A, float), np.asarray(sys.B, float), np.asarray(sys.C, float), np.asarray(sys.D, float))
+
+
+def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, phi, ts: float,
+                    bode_omega=None) -> dict:
+    """All linear checks at one sample of a run.
+
+    Parameters
+    ----------
+    models : the plant, controller and closed-loop nlsys (see :func:`analyze`)
+    ctrl : the discrete controller (its state is set and restored)
+    rec : the recorded sample: ``t``, ``k``, ``state`` (before the step),
+        ``diag`` (after it), ``theta``, ``theta_m``, ``dtheta`` (controller inputs)
+    x : (5n,) plant state at the sample; u_applied, phi : (n,) V held over the interval
+
+    Returns
+    -------
+    dict of numbers (see :func:`analyze`), plus ``_bode`` data if ``bode_omega`` is given.
+    """
+    import control as ct
+
+    n = ctrl.n
+    t = float(rec["t"])
+    kind = _kind(ctrl)
+    weights = models.weights if kind == "fat" else "frozen"
+    # ---- continuous: plant and controller linearised separately, then the loop
+    P = ct.linearize(models.plant_sys, x, np.concatenate((u_applied, phi)), t=t)
+    Ap, Bp, Cp, _ = _ss_parts(P)
+    Bp = Bp[:, :n]                                  # voltage inputs only
+    xc, params = controller_op(ctrl, rec["state"], rec["diag"], rec["theta"], weights)
+    uc = np.concatenate([rec["theta"], rec["theta_m"]] + ([rec["dtheta"]] if models.ctrl_sys.ninputs == 3 * n
+                                                          else []))
+    K = ct.linearize(models.ctrl_sys, xc, uc, t=t, params=params)
+    Ak, Bk, Ck, Dk = _ss_parts(K)
+    z = None
+    w_slice = None
+    removed_ct = np.zeros(0)
+    if kind == "fat" and weights == "adaptive":
+        z = _basis_at(ctrl, t)
+        nf = models.ctrl_sys.fjedr_info["n_filter"]
+        w_slice = slice(nf, Ak.shape[0])
+        Ak, Bk, Ck, _, removed_ct = reduce_weight_modes(Ak, Bk, Ck, w_slice, z)
+    Cy = Cp[: Bk.shape[1]]                            # theta, theta_m (, dtheta) rows
+    # closed loop (plant input = controller output): the full linearised interconnection
+    Acl = np.block([[Ap + Bp @ Dk @ Cy, Bp @ Ck], [Bk @ Cy, Ak]])
+    eig_ct = np.linalg.eigvals(Acl)
+    # cross-check with control.interconnect's own linearisation
+    xl = np.concatenate((x, xc))
+    Lsys = ct.linearize(models.loop_sys, xl, phi, t=t, params=params)
+    A_ic = np.asarray(Lsys.A, float)
+    if w_slice is not None:
+        A_ic, _, _, _, _ = reduce_weight_modes(A_ic, None, None, slice(5 * n + w_slice.start, A_ic.shape[0]), z)
+    eig_ic = np.linalg.eigvals(A_ic)
+    # loop broken at the plant voltage input: L = -K P
+    A_L = np.block([[Ap, np.zeros((Ap.shape[0], Ak.shape[0]))], [Bk @ Cy, Ak]])
+    B_L = np.vstack([Bp, np.zeros((Ak.shape[0], n))])
+    C_L = -np.hstack([Dk @ Cy, Ck])
+    D_L = np.zeros((n, n))
+    m_ct = loop_margins(A_L, B_L, C_L, D_L)
+    # ---- sampled: ZOH plant with the discrete step map
+    sd = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights, z)
+    Phi, Gam, Fc, Fy, Hc, Hy, M = (sd[k_] for k_ in ("Phi", "Gamma", "F_c", "F_y", "H_c", "H_y", "M"))
+    removed_dt = sd["removed"]
+    eig_dt = np.linalg.eigvals(M)
+    A_Ld = np.block([[Phi, np.zeros((Phi.shape[0], Fc.shape[0]))], [Fy @ Cy, Fc]])
+    B_Ld = np.vstack([Gam, np.zeros((Fc.shape[0], n))])
+    C_Ld = -np.hstack([Hy @ Cy, Hc])
+    m_dt = loop_margins(A_Ld, B_Ld, C_Ld, D_L, dt=ts)
+    for m in (m_ct, m_dt):
+        if not m["closed_loop_stable"]:  # margins of an unstable loop are not margins
+            m.update(gm=math.nan, gm_db=math.nan, pm=math.nan, Ms=math.nan, dm=0.0)
+    i_ct = int(np.argmax(eig_ct.real))
+    i_dt = int(np.argmax(np.abs(eig_dt)))
+    out = {
+        "t": t,
+        "k": int(rec["k"]),
+        "max_real_eig": float(eig_ct.real[i_ct]),
+        "dominant_eig": [float(eig_ct[i_ct].real), float(eig_ct[i_ct].imag)],
+        "max_real_eig_interconnect": float(eig_ic.real.max()),
+        "spectral_radius": float(np.abs(eig_dt[i_dt])),
+        "dominant_eig_sampled": [float(eig_dt[i_dt].real), float(eig_dt[i_dt].imag)],
+        "loop_stable": m_ct["closed_loop_stable"], "loop_stable_sampled": m_dt["closed_loop_stable"],
+        "gm": m_ct["gm"], "gm_db": m_ct["gm_db"], "pm": m_ct["pm"], "dm": m_ct["dm"], "Ms": m_ct["Ms"],
+        "wgc": m_ct["wgc"],
+        "gm_sampled": m_dt["gm"], "pm_sampled": m_dt["pm"], "dm_sampled": m_dt["dm"], "Ms_sampled": m_dt["Ms"],
+        "wgc_sampled": m_dt["wgc"],
+        "u_unsat": [float(v) for v in np.atleast_1d(rec["diag"]["u_unsat"])],
+        "u_unsat_step_map": [float(v) for v in sd["u0"]],
+        "removed_weight_modes": {"continuous_max_real": float(removed_ct.real.max()) if removed_ct.size else None,
+                                 "sampled_max_abs": float(np.abs(removed_dt).max()) if removed_dt.size else None,
+                                 "count": int(removed_ct.size)},
+    }
+    if bode_omega is not None:
+        Lw = _freqresp(A_L, B_L, C_L, D_L, 1j * bode_omega)
+        wd = bode_omega[bode_omega < math.pi / ts]
+        Lwd = _freqresp(A_Ld, B_Ld, C_Ld, D_L, np.exp(1j * wd * ts))
+        out["_bode"] = {"t": t, "omega": bode_omega.tolist(),
+                        "mag": [np.abs(Lw[:, i, i]).tolist() for i in range(n)],
+                        "phase_deg": [np.degrees(np.unwrap(np.angle(Lw[:, i, i]))).tolist() for i in range(n)],
+                        "omega_sampled": wd.tolist(),
+                        "mag_sampled": [np.abs(Lwd[:, i, i]).tolist() for i in range(n)],
+                        "phase_deg_sampled": [np.degrees(np.unwrap(np.angle(Lwd[:, i, i]))).tolist()
+                                              for i in range(n)]}
+    return out
+
+
+class _Recorder:
+    """Wraps a controller in a run and keeps its state and inputs at chosen samples."""
+
+    def __init__(self, ctrl, indices):
+        self.ctrl, self.indices, self.k, self.records = ctrl, set(int(i) for i in indices), 0, {}
+
+    @property
+    def params(self):
+        """The wrapped controller's parameters (``simulate`` records what they allow, e.g. V_tracking)."""
+        return self.ctrl.params
+
+    def reset(self):
+        self.ctrl.reset()
+        self.k = 0
+
+    def step(self, t, theta, theta_m, dtheta=None, **kw):
+        k = self.k
+        rec = None
+        if k in self.indices:
+            rec = {"k": k, "t": float(t), "state": json.loads(json.dumps(self.ctrl.get_state())),
+                   "theta": np.array(theta, float), "theta_m": np.array(theta_m, float),
+                   "dtheta": None if dtheta is None else np.array(dtheta, float)}
+        u = self.ctrl.step(t, theta, theta_m, dtheta=dtheta, **kw)
+        if rec is not None:
+            rec["diag"] = {k_: np.array(v, float) for k_, v in self.ctrl.diagnostics().items()}
+            rec["diag"]["_theta_m"] = np.array(theta_m, float)
+            self.records[k] = rec
+        self.k += 1
+        return u
+
+    def diagnostics(self):
+        return self.ctrl.diagnostics()
+
+
+def _segments(time, mask) -> list[list[float]]:
+    """[t_start, t_end] of the runs of True in ``mask`` (end = start of the next sample)."""
+    segs = []
+    dt = float(time[1] - time[0]) if time.size > 1 else 0.0
+    k = 0
+    while k < mask.size:
+        if mask[k]:
+            j = k
+            while j + 1 < mask.size and mask[j + 1]:
+                j += 1
+            segs.append([float(time[k]), float(time[j] + dt)])
+            k = j + 1
+        else:
+            k += 1
+    return segs

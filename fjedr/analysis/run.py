@@ -1,0 +1,251 @@
+"""``analyze``: run the loop in-process, linearise it at points along the run, gather checks and verdict."""
+from __future__ import annotations
+
+import math
+import time as _time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..params import PlantParams, load_plant
+from ..plant import make_disturbance
+from .conditions import paper_conditions
+from .fmu_check import _fmu_check_along_run
+from .linearize import _Recorder, _segments, linearize_point
+from .models import Models, _kind, closed_loop, controller_nlsys, plant_nlsys
+from .sampled import ltv_growth
+from .verdict import (TRACK_MAX, TRACK_RMS, _closest_to_zero, _ltv_verdict, _run_stable, _run_tracks,
+                      _verdict, _verdict_reasons)
+
+
+def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
+    if isinstance(spec_or_obj, (str, Path)):
+        from ..presets import make_controller
+
+        ctrl, label, kind = make_controller(str(spec_or_obj), plant_params, ts)
+        return ctrl, label
+    ctrl = spec_or_obj
+    if abs(ctrl.ts - ts) > 1e-12 * ts:
+        raise ValueError(f"controller sample time {ctrl.ts} s differs from ts = {ts} s")
+    return ctrl, getattr(getattr(ctrl, "params", None), "name", type(ctrl).__name__)
+
+
+def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
+            weights: str = "frozen", bode_points: int = 3, ltv: bool = False, return_result: bool = False,
+            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
+    """Linearised checks of the closed loop along a run, as plain data.
+
+    Runs the in-process closed loop (:func:`fjedr.sim.simulate`), keeping the
+    controller's state at ``points`` samples spread over (0, stop_time], and at each:
+
+    * linearises plant (at the run's state and held voltage) and the continuous
+      controller model (at the matching state) with ``control.linearize``; the
+      frozen-time closed-loop eigenvalues (max real part; also from the
+      ``control.interconnect`` model, as a cross-check);
+    * breaks the loop at the plant voltage input, L = -K P: gain margin, phase
+      margin, delay margin, sensitivity peak Ms (:func:`loop_margins`);
+    * the sampled-data loop: the linearised plant discretised with ZOH at ts
+      (``control.sample_system``) closed with the discrete controller linearised
+      by finite differences of its own step (:func:`discrete_controller_jacobian`):
+      spectral radius and the margins of the sampled loop;
+    * flags the sample as saturated when the unclipped command exceeds u_max.
+
+    Parameters
+    ----------
+    plant_params : PlantParams or str
+    controller_spec_or_obj : str or controller
+        A :func:`fjedr.presets.make_controller` spec ("baseline", "fat", "paper",
+        a TOML path) or a controller object (it is reset).
+    stop_time, ts : float
+        Run length and controller sample time, s.
+    points : int
+        Number of analysis points.
+    weights : {"frozen", "adaptive"}
+        FAT weights frozen at the run's values, or states (see module docstring).
+    bode_points : int
+        Number of points (evenly spread) with Bode data of L for the report.
+    ltv : bool
+        Also linearise the sampled loop at every sample and multiply the loop
+        matrices along the run (:func:`ltv_growth`): the growth of perturbations
+        of the time-varying linearisation, without the frozen-time assumption.
+        About 2-5 ms per sample.
+    return_result : bool
+        Also return the run's :class:`fjedr.sim.Result`.
+    fmu_dir : path, optional
+        Directory with the plant FMU ``fjedr_plant_<plant name>.fmu``: cross-check
+        the plant linearisation against finite differences of the FMU
+        (:func:`fmu_linearization_check`) at rest and at ``fmu_points`` analysis
+        points whose command is inside +-u_max; result in ``fmu_check``.
+    progress : callable, optional
+        Called with a short message as the analysis proceeds (the command line
+        prints them on stderr).
+
+    Returns
+    -------
+    dict
+        ``points``: per point t, max_real_eig, spectral_radius, gm (abs), gm_db,
+        pm (deg), dm (s), Ms, the same of the sampled loop (``*_sampled``),
+        saturated; ``saturation``: fraction of samples and segments [t0, t1];
+        ``paper_conditions`` (FAT only, :func:`paper_conditions`); ``bode``;
+        ``worst``; ``verdict`` (str), ``verdict_continuous``; ``run`` (summary and
+        whether the verdict agrees); ``model`` (the modelling choices); ``timing_s``;
+        ``fmu_check`` (None without ``fmu_dir``).
+    """
+    from ..sim import simulate
+
+    say = progress or (lambda msg: None)
+    t_start = _time.perf_counter()
+    if isinstance(plant_params, (str, Path)):
+        plant_params = load_plant(plant_params)
+    ctrl, label = _controller_from(controller_spec_or_obj, plant_params, ts)
+    ctrl.reset()
+    kind = _kind(ctrl)
+    n = plant_params.n
+    steps = int(round(stop_time / ts))
+    idx = np.unique(np.round(np.linspace(1, steps, points)).astype(int))
+    rec = _Recorder(ctrl, range(1, steps + 1) if ltv else idx)
+    measured = kind == "fat" and ctrl.params.velocity == "measured"
+    say(f"running {label} on {plant_params.name} for {stop_time:g} s at Ts = {ts * 1e3:g} ms")
+    res = simulate(plant_params, rec, stop_time=stop_time, ts=ts, velocity_measured=measured)
+    t_run = _time.perf_counter() - t_start
+    say(f"run done in {t_run:.1f} s; linearising at {idx.size} points")
+
+    plant_sys = plant_nlsys(plant_params)
+    ctrl_sys = controller_nlsys(ctrl, weights=weights if kind == "fat" else "frozen")
+    loop_sys = closed_loop(plant_sys, ctrl_sys)
+    models = Models(plant_sys, ctrl_sys, loop_sys, weights)
+    phi_f = make_disturbance(plant_params.disturbance, n)
+    X = np.column_stack([res.joint(b, n) for b in ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")])
+    UA = res.joint("u_applied", n)
+    U_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else res.joint("u", n)
+    u_max = np.asarray(plant_params.joint.u_max, float)
+    over = np.any(np.abs(U_unsat) > u_max * (1 + 1e-12), axis=1)
+    bode_at = set(idx[np.unique(np.round(np.linspace(0, idx.size - 1, bode_points)).astype(int))].tolist()) \
+        if bode_points else set()
+    bode_omega = np.logspace(-1, math.log10(max(10 * math.pi / ts, 1e3)), 400)
+    rows, bode = [], []
+    saved = ctrl.get_state()
+    t_lin = _time.perf_counter()
+    for i_pt, k in enumerate(idx):
+        if i_pt and (i_pt % 10 == 0):
+            el = _time.perf_counter() - t_lin
+            say(f"  point {i_pt}/{idx.size} (t = {k * ts:.3g} s), {el:.1f} s elapsed, "
+                f"~{el / i_pt * (idx.size - i_pt):.0f} s left")
+        r_ = rec.records[int(k)]
+        pt = linearize_point(models, ctrl, r_, X[k], UA[k], phi_f(r_["t"]), ts,
+                             bode_omega=bode_omega if int(k) in bode_at else None)
+        pt["saturated"] = bool(over[k])
+        if "_bode" in pt:
+            b = pt.pop("_bode")
+            b["saturated"] = pt["saturated"]
+            bode.append(b)
+        rows.append(pt)
+    say(f"linearised {idx.size} points in {_time.perf_counter() - t_lin:.1f} s")
+    ltv_out = None
+    if ltv:
+        say(f"LTV growth: linearising the sampled loop at all {steps} samples")
+        t_ltv = _time.perf_counter()
+        ltv_out = ltv_growth(models, ctrl, {k_: v_ for k_, v_ in rec.records.items() if k_ < steps}, X, UA, ts,
+                             idx, weights=weights if kind == "fat" else "frozen")
+        ltv_out["time_s"] = _time.perf_counter() - t_ltv
+    ctrl.set_state(saved)
+
+    rho = np.array([p["spectral_radius"] for p in rows])
+    mre = np.array([p["max_real_eig"] for p in rows])
+    tt = np.array([p["t"] for p in rows])
+    sat_pts = np.array([p["saturated"] for p in rows])
+    verdict, verdict_class, growth = _verdict(tt, rho, sat_pts, ts, sampled=True)
+    verdict_ct, verdict_ct_class, _ = _verdict(tt, mre, sat_pts, ts, sampled=False)
+
+    def worst(key, fn):
+        # no finite value: infinite margins if the loop was stable somewhere, else none at all (NaN)
+        vals = [p[key] for p in rows if np.isfinite(p[key])]
+        stable_flag = "loop_stable_sampled" if key.endswith("_sampled") else "loop_stable"
+        return fn(vals) if vals else (math.inf if any(p[stable_flag] for p in rows) else math.nan)
+
+    run_stable = _run_stable(res.summary)
+    verdict_stable = verdict_class != "unstable"
+    out = {
+        "plant": plant_params.name,
+        "n": n,
+        "controller": label,
+        "controller_kind": kind,
+        "ts": ts,
+        "stop_time": stop_time,
+        "model": {
+            "signal_names": "1-based FMI structured names: theta[1], u[1], ... (as the CSV columns)",
+            "saturation": "identity in the linear models; saturated samples flagged",
+            "differentiators": {k_: v_ for k_, v_ in ctrl_sys.fjedr_info["tau_eq"].items()},
+            "differentiator_note": "continuous s/(tau_eq s + 1), tau_eq = tau + Ts/2 (half-sample lag of the "
+                                   "backward difference); the sampled check uses the exact discrete step map",
+            "weights": (weights if kind == "fat" else None),
+            "frozen_time": "eigenvalues and margins of the loop linearised at each time with time frozen "
+                           "(necessary, not sufficient, for the time-varying loop)",
+            "sampled_plant": "ZOH discretisation of the plant linearised at the sample (control.sample_system)",
+            "sampled_controller": "central finite differences of the controller's own step (get_state/set_state)",
+            "zoh_delay_s": ts / 2,
+        },
+        "points": rows,
+        "saturation": {"fraction": float(np.mean(over)), "segments": _segments(res.time, over),
+                       "points_saturated": int(sat_pts.sum())},
+        "worst": {
+            "max_real_eig": float(mre.max()),
+            "spectral_radius": float(rho.max()),
+            "t_max_spectral_radius": float(tt[int(np.argmax(rho))]),
+            "gm_db": worst("gm_db", _closest_to_zero), "pm": worst("pm", min), "dm": worst("dm", min),
+            "Ms": worst("Ms", max),
+            "gm_db_sampled": math.nan if not any(p["loop_stable_sampled"] for p in rows) else
+            _closest_to_zero([20 * math.log10(p["gm_sampled"]) for p in rows
+                                               if np.isfinite(p["gm_sampled"]) and p["gm_sampled"] > 0]),
+            "pm_sampled": worst("pm_sampled", min), "dm_sampled": worst("dm_sampled", min),
+            "Ms_sampled": worst("Ms_sampled", max),
+            "unsaturated_spectral_radius": float(rho[~sat_pts].max()) if (~sat_pts).any() else None,
+        },
+        "bode": bode,
+        "verdict": verdict,
+        "verdict_class": verdict_class,
+        "frozen_time_growth": growth,
+        "verdict_continuous": verdict_ct,
+        "verdict_continuous_class": verdict_ct_class,
+        "ltv": ltv_out,
+        "verdict_ltv": (None if ltv_out is None else _ltv_verdict(ltv_out)),
+        "run": {**{k_: res.summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
+                                                  "saturation_fraction")},
+                "stable": run_stable,
+                "agrees_with_verdict": bool(run_stable == verdict_stable),
+                "stable_rule": "finite and max |e| over the second half < 0.25 rad",
+                "tracks": _run_tracks(res.summary),
+                "tracking_rule": f"rms|e| <= {TRACK_RMS:g} rad and max|e| <= {TRACK_MAX:g} rad over the second half"},
+    }
+    out["worst"]["delay_margin_vs_zoh"] = (None if not np.isfinite(out["worst"]["dm"])
+                                           else out["worst"]["dm"] / (ts / 2))
+    out["fmu_check"] = None
+    if fmu_dir is not None:
+        out["fmu_check"] = _fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)
+    if kind == "fat":
+        out["paper_conditions"] = paper_conditions(plant_params, ctrl, res, ts)
+    else:
+        out["paper_conditions"] = None
+        out["paper_conditions_note"] = "the paper's conditions (27)-(38) concern the FAT controller only"
+    out["verdict_reasons"] = _verdict_reasons(out, ctrl, kind, ts)
+    out["timing_s"] = {"run": t_run, "total": _time.perf_counter() - t_start, "points": len(rows)}
+    return (out, res) if return_result else out
+
+
+def to_jsonable(obj):
+    """Plain JSON data: numpy to lists/floats; non-finite floats to None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        x = float(obj)
+        return x if math.isfinite(x) else None
+    return obj
