@@ -1,7 +1,6 @@
 """Cross-check of the python-control plant linearisation against finite differences of a plant FMU."""
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
@@ -10,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import fmu_state
 from ..params import PlantParams, load_plant
 from ..plant import make_disturbance
 from .models import plant_nlsys
@@ -36,8 +36,8 @@ _FMU_TRUE_STATE = ("theta_true", "dtheta", "theta_m_true", "dtheta_m", "i_a")
 class PlantFmu:
     """A plant FMU loaded with fmpy whose state can be set to any plant state.
 
-    The state is set through the FMU's own serialised state (JSON, see
-    :mod:`fjedr.fmu_state`): ``serializeFMUstate`` once after initialisation, then
+    The state is set through the FMU's own serialised state (header line + JSON,
+    :func:`fjedr.fmu_state.from_bytes` / :func:`~fjedr.fmu_state.to_bytes`): ``serializeFMUstate`` once after initialisation, then
     for each evaluation the keys ``x`` (plant state), ``t``, ``k`` (time and sample
     index) and ``inputs`` (``u``, ``phi``) are replaced, the blob is handed back with
     ``deSerializeFMUstate`` / ``setFMUstate``, and ``doStep`` is called.  The new
@@ -77,7 +77,7 @@ class PlantFmu:
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         st = self.fmu.getFMUstate()
-        self._base = json.loads(bytes(self.fmu.serializeFMUstate(st)).decode("utf-8"))
+        self._base = fmu_state.from_bytes(self.fmu.serializeFMUstate(st))
         self.fmu.freeFMUstate(st)
         self.ts = float(self._base["params"]["Ts"])
         self.evaluations = 0
@@ -95,7 +95,7 @@ class PlantFmu:
         s["k"] = int(round(t / self.ts))
         s["inputs"] = [float(v) for v in np.asarray(u, float)] + [float(v) for v in (np.zeros(n) if phi is None
                                                                                       else np.asarray(phi, float))]
-        h = self.fmu.deSerializeFMUstate(json.dumps(s, allow_nan=False).encode("utf-8"))
+        h = self.fmu.deSerializeFMUstate(fmu_state.to_bytes(s))
         self.fmu.setFMUstate(h)
         self.fmu.freeFMUstate(h)
 
