@@ -266,6 +266,13 @@ def main(argv=None) -> int:
         return EXIT_INTERRUPTED
     except (ParamError, RunawayError) as exc:
         return _error(str(exc))
+    except ModuleNotFoundError as exc:  # an optional extra (fjedr[urdf], fjedr[campaign]) is not installed
+        from .extras import missing_extra_message
+
+        msg = missing_extra_message(exc)
+        if msg is None:
+            raise
+        return _error(msg)
     except RecursionError:
         return _error("input nested too deeply to be processed")
     except BrokenPipeError:  # output piped into e.g. `head`: the reader left, the work is done

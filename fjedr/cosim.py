@@ -61,7 +61,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .params import MODELS_DIR, ParamError, PlantParams, load_plant
+from .params import ParamError, PlantParams, load_plant
 from .result_schema import FMU_RENAMES, ordered, result_column
 from .sim import Result, add_tracking_lyapunov, sample_count, summarize, write_result
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
@@ -73,8 +73,8 @@ __all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcos
 ORDERS = ("gauss-seidel", "jacobi")
 """Macro-step orders: sequential (controller then plant) or parallel (one-step delay)."""
 
-DEFAULT_FMU_DIR = MODELS_DIR.parent / "build" / "fmu"
-"""Where ``build_fmu.py`` puts the FMUs (``build/fmu/`` of the project)."""
+DEFAULT_FMU_DIR = Path("build") / "fmu"
+"""Where ``fjedr build-fmu`` and ``build_fmu.py`` put the FMUs by default: ``build/fmu/`` of the working directory."""
 
 COLUMN_RENAMES = FMU_RENAMES
 """(component, FMU variable base name) -> result column base name: :data:`fjedr.result_schema.FMU_RENAMES`."""

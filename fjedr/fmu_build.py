@@ -36,15 +36,17 @@ from pathlib import Path
 
 from . import __version__
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
+from .resources import PACKAGE_DIR, checkout_dir, shipped_dir
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
            "postprocess", "content_guid", "compile_loader", "BuildError", "write_docs", "unit_definition",
            "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
 
-REPO = Path(__file__).resolve().parent.parent
-FMU_SRC = REPO / "fmu_src"
-DEFAULT_OUT = REPO / "build" / "fmu"
-DEFAULT_DOCS = REPO / "docs" / "fmu.md"
+FMU_SRC = shipped_dir("fmu_src")
+DEFAULT_OUT = Path("build") / "fmu"
+"""Default output folder, relative to the working directory."""
+DEFAULT_DOCS = None if checkout_dir() is None else checkout_dir() / "docs" / "fmu.md"
+"""The port reference a build regenerates by default: docs/fmu.md of the checkout (None, i.e. none, when installed)."""
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.01"}
 CONTROLLER_N = (1, 2, 3)
 TS_DEFAULT = 0.01
@@ -176,15 +178,17 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     pkg, models = staging / "fjedr", staging / "models"
     pkg.mkdir(parents=True)
     models.mkdir()
-    srcs = sorted((REPO / "fjedr").glob("*.py")) + sorted(FMU_SRC.glob("*.py"))
-    for p in srcs:
-        h.update(p.relative_to(REPO).as_posix().encode() + b"\0" + p.read_bytes())
+    # hashed under their repository paths (fjedr/x.py, fmu_src/x.py, models/x): the same id from a checkout or a wheel
+    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))]
+            + [("fmu_src", p) for p in sorted(FMU_SRC.glob("*.py"))])
+    for folder, p in srcs:
+        h.update(f"{folder}/{p.name}".encode() + b"\0" + p.read_bytes())
     for p in sorted(MODELS_DIR.iterdir()):
         if p.is_file() and p.suffix in (".toml", ".urdf"):
-            h.update(p.relative_to(REPO).as_posix().encode() + b"\0" + p.read_bytes())
+            h.update(f"models/{p.name}".encode() + b"\0" + p.read_bytes())
             shutil.copy2(p, models / p.name)
     build_id = h.hexdigest()
-    for p in sorted((REPO / "fjedr").glob("*.py")):
+    for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id

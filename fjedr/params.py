@@ -22,6 +22,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .resources import MODELS_DIR  # shipped plants and presets; re-exported
+
 __all__ = [
     "ParamError",
     "param",
@@ -40,9 +42,6 @@ __all__ = [
     "shipped_plant_models",
     "MODELS_DIR",
 ]
-
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-"""Shipped model files (plants and controller presets)."""
 
 
 class ParamError(ValueError):

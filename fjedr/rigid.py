@@ -100,7 +100,9 @@ class UrdfArm:
     """A serial arm of revolute joints from URDF; D by CRBA, C and g by Pinocchio."""
 
     def __init__(self, p: UrdfParams):
-        import pinocchio as pin  # optional heavy dependency, only for URDF arms
+        from .extras import require
+
+        pin = require("pinocchio")  # optional heavy dependency (fjedr[urdf]), only for URDF arms
 
         self.p = p
         self._pin = pin
