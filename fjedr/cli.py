@@ -6,11 +6,17 @@ import sys
 
 import numpy as np
 
+from . import __version__
 from .argtypes import int_at_least, out_dir, positive_float
+from .console import detail, info
 
 __all__ = ["main"]
 
 DEFAULT_PLANT = "single_link_rig"
+DEFAULT_CONTROLLER = "fat"
+"""The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
+CONTROLLER_HELP = ("fat (the plant's tuned FAT preset) | paper (the paper's gains, eqs. 39-40) | baseline (P-PI cascade) "
+                   f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 
 def _print_summary(label: str, s: dict) -> None:
@@ -47,7 +53,7 @@ def _reproduce_fmus(plant, out):
     if plant.name not in plant_models():
         raise ParamError("--plant", "--plant", plant.name, "the FMU engine needs a shipped model "
                          f"({', '.join(plant_models())}); use --engine inprocess for a plant file")
-    print(f"building the FMUs into {out} ...", flush=True)
+    info(f"building the FMUs into {out} ...")
     ctrl_fmu, plant_fmu = build_all(out, docs=None, n_values=(plant.n,), models=[plant.name])
     return ctrl_fmu, plant_fmu
 
@@ -68,10 +74,10 @@ def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
         from .analysis import analyze
         from .report import write_report
 
-        print(f"  linearising the loop at {args.points} points ...", flush=True)
+        info(f"  linearising the loop at {args.points} points ...")
         # analyze runs the in-process loop itself; that run is the oracle of the FMU check too
         analysis, oracle = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                                   return_result=True)
+                                   return_result=True, progress=detail)
         report = write_report(analysis, oracle, out / label / "analysis")
         verdict = analysis["verdict"]
         extra["analysis_verdict"] = verdict
@@ -109,8 +115,8 @@ def cmd_reproduce(args) -> int:
 
     plant = load_plant(args.plant)
     out = Path(args.out)
-    print(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
-          f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
+    info(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
+         f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}")
     fmus = _reproduce_fmus(plant, out / "fmu") if args.engine == "fmu" else None
     rows = [(label, *_reproduce_run(plant, preset, label, args, fmus, out)) for preset, label in REPRODUCE_PRESETS]
     print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
@@ -178,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("simulate", help="run the closed loop in-process and write result.csv + summary.json")
     sp.add_argument("--plant", default=DEFAULT_PLANT, help="plant TOML file or shipped model name "
                     f"(default: {DEFAULT_PLANT})")
-    sp.add_argument("--controller", default="baseline", help="baseline | fat | paper | TOML file (default: baseline)")
+    sp.add_argument("--controller", default=DEFAULT_CONTROLLER, help=CONTROLLER_HELP)
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
@@ -232,7 +238,29 @@ def build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
     add_plot_arguments(pp)
     pp.set_defaults(func=cmd_plot)
+    _add_global_flags(ap, sub)
     return ap
+
+
+def _add_global_flags(ap: argparse.ArgumentParser, sub) -> None:
+    """--version, and -q / -v before or after the command (``fjedr -q simulate`` = ``fjedr simulate -q``)."""
+    ap.add_argument("--version", action="version", version=f"fjedr {__version__}")
+    for parser, default in [(ap, 0)] + [(p, argparse.SUPPRESS) for p in sub.choices.values()]:
+        g = parser.add_mutually_exclusive_group()
+        g.add_argument("-q", "--quiet", action="store_true", default=default,
+                       help="results and errors only: no progress output")
+        g.add_argument("-v", "--verbose", action="count", default=default,
+                       help="more progress output (e.g. each analysis step of reproduce)")
+
+
+def _check_combinations(args) -> None:
+    """Options that are valid alone but not together, refused before any work: one ParamError."""
+    from .sim import sample_count
+
+    ts = getattr(args, "ts", None) or getattr(args, "step", None)
+    stop_time = getattr(args, "stop_time", None)
+    if ts is not None and stop_time is not None:
+        sample_count(stop_time, ts, args.command)
 
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -250,6 +278,7 @@ def main(argv=None) -> int:
 
     A traceback is left only for what is a bug in fjedr itself.
     """
+    from .console import NORMAL, QUIET, quiet_stderr, set_verbosity
     from .params import ParamError
     from .plant import RunawayError
 
@@ -259,7 +288,10 @@ def main(argv=None) -> int:
         if not getattr(args, "func", None):
             ap.print_help()
             return EXIT_OK
-        return args.func(args)
+        set_verbosity(QUIET if args.quiet else NORMAL + (args.verbose or 0))
+        _check_combinations(args)
+        with quiet_stderr(bool(args.quiet)):
+            return args.func(args)
     except KeyboardInterrupt:
         print("fjedr: interrupted (SIGINT); files already written are complete, the one being written was "
               "not replaced", file=sys.stderr)

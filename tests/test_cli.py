@@ -41,7 +41,7 @@ def test_simulate_defaults_write_csv_and_summary(tmp_path, capsys):
     for key in ("plant", "controller", "ts", "stop_time", "rms_error", "max_abs_error", "max_abs_u",
                 "saturation_fraction"):
         assert key in s
-    assert s["plant"] == "single_link_rig" and s["controller"] == "baseline" and s["ts"] == 0.01
+    assert s["plant"] == "single_link_rig" and s["controller"] == "fat" and s["ts"] == 0.01
     assert len(s["rms_error"]) == 1 and s["max_abs_u"][0] <= 12.0
     assert "rms" in capsys.readouterr().out
 
@@ -140,3 +140,69 @@ def test_analyze_from_the_command_line(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 0
     a = json.loads((tmp_path / "analysis.json").read_text())
     assert a["verdict"] in capsys.readouterr().out and (tmp_path / "report.html").exists()
+
+
+def _defaults(command: str) -> dict:
+    from fjedr.cli import build_parser
+
+    ap = build_parser()
+    sub = next(a for a in ap._actions if a.dest == "command")
+    return {a.dest: a.default for a in sub.choices[command]._actions}
+
+
+def test_every_command_with_a_controller_defaults_to_fat():
+    from fjedr.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    with_ctrl = [c for c in sub.choices if "controller" in _defaults(c) and c != "cosim"]   # cosim takes an FMU
+    assert {"simulate", "analyze", "campaign"} <= set(with_ctrl)
+    assert {c: _defaults(c)["controller"] for c in with_ctrl} == {c: "fat" for c in with_ctrl}
+    assert "default: fat" in sub.choices["simulate"].format_help().replace("\n", " ").replace("  ", " ")
+
+
+def test_version(capsys):
+    from fjedr import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"fjedr {__version__}"
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_quiet_keeps_results_and_drops_progress(tmp_path, capsys, where):
+    argv = ["reproduce", "--engine", "inprocess", "--points", "2", "--stop-time", "1", "--out", str(tmp_path)]
+    assert main(["-q"] + argv if where == "before" else argv + ["-q"]) == 0
+    out, err = capsys.readouterr()
+    assert "Reproducing" not in out and "linearising" not in out and err == ""
+    assert "tuned" in out and "rms|e|" in out              # the results table stays
+
+
+def test_verbose_adds_the_analysis_progress(tmp_path, capsys):
+    argv = ["reproduce", "--engine", "inprocess", "--points", "2", "--stop-time", "1", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    normal = capsys.readouterr()
+    assert main(["-v"] + argv) == 0
+    verbose = capsys.readouterr()
+    assert "Reproducing" in normal.out and "linearised 2 points" not in normal.err
+    assert "linearised 2 points" in verbose.err
+
+
+def test_quiet_and_verbose_together_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "-q", "-v"])
+    assert exc.value.code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--ts", "0.013", "--stop-time", "1"],
+    ["reproduce", "--ts", "0.013", "--stop-time", "1", "--engine", "inprocess"],
+    ["analyze", "--ts", "0.013", "--stop-time", "1"],
+    ["campaign", "--ts", "0.013", "--stop-time", "1"],
+    ["cosim", "--step", "0.013", "--stop-time", "1"],
+])
+def test_ts_that_does_not_divide_stop_time_is_refused_before_any_work(argv, tmp_path, capsys):
+    assert main(argv + ["--out", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1
+    assert "whole number" in err and "0.013" in err and argv[0] in err
+    assert not (tmp_path / "o").exists()
