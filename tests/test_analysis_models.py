@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
+import pytest
 
 import fjedr.analysis as an
 from fjedr.baseline import BaselineController, load_baseline
@@ -117,8 +118,42 @@ def test_signal_names_connect_plant_and_controller():
                               p.joint.r, p.joint.u_max)
     loop = an.closed_loop(an.plant_nlsys(p), an.controller_nlsys(ctrl))
     assert loop.nstates == 10 + 4
-    assert loop.input_labels == ["phi[1]", "phi[2]"]
-    assert "u[2]" in loop.output_labels and "theta_m[1]" in loop.output_labels
+    assert loop.input_labels == ["phi[1]", "phi[2]", "d_u[1]", "d_u[2]"]
+    assert {"u[2]", "u_ctrl[2]", "theta_m[1]"} <= set(loop.output_labels)
+    with_ref = an.closed_loop(an.plant_nlsys(p), an.controller_nlsys(ctrl, reference_input=True))
+    assert with_ref.input_labels[-2:] == ["r[1]", "r[2]"]
+
+
+def _baseline_rig():
+    p = load_plant("single_link_rig")
+    return p, BaselineController(load_baseline({}, 1), 1, 0.01, p.joint.r, p.joint.u_max)
+
+
+def test_break_point_closes_the_loop_it_cuts():
+    """Linearised: u = K P u + d_u, so the closed loop from d_u to u is (1 - K P)^-1 of the open loop."""
+    p, ctrl = _baseline_rig()
+    psys, csys = an.plant_nlsys(p), an.controller_nlsys(ctrl, reference_input=True)
+    x = np.zeros(psys.nstates + csys.nstates)
+    t = 1.3                                              # a time where the reference moves
+    cl = ct.linearize(an.closed_loop(psys, csys), x, np.zeros(3), t=t, copy_names=True)
+    ol = ct.linearize(an.open_loop(psys, csys), x, np.zeros(3), t=t, copy_names=True)
+    i_du, i_u = cl.input_labels.index("d_u[1]"), ol.input_labels.index("u[1]")
+    o_u, o_uc = cl.output_labels.index("u[1]"), ol.output_labels.index("u_ctrl[1]")
+    for s in (0.3j, 2j, 30j, 1 + 5j):
+        kp = ol(s)[o_uc, i_u]
+        assert cl(s)[o_u, i_du] == pytest.approx(1.0 / (1.0 - kp), rel=1e-6)
+
+
+def test_reference_input_enters_like_the_reference():
+    """Baseline: theta enters only through theta_d - theta, so r and theta have opposite columns."""
+    p, ctrl = _baseline_rig()
+    csys = an.controller_nlsys(ctrl, reference_input=True)
+    k = ct.linearize(csys, np.zeros(csys.nstates), np.zeros(3), t=0.7, copy_names=True)
+    i_th, i_r = k.input_labels.index("theta[1]"), k.input_labels.index("r[1]")
+    B, D = np.asarray(k.B), np.asarray(k.D)
+    assert np.abs(D[:, i_r]).max() > 0
+    np.testing.assert_allclose(B[:, i_r], -B[:, i_th], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(D[:, i_r], -D[:, i_th], rtol=1e-6, atol=1e-9)
 
 
 def test_continuous_controller_reproduces_the_discrete_command_at_the_point():

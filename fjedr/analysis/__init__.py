@@ -17,7 +17,8 @@ from .fmu_check import (FMU_CHECK_FLOOR, FMU_CHECK_RTOL, PlantFmu, entrywise_rel
                         fmu_linearization_check, fmu_params_mismatch, fmu_step_jacobian, zoh_step_matrices)
 from .linearize import linearize_point
 from .margins import loop_margins
-from .models import Models, closed_loop, controller_nlsys, controller_op, plant_nlsys, signal_names, tau_equivalent
+from .models import (Models, closed_loop, controller_nlsys, controller_op, open_loop, plant_nlsys, signal_names,
+                     tau_equivalent)
 from .run import analyze, to_jsonable
 from .sampled import ltv_growth, sampled_loop
 from .stepmap import discrete_controller_jacobian, flatten_state, reduce_weight_modes
@@ -28,6 +29,7 @@ __all__ = [
     "plant_nlsys",
     "controller_nlsys",
     "closed_loop",
+    "open_loop",
     "controller_op",
     "Models",
     "flatten_state",

@@ -61,7 +61,8 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     eig_ct = np.linalg.eigvals(Acl)
     # cross-check with control.interconnect's own linearisation
     xl = np.concatenate((x, xc))
-    Lsys = ct.linearize(models.loop_sys, xl, phi, t=t, params=params)
+    u_loop = np.concatenate((phi, np.zeros(models.loop_sys.ninputs - n)))    # phi, then d_u (and r) at 0
+    Lsys = ct.linearize(models.loop_sys, xl, u_loop, t=t, params=params)
     A_ic = np.asarray(Lsys.A, float)
     if w_slice is not None:
         A_ic, _, _, _, _ = reduce_weight_modes(A_ic, None, None, slice(5 * n + w_slice.start, A_ic.shape[0]), z)

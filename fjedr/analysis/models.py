@@ -152,7 +152,8 @@ def _reference_of(ctrl):
     return ref
 
 
-def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None = None, name: str = "ctrl"):
+def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None = None, name: str = "ctrl",
+                     reference_input: bool = False):
     """Continuous-time model of a discrete controller, as a ``control.nlsys``.
 
     Parameters
@@ -165,12 +166,17 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
         ``ref(t) -> (theta_d, dtheta_d, ddtheta_d)``; default: the controller's own.
     name : str
         System name in interconnections.
+    reference_input : bool
+        Add the inputs ``r[i]`` (rad), offsets added to the reference angle
+        theta_d(t) (its derivatives are not offset): the reference input of the
+        closed loop (:func:`closed_loop`).
 
     Returns
     -------
     control.NonlinearIOSystem
         Inputs ``theta[i], theta_m[i]`` (+ ``dtheta[i]`` if the FAT controller
-        measures velocity), output ``u[i]`` (V, unclipped command).
+        measures velocity, + ``r[i]`` with ``reference_input``), output ``u[i]``
+        (V, unclipped command).
 
         Baseline states: ``x_I[i]`` (V, speed-loop integrator) and ``w_m[i]``
         (rad, low-pass of theta_m for its differentiator).  The anti-windup is not
@@ -186,12 +192,29 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
     ref = reference or _reference_of(ctrl)
     if ref is None:
         raise ValueError("the controller has an external reference: pass reference=callable")
-    if kind == "baseline":
-        return _baseline_nlsys(ctrl, ref, name)
-    return _fat_nlsys(ctrl, weights, ref, name)
+    if reference_input:
+        ref = _offset_reference(ref, ctrl.n)
+    sys = _baseline_nlsys(ctrl, ref, name, reference_input) if kind == "baseline" else \
+        _fat_nlsys(ctrl, weights, ref, name, reference_input)
+    sys.fjedr_info["reference_input"] = reference_input
+    return sys
 
 
-def _baseline_nlsys(ctrl, ref, name):
+def _offset_reference(ref: Callable, n: int) -> Callable:
+    """``ref(t, u) -> (theta_d + r, dtheta_d, ddtheta_d)`` with r the last n entries of the input vector u."""
+    def shifted(t, u):
+        th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,)) for a in ref(t))
+        return th_d + u[-n:], dth_d, ddth_d
+
+    return shifted
+
+
+def _reference_at(ref: Callable, t, u, reference_input: bool):
+    """(theta_d, dtheta_d, ddtheta_d) at t, offset by the input r if the model has it."""
+    return ref(t, u) if reference_input else ref(t)
+
+
+def _baseline_nlsys(ctrl, ref, name, reference_input=False):
     """P-PI cascade of :class:`~fjedr.baseline.BaselineController` (see :func:`controller_nlsys`)."""
     import control as ct
 
@@ -203,7 +226,7 @@ def _baseline_nlsys(ctrl, ref, name):
     def _law(t, x, u):
         x_I, w_m = x[:n], x[n:]
         th, thm = u[:n], u[n:2 * n]
-        th_d, dth_d, _ = ref(t)
+        th_d, dth_d, _ = _reference_at(ref, t, u, reference_input)
         w = r * (thm - w_m) / tq
         ew = np.asarray(dth_d) + kp * (np.asarray(th_d) - th) - w
         return x_I, w_m, thm, ew
@@ -216,13 +239,14 @@ def _baseline_nlsys(ctrl, ref, name):
         x_I, _, _, ew = _law(t, x, u)
         return kv * ew + x_I
 
-    sys = ct.nlsys(updfcn, outfcn, name=name, inputs=theta_n + thetam_n, outputs=u_n,
+    sys = ct.nlsys(updfcn, outfcn, name=name, inputs=theta_n + thetam_n + (signal_names("r", n) if reference_input else []),
+                   outputs=u_n,
                    states=signal_names("x_I", n) + signal_names("w_m", n), params={})
     sys.fjedr_info = {"kind": "baseline", "tau_eq": {"theta_m": tq}, "weights": None, "n_filter": 2 * n}
     return sys
 
 
-def _fat_nlsys(ctrl, weights, ref, name):
+def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     """FAT controller, eqs. (7), (13), (15), (19) (see :func:`controller_nlsys`)."""
     import control as ct
 
@@ -251,7 +275,8 @@ def _fat_nlsys(ctrl, weights, ref, name):
         W = x[nf:].reshape(wshape) if nw else np.asarray(params.get("ctrl_W", W_default), float)
         z = _basis_at(ctrl, t)
         D_hat, C_hat, g_hat, eta_hat = estimates(W, z)
-        th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,)) for a in ref(t))
+        th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,))
+                               for a in _reference_at(ref, t, u, reference_input))
         theta_md, e, S, v, dv = fictitious_control(th, dth, th_d, dth_d, ddth_d, D_hat, C_hat, g_hat,
                                                    g.K_D, g.Lambda, g.r_inv)
         dtheta_md = (theta_md - w_md) / tm
@@ -273,7 +298,8 @@ def _fat_nlsys(ctrl, weights, ref, name):
     states = ([] if measured else signal_names("w_v", n)) + signal_names("w_md", n)
     if nw:
         states += _weight_names(n, beta)
-    inputs = theta_n + thetam_n + (signal_names("dtheta", n) if measured else [])
+    inputs = theta_n + thetam_n + (signal_names("dtheta", n) if measured else []) \
+        + (signal_names("r", n) if reference_input else [])
     sys = ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=u_n, states=states,
                    params={"ctrl_W": W_default})
     sys.fjedr_info = {"kind": "fat", "weights": weights, "n_filter": nf, "beta": beta,
@@ -282,19 +308,56 @@ def _fat_nlsys(ctrl, weights, ref, name):
 
 
 def closed_loop(plant_sys, ctrl_sys, name: str = "loop"):
-    """``control.interconnect`` of plant and controller by signal name.
+    """The closed loop, ``control.interconnect`` of plant, controller and the break point ``u``.
 
-    External inputs ``phi[i]`` (V); outputs ``theta[i], theta_m[i], dtheta[i], u[i]``.
-    State vector: the plant's 5n states, then the controller's.
+    The controller's command ``u_ctrl[i]`` and the input disturbance ``d_u[i]`` add up
+    at the break point (system ``break``) to the plant voltage ``u[i]``.
+
+    Inputs (in this order): ``phi[i]`` (V, disturbance of eq. 3), ``d_u[i]`` (V, at the
+    break point), and ``r[i]`` (rad, reference offset) if ``ctrl_sys`` was made with
+    ``reference_input=True``.  Outputs: ``theta[i], theta_m[i], dtheta[i]``, ``u[i]``
+    (V, plant voltage) and ``u_ctrl[i]`` (V, controller command).  State vector: the
+    plant's 5n states, then the controller's.  :func:`open_loop` cuts the loop there.
     """
+    return _interconnect(plant_sys, ctrl_sys, name, closed=True)
+
+
+def open_loop(plant_sys, ctrl_sys, name: str = "open_loop"):
+    """The loop cut at the break point ``u`` (plant voltage input): ``u[i]`` in, ``u_ctrl[i]`` out.
+
+    Inputs ``u[i]`` (V, plant voltage), ``phi[i]`` (V) (and ``r[i]`` as in
+    :func:`closed_loop`); outputs as :func:`closed_loop`.  Linearised from ``u`` to
+    ``u_ctrl`` this is K P; the return ratio with the negative-feedback convention of
+    ``control.stability_margins`` (closed loop 1 + L) is L = -K P.
+    """
+    return _interconnect(plant_sys, ctrl_sys, name, closed=False)
+
+
+def _interconnect(plant_sys, ctrl_sys, name: str, closed: bool):
     import control as ct
 
     n = plant_sys.fjedr_plant.n
+    meas = [s for s in ctrl_sys.input_labels if not s.startswith("r[")]        # theta, theta_m (, dtheta)
+    conns = [[f"ctrl.{s}", f"plant.{s}"] for s in meas]
+    u, u_ctrl, d_u, phi = (signal_names(b, n) for b in ("u", "u_ctrl", "d_u", "phi"))
+    ref = signal_names("r", n) if ctrl_sys.fjedr_info.get("reference_input") else []
+    systems = [plant_sys, ctrl_sys]
+    if closed:
+        brk = ct.ss(np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), np.hstack([np.eye(n), np.eye(n)]),
+                    inputs=u_ctrl + d_u, outputs=u, name="break")
+        systems.append(brk)
+        conns += [[f"break.{a}", f"ctrl.{b}"] for a, b in zip(u_ctrl, u)] + [[f"plant.{s}", f"break.{s}"] for s in u]
+        inplist, inputs = [f"plant.{s}" for s in phi] + [f"break.{s}" for s in d_u], phi + d_u
+    else:
+        inplist, inputs = [f"plant.{s}" for s in u] + [f"plant.{s}" for s in phi], u + phi
+    inplist += [f"ctrl.{s}" for s in ref]
     outs = signal_names("theta", n) + signal_names("theta_m", n) + signal_names("dtheta", n)
-    return ct.interconnect([plant_sys, ctrl_sys], name=name, inplist=signal_names("phi", n),
-                           inputs=signal_names("phi", n),
-                           outlist=[f"plant.{s}" for s in outs] + [f"ctrl.u[{i + 1}]" for i in range(n)],
-                           outputs=outs + signal_names("u", n), check_unused=False)
+    outlist = [f"plant.{s}" for s in outs] + ([f"break.{s}" for s in u] if closed else [f"plant.{s}" for s in u]) \
+        + [f"ctrl.{s}" for s in u]
+    sys = ct.interconnect(systems, name=name, connections=conns, inplist=inplist, inputs=inputs + ref,
+                          outlist=outlist, outputs=outs + u + u_ctrl, check_unused=False)
+    sys.fjedr_plant = plant_sys.fjedr_plant
+    return sys
 
 
 @dataclasses.dataclass
