@@ -225,9 +225,11 @@ static void log_without_instance(const fmi2CallbackFunctions *cb, fmi2String nam
     Instance *in = (Instance *)(c);                           \
     if (!in || !in->inner) return fmi2Error;                  \
     in->worst = fmi2OK
-#define FORWARD(c, call) \
-    BEGIN(c);            \
-    return worse((call), in->worst)
+/* the inner call first, then the worst status it logged (argument order is unspecified in C) */
+#define FORWARD(c, call)            \
+    BEGIN(c);                       \
+    fmi2Status inner_status = call; \
+    return worse(inner_status, in->worst)
 
 /* ------------------------------------------------------------------ FMI 2.0 functions */
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -333,12 +335,14 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
         say(in, fmi2Error, "%s: fmi2SetFMUstate: the FMU state is NULL", FJEDR_MODEL);
         return fmi2Error;
     }
-    return worse(inner.fmi2SetFMUstate(in->inner, s), in->worst);
+    fmi2Status inner_status = inner.fmi2SetFMUstate(in->inner, s);
+    return worse(inner_status, in->worst);
 }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     BEGIN(c);
     if (!s || !*s) return fmi2OK; /* freeing nothing is allowed */
-    return worse(inner.fmi2FreeFMUstate(in->inner, s), in->worst);
+    fmi2Status inner_status = inner.fmi2FreeFMUstate(in->inner, s);
+    return worse(inner_status, in->worst);
 }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
     FORWARD(c, inner.fmi2SerializedFMUstateSize(in->inner, s, size));
@@ -365,7 +369,7 @@ static const char *state_problem(const fmi2Byte bytes[], size_t size, char *why,
     int version = 0, used = 0;
     unsigned long crc = 0, len = 0;
     if (!bytes || size < nm || memcmp(bytes, FJEDR_STATE_MAGIC, nm) != 0 || !nl) {
-        snprintf(why, nwhy, "not a fjedr FMU state (no '%s' header)", FJEDR_STATE_MAGIC);
+        snprintf(why, nwhy, "not a fjedr FMU state (no 'FJEDR-FMU-STATE' header)");
         return why;
     }
     size_t nh = (size_t)(nl - bytes);
@@ -407,7 +411,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
         say(in, fmi2Error, "%s: fmi2DeSerializeFMUstate refused %lu bytes: %s", FJEDR_MODEL, (unsigned long)size, why);
         return fmi2Error;
     }
-    return worse(inner.fmi2DeSerializeFMUstate(in->inner, bytes, size, s), in->worst);
+    fmi2Status inner_status = inner.fmi2DeSerializeFMUstate(in->inner, bytes, size, s);
+    return worse(inner_status, in->worst);
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,

@@ -126,6 +126,15 @@ def set_values(lf: LoadedFmu, fmu, values: dict) -> None:
             fmu.setString([lf.vr[name]], [str(value)])
 
 
+def refused(call, *args, name: str):
+    """Run an fmpy call that must fail with fmi2Error; the ``FMICallException`` it raised."""
+    from fmpy.fmi1 import FMICallException
+
+    with pytest.raises(FMICallException, match=rf"{name} failed with status 3 \(error\)") as info:
+        call(*args)
+    return info.value
+
+
 def initialize(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
     set_values(lf, fmu, params)
     fmu.setupExperiment(startTime=start)

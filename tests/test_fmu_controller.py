@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
-from fmu_fixtures import fmu_dir, loaded  # noqa: F401
+from fmu_fixtures import fmu_dir, loaded, refused, set_values  # noqa: F401
 
 from fjedr.controller import FatController
 from fjedr.fmu_build import controller_defaults
@@ -141,7 +140,9 @@ def test_state_get_set_and_serialize_are_bit_identical(c1):
     assert first.tolist() == again.tolist()
 
     blob = fmu.serializeFMUstate(state)
-    json.loads(blob.decode(), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    head, payload = blob.split(b"\n", 1)
+    assert head.startswith(b"FJEDR-FMU-STATE 2 fjedr_controller_n1 ")
+    json.loads(payload.decode(), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
     fmu.freeFMUstate(state)
     restored = fmu.deSerializeFMUstate(blob)
     fmu.setFMUstate(restored)
@@ -213,8 +214,7 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
     _run(c1, fmu, 0, 10)
     c1.clear_messages()
     fmu.setReal([c1.vr[name]], [value])
-    with pytest.raises(FMICallException, match="fmi2DoStep.*discard"):
-        fmu.doStep(10 * TS, TS)
+    refused(fmu.doStep, 10 * TS, TS, name="fmi2DoStep")
     msgs = [m for s, m in c1.messages if s == 3]
     assert any(name in m and "not finite" in m for m in msgs), c1.messages
     if name != "theta[1]" and name != "theta_m[1]":
@@ -234,9 +234,12 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
 ])
 def test_invalid_parameter_is_reported_by_name(c1, params, names):
     c1.clear_messages()
-    fmu = c1.instance("bad", params=params)  # exitInitializationMode logs the error
-    with pytest.raises(FMICallException, match="discard"):
-        fmu.doStep(0.0, TS)
+    fmu = c1.instance("bad", init=False)
+    set_values(c1, fmu, params)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
+    refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
     errors = [m for s, m in c1.messages if s == 3]
     assert len(errors) >= 2, c1.messages  # at initialisation and at the step
     assert all(x in errors[0] for x in names), errors[0]
@@ -247,11 +250,13 @@ def test_invalid_parameter_is_reported_by_name(c1, params, names):
 def test_parameter_set_after_initialisation_is_ignored(c1):
     fmu = c1.instance("late")
     c1.clear_messages()
-    fmu.setReal([c1.vr["K_D[1]"]], [1.0])
+    refused(fmu.setReal, [c1.vr["K_D[1]"]], [1.0], name="fmi2SetReal")
     assert fmu.getReal([c1.vr["K_D[1]"]]) == [float(c1.var["K_D[1]"].start)]
     assert any("K_D[1]" in m and "fixed" in m for s, m in c1.messages if s == 3)
-    fmu.setReal([c1.vr["u[1]"]], [1.0])  # an output cannot be set either
+    refused(fmu.setReal, [c1.vr["u[1]"]], [1.0], name="fmi2SetReal")  # an output cannot be set either
     assert any("u[1]" in m for s, m in c1.messages if s == 3)
+    refused(fmu.setInteger, [c1.vr["beta"]], [3], name="fmi2SetInteger")  # nor a constant
+    assert any("beta" in m for s, m in c1.messages if s == 3)
     fmu.doStep(0.0, TS)
     fmu.terminate()
     fmu.freeInstance()
@@ -290,8 +295,8 @@ def test_closed_loop_in_the_documented_order_reproduces_sim(fmu_dir, n, stem):
 def test_bad_value_references_and_types_do_not_kill_the_instance(c1):
     fmu = c1.instance("vr")
     c1.clear_messages()
-    assert math.isnan(fmu.getReal([99999])[0])
-    fmu.setReal([c1.vr["velocity"]], [1.0])  # an Integer variable through fmi2SetReal
+    refused(fmu.getReal, [99999], name="fmi2GetReal")
+    refused(fmu.setReal, [c1.vr["velocity"]], [1.0], name="fmi2SetReal")  # an Integer variable through fmi2SetReal
     errors = [m for s, m in c1.messages if s == 3]
     assert any("99999" in m for m in errors) and any("SetReal" in m for m in errors), errors
     assert fmu.getInteger([c1.vr["velocity"]]) == [int(c1.var["velocity"].start)]

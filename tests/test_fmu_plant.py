@@ -5,8 +5,7 @@ import copy
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
-from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names  # noqa: F401
+from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names, refused, set_values  # noqa: F401
 
 from fjedr.fmu_build import plant_defaults
 from fjedr.params import MODELS_DIR, plant_from_dict
@@ -164,8 +163,7 @@ def test_non_finite_input_is_rejected(fmu_dir, name, value):
     before = fmu.getReal(lf.refs("theta_true") + lf.refs("i_a"))
     lf.clear_messages()
     fmu.setReal([lf.vr[name]], [value])
-    with pytest.raises(FMICallException, match="discard"):
-        fmu.doStep(TS, TS)
+    refused(fmu.doStep, TS, TS, name="fmi2DoStep")
     assert any(name in m and "not finite" in m for s, m in lf.messages if s == 3), lf.messages
     assert fmu.getReal(lf.refs("theta_true") + lf.refs("i_a")) == before
     fmu.setReal([lf.vr[name]], [0.0])
@@ -185,9 +183,12 @@ def test_non_finite_input_is_rejected(fmu_dir, name, value):
 def test_invalid_parameter_is_reported_by_name(fmu_dir, stem, params, names):
     lf = loaded(fmu_dir, f"fjedr_plant_{stem}")
     lf.clear_messages()
-    fmu = lf.instance("bad", params=params)
-    with pytest.raises(FMICallException, match="discard"):
-        fmu.doStep(0.0, TS)
+    fmu = lf.instance("bad", init=False)
+    set_values(lf, fmu, params)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
+    refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
     errors = [m for s, m in lf.messages if s == 3]
     assert errors and all(x in errors[0] for x in names), lf.messages
     fmu.terminate()
@@ -201,10 +202,11 @@ def test_foreign_or_damaged_state_is_refused_without_harm(fmu_dir):
     c = ctrl.instance("foreign_c")
     before = fmu.getReal(lf.refs("theta_true"))
     lf.clear_messages()
-    fmu.setFMUstate(fmu.deSerializeFMUstate(c.serializeFMUstate(c.getFMUstate())))
-    fmu.setFMUstate(fmu.deSerializeFMUstate(b"not json"))
+    for blob in (c.serializeFMUstate(c.getFMUstate()), b"not json"):
+        refused(fmu.deSerializeFMUstate, blob, name="fmi2DeSerializeFMUstate")
     errors = [m for s, m in lf.messages if s == 3]
-    assert any("fjedr_controller_n1" in m for m in errors) and any("JSON" in m for m in errors), errors
+    assert any("belongs to FMU fjedr_controller_n1" in m for m in errors), errors
+    assert any("no 'FJEDR-FMU-STATE' header" in m for m in errors), errors
     assert fmu.getReal(lf.refs("theta_true")) == before
     fmu.doStep(0.0, TS)
     for f in (fmu, c):
