@@ -219,3 +219,57 @@ def test_build_in_a_process_that_already_runs_an_fmu(fmu_dir, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     # the premise: the running FMU really had put its own pythonfmu copy in charge
     assert "resources" in proc.stdout.split("BUNDLED", 1)[1], proc.stdout
+
+
+# --------------------------------------------------------------------------- GUID: a content hash
+def test_guid_is_a_content_hash_of_description_and_resources():
+    from fjedr.fmu_build import content_guid
+
+    root = ET.fromstring('<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{x}" '
+                         'generationDateAndTime="2026-01-01T00:00:00Z"><ModelVariables>'
+                         '<ScalarVariable name="a"><Real start="1.0"/></ScalarVariable></ModelVariables>'
+                         '</fmiModelDescription>')
+    files = {"resources/m.py": b"x = 1\n", "binaries/linux64/m.so": b"\x7fELF1",
+             "resources/__pycache__/m.cpython-311.pyc": b"cache"}
+    guid = content_guid(root, files)
+    assert re.fullmatch(r"\{[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}\}", guid)
+    same = ET.fromstring(ET.tostring(root))
+    same.set("guid", "{other}")
+    same.set("generationDateAndTime", "2030-05-05T05:05:05Z")
+    assert content_guid(same, dict(files, **{"binaries/linux64/m.so": b"\x7fELF2",
+                                               "resources/__pycache__/m.cpython-311.pyc": b"other"})) == guid
+    changed = ET.fromstring(ET.tostring(root))
+    changed.find("ModelVariables/ScalarVariable/Real").set("start", "2.0")
+    assert content_guid(changed, files) != guid
+    assert content_guid(root, dict(files, **{"resources/m.py": b"x = 2\n"})) != guid
+    assert content_guid(root, dict(files, **{"resources/extra.toml": b""})) != guid
+
+
+def test_same_sources_build_the_same_guid_and_every_fmu_its_own(fmu_dir, tmp_path):
+    from fjedr.fmu_build import build_all
+
+    again = build_all(tmp_path / "again", docs=None, n_values=(1,), models=["single_link_rig"])
+    for path in again:
+        first, second = _md(fmu_dir, path.stem), ET.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
+        assert first.get("guid") == second.get("guid"), path.stem
+    guids = [_md(fmu_dir, name).get("guid") for name in FMU_NAMES]
+    assert len(set(guids)) == len(guids)
+
+
+def test_loader_refuses_a_guid_of_another_build(fmu_dir, capsys):
+    from fmpy.fmi2 import FMU2Slave
+    from fmu_fixtures import loaded
+
+    lf = loaded(fmu_dir, "fjedr_controller_n1")
+    f = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=lf.dir,
+                  modelIdentifier="fjedr_controller_n1", instanceName="wrong_guid")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        f.instantiate()
+    assert "GUID {00000000-0000-0000-0000-000000000000} does not match" in capsys.readouterr().out
+
+
+def test_linux_binary_is_the_native_loader_in_front_of_pythonfmu(fmu_dir):
+    for name in FMU_NAMES:
+        names = zipfile.ZipFile(fmu_dir / f"{name}.fmu").namelist()
+        assert f"binaries/linux64/{name}.so" in names and f"binaries/linux64/{name}_pythonfmu.so" in names
+        assert f"binaries/win64/{name}.dll" in names
