@@ -314,18 +314,31 @@ class SlaveBase(Fmi2Slave):
             self._log(msg, Fmi2Status.warning)
 
     # ------------------------------------------------------------------ FMI entry points
+    def _in_mode(self, call: str, *modes: str) -> bool:
+        """True if the FMU is in one of ``modes``; else logs the illegal call sequence (fmi2Error)."""
+        if self._mode in modes:
+            return True
+        self._error(f"{self.modelName}: {call} is not allowed in mode {self._mode} (allowed in: {', '.join(modes)}); "
+                    f"call ignored")
+        return False
+
     def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None, *args):
-        try:
-            self._t_start = float(start_time)
-        except (TypeError, ValueError):
-            self._t_start = 0.0
+        if not self._in_mode("fmi2SetupExperiment", "instantiated"):
+            return
+        t = float(start_time)
+        if not math.isfinite(t):
+            self._error(f"{self.modelName}: fmi2SetupExperiment: startTime = {t!r} is not finite; 0 is used")
+            t = 0.0
+        self._t_start = t
 
     def enter_initialization_mode(self):
-        self._mode = "initialization"
+        if self._in_mode("fmi2EnterInitializationMode", "instantiated"):
+            self._mode = "initialization"
 
     def exit_initialization_mode(self):
-        self._mode = "step"
-        self._initialize()
+        if self._in_mode("fmi2ExitInitializationMode", "initialization"):
+            self._mode = "step"
+            self._initialize()
 
     def _initialize(self) -> None:
         try:
@@ -359,7 +372,8 @@ class SlaveBase(Fmi2Slave):
             return False
 
     def terminate(self):
-        self._mode = "terminated"
+        if self._in_mode("fmi2Terminate", "step"):
+            self._mode = "terminated"
 
     # pythonfmu raises on an unknown value reference or a wrong type: never let that escape
     def _guard_get(self, what: str, getter, vrs, fallback):
