@@ -431,7 +431,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             for name, value in values[s.role].items():
                 s.set_value(name, value)
             s.call("fmi2EnterInitializationMode", 0.0, s.fmu.enterInitializationMode)
-            s.call("fmi2ExitInitializationMode", 0.0, s.fmu.exitInitializationMode)
+            s.call("initialisation (fmi2ExitInitializationMode)", 0.0, s.fmu.exitInitializationMode)
             s.initialized = True
             if s.errors():
                 raise s.fail("initialisation", 0.0, None)

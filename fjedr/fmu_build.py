@@ -667,6 +667,18 @@ over [t_k+1, t_k+2]: one sample of extra delay.  No FMU design can avoid that wi
 exchange per step, because u_k depends on y_k, which exists only after the plant's step
 ending at t_k; such a master reproduces `simulate` with a one-sample transport delay on u.
 
+What the hosts do (each measured against `simulate` in the tests):
+
+| host | stepping order | loop delay | test |
+|---|---|---|---|
+| `fjedr cosim` (fmpy), default | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_cosim.py` |
+| `fjedr cosim --order jacobi` | Jacobi | one sample more: `simulate(delay=1)` | `tests/test_cosim.py` |
+| the C host of `tests/chost/` | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_c_host.py` |
+| libcosim (`libcosimpy`) | Jacobi (all FMUs step in parallel) | one sample more | `tests/test_independent_masters.py` |
+| `fmucontainer` container FMU | sequential or parallel, as built | as `simulate` / one sample more | `tests/test_independent_masters.py` |
+| `ecos` | Jacobi | one sample more | not tested here (needs libtbb) |
+| Simulink / Dymola / OpenModelica | the block execution order | as `simulate` if the controller block runs first, else one sample more | not tested here |
+
 With `fmpy simulate` the controller FMU alone behaves the same way: the inputs of the CSV
 row at t are set before `doStep(t, Ts)`, and the output row recorded at t + Ts is the command
 computed from them; the row at the start time shows the start values (zeros).
@@ -699,39 +711,93 @@ read such files with a CSV reader that honours quotes or pass `--output-variable
   `u_max`, `r`, `Ts`, the differentiator time constants `tau_v`, `tau_md` and the reference
   as block parameters; condition (28) of the paper is checked at initialisation.
 
-## What a host needs
+## What a host needs (a tested recipe per host family)
 
-pythonfmu FMUs embed CPython: the FMU's shared library calls the Python interpreter that is
-running (Python hosts: fmpy, libcosimpy) or that it finds.  The FMU carries its Python code
-(`fjedr`, the thin wrapper, pythonfmu's runtime) and `models/` in `resources/`, but not
-numpy/scipy: the interpreter must have them.  `pythonfmu deploy -f X.fmu` installs the
-FMU's `resources/requirements.txt` (numpy, scipy; `pin` for the URDF arm) into the Python
-that runs the command.
+pythonfmu FMUs embed CPython: the FMU runs its Python code in the interpreter of a Python
+host, or starts one.  The FMU carries its Python code (`fjedr`, the thin wrapper,
+pythonfmu's runtime) and `models/` in `resources/`, but not numpy/scipy (nor `pin` for the
+URDF arm): the interpreter must have them.  `pythonfmu deploy -f X.fmu` installs the FMU's
+`resources/requirements.txt` into the Python that runs the command.
 
-- **Python hosts** (fmpy, libcosimpy, ...): nothing more.
-- **Linux, non-Python host** (OMSimulator, ecos, a C/C++ master): preload libpython of the
-  interpreter whose site-packages hold numpy/scipy, and make those packages importable:
+On Linux, `binaries/linux64/<id>.so` is a small native loader (`fmu_src/fjedr_fmi_loader.c`,
+compiled by the build) in front of pythonfmu's binary (`<id>_pythonfmu.so`).  It loads
+libpython with `RTLD_GLOBAL` unless the process already has it (so **no `LD_PRELOAD`**),
+starts the interpreter, forwards every FMI call, turns what the FMU logs into the status
+of the call (below), checks serialized states and the GUID, and prevents the abort at
+exit of pythonfmu 0.7.0 (below).  The libpython it loads is, in this order: the file named
+by `FJEDR_LIBPYTHON`, the libpython of the interpreter that built the FMU, the soname
+(`libpython3.X.so.1.0`) on the library search path.
+
+- **Python hosts** (fmpy, libcosimpy, `fjedr cosim`): nothing more; the host's interpreter
+  is used.  Tested by every FMU test (`tests/test_fmu_*.py`, `tests/test_cosim.py`).
+- **C/C++ hosts on Linux** (OMSimulator, ecos, your own master): make numpy/scipy
+  importable, nothing else:
 
   ```
-  export LD_PRELOAD=$(python3 -c 'import sysconfig,os; print(os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")))')
-  export PYTHONHOME=$(python3 -c 'import sys; print(sys.base_prefix)')       # if the host cannot find it
   export PYTHONPATH=$(python3 -c 'import site; print(site.getsitepackages()[0])')   # e.g. a venv's site-packages
+  export FJEDR_LIBPYTHON=/path/to/libpython3.11.so.1.0   # only if the FMU was built on another machine
   ```
 
-  The embedded interpreter resolves imports from its own site-packages (or PYTHONPATH):
-  the FMU's bundled `fjedr` comes first because the resources folder is put at the front of
-  `sys.path`.
-- **Windows**: the FMU ships `binaries/win64/<id>.dll` built by pythonfmu; the directory
-  holding `python3X.dll` of a matching CPython 3 must be on `PATH` (or next to the host
-  executable), and numpy/scipy must be installed in that Python (`pythonfmu deploy`).
-  Set `PYTHONHOME`/`PYTHONPATH` as on Linux when the host does not start from that
-  Python's environment.
+  `.pth` files of that folder are read by the FMU (the `pin` wheel is found only through
+  `cmeel.pth`).  Tested by `tests/test_c_host.py`: a C99 host (`tests/chost/fjedr_host.c`,
+  dlopen + the FMI 2.0 calls, every status checked) runs every shipped loop with exactly
+  this environment, reproduces `fjedr.sim.simulate` bit for bit, terminates, frees and
+  exits 0, also with both FMUs freed and loaded again in one process.
+- **Simulink-like tools on Linux** (Simulink's FMU Import block, Dymola, OpenModelica,
+  Amesim): they are C/C++ hosts; start the tool from a shell with the `PYTHONPATH` above
+  (and `FJEDR_LIBPYTHON` if needed).  Set the block's sample time to Ts and the execution
+  order of the previous section.
+- **Windows** (Simulink, Dymola, ...): the FMU ships `binaries/win64/<id>.dll`, pythonfmu's
+  binary **without** the loader: the directory holding `python3X.dll` of a matching CPython
+  3 must be on `PATH` (or next to the host executable), `PYTHONHOME` set to that Python
+  and `PYTHONPATH` to its site-packages, with numpy/scipy installed (`pythonfmu deploy`).
+  There, refusals are logged with status error but pythonfmu's own status is returned
+  (`fmi2ExitInitializationMode` and `fmi2SetFMUstate` return fmi2OK, a refused
+  `fmi2DoStep` fmi2Discard); check the log, or use the Linux binaries for a status-driven
+  host.  (Not tested here: no Windows host on this machine.)
 - Several fjedr FMUs in one process share one interpreter: the first FMU loaded provides
   the `fjedr` package and the thin wrapper modules for all (each FMU script and class has a
   unique name, so any combination can be instantiated together).  FMUs from different
   builds warn when this happens; rebuild them together.
 
-## FMU state, reset, errors
+**The abort at exit (fixed).**  A C host that had loaded a plant FMU aborted after
+`fmi2FreeInstance` had returned, at `exit` (`free(): corrupted unsorted chunks` in
+libgfortran's `close_units`, bundled with scipy).  valgrind shows the cause in pythonfmu
+0.7.0: it keeps the interpreter handle in a static `std::shared_ptr` and releases it twice
+at exit, by the C++ static destructor (which frees the shared control block) and by its ELF
+destructor `finalizePythonInterpreter`, which then decrements counters inside the freed
+block; those writes hit glibc's free-list pointers and the next `free` at exit aborts.
+The loader registers an exit handler that runs before both and empties the handle, and
+it owns the interpreter, so nothing is finalised twice (the interpreter is not finalised
+at exit, as in a host that embeds Python and exits).
+
+## Status codes, FMU state, reset, errors
+
+Every failure is reported by the call where it happens, with a log message naming the
+variable (messages reach the host only if it instantiated the FMU with logging on; the
+return status does not depend on that):
+
+| failure | call | status |
+|---|---|---|
+| parameter out of range, condition (28), unknown code | `fmi2ExitInitializationMode` (and every later `fmi2DoStep`) | fmi2Error |
+| non-finite input (NaN, ±Inf) | the `fmi2DoStep` that would use it (state unchanged) | fmi2Error |
+| negative or non-finite step, step of more than `MAX_SAMPLES_PER_STEP` = 100000 samples Ts (e.g. `doStep(0, 1e9)`, or Ts = 1e-300 then `doStep(0, 0.01)`) | `fmi2DoStep` (refused at once, state unchanged) | fmi2Error |
+| bytes that are not a state of this FMU (random, truncated, another FMU, another n, other layout version, CRC mismatch) | `fmi2DeSerializeFMUstate` | fmi2Error |
+| a well-formed state that does not fit (wrong shapes) | `fmi2SetFMUstate` (applied all or nothing: nothing changes) | fmi2Error |
+| unknown value reference, wrong type | `fmi2Get*` / `fmi2Set*` | fmi2Error |
+| setting an output, a constant or a fixed parameter after initialisation | `fmi2Set*` (value ignored) | fmi2Error |
+| illegal call sequence (`fmi2DoStep` before initialisation, `fmi2ExitInitializationMode` twice, `fmi2Terminate` before initialisation) | that call (ignored) | fmi2Error |
+| a GUID of another build | `fmi2Instantiate` | NULL |
+| several samples in one step (inputs held) | `fmi2DoStep` (once) | fmi2Warning |
+
+A refused call leaves the instance usable (an FMI 2.0 host may retry from a saved state).
+On Linux the loader gives these statuses: every call returns the worse of pythonfmu's
+status and the worst status the FMU logged during the call.  With logging off, messages
+are not kept: the Python-side queue is drained after every call and capped at
+`LOG_QUEUE_MAX` = 200 entries if a host never drains it.  `tests/test_fmu_status.py`
+checks every row from fmpy and from the C host; `tests/test_fuzz_fmi.py` runs random legal
+and illegal call sequences on every FMU against this table (`FJEDR_FUZZ_EXAMPLES=500` for a
+longer run than CI's 12 per FMU).
 
 - The plant outputs are declared `initial="exact"` with the start values of the default
   initial state (x0 = 0); with other `x0.*` parameters they take the values of that state
@@ -739,18 +805,16 @@ that runs the command.
 - `canGetAndSetFMUstate` and `canSerializeFMUstate` are true.  The state is the whole
   internal state as JSON (no pickle): parameters, inputs, outputs and the controller state
   (`FatController.get_state()`: weights, differentiator memories, sample counter), or the
-  plant state vector, time and sample counter.  Restoring it continues bit-identically; a
-  state with other parameters rebuilds the library object first.
+  plant state vector, time and sample counter.  Serialized, it is one header line
+  `FJEDR-FMU-STATE <version> <modelIdentifier> <CRC-32> <length>` and the JSON
+  (`fjedr.fmu_state`).  Restoring it continues bit-identically; a state with other
+  parameters rebuilds the library object first.
 - `fmi2Reset` returns to the state after instantiation (parameters at their start values);
   a new initialisation then reproduces the first run.
-- NaN or ±Inf on any input makes `fmi2DoStep` return `fmi2Discard` with an error message
-  naming the variables (`input theta[1] = nan is not finite`); the state is unchanged and the
-  master may retry with valid inputs.  An invalid parameter (rule of the library:
-  `every entry must be > 0`, condition (28), unknown code) is reported in
-  `fmi2ExitInitializationMode` with status error and the variable names, and every
-  `fmi2DoStep` then returns `fmi2Discard` with the same message (pythonfmu 0.7.0 cannot return
-  an error status from `fmi2ExitInitializationMode` without tearing the instance down).
-  Messages reach the host only if the FMU is instantiated with logging on.
+- The GUID is a content hash (SHA-256) of the modelDescription.xml without its `guid` and
+  `generationDateAndTime` and of every file in `resources/`: the same sources build the
+  same GUID, any change to a variable, a start value, a bundled module or a model file a
+  new one (`fjedr.fmu_build.content_guid`).
 - Nothing raised inside the Python code escapes into pythonfmu (that would be `fmi2Fatal`
   and destroy the instance): the host process survives every bad input.
 

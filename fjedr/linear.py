@@ -61,6 +61,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import fmu_state
 from .campaign import BOUNDS
 from .params import PlantParams, load_plant
 from .plant import Plant, make_disturbance, sat, unpack
@@ -1191,7 +1192,7 @@ class PlantFmu:
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         st = self.fmu.getFMUstate()
-        self._base = json.loads(bytes(self.fmu.serializeFMUstate(st)).decode("utf-8"))
+        self._base = fmu_state.from_bytes(bytes(self.fmu.serializeFMUstate(st)))
         self.fmu.freeFMUstate(st)
         self.ts = float(self._base["params"]["Ts"])
         self.evaluations = 0
@@ -1209,7 +1210,7 @@ class PlantFmu:
         s["k"] = int(round(t / self.ts))
         s["inputs"] = [float(v) for v in np.asarray(u, float)] + [float(v) for v in (np.zeros(n) if phi is None
                                                                                       else np.asarray(phi, float))]
-        h = self.fmu.deSerializeFMUstate(json.dumps(s, allow_nan=False).encode("utf-8"))
+        h = self.fmu.deSerializeFMUstate(fmu_state.to_bytes(s))
         self.fmu.setFMUstate(h)
         self.fmu.freeFMUstate(h)
 
