@@ -135,10 +135,15 @@ def refused(call, *args, name: str):
     return info.value
 
 
-def initialize(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
+def enter_initialization(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
+    """Set ``params``, set up the experiment and enter initialisation mode (exit is the caller's)."""
     set_values(lf, fmu, params)
     fmu.setupExperiment(startTime=start)
     fmu.enterInitializationMode()
+
+
+def initialize(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
+    enter_initialization(lf, fmu, params, start)
     fmu.exitInitializationMode()
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmu_fixtures import fmu_dir, loaded, refused, set_values  # noqa: F401
+from fmu_fixtures import fmu_dir, loaded, enter_initialization, refused  # noqa: F401
 
 from fjedr.controller import FatController
 from fjedr.fmu_build import controller_defaults
@@ -235,9 +235,7 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
 def test_invalid_parameter_is_reported_by_name(c1, params, names):
     c1.clear_messages()
     fmu = c1.instance("bad", init=False)
-    set_values(c1, fmu, params)
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
+    enter_initialization(c1, fmu, params)
     refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
     refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
     errors = [m for s, m in c1.messages if s == 3]

@@ -5,7 +5,7 @@ import copy
 
 import numpy as np
 import pytest
-from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names, refused, set_values  # noqa: F401
+from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names, enter_initialization, refused  # noqa: F401
 
 from fjedr.fmu_build import plant_defaults
 from fjedr.params import MODELS_DIR, plant_from_dict
@@ -184,9 +184,7 @@ def test_invalid_parameter_is_reported_by_name(fmu_dir, stem, params, names):
     lf = loaded(fmu_dir, f"fjedr_plant_{stem}")
     lf.clear_messages()
     fmu = lf.instance("bad", init=False)
-    set_values(lf, fmu, params)
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
+    enter_initialization(lf, fmu, params)
     refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
     refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
     errors = [m for s, m in lf.messages if s == 3]

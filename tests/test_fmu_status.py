@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 from chost import EXIT_STATUS, compile_host, run_host
-from fmu_fixtures import fmu_dir, loaded, refused, set_values  # noqa: F401
+from fmu_fixtures import enter_initialization, fmu_dir, loaded, refused  # noqa: F401
 
 from fjedr import fmu_state
 
@@ -25,14 +25,6 @@ C1, C2, P1 = "fjedr_controller_n1", "fjedr_controller_n2", "fjedr_plant_single_l
 @pytest.fixture(scope="module")
 def host(tmp_path_factory):
     return compile_host(tmp_path_factory.mktemp("chost_status"))
-
-
-def _uninitialised(lf, params: dict):
-    fmu = lf.instance("status", init=False)
-    set_values(lf, fmu, params)
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    return fmu
 
 
 def _errors(lf) -> list[str]:
@@ -53,7 +45,8 @@ def _free(*fmus):
 ])
 def test_parameter_out_of_range_fails_exit_initialization_mode(fmu_dir, name, params, names):
     lf = loaded(fmu_dir, name)
-    fmu = _uninitialised(lf, params)
+    fmu = lf.instance("status", init=False)
+    enter_initialization(lf, fmu, params)
     lf.clear_messages()
     if params.get("Ts") == 1e-300:
         # a sample time this small is valid as a number; the step that would run 1e298 samples is refused

@@ -42,6 +42,15 @@ CALLS = st.one_of(
 )
 
 
+TRANSITIONS = {
+    "setup": ("instantiated", "instantiated", "setupExperiment"),
+    "enter": ("instantiated", "initialization", "enterInitializationMode"),
+    "exit": ("initialization", "step", "exitInitializationMode"),
+    "terminate": ("step", "terminated", "terminate"),
+}
+"""Mode changes: call -> (the only mode it is allowed in, the mode after it, fmpy method)."""
+
+
 class Model:
     """What the FMU must answer: its mode, the pending non-finite inputs, the time of the next step."""
 
@@ -65,24 +74,12 @@ def _apply(lf, fmu, model: Model, call: tuple, saved: list) -> tuple[bool, bool]
     kind = call[0]
     expect = True
     try:
-        if kind == "setup":
-            expect = model.mode == "instantiated"
-            fmu.setupExperiment(startTime=0.0)
-        elif kind == "enter":
-            expect = model.mode == "instantiated"
-            fmu.enterInitializationMode()
+        if kind in TRANSITIONS:
+            before, after, method = TRANSITIONS[kind]
+            expect = model.mode == before
+            getattr(fmu, method)()
             if expect:
-                model.mode = "initialization"
-        elif kind == "exit":
-            expect = model.mode == "initialization"
-            fmu.exitInitializationMode()
-            if expect:
-                model.mode = "step"
-        elif kind == "terminate":
-            expect = model.mode == "step"
-            fmu.terminate()
-            if expect:
-                model.mode = "terminated"
+                model.mode = after
         elif kind == "reset":
             fmu.reset()
             model.__init__()
