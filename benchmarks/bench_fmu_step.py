@@ -8,8 +8,9 @@ getReal(outputs)`` on an fmpy ``FMU2Slave``, timed for
 * ``fjedr_controller_n<k>.fmu`` (built by ``build_fmu.py``; built into a temporary
   directory if ``--fmu-dir`` does not hold it), and
 * a pass-through PythonFMU FMU built here, with the same number of inputs and
-  outputs, whose ``do_step`` only copies inputs to outputs: the per-step floor of
-  any PythonFMU FMU under fmpy (FMI call, Python entry, variable getters/setters).
+  outputs, whose ``do_step`` only copies inputs to outputs, behind the same native
+  loader as the fjedr FMUs: the per-step floor of any PythonFMU FMU under fmpy (FMI
+  call, loader, Python entry, variable getters/setters).
 
 Two I/O patterns: "loop" sets the inputs a closed loop connects (theta, theta_m)
 and reads u; "all" sets every input and reads every output (what ``fjedr cosim``
@@ -71,12 +72,16 @@ def build_passthrough(n_in: int, n_out: int, out_dir: Path, tag: str) -> Path:
     """A PythonFMU FMU with ``n_in`` inputs ``x[j]`` and ``n_out`` outputs ``y[j]`` (unique module name)."""
     from pythonfmu.builder import FmuBuilder
 
+    from fjedr.fmu_build import add_loader
+
     name = f"fjedr_bench_passthrough_{tag}"
     src = out_dir / f"{name}.py"
     src.write_text(_PASSTHROUGH.format(n_in=n_in, n_out=n_out, cls=name))
     before = list(sys.path)
     try:
-        return Path(FmuBuilder.build_FMU(src, dest=out_dir / f"{name}.fmu"))
+        fmu = Path(FmuBuilder.build_FMU(src, dest=out_dir / f"{name}.fmu"))
+        add_loader(fmu)  # the same native front as the fjedr FMUs, so the floor includes it too
+        return fmu
     finally:
         sys.path[:] = before
         sys.modules.pop(name, None)

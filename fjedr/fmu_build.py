@@ -38,7 +38,7 @@ from . import __version__
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
-           "postprocess", "content_guid", "compile_loader", "BuildError", "write_docs", "unit_definition",
+           "postprocess", "content_guid", "compile_loader", "add_loader", "BuildError", "write_docs", "unit_definition",
            "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
 
 REPO = Path(__file__).resolve().parent.parent
@@ -419,23 +419,46 @@ def postprocess(fmu: Path, slave) -> None:
     root.set("guid", guid)
     xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
-    model = cosim.get("modelIdentifier")
-    linux = f"binaries/linux64/{model}.so"
-    if linux in files:  # the pythonfmu binary goes behind the native loader
-        inner = f"binaries/linux64/{model}_pythonfmu.so"
-        files[inner] = files.pop(linux)
-        with tempfile.TemporaryDirectory(prefix="fjedr_loader_") as tmpdir:
-            so = Path(tmpdir) / "inner.so"
-            so.write_bytes(files[inner])
-            files[linux] = compile_loader(model, Path(inner).name, guid, _symbol_offset(so, _PYSTATE_SYMBOL),
-                                          Path(tmpdir) / "loader.so")
+    _front_linux_binary(files, cosim.get("modelIdentifier"), guid)
+    _write_fmu(fmu, xml, files)
 
+
+def _write_fmu(fmu: Path, xml: bytes, files: dict[str, bytes]) -> None:
     tmp = fmu.with_name(fmu.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
         for name in sorted(files):
             z.writestr(name, files[name])
     tmp.replace(fmu)
+
+
+def _front_linux_binary(files: dict[str, bytes], model: str, guid: str) -> None:
+    """Put the pythonfmu linux64 binary of ``files`` (zip members) behind the native loader."""
+    linux = f"binaries/linux64/{model}.so"
+    if linux not in files:
+        return
+    inner = f"binaries/linux64/{model}_pythonfmu.so"
+    files[inner] = files.pop(linux)
+    with tempfile.TemporaryDirectory(prefix="fjedr_loader_") as tmpdir:
+        so = Path(tmpdir) / "inner.so"
+        so.write_bytes(files[inner])
+        files[linux] = compile_loader(model, Path(inner).name, guid, _symbol_offset(so, _PYSTATE_SYMBOL),
+                                      Path(tmpdir) / "loader.so")
+
+
+def add_loader(fmu: Path) -> None:
+    """Put the native loader in front of the linux64 binary of any pythonfmu 0.7.0 FMU (GUID kept).
+
+    For FMUs not built by :func:`build_all` (the benchmark's pass-through FMU), so that
+    they load and report status as the fjedr FMUs do.
+    """
+    fmu = Path(fmu)
+    with zipfile.ZipFile(fmu) as z:
+        files = {info.filename: z.read(info.filename) for info in z.infolist()}
+    xml = files.pop("modelDescription.xml")
+    root = ET.fromstring(xml)
+    _front_linux_binary(files, root.find("CoSimulation").get("modelIdentifier"), root.get("guid"))
+    _write_fmu(fmu, xml, files)
 
 
 def content_guid(root: ET.Element, files: dict[str, bytes]) -> str:
