@@ -61,8 +61,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import fmu_state
 from .campaign import BOUNDS
+from . import fmu_state
 from .params import PlantParams, load_plant
 from .plant import Plant, make_disturbance, sat, unpack
 
@@ -1192,7 +1192,7 @@ class PlantFmu:
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         st = self.fmu.getFMUstate()
-        self._base = fmu_state.from_bytes(bytes(self.fmu.serializeFMUstate(st)))
+        self._base = fmu_state.from_bytes(self.fmu.serializeFMUstate(st))
         self.fmu.freeFMUstate(st)
         self.ts = float(self._base["params"]["Ts"])
         self.evaluations = 0
