@@ -15,7 +15,9 @@ __all__ = ["main"]
 DEFAULT_PLANT = "single_link_rig"
 DEFAULT_CONTROLLER = "fat"
 """The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
-CONTROLLER_HELP = ("fat (the plant's tuned FAT preset) | paper (the paper's gains, eqs. 39-40) | baseline (P-PI cascade) "
+CONTROLLER_HELP = ("fat (the plant's tuned model-free FAT preset, zero initial weights) | fat_priors (the comparison "
+                   "preset with initial weights from the nominal model) | paper (the paper's gains, eqs. 39-40) "
+                   "| baseline (P-PI cascade) "
                    f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 

@@ -26,6 +26,11 @@ not cancel the cross terms.  Per joint j and entry k (q, sigma per joint)::
     dW_g[j,:]    = -(1/q_g[j])   (z       S[j]  + sigma_g[j]   W_g[j,:])
     dW_eta[j,:]  = -(1/q_eta[j]) (z e_theta[j]  + sigma_eta[j] W_eta[j,:])
 
+Two options change the D/C learning (``docs/derivation.md`` section 8; defaults are the
+paper's form above, bit-identical): ``regressor = "desired"`` puts ddtheta_d, dtheta_d
+in place of dv, v, both in theta_md (13) and in the D/C laws; ``hold_saturated = true``
+sets every rate of joint j to zero at a sample where u_j is clipped.
+
 Discrete time (sample time Ts, one call of :meth:`FatController.step` per sample
 t_k): u_k is computed from W_k, then W_{k+1} = W_k + Ts * dW(t_k) (explicit Euler).
 Derivatives of measured/computed signals use the backward-Euler discretisation of
