@@ -579,6 +579,7 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
             h.append(f"fjedr.linear.analyze, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
                      f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
                      f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")
+    h += ["", "Start vs written (also printed by fjedr tune):"] + compare_lines(out)
     return h
 
 

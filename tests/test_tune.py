@@ -106,12 +106,18 @@ def test_search_keeps_the_start_when_nothing_is_better():
     assert s["result"]["total"] == s["start_result"]["total"]
 
 
-def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path):
+def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path, capsys):
     """A real bounded run (nominal + 1 perturbed + disturbed plant, 6 evaluations, 5-point linear check)."""
     out = tmp_path / "rig.fat.toml"
     assert run_tune("--plant", "single_link_rig", "--start", "paper", "--robust", "1", "--max-evals", "6",
                     "--analyze-points", "3", "--out", str(out)) == 0
     text = out.read_text()
+    printed = capsys.readouterr().out
+    # the terminal shows the start and the written preset side by side, margins included
+    table = printed.splitlines()[1:]
+    assert table[0].split() == ["start", "written"]
+    assert any(ln.startswith("verdict ") for ln in table) and any("gain margin (dB)" in ln for ln in table)
+    assert "# Start vs written (also printed by fjedr tune):" in text
     plant = load_plant("single_link_rig")
     ctrl, _, kind = make_controller(str(out), plant, 0.01)
     assert kind == "fat"
