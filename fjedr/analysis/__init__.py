@@ -10,6 +10,7 @@
 :mod:`.verdict`           stable / marginal / unstable along the run, and why
 :mod:`.fmu_check`         the plant linearisation against finite differences of a plant FMU
 :mod:`.run`               :func:`analyze`: all of the above along one run
+:mod:`.systems`           :class:`Analysis`: the same as python-control systems at each time
 ========================  ===============================================================
 """
 from .conditions import paper_conditions
@@ -21,6 +22,7 @@ from .models import (Models, closed_loop, controller_nlsys, controller_op, open_
                      tau_equivalent)
 from .run import analyze, to_jsonable
 from .sampled import ltv_growth, sampled_loop
+from .systems import Analysis, analysis_of
 from .stepmap import discrete_controller_jacobian, flatten_state, reduce_weight_modes
 
 __all__ = [
@@ -50,4 +52,6 @@ __all__ = [
     "FMU_CHECK_RTOL",
     "FMU_CHECK_FLOOR",
     "to_jsonable",
+    "Analysis",
+    "analysis_of",
 ]

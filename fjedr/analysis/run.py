@@ -1,10 +1,11 @@
 """``analyze``: run the loop in-process, linearise it at points along the run, gather checks and verdict."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -92,6 +93,30 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
         whether the verdict agrees); ``model`` (the modelling choices); ``timing_s``;
         ``fmu_check`` (None without ``fmu_dir``).
     """
+    out, res, _ = _analyze(plant_params, controller_spec_or_obj, stop_time=stop_time, ts=ts, points=points,
+                           weights=weights, bode_points=bode_points, ltv=ltv, fmu_dir=fmu_dir,
+                           fmu_points=fmu_points, progress=progress)
+    return (out, res) if return_result else out
+
+
+@dataclasses.dataclass
+class RunContext:
+    """What an analysis keeps of its run to linearise again at any analysed sample (see :class:`Analysis`)."""
+
+    plant_params: PlantParams
+    ctrl: Any
+    models: Models
+    records: dict
+    X: np.ndarray
+    UA: np.ndarray
+    phi: Callable
+    ts: float
+
+
+def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
+            weights: str = "frozen", bode_points: int = 3, ltv: bool = False,
+            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
+    """:func:`analyze`, also returning the run and its :class:`RunContext`."""
     from ..sim import simulate
 
     say = progress or (lambda msg: None)
@@ -230,7 +255,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
         out["paper_conditions_note"] = "the paper's conditions (27)-(38) concern the FAT controller only"
     out["verdict_reasons"] = _verdict_reasons(out, ctrl, kind, ts)
     out["timing_s"] = {"run": t_run, "total": _time.perf_counter() - t_start, "points": len(rows)}
-    return (out, res) if return_result else out
+    return out, res, RunContext(plant_params, ctrl, models, rec.records, X, UA, phi_f, ts)
 
 
 def to_jsonable(obj):

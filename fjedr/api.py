@@ -1,0 +1,149 @@
+"""The Python API of ``import fjedr``: one function per task, each taking a name, a path or the object.
+
+A plant is a shipped model name (``"single_link_rig"``), a TOML path or a
+:class:`~fjedr.params.PlantParams`; a controller is a preset name (``"fat"``: the
+plant's tuned preset, ``"paper"``, ``"baseline"``), a TOML path or a controller object
+(:class:`~fjedr.controller.FatController`, :class:`~fjedr.baseline.BaselineController`).
+The default controller is ``"fat"``, as on the command line.  Every function is a thin
+adapter to the module that does the work (named in its docstring).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["load_plant", "load_controller", "simulate", "cosim", "build_fmus", "analyze", "tune", "run_campaign"]
+
+DEFAULT_PLANT = "single_link_rig"
+DEFAULT_CONTROLLER = "fat"
+
+
+def load_plant(plant=DEFAULT_PLANT):
+    """A validated :class:`~fjedr.params.PlantParams` from a model name, a TOML path, or the object itself."""
+    from .params import PlantParams, load_plant as _load
+
+    return plant if isinstance(plant, PlantParams) else _load(plant)
+
+
+def load_controller(controller=DEFAULT_CONTROLLER, plant=DEFAULT_PLANT, ts: float = 0.01):
+    """A controller for ``plant`` at sample time ``ts`` (s) from a preset name, a TOML path, or the object itself."""
+    if hasattr(controller, "step") and hasattr(controller, "reset"):
+        return controller
+    from .presets import make_controller
+
+    return make_controller(str(controller), load_plant(plant), ts)[0]
+
+
+def simulate(plant=DEFAULT_PLANT, controller=DEFAULT_CONTROLLER, stop_time: float = 20.0, ts: float = 0.01,
+             **kwargs):
+    """The in-process closed loop (:func:`fjedr.sim.simulate`): a :class:`~fjedr.sim.Result` (columns, summary).
+
+    ``kwargs``: ``x0``, ``velocity_measured``, ``delay`` as in :func:`fjedr.sim.simulate`.
+    A controller object is reset first.
+    """
+    from .sim import simulate as _simulate
+
+    p = load_plant(plant)
+    ctrl = load_controller(controller, p, ts)
+    ctrl.reset()
+    return _simulate(p, ctrl, stop_time=stop_time, ts=ts, **kwargs)
+
+
+def build_fmus(out="build/fmu", plants=None, n_values=None) -> list[Path]:
+    """Build the controller FMUs (one per joint count) and the plant FMUs (:func:`fjedr.fmu_build.build_all`).
+
+    ``plants``: model names (default: every shipped plant); ``n_values``: joint counts of
+    the controller FMUs (default: those of ``plants``, or 1, 2, 3).  Returns the paths.
+    """
+    from .fmu_build import CONTROLLER_N, build_all
+
+    names = None if plants is None else [load_plant(p).name for p in plants]
+    if n_values is None:
+        n_values = CONTROLLER_N if names is None else sorted({load_plant(p).n for p in names})
+    return build_all(out, docs=None, n_values=tuple(n_values), models=names)
+
+
+def cosim(plant=DEFAULT_PLANT, controller=DEFAULT_CONTROLLER, stop_time: float = 20.0, step: float = 0.01,
+          fmu_dir="build/fmu", build: bool = True, **kwargs):
+    """Co-simulate a controller FMU and a plant FMU with fjedr's fmpy master (:func:`fjedr.cosim.cosim`).
+
+    ``plant``: a plant FMU path, or a plant (name, TOML, object) whose FMU
+    ``fjedr_plant_<name>.fmu`` is taken from ``fmu_dir`` (built there if missing and
+    ``build``).  ``controller``: a controller FMU path (run with its own start values), or a
+    preset (name, TOML, object): the controller FMU for the plant's joint count with the
+    preset's parameters.  ``kwargs``: ``order``, ``parameters``, ``connections`` of
+    :func:`fjedr.cosim.cosim`.  Returns a :class:`~fjedr.sim.Result`.
+    """
+    from .cosim import cosim as _cosim
+
+    fmu_dir = Path(fmu_dir)
+    if str(plant).endswith(".fmu"):
+        plant_fmu, p = Path(plant), None
+    else:
+        p = load_plant(plant)
+        plant_fmu = fmu_dir / f"fjedr_plant_{p.name}.fmu"
+    parameters = dict(kwargs.pop("parameters", None) or {})
+    if str(controller).endswith(".fmu"):
+        ctrl_fmu = Path(controller)
+    else:
+        from .ssp import fmu_parameter_values
+
+        if p is None:
+            raise ValueError("a controller preset needs the plant as a model (name, TOML or object), "
+                             "not only its FMU: pass plant=name or controller=path.fmu")
+        ctrl = load_controller(controller, p, step)
+        ctrl_fmu = fmu_dir / f"fjedr_controller_n{p.n}.fmu"
+        parameters["controller"] = {"Ts": step, **fmu_parameter_values(ctrl.params),
+                                    **parameters.get("controller", {})}
+    missing = [f for f in (ctrl_fmu, plant_fmu) if not f.is_file()]
+    if missing and build and p is not None:
+        build_fmus(fmu_dir, plants=[p.name], n_values=[p.n])
+    return _cosim(ctrl_fmu, plant_fmu, stop_time=stop_time, step=step, parameters=parameters, **kwargs)
+
+
+def analyze(plant=DEFAULT_PLANT, controller=DEFAULT_CONTROLLER, stop_time: float = 20.0, ts: float = 0.01,
+            points: int = 50, **kwargs):
+    """Linearised checks along a run (:func:`fjedr.analysis.analysis_of`): an :class:`~fjedr.analysis.Analysis`.
+
+    The result reads like the JSON of :func:`fjedr.analysis.analyze` (``a["verdict"]``,
+    ``a["points"]``) and gives python-control systems at each time of ``a.times``:
+    ``a.plant(t)``, ``a.controller(t)``, ``a.loop(t)``, ``a.loop_transfer(t)`` (L = -K P),
+    ``a.sampled_loop(t)`` and ``a.sampled_loop_transfer(t)`` (discrete, dt = ts).
+    ``kwargs``: ``weights``, ``bode_points``, ``ltv``, ``fmu_dir``, ``fmu_points``, ``progress``.
+    """
+    from .analysis import analysis_of
+
+    return analysis_of(load_plant(plant), controller, stop_time=stop_time, ts=ts, points=points, **kwargs)
+
+
+def tune(plant=DEFAULT_PLANT, start=None, **kwargs) -> dict:
+    """The gain assistant (:func:`fjedr.tune.tune`) from a start preset; returns what ``fjedr tune`` writes.
+
+    ``start``: a preset name or TOML path, or the preset table (dict); default the plant's
+    tuned preset if it has one, else the paper's gains.  ``kwargs`` as in :func:`fjedr.tune.tune`.
+    """
+    from .params import MODELS_DIR, load_toml
+    from .presets import controller_file
+    from .tune import tune as _tune
+
+    p = load_plant(plant)
+    if start is None:
+        start = "fat" if (MODELS_DIR / f"{p.name}.fat.toml").exists() else "paper"
+    table = dict(start) if isinstance(start, dict) else load_toml(controller_file(str(start), p))
+    return _tune(p, table, **kwargs)
+
+
+def run_campaign(plant=DEFAULT_PLANT, controller=DEFAULT_CONTROLLER, samples: int = 20, rel: float = 0.2,
+                 disturbance: float = 0.1, seed: int = 1, stop_time: float = 20.0, ts: float = 0.01,
+                 workers: int = 2, client=None, progress: bool = False) -> list[dict]:
+    """The robustness campaign on dask (:func:`fjedr.campaign.run_campaign`): one record per run.
+
+    Nominal, ``samples`` perturbed plants (+-``rel``, seeds ``seed``...) and the nominal
+    plant with a constant disturbance of ``disturbance`` x u_max.  Needs ``fjedr[campaign]``.
+    """
+    from .extras import require
+
+    require("distributed")
+    from .campaign import robustness_cases, run_campaign as _run
+
+    cases = robustness_cases(load_plant(plant), str(controller), samples, rel, disturbance, seed, stop_time, ts)
+    return _run(cases, client=client, workers=workers, progress=progress)
