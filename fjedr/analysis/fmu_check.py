@@ -36,8 +36,8 @@ _FMU_TRUE_STATE = ("theta_true", "dtheta", "theta_m_true", "dtheta_m", "i_a")
 class PlantFmu:
     """A plant FMU loaded with fmpy whose state can be set to any plant state.
 
-    The state is set through the FMU's own serialised state (header line + JSON,
-    :func:`fjedr.fmu_state.from_bytes` / :func:`~fjedr.fmu_state.to_bytes`): ``serializeFMUstate`` once after initialisation, then
+    The state is set through the FMU's own serialised state (header line + JSON, read
+    and written by :mod:`fjedr.fmu_state`): ``serializeFMUstate`` once after initialisation, then
     for each evaluation the keys ``x`` (plant state), ``t``, ``k`` (time and sample
     index) and ``inputs`` (``u``, ``phi``) are replaced, the blob is handed back with
     ``deSerializeFMUstate`` / ``setFMUstate``, and ``doStep`` is called.  The new
