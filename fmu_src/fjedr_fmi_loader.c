@@ -203,8 +203,11 @@ static void say(Instance *in, fmi2Status status, const char *fmt, ...) {
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
     if (in) in->worst = worse(in->worst, status);
+    static const char *category[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
+                                     "logStatusFatal", "logAll"};
     if (in && in->logging && in->host.logger)
-        in->host.logger(in->host.componentEnvironment, in->name, status, "logStatusError", "%s", msg);
+        in->host.logger(in->host.componentEnvironment, in->name, status, category[(unsigned)status < 6 ? status : 0],
+                        "%s", msg);
 }
 
 static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,

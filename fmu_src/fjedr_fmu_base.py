@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import site
 import sys
 from pathlib import Path
@@ -43,15 +44,22 @@ from typing import Any, Callable
 
 
 def _process_pth_files() -> None:
-    """Read the ``.pth`` files of every site-packages folder on ``sys.path``.
+    """Read the ``.pth`` files of the site-packages folders on ``sys.path`` that ``site`` did not.
 
     A host that embeds Python and is given only ``PYTHONPATH=<site-packages>``
     does not process that folder's ``.pth`` files; the ``pin`` wheel (Pinocchio,
-    used by the URDF arm plants) is found only through ``cmeel.pth``.
+    used by the URDF arm plants) is found only through ``cmeel.pth``.  Folders
+    that ``site`` already handled (a Python host's own site-packages) are left
+    alone: their ``.pth`` lines must not run twice.
     """
+    done = set() if sys.flags.no_site else {os.path.realpath(p) for p in site.getsitepackages()}
+    if site.ENABLE_USER_SITE:
+        done.add(os.path.realpath(site.getusersitepackages()))
     for p in list(sys.path):
-        if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir():
-            site.addsitedir(p)  # no-op for folders already processed
+        real = os.path.realpath(p or ".")
+        if Path(p).name in ("site-packages", "dist-packages") and real not in done and Path(p).is_dir():
+            site.addsitedir(p)
+            done.add(real)
 
 
 _process_pth_files()

@@ -256,16 +256,17 @@ def test_same_sources_build_the_same_guid_and_every_fmu_its_own(fmu_dir, tmp_pat
     assert len(set(guids)) == len(guids)
 
 
-def test_loader_refuses_a_guid_of_another_build(fmu_dir, capsys):
+def test_loader_refuses_a_guid_of_another_build(fmu_dir):
+    import fmu_fixtures
     from fmpy.fmi2 import FMU2Slave
-    from fmu_fixtures import loaded
 
-    lf = loaded(fmu_dir, "fjedr_controller_n1")
+    lf = fmu_fixtures.loaded(fmu_dir, "fjedr_controller_n1")
     f = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=lf.dir,
                   modelIdentifier="fjedr_controller_n1", instanceName="wrong_guid")
     with pytest.raises(Exception, match="Failed to instantiate"):
-        f.instantiate()
-    assert "GUID {00000000-0000-0000-0000-000000000000} does not match" in capsys.readouterr().out
+        f.instantiate(callbacks=fmu_fixtures._callbacks(), loggingOn=True)
+    said = [m for inst, _, m in fmu_fixtures._LOG if inst == "wrong_guid"]
+    assert any("GUID {00000000-0000-0000-0000-000000000000} does not match" in m for m in said), said
 
 
 def test_linux_binary_is_the_native_loader_in_front_of_pythonfmu(fmu_dir):
