@@ -1,6 +1,8 @@
 """Cost of one co-simulation step of the controller FMU, as a ratio to an empty pass-through FMU.
 
     python benchmarks/bench_fmu_step.py [--fmu-dir build/fmu] [--steps 2000] [--rounds 7]
+    python benchmarks/bench_fmu_step.py --fmu-dir build/fmu --soak 1000000
+
 
 For n = 1 and n = 3 joints, one step is ``setReal(inputs) + doStep(t_k, Ts) +
 getReal(outputs)`` on an fmpy ``FMU2Slave``, timed for
@@ -196,12 +198,73 @@ def bench(n: int, controller_fmu: Path, passthrough_fmu: Path, steps: int, round
     return out
 
 
+def _rss_mb() -> float:
+    """Resident set size of this process, MB (Linux /proc)."""
+    import os
+
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def soak(fmu_dir: Path, steps: int, loop: str = "single_link_rig") -> int:
+    """The Gauss-Seidel loop through both FMUs for ``steps`` macro steps: RSS growth and drift.
+
+    RSS is read after a warm-up of ``steps // 10`` steps and then at every tenth of the
+    run; afterwards :func:`fjedr.sim.simulate` runs the same loop in-process and the
+    link angle and command at those checkpoints are compared (they must be identical).
+    """
+    from fjedr.controller import FatController
+    from fjedr.params import load_plant
+    from fjedr.sim import simulate
+    from fjedr.ssp import bindings_for, fmu_parameter_values, loop_controller_params
+
+    params = loop_controller_params(loop)
+    ctrl_path, plant_path = fmu_dir / "fjedr_controller_n1.fmu", fmu_dir / f"fjedr_plant_{loop}.fmu"
+    if bindings_for(ctrl_path, fmu_parameter_values(params)):
+        raise SystemExit(f"soak: the controller FMU's defaults are not the {loop} preset; pick a loop whose are")
+    c, p = Instance(ctrl_path), Instance(plant_path)
+    vr = lambda inst, *names: [inst.vars[n].valueReference for n in names]  # noqa: E731
+    y_out, y_in = vr(p, "theta[1]", "theta_m[1]"), vr(c, "theta[1]", "theta_m[1]")
+    u_out, u_in, th = vr(c, "u[1]"), vr(p, "u[1]"), vr(p, "theta_true[1]")
+    tenth = max(1, steps // 10)
+    marks, rss = {}, []
+    t0 = time.perf_counter()
+    for k in range(steps):
+        if k % tenth == 0:
+            marks[k] = p.fmu.getReal(th)[0]
+            if k:
+                rss.append(_rss_mb())
+        c.fmu.setReal(y_in, p.fmu.getReal(y_out))
+        c.fmu.doStep(k * TS, TS)
+        u = c.fmu.getReal(u_out)
+        p.fmu.setReal(u_in, u)
+        p.fmu.doStep(k * TS, TS)
+    wall = time.perf_counter() - t0
+    c.close()
+    p.close()
+    ref = simulate(load_plant(loop), FatController(params, 1, TS), stop_time=steps * TS, ts=TS)
+    theta_ref = ref.joint("theta", 1)[:, 0]
+    drift = max(abs(v - theta_ref[k]) for k, v in marks.items())
+    print(f"soak {loop}: {steps} macro steps through fmpy ({wall:.1f} s, {1e6 * wall / steps:.1f} us per step)")
+    print(f"RSS after warm-up {rss[0]:.1f} MB, then " + ", ".join(f"{r:.1f}" for r in rss[1:]) +
+          f" MB: growth {rss[-1] - rss[0]:+.2f} MB (target < 5 MB)")
+    print(f"max |theta_FMU - theta_simulate| at the {len(marks)} checkpoints: {drift:.3g} rad (target 0)")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmu-dir", default=str(REPO / "build" / "fmu"), help="directory of the controller FMUs")
     ap.add_argument("--steps", type=int, default=2000, help="steps per timed round (default 2000)")
     ap.add_argument("--rounds", type=int, default=7, help="alternating rounds per FMU (default 7)")
+    ap.add_argument("--soak", type=int, metavar="STEPS", default=0,
+                    help="instead: run the single_link_rig loop through both FMUs for STEPS macro steps and "
+                         "report RSS growth and drift against simulate (e.g. 1000000)")
     args = ap.parse_args(argv)
+    if args.soak:
+        if not (Path(args.fmu_dir) / "fjedr_plant_single_link_rig.fmu").exists():
+            raise SystemExit(f"soak: build the FMUs first (python build_fmu.py --out {args.fmu_dir})")
+        return soak(Path(args.fmu_dir), args.soak)
     with tempfile.TemporaryDirectory(prefix="fjedr_bench_fmu_") as tmp:
         work = Path(tmp)
         fmu_dir = Path(args.fmu_dir)
