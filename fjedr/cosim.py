@@ -61,6 +61,7 @@ import numpy as np
 
 from .params import MODELS_DIR, ParamError, PlantParams, load_plant
 from .sim import Result, sample_count, summarize, write_result
+from .safezip import check_archive, extract, read_member
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
 
 __all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcosim", "build_container",
@@ -132,7 +133,7 @@ class _Slave:
     """One FMU instance under fmpy, with a logger that keeps the FMU's messages."""
 
     def __init__(self, role: str, path: Path, workdir: Path):
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
         self.role, self.path = role, Path(path)
@@ -142,6 +143,7 @@ class _Slave:
         self.initialized = False
         if not self.path.exists():
             raise CosimError(f"{role} FMU {self.path}: no such file")
+        check_archive(self.path)  # member names and sizes, before fmpy opens it
         try:
             self.md = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # noqa: BLE001 - any unreadable FMU
@@ -150,7 +152,7 @@ class _Slave:
             raise CosimError(f"{role} FMU {self.path}: not a co-simulation FMU")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.label = f"{role} FMU {self.path.name} ({self.md.modelName})"
-        unzip = extract(str(self.path), unzipdir=str(workdir / role))
+        unzip = str(extract(self.path, workdir / role))
         self.unzip = Path(unzip)
 
         self.instance_name = f"{role}_{next(_INSTANCE_COUNTER)}"
@@ -333,6 +335,37 @@ def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> Plan
 
 
 # ------------------------------------------------------------------------------------------------ master
+class _SigintDeferred:
+    """While alive, SIGINT sets this flag instead of raising inside whatever runs (an FMU's Python code
+    would turn the KeyboardInterrupt into fmi2Error: "FMU failure").  The master checks the flag between
+    macro steps and raises KeyboardInterrupt there.  A second SIGINT raises at once.  Only in the main
+    thread (signal handlers cannot be set elsewhere); :meth:`restore` puts the previous handler back."""
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.hits = 0
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame):
+        self.hits += 1
+        if self.hits > 1:
+            raise KeyboardInterrupt
+
+    def __bool__(self) -> bool:
+        return self.hits > 0
+
+    def restore(self) -> None:
+        if self._old is not None:
+            import signal
+
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+
+
 def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None = None, stop_time: float = 20.0,
           step: float = 0.01, order: str = "gauss-seidel", parameters: Mapping | None = None,
           connections=None, plant_params: PlantParams | None = None) -> Result:
@@ -389,6 +422,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
     workdir = Path(tempfile.mkdtemp(prefix="fjedr_cosim_"))
     slaves: list[_Slave] = []
     wall0 = _time.perf_counter()
+    interrupted = _SigintDeferred()
     try:
         ct = _Slave(CONTROLLER, controller_fmu, workdir)
         slaves.append(ct)
@@ -440,6 +474,8 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
 
         sequential = order == "gauss-seidel"
         for k in range(steps + 1):
+            if interrupted:
+                raise KeyboardInterrupt  # here, between macro steps, not inside an FMU as an "FMU failure"
             t = k * step
             if sequential:
                 p2c.transfer(get(p2c, t), t)
@@ -454,9 +490,12 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             record(ct, t)  # controller outputs computed at t_k
             if k < steps:
                 pl.call("fmi2DoStep", t, pl.fmu.doStep, t, step)
+        if interrupted:
+            raise KeyboardInterrupt
         plant_params = _plant_params_from_fmu(pl, plant_params)
         warnings = [f"{s.role}: {m}" for s in slaves for st, m in s.messages if st != "OK"]
     finally:
+        interrupted.restore()
         for s in reversed(slaves):
             s.cleanup()
         shutil.rmtree(workdir, ignore_errors=True)
@@ -527,14 +566,16 @@ def _steps(stop_time: float, step: float) -> int:
 
 
 def _fmus_of_ssp(ssp: Path, system: SystemStructure, workdir: Path) -> dict[str, Path]:
-    import zipfile
-
+    """Copy each component's FMU out of the (checked) .ssp into ``workdir``; each FMU is checked too."""
     out = {}
-    with zipfile.ZipFile(ssp) as z:
-        for comp in system.components.values():
-            dest = workdir / Path(comp.source).name
-            dest.write_bytes(z.read(comp.source))
-            out[comp.name] = dest
+    for comp in system.components.values():
+        dest = workdir / Path(comp.source).name
+        try:
+            dest.write_bytes(read_member(ssp, comp.source))
+        except KeyError:
+            raise CosimError(f"{ssp}: component {comp.name}: no member {comp.source!r} in the archive") from None
+        check_archive(dest)
+        out[comp.name] = dest
     return out
 
 
@@ -549,7 +590,7 @@ def run_libcosim(ssp: str | Path, stop_time: float = 20.0, step: float = 0.01,
     The loop is run to t_N+1 so that row N has the controller's u_N.  Returns a
     :class:`fjedr.sim.Result` laid out as :func:`cosim`'s.
     """
-    from fmpy import extract, read_model_description
+    from fmpy import read_model_description
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -567,7 +608,7 @@ def run_libcosim(ssp: str | Path, stop_time: float = 20.0, step: float = 0.01,
         fmus = _fmus_of_ssp(ssp, system, workdir)
         mds = {role: read_model_description(str(f), validate=False) for role, f in fmus.items()}
         for role, f in fmus.items():
-            unzip = Path(extract(str(f), unzipdir=str(workdir / role)))
+            unzip = extract(f, workdir / role)
             if is_pythonfmu(mds[role], unzip):
                 guard_pythonfmu(unzip)  # libcosim instantiates each component once
         log_output_level(CosimLogLevel.ERROR)
@@ -661,7 +702,6 @@ def run_container(container_fmu: str | Path, stop_time: float = 20.0, step: floa
     import csv
     import subprocess
     import sys
-    import zipfile
 
     from fmpy import read_model_description
 
@@ -671,14 +711,14 @@ def run_container(container_fmu: str | Path, stop_time: float = 20.0, step: floa
     try:
         # the embedded FMUs' model descriptions, to lay the columns out
         mds = {}
-        with zipfile.ZipFile(container_fmu) as z:
-            embedded = [n for n in z.namelist() if n.endswith("/modelDescription.xml") and n.count("/") >= 2]
-            for name in embedded:
-                path = work / name.replace("/", "_")
-                path.write_bytes(z.read(name))
-                md = read_model_description(str(path), validate=False)
-                role = PLANT if md.modelName.startswith("fjedr_plant_") else CONTROLLER
-                mds[role] = md
+        names = [i.filename for i in check_archive(container_fmu)]
+        embedded = [n for n in names if n.endswith("/modelDescription.xml") and n.count("/") >= 2]
+        for name in embedded:
+            path = work / name.replace("/", "_")
+            path.write_bytes(read_member(container_fmu, name))
+            md = read_model_description(str(path), validate=False)
+            role = PLANT if md.modelName.startswith("fjedr_plant_") else CONTROLLER
+            mds[role] = md
         if set(mds) != {PLANT, CONTROLLER}:
             raise CosimError(f"{container_fmu}: expected an embedded controller and plant FMU, found {sorted(mds)}")
         csv_path = work / "result.csv"

@@ -31,7 +31,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
 
-from .params import MODELS_DIR
+from .atomic import atomic_open, write_text
+from .limits import MAX_SSD_BYTES
+from .params import MODELS_DIR, ParamError
+from .safezip import read_member, relative_name
 
 __all__ = [
     "SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS",
@@ -72,8 +75,12 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{_TAGS[prefix]}}}{tag}"
 
 
-class SspError(ValueError):
-    """A system structure that cannot be used: names the file and what is wrong."""
+class SspError(ParamError):
+    """A system structure that cannot be used: names the file and what is wrong (a bad input file: exit 2)."""
+
+    def __init__(self, message: str):
+        ValueError.__init__(self, message)
+        self.file, self.key, self.value, self.rule = "", "", None, message
 
 
 @dataclass(frozen=True)
@@ -145,13 +152,24 @@ def _ssd_bytes(path: Path) -> tuple[bytes, str]:
         path = path / "SystemStructure.ssd"
     if not path.exists():
         raise SspError(f"{path}: no such file")
+    if not path.is_file():
+        raise SspError(f"{path}: not a regular file")
     if zipfile.is_zipfile(path):
-        with zipfile.ZipFile(path) as z:
-            try:
-                return z.read("SystemStructure.ssd"), f"{path}!SystemStructure.ssd"
-            except KeyError:
-                raise SspError(f"{path}: SSP archive without SystemStructure.ssd") from None
+        try:  # every member is checked (names, sizes) before anything is read
+            return read_member(path, "SystemStructure.ssd", MAX_SSD_BYTES), f"{path}!SystemStructure.ssd"
+        except KeyError:
+            raise SspError(f"{path}: SSP archive without SystemStructure.ssd") from None
+    if path.stat().st_size > MAX_SSD_BYTES:
+        raise SspError(f"{path}: larger than {MAX_SSD_BYTES} bytes (the limit for a SystemStructure.ssd)")
     return path.read_bytes(), str(path)
+
+
+def _path_parameters() -> frozenset[str]:
+    """FMU parameter names that are file paths (the plant's ``rigid.urdf``): rule "path" in fjedr.params."""
+    from .params import _RIGID_KINDS
+
+    return frozenset(f"rigid.{f.name}" for cls in _RIGID_KINDS.values() for f in dataclasses.fields(cls)
+                     if f.metadata.get("rule") == "path")
 
 
 def _value(el: ET.Element, where: str):
@@ -199,6 +217,7 @@ def read_ssd(path: str | Path) -> SystemStructure:
         name, source = el.get("name"), el.get("source")
         if not name or not source:
             raise SspError(f"{where}: ssd:Component needs a name and a source")
+        relative_name(source, where, f"component {name}: source")  # inside the SSP, never absolute or '..'
         comp = Component(name, source)
         for con in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}"):
             typ, unit = "Real", None
@@ -212,7 +231,10 @@ def read_ssd(path: str | Path) -> SystemStructure:
                                f"{binding.get('source')!r} is not supported (inline the values)")
             prefix = binding.get("prefix", "")
             for p in binding.iter(_q("ssv", "Parameter")):
-                comp.parameters[prefix + p.get("name")] = _value(p, f"{where}: {name}.{p.get('name')}")
+                key = prefix + str(p.get("name"))
+                value = comp.parameters[key] = _value(p, f"{where}: {name}.{key}")
+                if key in _path_parameters():  # resolved by the FMU inside its own resources/models/
+                    relative_name(value if isinstance(value, str) else "", where, f"{name}.{key}")
         components[name] = comp
     connections = []
     for c in system.findall(f"{_q('ssd', 'Connections')}/{_q('ssd', 'Connection')}"):
@@ -305,8 +327,7 @@ def write_ssd(s: SystemStructure, path: str | Path) -> Path:
     """Write ``s`` as a SystemStructure.ssd file at ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(ssd_text(s), encoding="utf-8")
-    return path
+    return write_text(path, ssd_text(s))
 
 
 def pack_ssp(ssd: str | Path | SystemStructure, fmus: Mapping[str, str | Path], out: str | Path) -> Path:
@@ -325,12 +346,10 @@ def pack_ssp(ssd: str | Path | SystemStructure, fmus: Mapping[str, str | Path], 
     missing = [c.source for c in s.components.values() if c.source not in fmus]
     if missing:
         raise SspError(f"{s.path or s.name}: no FMU file given for source(s) {', '.join(missing)}")
-    tmp = out.with_name(out.name + ".part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_open(out, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", text)
         for comp in s.components.values():
             z.write(fmus[comp.source], comp.source)
-    tmp.replace(out)
     return out
 
 
