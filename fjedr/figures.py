@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_open
 from .sim import Result
 
 __all__ = ["paper_figures", "FIGURES"]
@@ -60,7 +61,8 @@ def paper_figures(res: Result, out_dir: str | Path, label: str, u_max) -> list[P
             ax.legend(fontsize=8, loc="best")
         fig.tight_layout()
         path = out / f"{label}_{stem}.png"
-        fig.savefig(path)
+        with atomic_open(path, "wb") as fh:
+            fig.savefig(fh, format="png")
         plt.close(fig)
         written.append(path)
     return written

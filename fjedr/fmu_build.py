@@ -31,6 +31,7 @@ import zipfile
 from pathlib import Path
 
 from . import __version__
+from .atomic import atomic_open, write_bytes, write_text
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
@@ -228,13 +229,14 @@ def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: 
     module, _ = spec.base
     project = [pkg, models, FMU_SRC / "fjedr_fmu_base.py", FMU_SRC / f"{module}.py", work / "requirements.txt"]
     sys.modules.pop(spec.name, None)  # a previous build in this process must not be reused
-    path = FmuBuilder.build_FMU(script, dest=out_dir / f"{spec.name}.fmu", project_files=project,
+    path = FmuBuilder.build_FMU(script, dest=work / f"{spec.name}.fmu", project_files=project,
                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
     cls = getattr(importlib.import_module(spec.name), spec.class_name)
     slave = cls(instance_name="fjedr_build", resources=str(staging))
     postprocess(Path(path), slave)
     sys.modules.pop(spec.name, None)
-    return Path(path)
+    # built in the staging folder, then renamed into place: an interrupted build leaves no half FMU
+    return write_bytes(out_dir / f"{spec.name}.fmu", Path(path).read_bytes())
 
 
 def build_all(out_dir=DEFAULT_OUT, *, docs=DEFAULT_DOCS, n_values=CONTROLLER_N, models=None) -> list[Path]:
@@ -403,13 +405,11 @@ def postprocess(fmu: Path, slave) -> None:
     ET.indent(root, space="  ")
     xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
-    tmp = fmu.with_name(fmu.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+    with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
         for name, data in entries:
             if name != "modelDescription.xml":
                 z.writestr(name, data)
-    tmp.replace(fmu)
 
 
 # --------------------------------------------------------------------------- documentation
@@ -502,8 +502,7 @@ def write_docs(fmus: list[Path], path=DEFAULT_DOCS, specs: list[FmuSpec] | None 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = _GUIDE.replace("{version}", __version__).rstrip() + "\n\n" + reference_markdown(fmus, specs).rstrip() + "\n"
-    path.write_text(text)
-    return path
+    return write_text(path, text)
 
 
 _GUIDE = """\

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import int_at_least, positive_float
+from .atomic import write_bytes, write_text
 from .linear import to_jsonable
 
 __all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
@@ -239,19 +240,17 @@ def write_report(analysis: dict, run_result, out_dir) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = to_jsonable(analysis)
-    with open(out / "analysis.json", "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=False)
-        fh.write("\n")
+    write_text(out / "analysis.json", json.dumps(data, indent=1, allow_nan=False) + "\n")
     plt = _plt()
     figs = figures(analysis, run_result)
     imgs = {}
     for name, fig in figs.items():
         png = _png(fig)
-        (out / f"fig_{name}.png").write_bytes(png)
+        write_bytes(out / f"fig_{name}.png", png)
         imgs[name] = base64.b64encode(png).decode("ascii")
         plt.close(fig)
     path = out / "report.html"
-    path.write_text(_html(analysis, imgs), encoding="utf-8")
+    write_text(path, _html(analysis, imgs))
     return path
 
 

@@ -99,15 +99,23 @@ def check_archive(path: str | Path) -> list[zipfile.ZipInfo]:
     if len(infos) > MAX_ARCHIVE_MEMBERS:
         raise LimitError(where, "members", len(infos),
                          f"exceeds the limit of {MAX_ARCHIVE_MEMBERS} (archive member count)")
-    seen: set[PurePosixPath] = set()
+    files: set[PurePosixPath] = set()
+    dirs: set[PurePosixPath] = set()
     total = 0
     for info in infos:
         rel = relative_name(info.filename, where)
         if _is_symlink(info):
             raise ArchiveError(where, "member", info.filename, "is a symbolic link (refused)")
-        if rel in seen and not info.is_dir():
+        if rel in files and not info.is_dir():
             raise ArchiveError(where, "member", info.filename, "appears twice in the archive")
-        seen.add(rel)
+        folders = set(rel.parents) | ({rel} if info.is_dir() else set())
+        clash = (folders & files) or ({rel} & dirs if not info.is_dir() else set())
+        if clash:
+            raise ArchiveError(where, "member", info.filename, f"{next(iter(clash))} is both a file and a "
+                               "folder in the archive")
+        dirs |= folders
+        if not info.is_dir():
+            files.add(rel)
         total += info.file_size
         if total > MAX_UNPACKED_BYTES:
             raise LimitError(where, "unpacked size", total,

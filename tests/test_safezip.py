@@ -164,3 +164,11 @@ def test_ssd_file_size_limit_and_devices(tmp_path, monkeypatch):
         read_ssd(shipped_ssd("arm3"))
     with pytest.raises(ssp.SspError, match="not a regular file"):
         read_ssd("/dev/zero")
+
+
+@pytest.mark.parametrize("names", [["a/a", "a"], ["a", "a/"], ["a", "a/b"]])
+def test_a_name_that_is_both_file_and_folder_is_refused(names, tmp_path):
+    """Found by the fuzz suite: these ended in IsADirectoryError / FileExistsError while unpacking."""
+    z = make_zip(tmp_path / "clash.zip", {n: b"" for n in names})
+    with pytest.raises(ArchiveError, match="both a file and a folder"):
+        extract(z, tmp_path / "out")
