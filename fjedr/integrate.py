@@ -45,6 +45,7 @@ and cached.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.linalg import expm
@@ -52,10 +53,26 @@ from scipy.linalg import expm
 from .limits import MAX_SUBSTEPS, LimitError
 from .plant import Plant
 
-__all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "jacobian", "linear_part"]
+__all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "ERROR_TOLERANCE", "IntegrationAccuracyWarning", "jacobian",
+           "linear_part"]
 
 SUBSTEP_PER_PERIOD = 1.0 / 40.0
 """Substep as a fraction of the shortest non-electrical period 2 pi / omega_max."""
+
+
+ERROR_TOLERANCE = 1e-6
+"""Tolerance (rad, largest |theta| entry of the substeps' local errors summed over an interval) on the
+error estimate.
+
+The estimate is the difference between the ETDRK4 result and the second-order ETD2 value
+built from the same stages: a pessimistic bound, measured 30-1000 times the true error
+against Radau (rtol 1e-11).  On the shipped models with their presets it stays below
+1.6e-7 rad (true error < 1.2e-9 rad); with u_max = 1000 V on single_link_rig and the
+paper's gains it reaches 1.2e-4 rad (true error 2.2e-6 rad)."""
+
+
+class IntegrationAccuracyWarning(UserWarning):
+    """An interval whose error estimate exceeds :data:`ERROR_TOLERANCE`."""
 
 
 def jacobian(f, x0, eps: float = 1e-6):
@@ -146,6 +163,11 @@ class Integrator:
         self._z_N = [self._z[(6 + k) * n:(7 + k) * n] for k in range(4)]
         self._Sy = np.empty(self._S.shape[0])
         self._plans: dict[float, tuple] = {}
+        self._err = np.zeros(n)
+        self.error_estimate_max = 0.0
+        """Largest error estimate of an interval so far, rad in theta (see :data:`ERROR_TOLERANCE`)."""
+        self.intervals_over_tolerance = 0
+        """Intervals whose error estimate exceeded :data:`ERROR_TOLERANCE` (the first one warns)."""
         self._neg_u_max = -plant.u_max
 
     def substeps(self, dt: float) -> int:
@@ -186,7 +208,11 @@ class Integrator:
             Y_c = np.hstack((E2 @ E2, E2 @ Qb + Qb, E2 @ Qn - Qn, zero, 2 * Qn))   # E2 a + ...
             Y_new = np.hstack((E, Hb, F1[:, link], F2[:, link], F2[:, link], F3[:, link]))
             stages = [self._S] + [self._S @ Y for Y in (Y_a, Y_b, Y_c)]
-            plan = (m, stages, Y_new)
+            # error estimate: x+ minus the second-order ETD2 value E x + h phi_1 (N(x) + b) + h phi_2 (N(c) - N(x))
+            # from the same stages, in the theta rows
+            Y_err = np.hstack((np.zeros((n, 6 * n)), (F1 - h * p1 + h * p2)[:n, link], F2[:n, link],
+                               F2[:n, link], (F3 - h * p2)[:n, link]))
+            plan = (m, stages, Y_new, Y_err)
             if len(self._plans) > 64:
                 self._plans.clear()
             self._plans[dt] = plan
@@ -211,8 +237,10 @@ class Integrator:
         if dt <= 0:
             return x.copy()
         plant = self.plant
-        m, stages, Y_new = self._plan(dt)
+        m, stages, Y_new, Y_err = self._plan(dt)
         b, Sy, N = self._z_b, self._Sy, self._N
+        err = self._err
+        err.fill(0.0)
         np.minimum(np.maximum(u, self._neg_u_max, out=b), plant.u_max, out=b)  # sat, eq. (4)
         np.subtract(b, phi, out=b)
         np.divide(b, plant.La, out=b)  # not 1/La folded into Q: a phi beyond float range gives inf here
@@ -222,4 +250,17 @@ class Integrator:
                 G.dot(z_in, out=Sy)
                 N(Sy, out=z_N)
             x = Y_new.dot(self._z)
+            err += Y_err.dot(self._z)  # local errors of the substeps, signed: they add up as the global one does
+        err = float(np.abs(err).max())
+        if err > self.error_estimate_max:
+            self.error_estimate_max = err
+        if err > ERROR_TOLERANCE:
+            self.intervals_over_tolerance += 1
+            if self.intervals_over_tolerance == 1:
+                warnings.warn(IntegrationAccuracyWarning(
+                    f"{self.plant.params.name}: the integrator's error estimate of one {dt:.6g} s interval is "
+                    f"{err:.3g} rad in theta, above the tolerance {ERROR_TOLERANCE:g} rad (warned once per "
+                    "integrator; see intervals_over_tolerance): the voltage or state is so large that the "
+                    "rigid-body nonlinearity changes within a substep; use a smaller substep_per_period"),
+                    stacklevel=2)
         return x

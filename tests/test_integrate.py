@@ -172,3 +172,53 @@ def test_arm3_substep_is_sane():
     integ = Integrator(plant_of("arm3"))
     assert 100 < integ.omega_max < 1000
     assert 1 <= integ.substeps(DT) <= 4
+
+
+# ------------------------------------------------------------------ limits and the error estimate
+def test_substep_limit_refuses_endless_intervals():
+    """Regression (issue 11): ``simulate --ts 1e9`` looped over 2e11 substeps; now one clear error."""
+    from fjedr.limits import MAX_SUBSTEPS, LimitError
+
+    integ = Integrator(Plant(load_plant("single_link_rig")))
+    with pytest.raises(LimitError, match=f"substeps per interval .* exceeds the limit of {MAX_SUBSTEPS}"):
+        integ.step(np.zeros(5), 1e9, np.zeros(1))
+    with pytest.raises(LimitError, match="finite"):
+        integ.step(np.zeros(5), float("inf"), np.zeros(1))
+    assert integ.substeps(MAX_SUBSTEPS * integ.h_max * 0.999) <= MAX_SUBSTEPS
+
+
+def test_error_estimate_is_quiet_on_the_shipped_models(model_name):
+    """Two seconds of each shipped loop with its tuned preset: no interval over the tolerance."""
+    import warnings
+
+    from fjedr.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+    from fjedr.presets import make_controller
+    from fjedr.sim import simulate
+
+    plant = load_plant(model_name)
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IntegrationAccuracyWarning)
+        simulate(plant, ctrl, stop_time=2.0, ts=0.01)
+    assert ERROR_TOLERANCE == 1e-6
+
+
+def test_error_estimate_warns_and_bounds_the_true_error_with_extreme_u_max():
+    """Regression (issue 11): with u_max = 1000 V an interval was off against Radau with no warning.
+
+    The estimate must exceed the tolerance, warn (once), and be at least the true error.
+    """
+    import dataclasses
+
+    from fjedr.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+
+    p = load_plant("single_link_rig")
+    plant = Plant(dataclasses.replace(p, joint=dataclasses.replace(p.joint, u_max=(1e3,))))
+    integ = Integrator(plant)
+    x0 = np.array([1.0, 50.0, 1.0, 50.0, 0.0])
+    u = np.array([1e3])
+    with pytest.warns(IntegrationAccuracyWarning, match="error estimate"):
+        x = integ.step(x0, 0.01, u)
+    ref = solve_ivp(lambda s, z: plant.rhs(z, u), (0, 0.01), x0, method="Radau", rtol=1e-11, atol=1e-13).y[:, -1]
+    assert integ.intervals_over_tolerance == 1 and integ.error_estimate_max > ERROR_TOLERANCE
+    assert abs(ref[0] - x[0]) <= integ.error_estimate_max
