@@ -51,6 +51,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .limits import MAX_SUBSTEPS, LimitError
+from .params import ParamError
 from .plant import Plant
 
 __all__ = ["Integrator", "SUBSTEP_PER_PERIOD", "ERROR_TOLERANCE", "IntegrationAccuracyWarning", "jacobian",
@@ -140,7 +141,13 @@ class Integrator:
     def __init__(self, plant: Plant, substep_per_period: float = SUBSTEP_PER_PERIOD):
         self.plant = plant
         n = plant.n
-        self.A = linear_part(plant)
+        with np.errstate(all="ignore"):
+            self.A = linear_part(plant)
+        if not np.all(np.isfinite(self.A)):
+            # e.g. a link mass of 1e307 kg: every value is a finite number, their products are not
+            raise ParamError(plant.params.source or plant.params.name, "rigid, joint", "(see the file)",
+                             "the dynamics linearised at rest have non-finite coefficients: the values are not a "
+                             "physical plant")
         eig = np.linalg.eigvals(self.A)
         electrical = np.sort(np.abs(eig))[-n:]           # the n fastest poles are the -Ra/La ones
         slow = np.abs(eig)[np.abs(eig) < electrical.min() * (1 - 1e-9)]

@@ -366,16 +366,16 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
     if not isinstance(rigid_tab, Mapping):
         raise ParamError(file, "rigid", rigid_tab, "must be a table")
     kind = rigid_tab.get("kind")
-    if kind not in _RIGID_KINDS:
+    if not isinstance(kind, str) or kind not in _RIGID_KINDS:
         raise ParamError(file, "rigid.kind", kind, f"must be one of {list(_RIGID_KINDS)}")
     expected_n = {"single_link": 1, "planar_2link": 2}.get(kind)
     if expected_n is not None and n != expected_n:
         raise ParamError(file, "n", n, f"rigid.kind = {kind!r} has {expected_n} joint(s)")
     rigid = from_mapping(_RIGID_KINDS[kind], {k: v for k, v in rigid_tab.items() if k != "kind"},
                          file=file, prefix="rigid.")
-    if kind == "single_link" and not rigid.I + rigid.m * rigid.lc ** 2 > 0:
-        raise ParamError(file, "rigid.I", rigid.I, f"the link inertia about the axis I + m lc^2 must be > 0 "
-                         f"(here lc = {rigid.lc!r} m)")
+    if kind == "single_link" and not 0 < rigid.I + rigid.m * rigid.lc * rigid.lc < math.inf:
+        raise ParamError(file, "rigid.I", rigid.I, "the link inertia about the axis I + m lc^2 must be > 0 and "
+                         f"finite (here m = {rigid.m!r} kg, lc = {rigid.lc!r} m)")
     if kind == "urdf":
         from .limits import MAX_PARAM_FILE_BYTES
         from .safezip import inside

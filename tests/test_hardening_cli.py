@@ -74,11 +74,18 @@ def _bad_plants(tmp: Path) -> dict[str, tuple[str, tuple[str, ...]]]:
             r"^K = .*$", "K = [1e308]", t, flags=re.M), "k308.toml")), ("joint.K", "overflows")),
         "arm3 with n = 2": (str(plant_variant(tmp, "arm3", arm3_with_two_joints, "arm3n2.toml")),
                             ("n = 2", "has 3 joints")),
+        # found by tests/test_fuzz_files.py: OverflowError, LinAlgError, TypeError before
+        "lc = 1e155": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
+            r"^lc = .*$", "lc = 1e155", t, flags=re.M), "lc155.toml")), ("rigid.I", "finite")),
+        "m = 1e308": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
+            r"^m = .*$", "m = 1e308", t, flags=re.M), "m308.toml")), ("non-finite coefficients",)),
+        "rigid.kind = []": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
+            r"^kind = .*$", "kind = []", t, flags=re.M), "kind.toml")), ("rigid.kind = []",)),
     }
 
 
 BAD_PLANTS = ["directory", "empty name", "invalid UTF-8", "20000-deep array", "/dev/zero", "lc = 0, I = 0",
-              "K = [1e308]", "arm3 with n = 2"]
+              "K = [1e308]", "arm3 with n = 2", "lc = 1e155", "m = 1e308", "rigid.kind = []"]
 
 
 @pytest.mark.parametrize("case", BAD_PLANTS)
