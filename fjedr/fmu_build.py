@@ -23,9 +23,13 @@ import importlib
 import json
 import pprint
 import re
+import os
 import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
+import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -33,20 +37,31 @@ from pathlib import Path
 from . import __version__
 from .atomic import atomic_open, write_bytes, write_text
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
+from .resources import PACKAGE_DIR, checkout_dir, shipped_dir
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
-           "postprocess", "write_docs", "unit_definition", "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
+           "postprocess", "content_guid", "compile_loader", "add_loader", "BuildError", "write_docs", "unit_definition",
+           "DEFAULT_OUT", "DEFAULT_DOCS", "DEFAULT_EXPERIMENT"]
 
-REPO = Path(__file__).resolve().parent.parent
-FMU_SRC = REPO / "fmu_src"
-DEFAULT_OUT = REPO / "build" / "fmu"
-DEFAULT_DOCS = REPO / "docs" / "fmu.md"
+FMU_SRC = shipped_dir("fmu_src")
+DEFAULT_OUT = Path("build") / "fmu"
+"""Default output folder, relative to the working directory."""
+DEFAULT_DOCS = None if checkout_dir() is None else checkout_dir() / "docs" / "fmu.md"
+"""The port reference a build regenerates by default: docs/fmu.md of the checkout (None, i.e. none, when installed)."""
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.01"}
 CONTROLLER_N = (1, 2, 3)
 TS_DEFAULT = 0.01
 _N_PLANT = {1: "single_link_rig", 2: "two_link_planar", 3: "arm3"}
 """The plant whose r and u_max (and tuned preset, if any) give the defaults of the controller FMU with n joints."""
 _REQUIREMENTS = ("numpy>=1.24", "scipy>=1.10")
+LOADER_SRC = FMU_SRC / "fjedr_fmi_loader.c"
+"""The native front of every linux64 FMU binary (libpython, status codes, state check, exit fix)."""
+_PYSTATE_SYMBOL = "_ZN12_GLOBAL__N_17pyStateE"
+"""pythonfmu 0.7.0's static interpreter handle (see the exit fix in fjedr_fmi_loader.c)."""
+
+
+class BuildError(RuntimeError):
+    """The FMUs cannot be built here (no C compiler, unexpected pythonfmu binary)."""
 
 
 # --------------------------------------------------------------------------- what to build
@@ -164,15 +179,17 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     pkg, models = staging / "fjedr", staging / "models"
     pkg.mkdir(parents=True)
     models.mkdir()
-    srcs = sorted((REPO / "fjedr").glob("*.py")) + sorted(FMU_SRC.glob("*.py"))
-    for p in srcs:
-        h.update(p.relative_to(REPO).as_posix().encode() + b"\0" + p.read_bytes())
+    # hashed under their repository paths (fjedr/x.py, fmu_src/x.py, models/x): the same id from a checkout or a wheel
+    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))]
+            + [("fmu_src", p) for p in sorted(FMU_SRC.glob("*.py"))])
+    for folder, p in srcs:
+        h.update(f"{folder}/{p.name}".encode() + b"\0" + p.read_bytes())
     for p in sorted(MODELS_DIR.iterdir()):
         if p.is_file() and p.suffix in (".toml", ".urdf"):
-            h.update(p.relative_to(REPO).as_posix().encode() + b"\0" + p.read_bytes())
+            h.update(f"models/{p.name}".encode() + b"\0" + p.read_bytes())
             shutil.copy2(p, models / p.name)
     build_id = h.hexdigest()
-    for p in sorted((REPO / "fjedr").glob("*.py")):
+    for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
@@ -403,13 +420,120 @@ def postprocess(fmu: Path, slave) -> None:
             ET.SubElement(outs, "Unknown", index=str(index[name]), dependencies=deps)
 
     ET.indent(root, space="  ")
+    files = {name: data for name, data in entries if name != "modelDescription.xml"}
+    guid = content_guid(root, files)
+    root.set("guid", guid)
     xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
+    _front_linux_binary(files, cosim.get("modelIdentifier"), guid)
+    _write_fmu(fmu, xml, files)
+
+
+def _write_fmu(fmu: Path, xml: bytes, files: dict[str, bytes]) -> None:
     with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
-        for name, data in entries:
-            if name != "modelDescription.xml":
-                z.writestr(name, data)
+        for name in sorted(files):
+            z.writestr(name, files[name])
+
+
+def _front_linux_binary(files: dict[str, bytes], model: str, guid: str) -> None:
+    """Put the pythonfmu linux64 binary of ``files`` (zip members) behind the native loader."""
+    linux = f"binaries/linux64/{model}.so"
+    if linux not in files:
+        return
+    inner = f"binaries/linux64/{model}_pythonfmu.so"
+    files[inner] = files.pop(linux)
+    with tempfile.TemporaryDirectory(prefix="fjedr_loader_") as tmpdir:
+        so = Path(tmpdir) / "inner.so"
+        so.write_bytes(files[inner])
+        files[linux] = compile_loader(model, Path(inner).name, guid, _symbol_offset(so, _PYSTATE_SYMBOL),
+                                      Path(tmpdir) / "loader.so")
+
+
+def add_loader(fmu: Path) -> None:
+    """Put the native loader in front of the linux64 binary of any pythonfmu 0.7.0 FMU (GUID kept).
+
+    For FMUs not built by :func:`build_all` (the benchmark's pass-through FMU), so that
+    they load and report status as the fjedr FMUs do.
+    """
+    fmu = Path(fmu)
+    with zipfile.ZipFile(fmu) as z:
+        files = {info.filename: z.read(info.filename) for info in z.infolist()}
+    xml = files.pop("modelDescription.xml")
+    root = ET.fromstring(xml)
+    _front_linux_binary(files, root.find("CoSimulation").get("modelIdentifier"), root.get("guid"))
+    _write_fmu(fmu, xml, files)
+
+
+def content_guid(root: ET.Element, files: dict[str, bytes]) -> str:
+    """GUID of an FMU from what defines it: its modelDescription (without guid and date) and resources.
+
+    SHA-256 over the canonical modelDescription.xml with the ``guid`` and
+    ``generationDateAndTime`` attributes removed, then every ``resources/`` file
+    (name and bytes, sorted by name, ``__pycache__`` left out), shown as a UUID
+    in braces.  The same sources give the same GUID on every build; any change
+    to a variable, a start value, a unit, a bundled module or a model file gives
+    another.  The binaries are not hashed: they are made from these files.
+    """
+    md = ET.fromstring(ET.tostring(root))
+    for key in ("guid", "generationDateAndTime"):
+        md.attrib.pop(key, None)
+    h = hashlib.sha256(ET.tostring(md, encoding="utf-8"))
+    for name in sorted(files):
+        if name.startswith("resources/") and "__pycache__" not in name:
+            h.update(b"\0" + name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
+
+
+def _symbol_offset(so: Path, symbol: str) -> int:
+    """Address of ``symbol`` in the symbol table of the shared library ``so`` (via ``nm``)."""
+    try:
+        out = subprocess.run(["nm", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise BuildError(f"cannot read the symbols of the pythonfmu binary with nm (binutils): {exc}") from None
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == symbol:
+            return int(parts[0], 16)
+    raise BuildError(f"the pythonfmu binary has no symbol {symbol}: this loader is written for pythonfmu 0.7.0")
+
+
+def _libpython() -> tuple[str, str]:
+    """(soname, absolute path) of the libpython of the interpreter running the build."""
+    soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    path = os.path.join(libdir, soname) if soname and libdir else ""
+    return soname, (path if os.path.exists(path) else "")
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def compile_loader(model: str, inner: str, guid: str, pystate_offset: int, out: Path) -> bytes:
+    """Compile ``fmu_src/fjedr_fmi_loader.c`` for FMU ``model`` with the C compiler ($CC, else cc).
+
+    ``inner`` is the file name of the pythonfmu binary next to the loader, ``guid``
+    the GUID the loader accepts, ``pystate_offset`` the address of pythonfmu's
+    ``pyState`` in ``inner``.  Returns the shared library's bytes.
+    """
+    import fmpy
+
+    soname, path = _libpython()
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    defines = {"FJEDR_MODEL": _c_string(model), "FJEDR_INNER": _c_string(inner), "FJEDR_GUID": _c_string(guid),
+               "FJEDR_PYSTATE_OFFSET": hex(pystate_offset), "FJEDR_LIBPYTHON_SONAME": _c_string(soname),
+               "FJEDR_LIBPYTHON_PATH": _c_string(path)}
+    cmd = [os.environ.get("CC", "cc"), "-std=c99", "-O2", "-Wall", "-shared", "-fPIC", f"-I{headers}"]
+    cmd += [f"-D{k}={v}" for k, v in defines.items()]
+    cmd += ["-o", str(out), str(LOADER_SRC), "-ldl", "-lpthread"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"no C compiler for the FMU loader ({cmd[0]}: {exc}); install gcc or set CC") from None
+    if proc.returncode != 0:
+        raise BuildError(f"compiling {LOADER_SRC.name} failed: {proc.stderr.strip()}")
+    return out.read_bytes()
 
 
 # --------------------------------------------------------------------------- documentation
@@ -569,6 +693,18 @@ over [t_k+1, t_k+2]: one sample of extra delay.  No FMU design can avoid that wi
 exchange per step, because u_k depends on y_k, which exists only after the plant's step
 ending at t_k; such a master reproduces `simulate` with a one-sample transport delay on u.
 
+What the hosts do (each measured against `simulate` in the tests):
+
+| host | stepping order | loop delay | test |
+|---|---|---|---|
+| `fjedr cosim` (fmpy), default | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_cosim.py` |
+| `fjedr cosim --order jacobi` | Jacobi | one sample more: `simulate(delay=1)` | `tests/test_cosim.py` |
+| the C host of `tests/chost/` | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_c_host.py` |
+| libcosim (`libcosimpy`) | Jacobi (all FMUs step in parallel) | one sample more | `tests/test_independent_masters.py` |
+| `fmucontainer` container FMU | sequential or parallel, as built | as `simulate` / one sample more | `tests/test_independent_masters.py` |
+| `ecos` | Jacobi | one sample more | not tested here (needs libtbb) |
+| Simulink / Dymola / OpenModelica | the block execution order | as `simulate` if the controller block runs first, else one sample more | not tested here |
+
 With `fmpy simulate` the controller FMU alone behaves the same way: the inputs of the CSV
 row at t are set before `doStep(t, Ts)`, and the output row recorded at t + Ts is the command
 computed from them; the row at the start time shows the start values (zeros).
@@ -601,39 +737,93 @@ read such files with a CSV reader that honours quotes or pass `--output-variable
   `u_max`, `r`, `Ts`, the differentiator time constants `tau_v`, `tau_md` and the reference
   as block parameters; condition (28) of the paper is checked at initialisation.
 
-## What a host needs
+## What a host needs (a tested recipe per host family)
 
-pythonfmu FMUs embed CPython: the FMU's shared library calls the Python interpreter that is
-running (Python hosts: fmpy, libcosimpy) or that it finds.  The FMU carries its Python code
-(`fjedr`, the thin wrapper, pythonfmu's runtime) and `models/` in `resources/`, but not
-numpy/scipy: the interpreter must have them.  `pythonfmu deploy -f X.fmu` installs the
-FMU's `resources/requirements.txt` (numpy, scipy; `pin` for the URDF arm) into the Python
-that runs the command.
+pythonfmu FMUs embed CPython: the FMU runs its Python code in the interpreter of a Python
+host, or starts one.  The FMU carries its Python code (`fjedr`, the thin wrapper,
+pythonfmu's runtime) and `models/` in `resources/`, but not numpy/scipy (nor `pin` for the
+URDF arm): the interpreter must have them.  `pythonfmu deploy -f X.fmu` installs the FMU's
+`resources/requirements.txt` into the Python that runs the command.
 
-- **Python hosts** (fmpy, libcosimpy, ...): nothing more.
-- **Linux, non-Python host** (OMSimulator, ecos, a C/C++ master): preload libpython of the
-  interpreter whose site-packages hold numpy/scipy, and make those packages importable:
+On Linux, `binaries/linux64/<id>.so` is a small native loader (`fmu_src/fjedr_fmi_loader.c`,
+compiled by the build) in front of pythonfmu's binary (`<id>_pythonfmu.so`).  It loads
+libpython with `RTLD_GLOBAL` unless the process already has it (so **no `LD_PRELOAD`**),
+starts the interpreter, forwards every FMI call, turns what the FMU logs into the status
+of the call (below), checks serialized states and the GUID, and prevents the abort at
+exit of pythonfmu 0.7.0 (below).  The libpython it loads is, in this order: the file named
+by `FJEDR_LIBPYTHON`, the libpython of the interpreter that built the FMU, the soname
+(`libpython3.X.so.1.0`) on the library search path.
+
+- **Python hosts** (fmpy, libcosimpy, `fjedr cosim`): nothing more; the host's interpreter
+  is used.  Tested by every FMU test (`tests/test_fmu_*.py`, `tests/test_cosim.py`).
+- **C/C++ hosts on Linux** (OMSimulator, ecos, your own master): make numpy/scipy
+  importable, nothing else:
 
   ```
-  export LD_PRELOAD=$(python3 -c 'import sysconfig,os; print(os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")))')
-  export PYTHONHOME=$(python3 -c 'import sys; print(sys.base_prefix)')       # if the host cannot find it
   export PYTHONPATH=$(python3 -c 'import site; print(site.getsitepackages()[0])')   # e.g. a venv's site-packages
+  export FJEDR_LIBPYTHON=/path/to/libpython3.11.so.1.0   # only if the FMU was built on another machine
   ```
 
-  The embedded interpreter resolves imports from its own site-packages (or PYTHONPATH):
-  the FMU's bundled `fjedr` comes first because the resources folder is put at the front of
-  `sys.path`.
-- **Windows**: the FMU ships `binaries/win64/<id>.dll` built by pythonfmu; the directory
-  holding `python3X.dll` of a matching CPython 3 must be on `PATH` (or next to the host
-  executable), and numpy/scipy must be installed in that Python (`pythonfmu deploy`).
-  Set `PYTHONHOME`/`PYTHONPATH` as on Linux when the host does not start from that
-  Python's environment.
+  `.pth` files of that folder are read by the FMU (the `pin` wheel is found only through
+  `cmeel.pth`).  Tested by `tests/test_c_host.py`: a C99 host (`tests/chost/fjedr_host.c`,
+  dlopen + the FMI 2.0 calls, every status checked) runs every shipped loop with exactly
+  this environment, reproduces `fjedr.sim.simulate` bit for bit, terminates, frees and
+  exits 0, also with both FMUs freed and loaded again in one process.
+- **Simulink-like tools on Linux** (Simulink's FMU Import block, Dymola, OpenModelica,
+  Amesim): they are C/C++ hosts; start the tool from a shell with the `PYTHONPATH` above
+  (and `FJEDR_LIBPYTHON` if needed).  Set the block's sample time to Ts and the execution
+  order of the previous section.
+- **Windows** (Simulink, Dymola, ...): the FMU ships `binaries/win64/<id>.dll`, pythonfmu's
+  binary **without** the loader: the directory holding `python3X.dll` of a matching CPython
+  3 must be on `PATH` (or next to the host executable), `PYTHONHOME` set to that Python
+  and `PYTHONPATH` to its site-packages, with numpy/scipy installed (`pythonfmu deploy`).
+  There, refusals are logged with status error but pythonfmu's own status is returned
+  (`fmi2ExitInitializationMode` and `fmi2SetFMUstate` return fmi2OK, a refused
+  `fmi2DoStep` fmi2Discard); check the log, or use the Linux binaries for a status-driven
+  host.  (Not tested here: no Windows host on this machine.)
 - Several fjedr FMUs in one process share one interpreter: the first FMU loaded provides
   the `fjedr` package and the thin wrapper modules for all (each FMU script and class has a
   unique name, so any combination can be instantiated together).  FMUs from different
   builds warn when this happens; rebuild them together.
 
-## FMU state, reset, errors
+**The abort at exit (fixed).**  A C host that had loaded a plant FMU aborted after
+`fmi2FreeInstance` had returned, at `exit` (`free(): corrupted unsorted chunks` in
+libgfortran's `close_units`, bundled with scipy).  valgrind shows the cause in pythonfmu
+0.7.0: it keeps the interpreter handle in a static `std::shared_ptr` and releases it twice
+at exit, by the C++ static destructor (which frees the shared control block) and by its ELF
+destructor `finalizePythonInterpreter`, which then decrements counters inside the freed
+block; those writes hit glibc's free-list pointers and the next `free` at exit aborts.
+The loader registers an exit handler that runs before both and empties the handle, and
+it owns the interpreter, so nothing is finalised twice (the interpreter is not finalised
+at exit, as in a host that embeds Python and exits).
+
+## Status codes, FMU state, reset, errors
+
+Every failure is reported by the call where it happens, with a log message naming the
+variable (messages reach the host only if it instantiated the FMU with logging on; the
+return status does not depend on that):
+
+| failure | call | status |
+|---|---|---|
+| parameter out of range, condition (28), unknown code | `fmi2ExitInitializationMode` (and every later `fmi2DoStep`) | fmi2Error |
+| non-finite input (NaN, ±Inf) | the `fmi2DoStep` that would use it (state unchanged) | fmi2Error |
+| negative or non-finite step, step of more than `MAX_SAMPLES_PER_STEP` = 100000 samples Ts (e.g. `doStep(0, 1e9)`, or Ts = 1e-300 then `doStep(0, 0.01)`) | `fmi2DoStep` (refused at once, state unchanged) | fmi2Error |
+| bytes that are not a state of this FMU (random, truncated, another FMU, another n, other layout version, CRC mismatch) | `fmi2DeSerializeFMUstate` | fmi2Error |
+| a well-formed state that does not fit (wrong shapes) | `fmi2SetFMUstate` (applied all or nothing: nothing changes) | fmi2Error |
+| unknown value reference, wrong type | `fmi2Get*` / `fmi2Set*` | fmi2Error |
+| setting an output, a constant or a fixed parameter after initialisation | `fmi2Set*` (value ignored) | fmi2Error |
+| illegal call sequence (`fmi2DoStep` before initialisation, `fmi2ExitInitializationMode` twice, `fmi2Terminate` before initialisation) | that call (ignored) | fmi2Error |
+| a GUID of another build | `fmi2Instantiate` | NULL |
+| several samples in one step (inputs held) | `fmi2DoStep` (once) | fmi2Warning |
+
+A refused call leaves the instance usable (an FMI 2.0 host may retry from a saved state).
+On Linux the loader gives these statuses: every call returns the worse of pythonfmu's
+status and the worst status the FMU logged during the call.  With logging off, messages
+are not kept: the Python-side queue is drained after every call and capped at
+`LOG_QUEUE_MAX` = 200 entries if a host never drains it.  `tests/test_fmu_status.py`
+checks every row from fmpy and from the C host; `tests/test_fuzz_fmi.py` runs random legal
+and illegal call sequences on every FMU against this table (`FJEDR_FUZZ_EXAMPLES=500` for a
+longer run than CI's 12 per FMU).
 
 - The plant outputs are declared `initial="exact"` with the start values of the default
   initial state (x0 = 0); with other `x0.*` parameters they take the values of that state
@@ -641,18 +831,16 @@ that runs the command.
 - `canGetAndSetFMUstate` and `canSerializeFMUstate` are true.  The state is the whole
   internal state as JSON (no pickle): parameters, inputs, outputs and the controller state
   (`FatController.get_state()`: weights, differentiator memories, sample counter), or the
-  plant state vector, time and sample counter.  Restoring it continues bit-identically; a
-  state with other parameters rebuilds the library object first.
+  plant state vector, time and sample counter.  Serialized, it is one header line
+  `FJEDR-FMU-STATE <version> <modelIdentifier> <CRC-32> <length>` and the JSON
+  (`fjedr.fmu_state`).  Restoring it continues bit-identically; a state with other
+  parameters rebuilds the library object first.
 - `fmi2Reset` returns to the state after instantiation (parameters at their start values);
   a new initialisation then reproduces the first run.
-- NaN or ±Inf on any input makes `fmi2DoStep` return `fmi2Discard` with an error message
-  naming the variables (`input theta[1] = nan is not finite`); the state is unchanged and the
-  master may retry with valid inputs.  An invalid parameter (rule of the library:
-  `every entry must be > 0`, condition (28), unknown code) is reported in
-  `fmi2ExitInitializationMode` with status error and the variable names, and every
-  `fmi2DoStep` then returns `fmi2Discard` with the same message (pythonfmu 0.7.0 cannot return
-  an error status from `fmi2ExitInitializationMode` without tearing the instance down).
-  Messages reach the host only if the FMU is instantiated with logging on.
+- The GUID is a content hash (SHA-256) of the modelDescription.xml without its `guid` and
+  `generationDateAndTime` and of every file in `resources/`: the same sources build the
+  same GUID, any change to a variable, a start value, a bundled module or a model file a
+  new one (`fjedr.fmu_build.content_guid`).
 - Nothing raised inside the Python code escapes into pythonfmu (that would be `fmi2Fatal`
   and destroy the instance): the host process survives every bad input.
 

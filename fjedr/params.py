@@ -22,6 +22,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .resources import MODELS_DIR  # shipped plants and presets; re-exported
+
 __all__ = [
     "ParamError",
     "param",
@@ -40,9 +42,6 @@ __all__ = [
     "shipped_plant_models",
     "MODELS_DIR",
 ]
-
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-"""Shipped model files (plants and controller presets)."""
 
 
 class ParamError(ValueError):
@@ -303,12 +302,14 @@ class UrdfParams:
 
 @dataclasses.dataclass(frozen=True)
 class MeasurementParams:
-    """Angle sensors (the rig's potentiometers through a 12-bit A/D)."""
+    """Angle sensors: one on each link (theta), one on each motor (theta_m, motor side of r)."""
 
     noise_std: float = param("rad", "white noise standard deviation on measured angles", rule="nonnegative",
                              default=0.0)
-    quantum: float = param("rad", "quantisation step of measured angles (0 = none)", rule="nonnegative",
+    quantum: float = param("rad", "quantisation step of the link angle sensor (0 = none)", rule="nonnegative",
                            default=0.0)
+    quantum_m: float = param("rad", "quantisation step of the motor angle sensor, motor side of r (0 = none)",
+                             rule="nonnegative", default=0.0)
     seed: int = param("", "noise seed", rule="int>=1", default=1)
 
 
@@ -373,7 +374,7 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
         raise ParamError(file, "n", n, f"rigid.kind = {kind!r} has {expected_n} joint(s)")
     rigid = from_mapping(_RIGID_KINDS[kind], {k: v for k, v in rigid_tab.items() if k != "kind"},
                          file=file, prefix="rigid.")
-    if kind == "single_link" and not 0 < rigid.I + rigid.m * rigid.lc * rigid.lc < math.inf:
+    if kind == "single_link" and not 0 < _inertia_about_axis(rigid) < math.inf:
         raise ParamError(file, "rigid.I", rigid.I, "the link inertia about the axis I + m lc^2 must be > 0 and "
                          f"finite (here m = {rigid.m!r} kg, lc = {rigid.lc!r} m)")
     if kind == "urdf":
@@ -396,6 +397,14 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
         raise ParamError(file, "description", desc, "must be a string")
     return PlantParams(name=name, n=n, kind=kind, rigid=rigid, joint=joint, measurement=meas,
                        disturbance=dist, description=desc, source=str(file or ""))
+
+
+def _inertia_about_axis(p: SingleLinkParams) -> float:
+    """I + m lc^2 in kg*m^2, computed as :class:`fjedr.rigid.SingleLink` does (inf where that overflows)."""
+    try:
+        return p.I + p.m * p.lc ** 2
+    except OverflowError:
+        return math.inf
 
 
 def load_plant(name_or_path: str | Path) -> PlantParams:

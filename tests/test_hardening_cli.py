@@ -77,6 +77,8 @@ def _bad_plants(tmp: Path) -> dict[str, tuple[str, tuple[str, ...]]]:
         # found by tests/test_fuzz_files.py: OverflowError, LinAlgError, TypeError before
         "lc = 1e155": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
             r"^lc = .*$", "lc = 1e155", t, flags=re.M), "lc155.toml")), ("rigid.I", "finite")),
+        "lc = 1.3407807929942597e154": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
+            r"^lc = .*$", "lc = 1.3407807929942597e154", t, flags=re.M), "lc154.toml")), ("rigid.I", "finite")),
         "m = 1e308": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
             r"^m = .*$", "m = 1e308", t, flags=re.M), "m308.toml")), ("non-finite coefficients",)),
         "rigid.kind = []": (str(plant_variant(tmp, "single_link_rig", lambda t: re.sub(
@@ -85,14 +87,14 @@ def _bad_plants(tmp: Path) -> dict[str, tuple[str, tuple[str, ...]]]:
 
 
 BAD_PLANTS = ["directory", "empty name", "invalid UTF-8", "20000-deep array", "/dev/zero", "lc = 0, I = 0",
-              "K = [1e308]", "arm3 with n = 2", "lc = 1e155", "m = 1e308", "rigid.kind = []"]
+              "K = [1e308]", "arm3 with n = 2", "lc = 1e155", "lc = 1.3407807929942597e154", "m = 1e308", "rigid.kind = []"]
 
 
 @pytest.mark.parametrize("case", BAD_PLANTS)
 def test_bad_plant_file_is_one_line_exit_2(case, tmp_path, capsys, monkeypatch):
     plant, words = _bad_plants(tmp_path)[case]
     monkeypatch.chdir(tmp_path)
-    rc, out, err = run_cli(SIM + ["--plant", plant, "--out", str(tmp_path / "out")], capsys)
+    rc, out, err = run_cli(SIM + ["--plant", plant, "--controller", "baseline", "--out", str(tmp_path / "out")], capsys)
     assert_one_line_error(rc, err, *words)
     assert not (tmp_path / "out").exists()
 
