@@ -19,7 +19,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fjedr.cli import main
+from cli_run import run_cli
 from fjedr.params import MODELS_DIR, ParamError
 from fjedr.safezip import extract
 from fjedr.ssp import read_ssd
@@ -29,15 +29,6 @@ settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True
 settings.register_profile("long", max_examples=1000, deadline=None,
                           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 FUZZ = settings.get_profile("long" if os.environ.get("FJEDR_FUZZ") == "long" else "ci")
-
-
-def run_cli(argv, capsys):
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def assert_ok_or_one_line_error(rc, err):

@@ -8,37 +8,16 @@ from __future__ import annotations
 
 import json
 import re
-import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
 
-from fjedr.cli import main
+from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, run_cli
 from fjedr.params import MODELS_DIR
 
 SIM = ["simulate", "--stop-time", "0.1"]
-
-
-def run_cli(argv, capsys):
-    """(exit code, stdout, stderr) of ``fjedr argv`` in this process (argparse exits included)."""
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def assert_one_line_error(rc, err, *words):
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fjedr: error: "), err
-    assert "Traceback" not in err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 def plant_variant(tmp_path, stem, edit, name="variant.toml") -> Path:
@@ -184,14 +163,6 @@ def test_sigint_during_simulate_exits_130_and_keeps_the_previous_pair(tmp_path):
     cmd = [sys.executable, "-m", "fjedr.cli", "simulate", "--stop-time", "0.2", "--out", str(out)]
     assert subprocess.run(cmd, capture_output=True).returncode == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    cmd[cmd.index("0.2")] = "10000"  # long enough to be interrupted mid-run
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    timer = threading.Timer(6.0, proc.send_signal, (signal.SIGINT,))
-    timer.start()
-    try:
-        _, err = proc.communicate(timeout=120)
-    finally:
-        timer.cancel()
-    assert proc.returncode == 130, err
-    assert err.strip().splitlines() == [err.strip()] and err.startswith("fjedr: interrupted"), err
+    rc, err = interrupted_run(["simulate", "--stop-time", "10000", "--out", str(out)], after=6.0)  # mid-run
+    assert_interrupted(rc, err)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -6,32 +6,17 @@ run was reported as an FMU failure (exit 1).
 """
 from __future__ import annotations
 
-import signal
-import subprocess
-import sys
-import threading
 import zipfile
 
-import pytest
 
-from fjedr.cli import main
+from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, run_cli
 from fmu_fixtures import fmu_dir  # noqa: F401 - the session fixture building every FMU
-
-
-def run_cli(argv, capsys):
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def test_tiny_step_is_refused_before_any_fmu_is_loaded(tmp_path, capsys):
     rc, _, err = run_cli(["cosim", "--controller", str(tmp_path / "c.fmu"), "--plant", str(tmp_path / "p.fmu"),
                           "--step", "1e-9", "--out", str(tmp_path / "o")], capsys)
-    assert rc == 2 and err.startswith("fjedr: error: cosim: samples") and "limit of 2000000" in err, err
-    assert len(err.strip().splitlines()) == 1
+    assert_one_line_error(rc, err, "cosim: samples", "limit of 2000000")
 
 
 def test_hostile_fmu_archive_is_refused_before_fmpy_opens_it(tmp_path, capsys):
@@ -42,7 +27,7 @@ def test_hostile_fmu_archive_is_refused_before_fmpy_opens_it(tmp_path, capsys):
         z.writestr("../../escaped.txt", "x")
     rc, _, err = run_cli(["cosim", "--controller", str(evil), "--plant", str(evil), "--stop-time", "0.1",
                           "--out", str(tmp_path / "o")], capsys)
-    assert rc == 2 and "escaped.txt" in err and "leaves" in err, err
+    assert_one_line_error(rc, err, "escaped.txt", "leaves")
     assert not (tmp_path / "escaped.txt").exists() and not any(tmp_path.rglob("escaped.txt"))
 
 
@@ -56,15 +41,7 @@ def test_huge_step_ends_in_an_fmus_limit_not_a_hang(fmu_dir, tmp_path, capsys): 
 
 def test_sigint_during_cosim_exits_130_not_an_fmu_failure(fmu_dir, tmp_path):  # noqa: F811
     c, p = fmu_dir / "fjedr_controller_n1.fmu", fmu_dir / "fjedr_plant_single_link_rig.fmu"
-    cmd = [sys.executable, "-m", "fjedr.cli", "cosim", "--controller", str(c), "--plant", str(p),
-           "--stop-time", "2000", "--out", str(tmp_path / "o")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    timer = threading.Timer(8.0, proc.send_signal, (signal.SIGINT,))
-    timer.start()
-    try:
-        _, err = proc.communicate(timeout=180)
-    finally:
-        timer.cancel()
-    assert proc.returncode == 130, err
-    assert err.strip().startswith("fjedr: interrupted") and len(err.strip().splitlines()) == 1, err
+    rc, err = interrupted_run(["cosim", "--controller", str(c), "--plant", str(p), "--stop-time", "2000",
+                               "--out", str(tmp_path / "o")], after=8.0)
+    assert_interrupted(rc, err)
     assert "FMU" not in err and not (tmp_path / "o" / "summary.json").exists()

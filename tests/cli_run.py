@@ -1,0 +1,48 @@
+"""Shared helper of the hardening tests: run ``fjedr`` in this process and check its one-line errors."""
+from __future__ import annotations
+
+from fjedr.cli import main
+
+
+def run_cli(argv, capsys):
+    """(exit code, stdout, stderr) of ``fjedr argv`` run in this process (argparse exits included)."""
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def assert_one_line_error(rc, err, *words):
+    """Exit 2, stderr one line ``fjedr: error: ...`` containing every one of ``words``, no traceback."""
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fjedr: error: "), err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+def interrupted_run(argv, after: float, timeout: float = 180.0):
+    """Run ``python -m fjedr.cli argv`` in a subprocess, send SIGINT after ``after`` s; (exit code, stderr)."""
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    proc = subprocess.Popen([sys.executable, "-m", "fjedr.cli", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    timer = threading.Timer(after, proc.send_signal, (signal.SIGINT,))
+    timer.start()
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    finally:
+        timer.cancel()
+    return proc.returncode, err
+
+
+def assert_interrupted(rc, err):
+    """Exit 130 and the single line ``fjedr: interrupted ...`` on stderr."""
+    assert rc == 130, err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("fjedr: interrupted"), err
