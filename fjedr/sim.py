@@ -88,7 +88,8 @@ def sample_count(stop_time: float, ts: float, what: str = "simulate") -> int:
                   "every sample is a result row kept in memory")
     steps = int(round(ratio))
     if steps < 1 or not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise ParamError(what, "stop_time", stop_time, f"must be a whole number of samples: a whole positive number of steps of {ts} s")
+        raise ParamError(what, "stop_time", stop_time,
+                         f"must be a whole number of samples: a whole positive number of steps of {ts} s")
     return steps
 
 

@@ -66,7 +66,8 @@ def _bad_plants(tmp: Path) -> dict[str, tuple[str, tuple[str, ...]]]:
 
 
 BAD_PLANTS = ["directory", "empty name", "invalid UTF-8", "20000-deep array", "/dev/zero", "lc = 0, I = 0",
-              "K = [1e308]", "arm3 with n = 2", "lc = 1e155", "lc = 1.3407807929942597e154", "m = 1e308", "rigid.kind = []"]
+              "K = [1e308]", "arm3 with n = 2", "lc = 1e155", "lc = 1.3407807929942597e154", "m = 1e308",
+              "rigid.kind = []"]
 
 
 @pytest.mark.parametrize("case", BAD_PLANTS)
