@@ -1,0 +1,308 @@
+"""The FAT controller step in C (``fat.c``, ``fat.h``), called from Python through ctypes.
+
+:class:`NativeFatController` has the interface of :class:`fjedr.controller.FatController`
+(``step``, ``diagnostics``, ``reset``, ``get_state`` / ``set_state`` with the same state
+format) and computes the same numbers to rounding: :class:`FatController` stays the
+reference implementation, this one is the fast option (about 50-100x less time per step).
+
+The shared library is looked for, in order, at ``$FJEDR_NATIVE_LIB``, next to this module
+(``libfjedr_fat.so`` / ``.dll`` / ``.dylib``: what an FMU bundles), and in the build cache
+(``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of the source tree, or a temporary
+folder), where it is compiled on first use with the host C compiler
+(:mod:`fjedr.native.toolchain`).  The cached file name carries a hash of the C sources, so
+a changed source is recompiled.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "DIAG_KEYS", "SOURCE_DIR",
+           "C_SOURCES", "NativeError"]
+
+SOURCE_DIR = Path(__file__).resolve().parent
+C_SOURCES = ("fat.c", "fat.h")
+"""The controller library's C files (all in :data:`SOURCE_DIR`)."""
+FAT_NMAX = 6
+FAT_BETA_MAX = 16
+FAT_VERSION = 1
+INPUT_NAMES = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
+"""Argument names of fat_step(), in the order of its ``bad_input`` index."""
+DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("theta_md", "vec"),
+             ("dtheta_md", "vec"), ("theta_d", "vec"), ("dtheta", "vec"), ("u_unsat", "vec"),
+             ("eta_hat", "vec"), ("g_hat", "vec"), ("D_hat", "mat"), ("C_hat", "mat"), ("norm_W_D", "scalar"),
+             ("norm_W_C", "scalar"), ("norm_W_g", "scalar"), ("norm_W_eta", "scalar"))
+"""Keys of :meth:`FatController.diagnostics` in the order fat_diagnostics() writes them."""
+_SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+_VELOCITY = {"measured": 1, "estimated": 2}
+_REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
+
+
+class NativeError(RuntimeError):
+    """The C library cannot be built or loaded."""
+
+
+_V = ctypes.c_double * FAT_NMAX
+
+
+class fat_params(ctypes.Structure):
+    """ctypes mirror of ``fat_params`` in fat.h (checked against ``fat_params_size()`` at load)."""
+
+    _fields_ = [("n", ctypes.c_int), ("beta", ctypes.c_int), ("ts", ctypes.c_double)] + \
+        [(k, _V) for k in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta",
+                           "sigma_D", "sigma_C", "sigma_g", "sigma_eta")] + \
+        [("omega", ctypes.c_double), ("velocity", ctypes.c_int), ("tau_v", ctypes.c_double),
+         ("tau_md", ctypes.c_double)] + \
+        [(k, _V) for k in ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")] + \
+        [("ref_kind", ctypes.c_int)] + \
+        [(k, _V) for k in ("ref_offset", "ref_amplitude", "ref_frequency", "ref_q0", "ref_q1")] + \
+        [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double)]
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for name in C_SOURCES:
+        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("FJEDR_NATIVE_CACHE")
+    if env:
+        return Path(env)
+    repo_build = SOURCE_DIR.parent.parent / "build" / "native"
+    try:
+        repo_build.mkdir(parents=True, exist_ok=True)
+        if os.access(repo_build, os.W_OK):
+            return repo_build
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / f"fjedr_native_{os.getuid() if hasattr(os, 'getuid') else 0}"
+
+
+def library_path(build: bool = True) -> Path:
+    """Path of the shared library to load (compiled into the cache if needed and ``build``)."""
+    env = os.environ.get("FJEDR_NATIVE_LIB")
+    if env:
+        return Path(env)
+    bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
+    if bundled.exists():
+        return bundled
+    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{_SUFFIX}"
+    if not path.exists() and build:
+        from .toolchain import compile_shared
+
+        compile_shared([SOURCE_DIR / "fat.c"], path, include=[SOURCE_DIR])
+    return path
+
+
+_LIB = None
+_LOCK = threading.Lock()
+
+
+def load_library() -> ctypes.CDLL:
+    """The loaded C library (built on first use); raises :class:`NativeError` if that fails."""
+    global _LIB
+    with _LOCK:
+        if _LIB is None:
+            try:
+                lib = ctypes.CDLL(str(library_path()))
+            except Exception as exc:  # noqa: BLE001 - compiler missing, wrong platform, ...
+                raise NativeError(f"cannot load the native FAT library: {exc}") from exc
+            vp, d, ip = ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_int)
+            lib.fat_params_size.restype = lib.fat_ctrl_size.restype = ctypes.c_size_t
+            lib.fat_state_size.restype = ctypes.c_size_t
+            lib.fat_state_size.argtypes = [ctypes.c_int, ctypes.c_int]
+            lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
+            lib.fat_init.argtypes = [vp, vp]
+            lib.fat_init.restype = None
+            lib.fat_reset.argtypes = [vp]
+            lib.fat_reset.restype = None
+            lib.fat_step.argtypes = [vp, d, vp, vp, vp, vp, vp, vp, vp, ip]
+            lib.fat_step_io.argtypes = [vp, d, vp, vp, vp]
+            lib.fat_diagnostics.argtypes = [vp, vp]
+            lib.fat_diagnostics.restype = None
+            lib.fat_get_state.argtypes = [vp, vp]
+            lib.fat_get_state.restype = None
+            lib.fat_set_state.argtypes = [vp, vp, ctypes.c_size_t]
+            if lib.fat_params_size() != ctypes.sizeof(fat_params):
+                raise NativeError(f"fat_params layout mismatch: C {lib.fat_params_size()} bytes, "
+                                  f"Python {ctypes.sizeof(fat_params)} (stale library {library_path()})")
+            _LIB = lib
+        return _LIB
+
+
+def params_struct(params, n: int, ts: float) -> fat_params:
+    """The fat_params of validated :class:`fjedr.controller.FatParams` for ``n`` joints."""
+    p = fat_params()
+    p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
+
+    def vec(x):
+        a = np.broadcast_to(np.asarray(x, float), (n,))
+        return _V(*a)
+
+    for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
+                "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0"):
+        setattr(p, key, vec(getattr(params, key)))
+    p.omega, p.tau_v, p.tau_md = float(params.omega), float(params.tau_v), float(params.tau_md)
+    p.velocity = _VELOCITY[params.velocity]
+    ref = params.reference
+    p.ref_kind = _REF_KIND[ref.kind]
+    for key in ("offset", "amplitude", "frequency", "q0", "q1"):
+        setattr(p, f"ref_{key}", vec(getattr(ref, key)))
+    p.ref_t0, p.ref_t1 = float(ref.t0), float(ref.t1)
+    return p
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+class NativeFatController:
+    """The C FAT controller with the interface of :class:`fjedr.controller.FatController`.
+
+    Parameters
+    ----------
+    params : FatParams
+        Validated parameters (:func:`fjedr.controller.load_controller`).
+    n : int
+        Number of joints (1..6 in the default build).
+    ts : float
+        Sample time in s.
+
+    Raises
+    ------
+    ValueError
+        If n, ts or the parameters are invalid (the C library's ``fat_check`` message).
+    NativeError
+        If the C library cannot be built or loaded.
+    """
+
+    def __init__(self, params, n: int, ts: float):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= FAT_NMAX:
+            raise ValueError(f"n must be an integer in 1..{FAT_NMAX} for the native controller, got {n!r}")
+        if not (isinstance(ts, (int, float)) and math.isfinite(ts) and ts > 0):
+            raise ValueError(f"ts must be a finite number > 0 (s), got {ts!r}")
+        params.validate(n=n)
+        if not 1 <= int(params.beta) <= FAT_BETA_MAX:
+            raise ValueError(f"beta must be in 1..{FAT_BETA_MAX} for the native controller, got {params.beta!r}")
+        self.params, self.n, self.ts = params, int(n), float(ts)
+        self._lib = lib = load_library()
+        self._p = params_struct(params, self.n, self.ts)
+        msg = ctypes.create_string_buffer(512)
+        if lib.fat_check(ctypes.byref(self._p), msg, len(msg)) != 0:
+            raise ValueError(f"native controller: {msg.value.decode()}")
+        self._mem = ctypes.create_string_buffer(lib.fat_ctrl_size())
+        self._c = ctypes.addressof(self._mem)
+        lib.fat_init(self._c, ctypes.byref(self._p))
+        self._in = np.zeros(6 * self.n)
+        self._diag = np.zeros(11 * self.n + 2 * self.n * self.n + 4)
+        self._u = np.zeros(self.n)
+        self._bad = ctypes.c_int(-1)
+        self._nstate = lib.fat_state_size(self.n, int(params.beta))
+        self._measured = params.velocity == "measured"
+        self._external = params.reference.kind == "external"
+
+    def reset(self) -> None:
+        """Back to the initial weights, empty differentiator memories, step counter 0."""
+        self._lib.fat_reset(self._c)
+
+    def _arg(self, x, name: str, slot: int) -> int:
+        a = np.asarray(x, dtype=float).ravel()
+        if a.size != self.n:
+            raise ValueError(f"step: input {name!r} must have {self.n} entries, got shape {np.shape(x)}")
+        self._in[slot * self.n:(slot + 1) * self.n] = a
+        return _ptr(self._in) + 8 * slot * self.n
+
+    def step(self, t, theta, theta_m, dtheta=None, theta_d=None, dtheta_d=None, ddtheta_d=None) -> np.ndarray:
+        """One sample, as :meth:`fjedr.controller.FatController.step` (same arguments, result, errors)."""
+        if theta_d is None and self._external:
+            raise ValueError("step: reference kind is 'external' but no theta_d was given")
+        if self._measured and dtheta is None:
+            raise ValueError("step: velocity = 'measured' needs the input 'dtheta'")
+        args = [self._arg(theta, "theta", 0), self._arg(theta_m, "theta_m", 1),
+                None if dtheta is None else self._arg(dtheta, "dtheta", 2),
+                None if theta_d is None else self._arg(theta_d, "theta_d", 3),
+                None if theta_d is None or dtheta_d is None else self._arg(dtheta_d, "dtheta_d", 4),
+                None if theta_d is None or ddtheta_d is None else self._arg(ddtheta_d, "ddtheta_d", 5)]
+        rc = self._lib.fat_step(self._c, float(t), *args, _ptr(self._u), ctypes.byref(self._bad))
+        if rc != 0:
+            self._raise(rc, dict(t=t, theta=theta, theta_m=theta_m, dtheta=dtheta, theta_d=theta_d,
+                                 dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
+        return self._u.copy()
+
+    def _raise(self, rc: int, values: dict):
+        if rc == 1 and 0 <= self._bad.value < len(INPUT_NAMES):
+            name = INPUT_NAMES[self._bad.value]
+            val = values.get(name)
+            shown = np.asarray(val).tolist() if val is not None else "built-in reference"
+            raise ValueError(f"step: input {name!r} is not finite: {shown!r}")
+        raise ValueError("step: the command u is not finite although every input is (numeric overflow; "
+                         "check gains and inputs)")
+
+    def diagnostics(self) -> dict:
+        """As :meth:`fjedr.controller.FatController.diagnostics` (same keys, shapes and values)."""
+        self._lib.fat_diagnostics(self._c, _ptr(self._diag))
+        return unpack_diagnostics(self._diag, self.n)
+
+    def get_state(self) -> dict:
+        """The state in the format of :meth:`fjedr.controller.FatController.get_state` (interchangeable)."""
+        buf = np.zeros(self._nstate)
+        self._lib.fat_get_state(self._c, _ptr(buf))
+        n, beta = self.n, int(self.params.beta)
+        m = 5
+        W = buf[m:m + n * (2 * n + 2) * beta].reshape(n, 2 * n + 2, beta)
+        m += W.size
+        vecs = {}
+        for key in ("theta_prev", "dtheta_est", "theta_md_prev", "dtheta_md"):
+            vecs[key] = buf[m:m + n].tolist()
+            m += n
+        last = unpack_diagnostics(np.concatenate((buf[m:m + 11 * n], buf[m + 11 * n:m + 11 * n + 2 * n * n],
+                                                  np.zeros(4))), n)
+        for key in ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"):
+            del last[key]
+        return {"kind": "fjedr.FatController", "version": 1, "n": n, "beta": beta, "ts": self.ts,
+                "k": int(buf[4]), "W": W.tolist(), **vecs, "last": {k: np.asarray(v).tolist() for k, v in last.items()}}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state of :meth:`get_state` or of FatController.get_state (continuation matches)."""
+        n, beta = self.n, int(self.params.beta)
+        try:
+            if state.get("kind") != "fjedr.FatController" or state.get("version") != 1:
+                raise ValueError("not a FatController state (version 1)")
+            if state["n"] != n or state["beta"] != beta or float(state["ts"]) != self.ts:
+                raise ValueError(f"state is for n={state['n']}, beta={state['beta']}, ts={state['ts']}; "
+                                 f"controller has n={n}, beta={beta}, ts={self.ts}")
+            W = np.array(state["W"], dtype=float)
+            if W.shape != (n, 2 * n + 2, beta):
+                raise ValueError(f"W has shape {W.shape}, expected {(n, 2 * n + 2, beta)}")
+            parts = [np.array([FAT_VERSION, n, beta, self.ts, int(state["k"])], float), W.ravel()]
+            parts += [np.array(state[k], float).reshape(n) for k in ("theta_prev", "dtheta_est", "theta_md_prev",
+                                                                     "dtheta_md")]
+            last = state["last"]
+            parts += [np.array(last[k], float).reshape(n) for k, shape in DIAG_KEYS if shape == "vec"]
+            parts += [np.array(last[k], float).reshape(n * n) for k in ("D_hat", "C_hat")]
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"invalid FatController state: {exc!r}") from None
+        buf = np.concatenate(parts)
+        if self._lib.fat_set_state(self._c, _ptr(buf), buf.size) != 0:
+            raise ValueError("invalid FatController state (rejected by fat_set_state)")
+
+
+def unpack_diagnostics(out: np.ndarray, n: int) -> dict:
+    """The dict of :meth:`FatController.diagnostics` from a fat_diagnostics() buffer."""
+    sizes = {"vec": n, "mat": n * n, "scalar": 1}
+    d, m = {}, 0
+    for key, shape in DIAG_KEYS:
+        part = out[m:m + sizes[shape]]
+        d[key] = np.float64(part[0]) if shape == "scalar" else part.reshape((n, n) if shape == "mat" else (n,)).copy()
+        m += sizes[shape]
+    return d
