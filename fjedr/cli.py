@@ -125,8 +125,13 @@ def cmd_build_fmu(args) -> int:
     from .fmu_build import build_all
     from .ssp import LOOPS, build_loop_ssp
 
-    paths = build_all(args.out, docs=None)
-    paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
+    if args.native:
+        from .native.fmu import build_native
+
+        paths = build_native(args.out)
+    else:
+        paths = build_all(args.out, docs=None)
+        paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
     for p in paths:
         print(p)
     return 0
@@ -186,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
                         "and an SSP archive per default loop")
     bp.add_argument("--out", default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.add_argument("--native", action="store_true",
+                    help="build the native C controller FMUs fjedr_controller_native_n<k>.fmu instead (sources, "
+                         "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
     bp.set_defaults(func=cmd_build_fmu)
 
     from .cosim import add_arguments as add_cosim_arguments

@@ -116,5 +116,6 @@ def lipo(slices: list[Path], out: Path) -> Path:
         body += data + b"\0" * pad
         offset += len(data) + pad
     first = header + entries
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(first + b"\0" * ((1 << align) - len(first)) + body)
     return out

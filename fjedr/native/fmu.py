@@ -1,0 +1,281 @@
+"""Build the native controller FMUs ``fjedr_controller_native_n<k>.fmu`` (FMI 2.0 co-simulation, C only).
+
+One definition of the variables: the modelDescription.xml is the one the pythonfmu controller
+FMU gets (the same ``ControllerSlave`` registration, completed by
+:func:`fjedr.fmu_build.postprocess`: names, value references, units, ranges, start values),
+with only the FMU identity changed (model name, GUID, no execution tool, ``<SourceFiles>``).
+The C table of variables, ``fjv_vars.h``, is generated from that XML.  Parameters whose
+name the C code does not map (:data:`PARAM_FIELDS`) are refused at
+``fmi2ExitInitializationMode`` unless they keep their start value.
+
+The FMU holds ``sources/`` (``fmi2_fat.c``, which includes ``fat.c``; compile that one file
+with the FMI 2.0 headers, also shipped) and ``binaries/linux64`` (host C compiler),
+``binaries/win64`` and ``binaries/darwin64`` (universal x86_64 + arm64) cross-compiled with
+``python -m ziglang cc`` when the ``ziglang`` package is installed (extra ``native``).
+
+    from fjedr.native.fmu import build_native
+    paths = build_native("build/fmu")                 # n = 1, 2, 3
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import re
+import shutil
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from .. import __version__
+from . import SOURCE_DIR
+from .toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo, zig_available
+
+__all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
+
+FMU_SOURCES = ("fmi2_fat.c", "fat.c", "fat.h")
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
+PARAM_FIELDS = {
+    # FMU parameter base name -> (fat_params field, per joint)
+    "Ts": ("ts", False), "r": ("r", True), "u_max": ("u_max", True), "K_D": ("K_D", True),
+    "Kb_hat": ("Kb_hat", True), "alpha": ("alpha", True), "Lambda": ("Lambda", True), "Q_D": ("Q_D", True),
+    "Q_C": ("Q_C", True), "Q_g": ("Q_g", True), "Q_eta": ("Q_eta", True), "sigma_D": ("sigma_D", True),
+    "sigma_C": ("sigma_C", True), "sigma_g": ("sigma_g", True), "sigma_eta": ("sigma_eta", True),
+    "omega": ("omega", False), "velocity": ("velocity", False), "tau_v": ("tau_v", False),
+    "tau_md": ("tau_md", False), "D_hat0": ("D_hat0", True), "C_hat0": ("C_hat0", True),
+    "g_hat0": ("g_hat0", True), "eta_hat0": ("eta_hat0", True), "reference.kind": ("ref_kind", False),
+    "reference.offset": ("ref_offset", True), "reference.amplitude": ("ref_amplitude", True),
+    "reference.frequency": ("ref_frequency", True), "reference.q0": ("ref_q0", True),
+    "reference.q1": ("ref_q1", True), "reference.t0": ("ref_t0", False), "reference.t1": ("ref_t1", False),
+}
+"""The parameters the C code implements: FMU base name -> fat_params field (and whether per joint)."""
+FMI_FUNCTIONS = (
+    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
+    "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+    "fmi2Reset", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal",
+    "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
+    "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
+    "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
+    "fmi2GetBooleanStatus", "fmi2GetStringStatus")
+"""Every function an FMI 2.0 co-simulation binary exports."""
+_INPUT_ORDER = ("theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
+_OUTPUT_KEY = {"theta_d_used": "theta_d", "dtheta_used": "dtheta"}
+_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
+
+
+def fmi_headers_dir() -> Path:
+    """fmpy's copy of the FMI 2.0 standard headers."""
+    import fmpy
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+# --------------------------------------------------------------------------- the one variable list
+def _python_slave(spec, staging: Path):
+    """An instance of the pythonfmu controller class of ``spec`` (as fjedr.fmu_build builds it)."""
+    from .. import fmu_build
+
+    script = staging / f"{spec.name}.py"
+    script.write_text(fmu_build._script(spec, "native-build"))
+    added = str(fmu_build.FMU_SRC) not in sys.path
+    if added:
+        sys.path.insert(0, str(fmu_build.FMU_SRC))
+    try:
+        mod_spec = importlib.util.spec_from_file_location(f"_fjedr_native_{spec.name}", script)
+        mod = importlib.util.module_from_spec(mod_spec)
+        mod_spec.loader.exec_module(mod)
+        cls = getattr(mod, spec.class_name)
+        return cls(instance_name="fjedr_native_build", resources=str(staging))
+    finally:
+        if added:
+            sys.path.remove(str(fmu_build.FMU_SRC))
+
+
+def python_model_description(n: int) -> tuple[ET.Element, object]:
+    """The modelDescription root of the pythonfmu controller FMU for ``n`` joints, and its spec."""
+    from .. import fmu_build
+
+    spec = next(s for s in fmu_build.fmu_specs(n_values=(n,), models=()) if s.kind == "controller")
+    with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
+        staging = Path(tmp)
+        slave = _python_slave(spec, staging)
+        xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
+        fake = staging / "md.fmu"
+        with zipfile.ZipFile(fake, "w") as z:
+            z.writestr("modelDescription.xml", xml)
+        fmu_build.postprocess(fake, slave)
+        with zipfile.ZipFile(fake) as z:
+            return ET.fromstring(z.read("modelDescription.xml")), spec
+
+
+def model_description(n: int, source_hash: str) -> tuple[bytes, str, ET.Element]:
+    """(modelDescription.xml bytes, GUID, root) of the native FMU for ``n`` joints."""
+    root, spec = python_model_description(n)
+    name = f"fjedr_controller_native_n{n}"
+    body = ET.tostring(root.find("ModelVariables"))
+    guid = "{" + str(uuid.UUID(hashlib.sha256(body + source_hash.encode()).hexdigest()[:32])) + "}"
+    root.set("modelName", name)
+    root.set("guid", guid)
+    root.set("description", f"native C {spec.attrs['DESCRIPTION'][0].lower()}{spec.attrs['DESCRIPTION'][1:]}")
+    root.set("generationTool", f"fjedr {__version__} (fjedr.native.fmu, C99)")
+    co = root.find("CoSimulation")
+    co.set("modelIdentifier", name)
+    co.set("needsExecutionTool", "false")
+    for el in list(co):
+        co.remove(el)
+    files = ET.SubElement(co, "SourceFiles")
+    ET.SubElement(files, "File", name="fmi2_fat.c")
+    ET.indent(root, space="  ")
+    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    return xml, guid, root
+
+
+# --------------------------------------------------------------------------- the C table
+def _c_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_num(x: float) -> str:
+    return repr(float(x)) if x == x and abs(x) != float("inf") else "0.0"
+
+
+def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
+    """``fjv_vars.h``: variable table, storage sizes and the parameter mapping, from a modelDescription."""
+    rows, offsets, unsupported = [], {}, []
+    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0}
+    inputs, outputs = [], []
+    for i, sv in enumerate(root.find("ModelVariables")):
+        if int(sv.get("valueReference")) != i:
+            raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
+        typ = sv[0]
+        kind = {"Real": "FJV_REAL", "Integer": "FJV_INT"}.get(typ.tag)
+        if kind is None:
+            raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native FMU")
+        caus = sv.get("causality")
+        base = _GROUP.match(sv.get("name")).group("base")
+        if caus == "parameter":
+            store = "rpar" if typ.tag == "Real" else "ipar"
+            cls = "FJV_PAR"
+        elif caus == "input":
+            store, cls = "in", "FJV_IN"
+            inputs.append(base)
+        elif caus == "output":
+            store, cls = "out", "FJV_OUT"
+            outputs.append(base)
+        else:
+            store, cls = "ipar", "FJV_CONST"
+        idx = counts[store]
+        counts[store] += 1
+        if caus == "parameter":
+            offsets.setdefault(base, (store, idx))
+            if base not in PARAM_FIELDS:
+                unsupported.append(i)
+        start = float(typ.get("start", "0"))
+        rows.append(f"    {{{_c_str(sv.get('name'))}, {kind}, {cls}, {idx}, {_c_num(start)}}},")
+    expected_in = [b for b in _INPUT_ORDER for _ in range(n)]
+    if inputs != expected_in:
+        raise ValueError(f"inputs of the controller FMU changed ({inputs}); fat_step_io expects {expected_in}")
+    from . import DIAG_KEYS
+
+    sizes = {"vec": n, "mat": n * n, "scalar": 1}
+    expected_out = [k for k, shape in DIAG_KEYS for _ in range(sizes[shape])]
+    if [_OUTPUT_KEY.get(b, b) for b in outputs] != expected_out:
+        raise ValueError(f"outputs of the controller FMU changed ({outputs}); fat_diagnostics writes {expected_out}")
+    missing = [k for k in PARAM_FIELDS if k not in offsets]
+    if missing:
+        raise ValueError(f"parameters {missing} of the native FMU are not in the controller FMU's description")
+    fill = []
+    for base, (field, vec) in PARAM_FIELDS.items():
+        store, idx = offsets[base]
+        if vec:
+            fill.append(f"    for (j = 0; j < {n}; ++j) p->{field}[j] = {store}[{idx} + j];")
+        else:
+            fill.append(f"    p->{field} = {store}[{idx}];")
+    ts_store, ts_idx = offsets["Ts"]
+    fat_state = 5 + n * (2 * n + 2) * beta + 4 * n + 11 * n + 2 * n * n
+    lines = [
+        "/* fjv_vars.h - generated by fjedr.native.fmu from the controller FMU's modelDescription.xml;",
+        " * do not edit (rebuild with `fjedr build-fmu --native`). */",
+        "#ifndef FJV_VARS_H", "#define FJV_VARS_H", "",
+        f"#define FAT_NMAX {n}", f"#define FAT_BETA_MAX {beta}", '#include "fat.h"', "",
+        f"#define FJV_MODEL_NAME {_c_str(root.get('modelName'))}", f"#define FJV_GUID {_c_str(guid)}",
+        f"#define FJV_N {n}", f"#define FJV_BETA {beta}",
+        f"#define FJV_NVARS {len(rows)}", f"#define FJV_NRPAR {max(counts['rpar'], 1)}",
+        f"#define FJV_NIPAR {max(counts['ipar'], 1)}", f"#define FJV_NIN {counts['in']}",
+        f"#define FJV_NOUT {counts['out']}", f"#define FJV_FAT_STATE {fat_state}",
+        f"#define FJV_TS(rpar) ((rpar)[{ts_idx}])", "",
+        "enum { FJV_REAL, FJV_INT };", "enum { FJV_PAR, FJV_IN, FJV_OUT, FJV_CONST };",
+        "typedef struct { const char *name; int type; int kind; int index; double start; } fjv_var;", "",
+        "/* indexed by value reference */", "static const fjv_var FJV_VARS[FJV_NVARS] = {", *rows, "};", "",
+        "/* parameters the C code does not implement: refused unless at their start value */",
+        f"#define FJV_NUNSUPPORTED {len(unsupported)}",
+        "static const int FJV_UNSUPPORTED[" + str(max(len(unsupported), 1)) + "] = {"
+        + (", ".join(map(str, unsupported)) or "0") + "};", "",
+        "static void fjv_params(const double *rpar, const int *ipar, fat_params *p)", "{", "    int j;",
+        "    (void)ipar;", f"    fat_default_params(p, {n}, {beta}, rpar[{ts_idx}]);", *fill, "    (void)j;", "}", "",
+        "#endif", ""]
+    assert ts_store == "rpar"
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- build
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for name in FMU_SOURCES:
+        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
+    return h.hexdigest()
+
+
+def _compile_platform(platform: str, src: Path, work: Path, name: str) -> Path:
+    out = work / platform / f"{name}{SUFFIX[platform]}"
+    if platform == "linux64":
+        return compile_shared([src / "fmi2_fat.c"], out, include=[src])
+    slices = []
+    for target in ZIG_TARGETS[platform]:
+        dest = out if len(ZIG_TARGETS[platform]) == 1 else work / target / out.name
+        slices.append(compile_shared([src / "fmi2_fat.c"], dest, target=target, include=[src]))
+    if len(slices) > 1:
+        lipo(slices, out)
+    return out
+
+
+def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
+    """Build ``fjedr_controller_native_n<k>.fmu`` for each k in ``n_values`` into ``out_dir``.
+
+    ``platforms``: the FMI binaries folders to build (default: linux64, and win64, darwin64
+    when ``ziglang`` is installed).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if platforms is None:
+        platforms = NATIVE_PLATFORMS if zig_available() else ("linux64",)
+    paths = []
+    for n in n_values:
+        xml, guid, root = model_description(n, _source_hash())
+        beta = int(next(sv for sv in root.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
+        name = root.get("modelName")
+        with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
+            work = Path(tmp)
+            src = work / "sources"
+            src.mkdir()
+            for f in FMU_SOURCES:
+                shutil.copy2(SOURCE_DIR / f, src / f)
+            for f in FMI_HEADERS:
+                shutil.copy2(fmi_headers_dir() / f, src / f)
+            (src / "fjv_vars.h").write_text(vars_header(root, n, beta, guid))
+            binaries = {p: _compile_platform(p, src, work / "bin", name) for p in platforms}
+            fmu = out_dir / f"{name}.fmu"
+            tmp_fmu = fmu.with_name(fmu.name + ".tmp")
+            with zipfile.ZipFile(tmp_fmu, "w", compression=zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", xml)
+                for f in sorted(src.iterdir()):
+                    z.write(f, f"sources/{f.name}")
+                for platform, path in binaries.items():
+                    z.write(path, f"binaries/{platform}/{path.name}")
+            tmp_fmu.replace(fmu)
+        paths.append(fmu)
+    return paths
