@@ -163,7 +163,9 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     pkg, models = staging / "fjedr", staging / "models"
     pkg.mkdir(parents=True)
     models.mkdir()
-    srcs = sorted((REPO / "fjedr").glob("*.py")) + sorted(FMU_SRC.glob("*.py"))
+    from .native import bundle as bundle_native, source_files as native_files
+
+    srcs = sorted((REPO / "fjedr").glob("*.py")) + native_files() + sorted(FMU_SRC.glob("*.py"))
     for p in srcs:
         h.update(p.relative_to(REPO).as_posix().encode() + b"\0" + p.read_bytes())
     for p in sorted(MODELS_DIR.iterdir()):
@@ -173,6 +175,7 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     build_id = h.hexdigest()
     for p in sorted((REPO / "fjedr").glob("*.py")):
         shutil.copy2(p, pkg / p.name)
+    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller option step_impl = 1)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
 

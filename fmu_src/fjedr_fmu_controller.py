@@ -24,6 +24,12 @@ velocity, used when ``velocity`` = 1), theta_d[i], dtheta_d[i], ddtheta_d[i]
 (external reference, used when ``reference.kind`` = 3).  Outputs: u[i] and the
 controller diagnostics.  Every setting of :class:`fjedr.controller.FatParams`
 except n and beta (fixed per built FMU) is a parameter.
+
+Parameter ``step_impl`` selects the implementation of the step: 1 = the C step of
+:mod:`fjedr.native` (bundled prebuilt library; default, writes u and the diagnostics
+straight into the output buffer), 2 = the numpy reference :class:`FatController`.
+Both give the same numbers to rounding (tests/test_native_fmu.py); if the C library
+cannot be loaded the FMU warns and uses the numpy step.
 """
 from __future__ import annotations
 
@@ -33,7 +39,7 @@ import numpy as np
 
 from fjedr.controller import FatController, FatParams, load_controller
 from fjedr.params import ParamError
-from fjedr_fmu_base import SlaveBase, Ts_SPEC, specs_from_dataclass
+from fjedr_fmu_base import ParamSpec, SlaveBase, Ts_SPEC, specs_from_dataclass
 
 __all__ = ["ControllerSlave", "INPUTS", "OUTPUTS"]
 
@@ -69,6 +75,8 @@ OUTPUTS = (
 )
 """Outputs, all sampled (variability discrete, no direct feedthrough)."""
 
+STEP_IMPL_SPEC = ParamSpec("step_impl", ("step_impl",), "Integer", False, None,
+                           "implementation of the controller step", vmin=1, vmax=2, choices=("c", "numpy"))
 _STRUCTURAL = ("beta",)
 _SKIP = ("name", "description") + _STRUCTURAL
 
@@ -95,6 +103,10 @@ class ControllerSlave(SlaveBase):
 
         self.add_parameters([Ts_SPEC], {"Ts": float(self.TS)}, n)
         self.add_parameters(specs_from_dataclass(FatParams, skip=_SKIP), self.DEFAULTS, n)
+        self._par["step_impl"] = 1  # not a FatParams key: kept out of the parameter table
+        self.add("Integer", "step_impl", "parameter", "fixed", STEP_IMPL_SPEC.description(),
+                 lambda: self._par["step_impl"], lambda v: self._set_par(STEP_IMPL_SPEC, v), vmin=1, vmax=2)
+        self._io = None
         self.add("Integer", "n", "local", "constant", "number of joints (fixed in this FMU)", lambda: n)
         self.add("Integer", "beta", "local", "constant", "number of Fourier basis terms (fixed in this FMU)",
                  lambda: int(self.BETA))
@@ -141,7 +153,17 @@ class ControllerSlave(SlaveBase):
             raise ParamError(file, "Ts", ts, "must be > 0 (controller sample time, s)")
         table = self.param_table({"beta": int(self.BETA)}, file)
         params = load_controller(table, self.N, r=table["r"], u_max=table["u_max"], file=file)
-        self._ctrl = FatController(params, self.N, ts)
+        impl = STEP_IMPL_SPEC.from_code(self._par["step_impl"], file)
+        self._ctrl, self._io = FatController(params, self.N, ts), None
+        if impl == "c":
+            try:
+                from fjedr.native import NativeFatController
+
+                self._ctrl = NativeFatController(params, self.N, ts)
+                self._io = self._ctrl.io_call(self._in, self._out)
+            except Exception as exc:  # noqa: BLE001 - no compiler, foreign platform: the reference step runs
+                self._warn_once("native", f"{self.modelName}: the C step is not available ({exc}); "
+                                          f"using the numpy step")
         self._ext_ref = params.reference.kind == "external"
         self._measured = params.velocity == "measured"
         self._ts = ts
@@ -159,6 +181,13 @@ class ControllerSlave(SlaveBase):
         if k1 - k0 > 1:
             self._warn_once("multi", f"{self.modelName}: communication step {dt!r} s covers {k1 - k0} samples "
                                      f"of Ts = {ts!r} s; the inputs are held over the step")
+        if self._io is not None:  # C step: u and diagnostics go straight into self._out
+            fn, c, t_in, t_out, bad = self._io
+            for k in range(k0, k1):
+                if fn(c, k * ts, t_in, t_out, bad):
+                    self._ctrl.raise_error(bad)
+            self._diag_pending = False
+            return True
         v = self._views
         # the controller keeps no reference to theta and theta_m (it copies theta); the other inputs it
         # may keep, and the input buffer changes with the next fmi2SetReal: those are copied

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "DIAG_KEYS", "SOURCE_DIR",
-           "C_SOURCES", "NativeError"]
+__all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
+           "source_files", "unpack_diagnostics", "DIAG_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
 C_SOURCES = ("fat.c", "fat.h")
@@ -239,6 +239,24 @@ class NativeFatController:
                                  dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
         return self._u.copy()
 
+    def io_call(self, inputs: np.ndarray, outputs: np.ndarray):
+        """(fat_step_io, controller, inputs, outputs, bad_input) for a caller's own loop (the pythonfmu FMU).
+
+        ``inputs``: float64 buffer [theta, theta_m, dtheta, theta_d, dtheta_d, ddtheta_d] (6n);
+        ``outputs``: float64 buffer of the FAT_NDIAG(n) diagnostics (u first).  The caller keeps
+        both alive; ``fn(c, t, inputs, outputs, bad) != 0`` means an error: :meth:`raise_error`.
+        """
+        if inputs.dtype != np.float64 or inputs.size != 6 * self.n or not inputs.flags.c_contiguous:
+            raise ValueError(f"inputs must be a contiguous float64 buffer of {6 * self.n}")
+        if outputs.dtype != np.float64 or outputs.size != self._diag.size or not outputs.flags.c_contiguous:
+            raise ValueError(f"outputs must be a contiguous float64 buffer of {self._diag.size}")
+        return self._lib.fat_step_io, self._c, _ptr(inputs), _ptr(outputs), ctypes.byref(self._bad)
+
+    def raise_error(self, bad=None):
+        """Raise the ValueError of the last failed step (after an io_call step returned non-zero)."""
+        which = self._bad.value
+        self._raise(1 if 0 <= which < len(INPUT_NAMES) else 2, {})
+
     def _raise(self, rc: int, values: dict):
         if rc == 1 and 0 <= self._bad.value < len(INPUT_NAMES):
             name = INPUT_NAMES[self._bad.value]
@@ -306,3 +324,32 @@ def unpack_diagnostics(out: np.ndarray, n: int) -> dict:
         d[key] = np.float64(part[0]) if shape == "scalar" else part.reshape((n, n) if shape == "mat" else (n,)).copy()
         m += sizes[shape]
     return d
+
+
+def bundle(dest) -> Path:
+    """Copy this package into ``dest`` (a ``fjedr/native`` folder of an FMU's resources) with prebuilt libraries.
+
+    The library for this machine is compiled with the host compiler; with ``ziglang``
+    installed a Windows x86_64 DLL is added (pythonfmu FMUs carry a win64 binary too).
+    The FMU's copy then loads the bundled library without a compiler.
+    """
+    import shutil
+
+    from .toolchain import compile_shared, zig_available
+
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    for p in source_files():
+        shutil.copy2(p, dest / p.name)
+    shutil.copy2(library_path(), dest / f"libfjedr_fat{_SUFFIX}")
+    if zig_available() and _SUFFIX != ".dll":
+        compile_shared([SOURCE_DIR / "fat.c"], dest / "libfjedr_fat.dll", target="x86_64-windows-gnu",
+                       include=[SOURCE_DIR])
+        for extra in list(dest.glob("*.pdb")) + list(dest.glob("*.lib")):  # zig's debug and import files
+            extra.unlink()
+    return dest
+
+
+def source_files() -> list[Path]:
+    """The files of this package that an FMU build bundles (and hashes)."""
+    return sorted(p for p in SOURCE_DIR.iterdir() if p.suffix in (".py", ".c", ".h"))
