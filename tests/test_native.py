@@ -72,7 +72,8 @@ def shipped_presets():
     return out
 
 
-@pytest.mark.parametrize("model,preset", [c for c in shipped_presets() if c[0] != "arm3"])
+@pytest.mark.parametrize("model,preset", [pytest.param(m, p, marks=[pytest.mark.slow] if m == "arm3" or p == "paper"
+                                                       else []) for m, p in shipped_presets()])
 def test_closed_loop_equals_fatcontroller(model, preset):
     """20 s in-process loop with the shipped plant: u to 1e-12 V, diagnostics to 1e-12 (relative above 1)."""
     plant = load_plant(model)
@@ -85,12 +86,6 @@ def test_closed_loop_equals_fatcontroller(model, preset):
     assert len(diag) == 11 * plant.n + 2 * plant.n ** 2 + 4
     for c in diag:
         assert close(ref.columns[c], nat.columns[c]) <= 1e-12, c
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("preset", ["fat", "paper"])
-def test_closed_loop_equals_fatcontroller_arm3(preset):
-    test_closed_loop_equals_fatcontroller("arm3", preset)
 
 
 def test_state_is_interchangeable_with_fatcontroller():
@@ -147,7 +142,7 @@ def test_overflow_is_reported():
     p, _ = controller_defaults(1)
     for cls in (FatController, NativeFatController):
         c = cls(p, 1, 0.01)
-        with pytest.raises(ValueError, match="numeric overflow"):
+        with pytest.raises(ValueError, match="numeric overflow"), np.errstate(over="ignore"):
             c.step(0.0, [0.0], [1e308])
 
 

@@ -1,0 +1,395 @@
+"""The native controller FMUs (fjedr build-fmu --native): description, binaries, FMI behaviour, equivalence."""
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmu_fixtures import LoadedFmu, clean_env, fmu_dir, loaded  # noqa: F401
+
+from fjedr.cosim import cosim
+from fjedr.native import SOURCE_DIR, library_path
+from fjedr.native.exports import exported_symbols
+from fjedr.native.fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS, build_native
+from fjedr.native.toolchain import compile_executable, zig_available
+from fjedr.params import load_plant, shipped_plant_models
+from fjedr.presets import make_controller
+from fjedr.sim import simulate
+from fjedr.ssp import fmu_parameter_values
+
+REPO = Path(__file__).resolve().parent.parent
+NS = (1, 2, 3)
+PLANT_OF_N = {1: "single_link_rig", 2: "two_link_planar", 3: "arm3"}
+_cache: dict = {}
+
+
+@pytest.fixture(scope="module")
+def native_dir(tmp_path_factory) -> Path:
+    """The three native FMUs, built through the CLI (every platform when ziglang is installed)."""
+    if "dir" not in _cache:
+        out = tmp_path_factory.mktemp("native_fmu")
+        proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
+                              capture_output=True, text=True, cwd=str(REPO))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        _cache["dir"] = out
+    return _cache["dir"]
+
+
+def native(native_dir, n) -> LoadedFmu:
+    return loaded(native_dir, f"fjedr_controller_native_n{n}")
+
+
+def _md(path: Path) -> ET.Element:
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+# --------------------------------------------------------------------------- description and binaries
+@pytest.mark.parametrize("n", NS)
+def test_validators_report_nothing(native_dir, n):
+    from fmpy.validation import validate_fmu
+
+    path = native_dir / f"fjedr_controller_native_n{n}.fmu"
+    assert validate_fmu(str(path)) == []
+    proc = subprocess.run([str(Path(sys.executable).with_name("fmutool")), "-input", str(path), "-check"],
+                          capture_output=True, text=True)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "ERROR" not in out and "No semantic error" in out, out
+
+
+@pytest.mark.parametrize("n", NS)
+def test_variables_are_the_python_fmus(native_dir, fmu_dir, n):
+    """One definition: every ScalarVariable (name, vr, causality, unit, min, max, start) is the pythonfmu FMU's."""
+    nat, py = _md(native_dir / f"fjedr_controller_native_n{n}.fmu"), _md(fmu_dir / f"fjedr_controller_n{n}.fmu")
+    assert ET.tostring(nat.find("ModelVariables")) == ET.tostring(py.find("ModelVariables"))
+    assert ET.tostring(nat.find("UnitDefinitions")) == ET.tostring(py.find("UnitDefinitions"))
+    assert ET.tostring(nat.find("ModelStructure")) == ET.tostring(py.find("ModelStructure"))
+    co = nat.find("CoSimulation")
+    assert co.get("modelIdentifier") == f"fjedr_controller_native_n{n}" and co.get("needsExecutionTool") == "false"
+    assert [f.get("name") for f in co.find("SourceFiles")] == ["fmi2_fat.c"]
+    assert nat.get("guid") != py.get("guid")
+
+
+@pytest.mark.parametrize("n", NS)
+def test_every_binary_exports_the_fmi2_functions(native_dir, n):
+    path = native_dir / f"fjedr_controller_native_n{n}.fmu"
+    with zipfile.ZipFile(path) as z:
+        bins = [name for name in z.namelist() if name.startswith("binaries/")]
+        platforms = {name.split("/")[1] for name in bins}
+        expected = set(NATIVE_PLATFORMS) if zig_available() else {"linux64"}
+        assert platforms == expected
+        for name in bins:
+            tmp = native_dir / f"_{n}_{Path(name).name}"
+            tmp.write_bytes(z.read(name))
+            arches = exported_symbols(tmp)
+            want = {"arm64", "x86_64"} if name.startswith("binaries/darwin64") else {"x86_64"}
+            assert set(arches) == want, name  # darwin64: one universal binary with both slices
+            for arch, names in arches.items():
+                assert set(FMI_FUNCTIONS) <= names, (name, arch, set(FMI_FUNCTIONS) - names)
+    # the reader is not vacuous: the controller library alone exports fat_step, not the FMI functions
+    lib = exported_symbols(library_path())
+    assert "fat_step" in lib["x86_64"] and "fmi2DoStep" not in lib["x86_64"]
+
+
+def test_sources_compile_into_a_working_fmu(native_dir, tmp_path):
+    """An importer that compiles <SourceFiles> (one file, with the shipped headers) gets the same FMU."""
+    from fjedr.native.toolchain import compile_shared
+
+    with zipfile.ZipFile(native_dir / "fjedr_controller_native_n1.fmu") as z:
+        z.extractall(tmp_path)
+    so = tmp_path / "binaries" / "linux64" / "fjedr_controller_native_n1.so"
+    so.unlink()
+    compile_shared([tmp_path / "sources" / "fmi2_fat.c"], so, include=[tmp_path / "sources"])
+    lf = LoadedFmu(native_dir / "fjedr_controller_native_n1.fmu")
+    lf.dir = str(tmp_path)
+    fmu = lf.instance()
+    fmu.setReal(lf.refs("theta") + lf.refs("theta_m"), [0.1, 0.2])
+    fmu.doStep(0.0, 0.01)
+    assert np.isfinite(fmu.getReal(lf.refs("u"))[0])
+
+
+# --------------------------------------------------------------------------- equivalence
+class Recorder:
+    """A FatController that records the measurements it was given (the C host replays them)."""
+
+    def __init__(self, ctrl):
+        self.ctrl, self.params, self.rows = ctrl, ctrl.params, []
+
+    def step(self, t, theta, theta_m, dtheta=None):
+        self.rows.append((t, *np.asarray(theta, float), *np.asarray(theta_m, float)))
+        return self.ctrl.step(t, theta, theta_m, dtheta=dtheta)
+
+    def diagnostics(self):
+        return self.ctrl.diagnostics()
+
+
+def _compare(ref, res, n):
+    """max |u - u_ref| in V, and the worst diagnostic difference relative to max(1, its range).
+
+    ``ref`` is a simulate() or cosim() result, ``res`` a cosim() result (which names the
+    velocity diagnostic ``dtheta_used``; simulate's ``dtheta`` column holds that diagnostic).
+    """
+    du = max(float(np.max(np.abs(ref.columns[f"u[{i + 1}]"] - res.columns[f"u[{i + 1}]"]))) for i in range(n))
+    worst = 0.0
+    from fjedr.native import DIAG_KEYS
+
+    keys = [k for k, _ in DIAG_KEYS] + ["dtheta_used"]
+    for key in keys:
+        for col in [c for c in ref.columns if c.split("[")[0] == key]:
+            other = col if col in res.columns and key != "dtheta" else col.replace(key, "dtheta_used", 1)
+            a = ref.columns[col]
+            worst = max(worst, float(np.max(np.abs(a - res.columns[other]))) / max(1.0, float(np.max(np.abs(a)))))
+    return du, worst
+
+
+def _cosim_vs_oracle(fmu_dir, native_dir, model, preset, stop_time):
+    plant = load_plant(model)
+    ctrl, _, _ = make_controller(preset, plant, 0.01)
+    ref = simulate(plant, ctrl, stop_time, 0.01)
+    res = cosim(native_dir / f"fjedr_controller_native_n{plant.n}.fmu", fmu_dir / f"fjedr_plant_{model}.fmu",
+                stop_time, 0.01, parameters={"controller": {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}})
+    return _compare(ref, res, plant.n)
+
+
+@pytest.mark.parametrize("n,stop_time", [(1, 20.0), (2, 20.0), (3, 4.0)])
+def test_cosim_equals_the_in_process_loop(fmu_dir, native_dir, n, stop_time):
+    """fjedr cosim with the shipped plant FMU: u to 1e-12 V at every sample (arm3: 4 s here, 20 s in the slow test)."""
+    du, dd = _cosim_vs_oracle(fmu_dir, native_dir, PLANT_OF_N[n], "fat", stop_time)
+    assert du <= 1e-12 and dd <= 1e-12, (du, dd)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", shipped_plant_models())
+@pytest.mark.parametrize("preset", ["fat", "paper"])
+def test_cosim_equals_python_fmu_every_preset(fmu_dir, native_dir, model, preset):
+    """20 s, every shipped plant and preset: native FMU = pythonfmu FMU (numpy step) = in-process loop."""
+    plant = load_plant(model)
+    ctrl, _, _ = make_controller(preset, plant, 0.01)
+    start = {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}
+    plant_fmu = fmu_dir / f"fjedr_plant_{model}.fmu"
+    py = cosim(fmu_dir / f"fjedr_controller_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
+               parameters={"controller": {**start, "step_impl": 2}})
+    nat = cosim(native_dir / f"fjedr_controller_native_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
+                parameters={"controller": start})
+    py_c = cosim(fmu_dir / f"fjedr_controller_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
+                 parameters={"controller": {**start, "step_impl": 1}})
+    for other in (nat, py_c):
+        du, dd = _compare(py, other, plant.n)
+        assert du <= 1e-12 and dd <= 1e-12, (du, dd)
+
+
+def test_pythonfmu_c_step_equals_its_numpy_step(fmu_dir):
+    """The pythonfmu controller FMU's step_impl = 1 (C) and 2 (numpy reference) give the same loop."""
+    plant = load_plant("single_link_rig")
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    start = {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}
+    runs = [cosim(fmu_dir / "fjedr_controller_n1.fmu", fmu_dir / "fjedr_plant_single_link_rig.fmu", 20.0, 0.01,
+                  parameters={"controller": {**start, "step_impl": impl}}) for impl in (1, 2)]
+    assert not runs[0].summary.get("warnings")  # the bundled C library was loaded (no fallback warning)
+    for col in runs[1].columns:
+        a, b = runs[1].columns[col], runs[0].columns[col]
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(a)))), col
+
+
+def test_c_host_without_python_matches_the_python_loop(native_dir, tmp_path):
+    """docs/examples/native_host.c, compiled and run with no PYTHONPATH and no LD_PRELOAD, replays the loop."""
+    plant = load_plant("single_link_rig")
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    rec = Recorder(ctrl)
+    ref = simulate(plant, rec, 20.0, 0.01)
+    with zipfile.ZipFile(native_dir / "fjedr_controller_native_n1.fmu") as z:
+        z.extractall(tmp_path / "fmu")
+    host = compile_executable([REPO / "docs" / "examples" / "native_host.c"], tmp_path / "native_host",
+                              include=[tmp_path / "fmu" / "sources"], libs=("dl",))
+    inp = tmp_path / "in.csv"
+    np.savetxt(inp, np.array(rec.rows), delimiter=",", header="time,theta[1],theta_m[1]", comments="", fmt="%.17g")
+    params = [f"{k}={v!r}" for k, v in {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}.items()]
+    env = {k: v for k, v in clean_env().items() if k != "LD_PRELOAD"}
+    proc = subprocess.run([str(host), str(tmp_path / "fmu"), str(inp), str(tmp_path / "out.csv"), *params],
+                          capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    ldd = subprocess.run(["ldd", str(tmp_path / "fmu" / "binaries" / "linux64" / "fjedr_controller_native_n1.so")],
+                         capture_output=True, text=True).stdout
+    assert "python" not in ldd.lower()
+    with open(tmp_path / "out.csv") as fh:
+        header = [h.strip('"') for h in fh.readline().strip().split(",")]
+    out = np.loadtxt(tmp_path / "out.csv", delimiter=",", skiprows=1)
+    u = out[:, header.index("u[1]")]
+    assert out.shape[0] == len(rec.rows)
+    assert np.max(np.abs(u - ref.columns["u[1]"])) <= 1e-12
+
+
+def test_c_library_example_matches_fatcontroller(tmp_path):
+    """docs/examples/fat_loop.c: the C step as a library in a sampled loop, no FMI, no Python."""
+    from fjedr.controller import FatController, load_controller
+
+    exe = compile_executable([REPO / "docs" / "examples" / "fat_loop.c", SOURCE_DIR / "fat.c"],
+                             tmp_path / "fat_loop", include=[SOURCE_DIR], libs=("m",))
+    p = load_controller({}, 1, r=1.0, u_max=12.0)
+    ref = FatController(p, 1, 0.01)
+    t = np.arange(500) * 0.01
+    theta, theta_m = 0.5 * np.sin(t), 0.52 * np.sin(t + 0.1)
+    u_ref = [ref.step(k * 0.01, [theta[k]], [theta_m[k]])[0] for k in range(t.size)]
+    stdin = "".join(f"{float(a)!r} {float(b)!r}\n" for a, b in zip(theta, theta_m))
+    proc = subprocess.run([str(exe), "1", "1.0", "12.0"], input=stdin, capture_output=True, text=True,
+                          env=clean_env())
+    assert proc.returncode == 0, proc.stderr
+    u = np.array([float(x) for x in proc.stdout.split()])
+    assert u.size == t.size and np.max(np.abs(u - u_ref)) <= 1e-12
+
+
+# --------------------------------------------------------------------------- FMI behaviour
+@pytest.fixture(autouse=True)
+def _fixture_logger():
+    """fmpy keeps one logger proxy per process and fjedr.cosim installs its own: take it back for the checks."""
+    import fmu_fixtures
+    from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+    from fmpy.logging import addLoggerProxy
+
+    def logger(env, instance, status, category, message):
+        fmu_fixtures._LOG.append((instance.decode("utf-8", "replace"), int(status), message.decode("utf-8", "replace")))
+
+    cb = fmu_fixtures._callbacks()
+    _cache["logger"] = fmi2CallbackLoggerTYPE(logger)  # kept alive; the proxy wraps the struct's current logger
+    cb.logger = _cache["logger"]
+    addLoggerProxy(ctypes.byref(cb))
+
+
+def _status(fn, *args):
+    try:
+        fn(*args)
+        return "ok"
+    except FMICallException as exc:
+        return str(exc)
+
+
+def test_invalid_parameter_gives_fmi2error_at_exit_init_naming_it(native_dir, fmu_dir):
+    nat, py = native(native_dir, 1), loaded(fmu_dir, "fjedr_controller_n1")
+    for lf in (nat, py):
+        lf.clear_messages()
+        fmu = lf.instance(init=False)
+        fmu.setReal([lf.vr["K_D[1]"]], [-2.0])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        status = _status(fmu.exitInitializationMode)
+        assert any("K_D[1] = -2" in m and "must be > 0" in m for _, m in lf.messages), lf.messages
+        if lf is nat:  # native: an honest error status now, and every step refused
+            assert status != "ok"
+            with pytest.raises(FMICallException):
+                fmu.doStep(0.0, 0.01)
+            assert any("step refused" in m for _, m in lf.messages)
+        fmu.freeInstance()
+
+
+@pytest.mark.parametrize("bad", ["theta[1]", "theta_m[1]", "dtheta[1]"])
+def test_non_finite_input_is_rejected_with_the_python_fmus_message(native_dir, fmu_dir, bad):
+    msgs = {}
+    for key, lf in (("native", native(native_dir, 1)), ("python", loaded(fmu_dir, "fjedr_controller_n1"))):
+        lf.clear_messages()
+        fmu = lf.instance()
+        fmu.setReal([lf.vr["theta[1]"], lf.vr["theta_m[1]"]], [0.1, 0.2])
+        fmu.doStep(0.0, 0.01)
+        u0 = fmu.getReal(lf.refs("u"))
+        fmu.setReal([lf.vr[bad]], [float("nan")])
+        with pytest.raises(FMICallException):
+            fmu.doStep(0.01, 0.01)
+        assert fmu.getReal(lf.refs("u")) == u0  # outputs and state unchanged
+        msgs[key] = [m.split(": ", 1)[1] for s, m in lf.messages if "not finite" in m]
+        fmu.freeInstance()
+    assert msgs["native"] == msgs["python"] and bad in msgs["native"][0], msgs
+
+
+def test_unknown_value_reference_negative_step_and_fixed_parameters(native_dir):
+    lf = native(native_dir, 1)
+    fmu = lf.instance()
+    with pytest.raises(FMICallException):
+        fmu.getReal([10_000])
+    with pytest.raises(FMICallException):
+        fmu.setReal([lf.vr["u[1]"]], [1.0])  # an output
+    with pytest.raises(FMICallException):
+        fmu.setReal([lf.vr["K_D[1]"]], [1.0])  # fixed after initialisation
+    with pytest.raises(FMICallException):
+        fmu.doStep(0.0, -0.01)
+    assert any("unknown value reference 10000" in m for _, m in lf.messages)
+    assert any("K_D[1] is fixed" in m for _, m in lf.messages)
+    fmu.freeInstance()
+
+
+def _run(lf, fmu, k0, k1):
+    out = []
+    for k in range(k0, k1):
+        fmu.setReal(lf.refs("theta") + lf.refs("theta_m"), [0.3 * np.sin(0.1 * k), 0.31 * np.sin(0.1 * k)])
+        fmu.doStep(k * 0.01, 0.01)
+        out.append(fmu.getReal(lf.refs("u") + lf.refs("norm_W_eta")))
+    return out
+
+
+def test_state_get_set_serialize_continue_identically(native_dir):
+    lf = native(native_dir, 1)
+    fmu = lf.instance()
+    _run(lf, fmu, 0, 50)
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+    after = _run(lf, fmu, 50, 80)
+    fmu.setFMUstate(state)
+    assert _run(lf, fmu, 50, 80) == after
+    other = lf.instance("other")
+    other.setFMUstate(other.deSerializeFMUstate(blob))
+    assert _run(lf, other, 50, 80) == after
+    # corrupt and foreign states are refused with fmi2Error, the instance keeps running
+    bad = bytearray(blob)
+    bad[40] ^= 0xFF
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(bytes(bad))
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(blob[:-3])
+    n2 = native(native_dir, 2).instance()
+    with pytest.raises(FMICallException):
+        n2.deSerializeFMUstate(blob)
+    assert any("checksum" in m for _, m in lf.messages)
+    assert any("another format version" in m or "not a state" in m or "GUID" in m
+               for _, m in native(native_dir, 2).messages)
+    fmu.freeFMUstate(state)
+    for f in (fmu, other, n2):
+        f.freeInstance()
+
+
+def test_reset_reproduces_the_first_run(native_dir):
+    lf = native(native_dir, 2)
+    fmu = lf.instance(params={"K_D[2]": 150.0})
+    first = _run(lf, fmu, 0, 30)
+    fmu.reset()
+    assert fmu.getReal([lf.vr["K_D[2]"]]) != [150.0]  # back to the start values
+    fmu.setReal([lf.vr["K_D[2]"]], [150.0])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    assert _run(lf, fmu, 0, 30) == first
+    fmu.freeInstance()
+
+
+def test_step_impl_numpy_is_refused_by_the_native_fmu(native_dir):
+    """The native FMU implements step_impl = 1 only; 2 (numpy) is refused at exitInitializationMode, by name."""
+    lf = native(native_dir, 1)
+    lf.clear_messages()
+    fmu = lf.instance(init=False)
+    fmu.setInteger([lf.vr["step_impl"]], [2])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        fmu.exitInitializationMode()
+    assert any("step_impl = 2" in m for _, m in lf.messages), lf.messages
+    fmu.freeInstance()
+
+
+def test_build_without_zig_gives_linux_only(tmp_path):
+    paths = build_native(tmp_path, n_values=(1,), platforms=("linux64",))
+    with zipfile.ZipFile(paths[0]) as z:
+        assert {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")} == {"linux64"}
+    assert ctypes.CDLL  # the library module itself stays importable without zig
