@@ -6,11 +6,17 @@ import sys
 
 import numpy as np
 
-from .argtypes import int_at_least, positive_float
+from . import __version__
+from .argtypes import int_at_least, out_dir, positive_float
+from .console import detail, info
 
 __all__ = ["main"]
 
 DEFAULT_PLANT = "single_link_rig"
+DEFAULT_CONTROLLER = "fat"
+"""The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
+CONTROLLER_HELP = ("fat (the plant's tuned FAT preset) | paper (the paper's gains, eqs. 39-40) | baseline (P-PI cascade) "
+                   f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 
 def _print_summary(label: str, s: dict) -> None:
@@ -47,7 +53,7 @@ def _reproduce_fmus(plant, out):
     if plant.name not in plant_models():
         raise ParamError("--plant", "--plant", plant.name, "the FMU engine needs a shipped model "
                          f"({', '.join(plant_models())}); use --engine inprocess for a plant file")
-    print(f"building the FMUs into {out} ...", flush=True)
+    info(f"building the FMUs into {out} ...")
     ctrl_fmu, plant_fmu = build_all(out, docs=None, n_values=(plant.n,), models=[plant.name])
     return ctrl_fmu, plant_fmu
 
@@ -65,13 +71,13 @@ def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
     extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
     verdict = None
     if args.points > 0:
-        from .linear import analyze
+        from .analysis import analyze
         from .report import write_report
 
-        print(f"  linearising the loop at {args.points} points ...", flush=True)
+        info(f"  linearising the loop at {args.points} points ...")
         # analyze runs the in-process loop itself; that run is the oracle of the FMU check too
         analysis, oracle = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                                   return_result=True)
+                                   return_result=True, progress=detail)
         report = write_report(analysis, oracle, out / label / "analysis")
         verdict = analysis["verdict"]
         extra["analysis_verdict"] = verdict
@@ -109,8 +115,8 @@ def cmd_reproduce(args) -> int:
 
     plant = load_plant(args.plant)
     out = Path(args.out)
-    print(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
-          f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
+    info(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
+         f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}")
     fmus = _reproduce_fmus(plant, out / "fmu") if args.engine == "fmu" else None
     rows = [(label, *_reproduce_run(plant, preset, label, args, fmus, out)) for preset, label in REPRODUCE_PRESETS]
     print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
@@ -161,18 +167,32 @@ def cmd_campaign(args) -> int:
     return run(args)
 
 
+def cmd_plot(args) -> int:
+    from .plot import cmd_plot as run
+
+    return run(args)
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with the usage error as one line, ``fjedr: error: simulate: argument --ts: ...``, exit 2."""
+
+    def error(self, message: str):
+        sub = self.prog.partition(" ")[2]
+        self.exit(2, f"fjedr: error: {sub + ': ' if sub else ''}{message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
+    ap = _OneLineParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
                                  "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     sp = sub.add_parser("simulate", help="run the closed loop in-process and write result.csv + summary.json")
     sp.add_argument("--plant", default=DEFAULT_PLANT, help="plant TOML file or shipped model name "
                     f"(default: {DEFAULT_PLANT})")
-    sp.add_argument("--controller", default="baseline", help="baseline | fat | paper | TOML file (default: baseline)")
+    sp.add_argument("--controller", default=DEFAULT_CONTROLLER, help=CONTROLLER_HELP)
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    sp.add_argument("--out", default="out", help="output directory (default: out/)")
+    sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
@@ -185,12 +205,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(checked against the in-process loop); inprocess: fjedr.sim only (default: fmu)")
     rp.add_argument("--points", type=int_at_least(0), default=50,
                     help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
-    rp.add_argument("--out", default="out", help="output directory (default: out/)")
+    rp.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
     rp.set_defaults(func=cmd_reproduce)
 
     bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
                         "and an SSP archive per default loop")
-    bp.add_argument("--out", default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.add_argument("--native", action="store_true",
                     help="build the native C controller FMUs fjedr_controller_native_n<k>.fmu instead (sources, "
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
@@ -220,27 +240,89 @@ def build_parser() -> argparse.ArgumentParser:
     kp = sub.add_parser("campaign", help="robustness campaign: perturbed plants and a disturbance on dask workers")
     add_campaign_arguments(kp)
     kp.set_defaults(func=cmd_campaign)
+
+    from .plot import add_arguments as add_plot_arguments
+
+    pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
+    add_plot_arguments(pp)
+    pp.set_defaults(func=cmd_plot)
+    _add_global_flags(ap, sub)
     return ap
 
 
-def main(argv=None) -> int:
-    from .params import ParamError
+def _add_global_flags(ap: argparse.ArgumentParser, sub) -> None:
+    """--version, and -q / -v before or after the command (``fjedr -q simulate`` = ``fjedr simulate -q``)."""
+    ap.add_argument("--version", action="version", version=f"fjedr {__version__}")
+    for parser, default in [(ap, 0)] + [(p, argparse.SUPPRESS) for p in sub.choices.values()]:
+        g = parser.add_mutually_exclusive_group()
+        g.add_argument("-q", "--quiet", action="store_true", default=default,
+                       help="results and errors only: no progress output")
+        g.add_argument("-v", "--verbose", action="count", default=default,
+                       help="more progress output (e.g. each analysis step of reproduce)")
 
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    if not getattr(args, "func", None):
-        ap.print_help()
-        return 0
+
+def _check_combinations(args) -> None:
+    """Options that are valid alone but not together, refused before any work: one ParamError."""
+    from .sim import sample_count
+
+    ts = getattr(args, "ts", None) or getattr(args, "step", None)
+    stop_time = getattr(args, "stop_time", None)
+    if ts is not None and stop_time is not None:
+        sample_count(stop_time, ts, args.command)
+
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+"""Exit codes: done; the run itself failed (an FMU error, a failed check); a bad command line,
+file, parameter, limit or runaway (one line ``fjedr: error: ...``); interrupted by SIGINT."""
+
+
+def _error(message: str) -> int:
+    print(f"fjedr: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv=None) -> int:
+    """Run one ``fjedr`` command; every expected failure ends in one line on stderr and an exit code.
+
+    A traceback is left only for what is a bug in fjedr itself.
+    """
+    from .console import NORMAL, QUIET, quiet_stderr, set_verbosity
+    from .params import ParamError
+    from .plant import RunawayError
+
     try:
-        return args.func(args)
-    except ParamError as exc:
-        print(f"fjedr: error: {exc}", file=sys.stderr)
-        return 2
+        ap = build_parser()
+        args = ap.parse_args(argv)
+        if not getattr(args, "func", None):
+            ap.print_help()
+            return EXIT_OK
+        set_verbosity(QUIET if args.quiet else NORMAL + (args.verbose or 0))
+        _check_combinations(args)
+        with quiet_stderr(bool(args.quiet)):
+            return args.func(args)
+    except KeyboardInterrupt:
+        print("fjedr: interrupted (SIGINT); files already written are complete, the one being written was "
+              "not replaced", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ParamError, RunawayError) as exc:
+        return _error(str(exc))
+    except ModuleNotFoundError as exc:  # an optional extra (fjedr[urdf], fjedr[campaign]) is not installed
+        from .extras import missing_extra_message
+
+        msg = missing_extra_message(exc)
+        if msg is None:
+            raise
+        return _error(msg)
+    except RecursionError:
+        return _error("input nested too deeply to be processed")
     except BrokenPipeError:  # output piped into e.g. `head`: the reader left, the work is done
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        return EXIT_OK
+    except OSError as exc:  # --out an existing file, an unwritable folder, a full disk ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}")
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from fjedr.fmu_build import controller_defaults
 from fjedr.native import DIAG_KEYS, NativeFatController, load_library, params_struct
 from fjedr.params import MODELS_DIR, load_plant, load_toml, shipped_plant_models
 from fjedr.presets import make_controller
+from fjedr.result_schema import DIAGNOSTIC_RENAMES, base_name
 from fjedr.sim import simulate
 
 TOL_U = 1e-12  # V
@@ -82,7 +83,8 @@ def test_closed_loop_equals_fatcontroller(model, preset):
     nat = simulate(plant, NativeFatController(ctrl.params, plant.n, 0.01), 20.0, 0.01)
     u_cols = [f"u[{i + 1}]" for i in range(plant.n)]
     assert max(float(np.max(np.abs(ref.columns[c] - nat.columns[c]))) for c in u_cols) <= TOL_U
-    diag = [c for c in ref.columns if c.split("[")[0] in dict(DIAG_KEYS)]
+    bases = {DIAGNOSTIC_RENAMES.get(k, k) for k, _ in DIAG_KEYS}
+    diag = [c for c in ref.columns if base_name(c) in bases]
     assert len(diag) == 11 * plant.n + 2 * plant.n ** 2 + 4
     for c in diag:
         assert close(ref.columns[c], nat.columns[c]) <= 1e-12, c

@@ -130,21 +130,16 @@ class Recorder:
 
 
 def _compare(ref, res, n):
-    """max |u - u_ref| in V, and the worst diagnostic difference relative to max(1, its range).
-
-    ``ref`` is a simulate() or cosim() result, ``res`` a cosim() result (which names the
-    velocity diagnostic ``dtheta_used``; simulate's ``dtheta`` column holds that diagnostic).
-    """
-    du = max(float(np.max(np.abs(ref.columns[f"u[{i + 1}]"] - res.columns[f"u[{i + 1}]"]))) for i in range(n))
-    worst = 0.0
+    """max |u - u_ref| in V, and the worst controller-diagnostic difference relative to max(1, its range)."""
     from fjedr.native import DIAG_KEYS
+    from fjedr.result_schema import DIAGNOSTIC_RENAMES, base_name
 
-    keys = [k for k, _ in DIAG_KEYS] + ["dtheta_used"]
-    for key in keys:
-        for col in [c for c in ref.columns if c.split("[")[0] == key]:
-            other = col if col in res.columns and key != "dtheta" else col.replace(key, "dtheta_used", 1)
-            a = ref.columns[col]
-            worst = max(worst, float(np.max(np.abs(a - res.columns[other]))) / max(1.0, float(np.max(np.abs(a)))))
+    du = max(float(np.max(np.abs(ref.columns[f"u[{i + 1}]"] - res.columns[f"u[{i + 1}]"]))) for i in range(n))
+    bases = {DIAGNOSTIC_RENAMES.get(k, k) for k, _ in DIAG_KEYS}
+    cols = [c for c in ref.columns if base_name(c) in bases]
+    assert len(cols) == 11 * n + 2 * n * n + 4
+    worst = max(float(np.max(np.abs(ref.columns[c] - res.columns[c]))) / max(1.0, float(np.max(np.abs(ref.columns[c]))))
+                for c in cols)
     return du, worst
 
 
