@@ -169,7 +169,7 @@ class ControllerSlave(SlaveBase):
         self._ts = ts
 
     def _step(self, t: float, dt: float) -> bool:
-        bad = self.check_inputs(self._in, self._in_names)
+        bad = None if self._io is not None else self.check_inputs(self._in, self._in_names)  # C step checks itself
         if bad:
             self._error(bad)
             return False
@@ -185,7 +185,11 @@ class ControllerSlave(SlaveBase):
             fn, c, t_in, t_out, bad = self._io
             for k in range(k0, k1):
                 if fn(c, k * ts, t_in, t_out, bad):
-                    self._ctrl.raise_error(bad)
+                    msg = self.check_inputs(self._in, self._in_names)  # a non-finite input: name it
+                    if msg:
+                        self._error(msg)
+                        return False
+                    self._ctrl.raise_error()
             self._diag_pending = False
             return True
         v = self._views

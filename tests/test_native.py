@@ -202,3 +202,20 @@ def test_every_shipped_preset_loads_natively():
         p = load_controller(data, n, r=r, u_max=u_max, file=path)
         du, dd, _, _ = run_open_loop(p, n, steps=100)
         assert du <= TOL_U and dd <= 1e-12, path
+
+
+def test_step_io_checks_every_input_buffer_entry():
+    """fat_step_io (the FMUs' path) refuses a NaN even in an unused input, names it, and writes nothing."""
+    p, _ = controller_defaults(2)  # estimated velocity: dtheta is not used
+    c = NativeFatController(p, 2, 0.01)
+    buf_in, buf_out = np.zeros(12), np.full(11 * 2 + 8 + 4, 7.0)
+    fn, ctrl, p_in, p_out, bad = c.io_call(buf_in, buf_out)
+    assert fn(ctrl, 0.0, p_in, p_out, bad) == 0 and buf_out[0] != 7.0
+    before, out_before = c.get_state(), buf_out.copy()
+    buf_in[5] = float("nan")  # dtheta[2]
+    assert fn(ctrl, 0.01, p_in, p_out, bad) != 0
+    assert c.get_state() == before and np.array_equal(buf_out, out_before)
+    with pytest.raises(ValueError, match=r"input dtheta\[2\] is not finite"):
+        c.raise_error()
+    with pytest.raises(ValueError, match="contiguous float64 buffer of 12"):
+        c.io_call(np.zeros(5), buf_out)

@@ -34,6 +34,7 @@ C_SOURCES = ("fat.c", "fat.h")
 FAT_NMAX = 6
 FAT_BETA_MAX = 16
 FAT_VERSION = 1
+FAT_IO_BAD = 100
 INPUT_NAMES = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 """Argument names of fat_step(), in the order of its ``bad_input`` index."""
 DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("theta_md", "vec"),
@@ -207,6 +208,7 @@ class NativeFatController:
         self._diag = np.zeros(11 * self.n + 2 * self.n * self.n + 4)
         self._u = np.zeros(self.n)
         self._bad = ctypes.c_int(-1)
+        self._in_view = None
         self._nstate = lib.fat_state_size(self.n, int(params.beta))
         self._measured = params.velocity == "measured"
         self._external = params.reference.kind == "external"
@@ -250,11 +252,16 @@ class NativeFatController:
             raise ValueError(f"inputs must be a contiguous float64 buffer of {6 * self.n}")
         if outputs.dtype != np.float64 or outputs.size != self._diag.size or not outputs.flags.c_contiguous:
             raise ValueError(f"outputs must be a contiguous float64 buffer of {self._diag.size}")
+        self._in_view = inputs
         return self._lib.fat_step_io, self._c, _ptr(inputs), _ptr(outputs), ctypes.byref(self._bad)
 
-    def raise_error(self, bad=None):
+    def raise_error(self):
         """Raise the ValueError of the last failed step (after an io_call step returned non-zero)."""
         which = self._bad.value
+        if which >= FAT_IO_BAD:
+            j = which - FAT_IO_BAD
+            raise ValueError(f"step: input {INPUT_NAMES[1 + j // self.n]}[{j % self.n + 1}] is not finite: "
+                             f"{float(self._in_view[j]) if self._in_view is not None else 'nan'!r}")
         self._raise(1 if 0 <= which < len(INPUT_NAMES) else 2, {})
 
     def _raise(self, rc: int, values: dict):

@@ -468,8 +468,14 @@ int fat_set_state(fat_ctrl *c, const double *buf, size_t len)
 
 int fat_step_io(fat_ctrl *c, double t, const double *in, double *out, int *bad_input)
 {
-    int n = c->p.n, ext = c->p.ref_kind == FAT_REF_EXTERNAL;
-    int rc = fat_step(c, t, in, in + n, c->p.velocity == FAT_VELOCITY_MEASURED ? in + 2 * n : NULL,
+    int n = c->p.n, ext = c->p.ref_kind == FAT_REF_EXTERNAL, i, rc;
+    for (i = 0; i < 6 * n; ++i)
+        if (!isfinite(in[i])) {
+            if (bad_input)
+                *bad_input = FAT_IO_BAD + i;
+            return FAT_E_INPUT;
+        }
+    rc = fat_step(c, t, in, in + n, c->p.velocity == FAT_VELOCITY_MEASURED ? in + 2 * n : NULL,
                       ext ? in + 3 * n : NULL, ext ? in + 4 * n : NULL, ext ? in + 5 * n : NULL, out, bad_input);
     if (rc == FAT_OK)
         fat_diagnostics(c, out);

@@ -131,8 +131,10 @@ int fat_set_state(fat_ctrl *c, const double *buf, size_t len);
 
 /* One sample with the FMU's buffers: in = [theta, theta_m, dtheta, theta_d, dtheta_d, ddtheta_d]
  * (n each; dtheta used only with FAT_VELOCITY_MEASURED, the reference only with FAT_REF_EXTERNAL),
- * out = the FAT_NDIAG(n) diagnostics of fat_diagnostics() (u first).  Returns as fat_step();
- * out is unchanged on error. */
+ * out = the FAT_NDIAG(n) diagnostics of fat_diagnostics() (u first).  Every entry of in, used or
+ * not, must be finite (as the FMUs require): else FAT_E_INPUT with *bad_input = FAT_IO_BAD + its
+ * index.  Otherwise returns as fat_step(); out is unchanged on error. */
+#define FAT_IO_BAD 100
 int fat_step_io(fat_ctrl *c, double t, const double *in, double *out, int *bad_input);
 
 /* sizeof(fat_params) and sizeof(fat_ctrl) of this build (for bindings and allocation). */
