@@ -15,7 +15,9 @@ __all__ = ["main"]
 DEFAULT_PLANT = "single_link_rig"
 DEFAULT_CONTROLLER = "fat"
 """The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
-CONTROLLER_HELP = ("fat (the plant's tuned FAT preset) | paper (the paper's gains, eqs. 39-40) | baseline (P-PI cascade) "
+CONTROLLER_HELP = ("fat (the plant's tuned model-free FAT preset, zero initial weights) | fat_priors (the comparison "
+                   "preset with initial weights from the nominal model) | paper (the paper's gains, eqs. 39-40) "
+                   "| baseline (P-PI cascade) "
                    f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 
@@ -161,6 +163,12 @@ def cmd_tune(args) -> int:
     return run(args)
 
 
+def cmd_ablate(args) -> int:
+    from .ablate import cmd_ablate as run
+
+    return run(args)
+
+
 def cmd_campaign(args) -> int:
     from .campaign import cmd_campaign as run
 
@@ -234,6 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "analysis; writes a preset")
     add_tune_arguments(tp)
     tp.set_defaults(func=cmd_tune)
+
+    from .ablate import add_ablate_arguments
+
+    bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
+                        "learning term alone, paper gains, baseline, at delay 0 and 1")
+    add_ablate_arguments(bl)
+    bl.set_defaults(func=cmd_ablate)
 
     from .campaign import add_arguments as add_campaign_arguments
 
