@@ -35,6 +35,7 @@ import zipfile
 from pathlib import Path
 
 from . import __version__
+from .atomic import atomic_open, write_bytes, write_text
 from .params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 from .resources import PACKAGE_DIR, checkout_dir, shipped_dir
 
@@ -178,8 +179,11 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     pkg, models = staging / "fjedr", staging / "models"
     pkg.mkdir(parents=True)
     models.mkdir()
-    # hashed under their repository paths (fjedr/x.py, fmu_src/x.py, models/x): the same id from a checkout or a wheel
-    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))]
+    # hashed under their repository paths (fjedr/x.py, fjedr/native/x, fmu_src/x.py, models/x): the same id from a
+    # checkout or a wheel
+    from .native import bundle as bundle_native, source_files as native_files
+
+    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))] + [("fjedr/native", p) for p in native_files()]
             + [("fmu_src", p) for p in sorted(FMU_SRC.glob("*.py"))])
     for folder, p in srcs:
         h.update(f"{folder}/{p.name}".encode() + b"\0" + p.read_bytes())
@@ -190,6 +194,7 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     build_id = h.hexdigest()
     for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
+    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller option step_impl = 1)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
 
@@ -245,13 +250,14 @@ def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: 
     module, _ = spec.base
     project = [pkg, models, FMU_SRC / "fjedr_fmu_base.py", FMU_SRC / f"{module}.py", work / "requirements.txt"]
     sys.modules.pop(spec.name, None)  # a previous build in this process must not be reused
-    path = FmuBuilder.build_FMU(script, dest=out_dir / f"{spec.name}.fmu", project_files=project,
+    path = FmuBuilder.build_FMU(script, dest=work / f"{spec.name}.fmu", project_files=project,
                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
     cls = getattr(importlib.import_module(spec.name), spec.class_name)
     slave = cls(instance_name="fjedr_build", resources=str(staging))
     postprocess(Path(path), slave)
     sys.modules.pop(spec.name, None)
-    return Path(path)
+    # built in the staging folder, then renamed into place: an interrupted build leaves no half FMU
+    return write_bytes(out_dir / f"{spec.name}.fmu", Path(path).read_bytes())
 
 
 def build_all(out_dir=DEFAULT_OUT, *, docs=DEFAULT_DOCS, n_values=CONTROLLER_N, models=None) -> list[Path]:
@@ -428,12 +434,10 @@ def postprocess(fmu: Path, slave) -> None:
 
 
 def _write_fmu(fmu: Path, xml: bytes, files: dict[str, bytes]) -> None:
-    tmp = fmu.with_name(fmu.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+    with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
         for name in sorted(files):
             z.writestr(name, files[name])
-    tmp.replace(fmu)
 
 
 def _front_linux_binary(files: dict[str, bytes], model: str, guid: str) -> None:
@@ -626,8 +630,7 @@ def write_docs(fmus: list[Path], path=DEFAULT_DOCS, specs: list[FmuSpec] | None 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = _GUIDE.replace("{version}", __version__).rstrip() + "\n\n" + reference_markdown(fmus, specs).rstrip() + "\n"
-    path.write_text(text)
-    return path
+    return write_text(path, text)
 
 
 _GUIDE = """\
