@@ -6,8 +6,8 @@ All in one run, on this machine, as ratios:
 
 * under fmpy (``setReal(theta, theta_m) + doStep + getReal(u)`` per step, the loop I/O
   pattern of ``benchmarks/bench_fmu_step.py``): ``fjedr_controller_native_n<k>.fmu``, the
-  pythonfmu ``fjedr_controller_n<k>.fmu`` with ``step_impl`` = 1 (C step) and = 2 (numpy
-  step), and the empty pass-through pythonfmu FMU with the same I/O (the floor of any
+  pythonfmu ``fjedr_controller_n<k>.fmu`` with ``step_impl`` = 2 (C step) and = 1 (numpy
+  step, its default), and the empty pass-through pythonfmu FMU with the same I/O (the floor of any
   pythonfmu FMU); FMUs built into a temporary folder;
 * in process: ``NativeFatController.step`` and the bare C call ``fat_step_io`` vs
   ``FatController.step`` (each followed by ``diagnostics()`` where the FMU would read them).
@@ -164,8 +164,8 @@ def main(argv=None) -> int:
         for n, py_fmu, nat_fmu in zip((1, 3), py_fmus, nat_fmus):
             pt_fmu = build_passthrough(6 * n, 11 * n + 2 * n * n + 4, out, f"n{n}")
             cands = {"native FMU": fmu_cost(nat_fmu, n, args.steps, args.rounds),
-                     "pythonfmu FMU, C step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 1}),
-                     "pythonfmu FMU, numpy step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 2}),
+                     "pythonfmu FMU, C step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 2}),
+                     "pythonfmu FMU, numpy step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 1}),
                      "empty pythonfmu FMU": fmu_cost(pt_fmu, n, args.steps, args.rounds)}
             times = {k: [] for k in cands}
             for _ in range(args.rounds):  # alternate, so machine load hits every candidate alike

@@ -193,7 +193,7 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     build_id = h.hexdigest()
     for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
-    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller option step_impl = 1)
+    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller parameter step_impl = 2)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
 

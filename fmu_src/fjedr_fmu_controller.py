@@ -25,11 +25,11 @@ velocity, used when ``velocity`` = 1), theta_d[i], dtheta_d[i], ddtheta_d[i]
 controller diagnostics.  Every setting of :class:`fjedr.controller.FatParams`
 except n and beta (fixed per built FMU) is a parameter.
 
-Parameter ``step_impl`` selects the implementation of the step: 1 = the C step of
-:mod:`fjedr.native` (bundled prebuilt library; default, writes u and the diagnostics
-straight into the output buffer), 2 = the numpy reference :class:`FatController`.
-Both give the same numbers to rounding (tests/test_native_fmu.py); if the C library
-cannot be loaded the FMU warns and uses the numpy step.
+Parameter ``step_impl`` selects the implementation of the step: 1 = the numpy reference
+:class:`FatController` (default: bit for bit with :func:`fjedr.sim.simulate`), 2 = the C
+step of :mod:`fjedr.native` (bundled prebuilt library, writing u and the diagnostics
+straight into the output buffer; equal to rounding, ~1 ulp, tests/test_native_fmu.py).
+If the C library cannot be loaded the FMU warns and uses the numpy step.
 """
 from __future__ import annotations
 
@@ -76,7 +76,8 @@ OUTPUTS = (
 """Outputs, all sampled (variability discrete, no direct feedthrough)."""
 
 STEP_IMPL_SPEC = ParamSpec("step_impl", ("step_impl",), "Integer", False, None,
-                           "implementation of the controller step", vmin=1, vmax=2, choices=("c", "numpy"))
+                           "implementation of the controller step (numpy: bit for bit with fjedr.sim; c: the same "
+                           "to rounding, about 4x less per-step cost)", vmin=1, vmax=2, choices=("numpy", "c"))
 _STRUCTURAL = ("beta",)
 _SKIP = ("name", "description") + _STRUCTURAL
 
@@ -103,10 +104,6 @@ class ControllerSlave(SlaveBase):
 
         self.add_parameters([Ts_SPEC], {"Ts": float(self.TS)}, n)
         self.add_parameters(specs_from_dataclass(FatParams, skip=_SKIP), self.DEFAULTS, n)
-        self._par["step_impl"] = 1  # not a FatParams key: kept out of the parameter table
-        self.add("Integer", "step_impl", "parameter", "fixed", STEP_IMPL_SPEC.description(),
-                 lambda: self._par["step_impl"], lambda v: self._set_par(STEP_IMPL_SPEC, v), vmin=1, vmax=2)
-        self._io = None
         self.add("Integer", "n", "local", "constant", "number of joints (fixed in this FMU)", lambda: n)
         self.add("Integer", "beta", "local", "constant", "number of Fourier basis terms (fixed in this FMU)",
                  lambda: int(self.BETA))
@@ -144,6 +141,13 @@ class ControllerSlave(SlaveBase):
             for m, (vname, vdoc) in enumerate(names):
                 self.add("Real", vname, "output", "discrete", vdoc, (lambda jj=j + m, get=get: get(jj)), unit=unit)
             j = sl.stop
+
+        # registered last (the native FMU, which is the C step, lists every variable but this one);
+        # not a FatParams key, so kept out of the parameter table
+        self._par["step_impl"] = 1
+        self._io = None
+        self.add("Integer", "step_impl", "parameter", "fixed", STEP_IMPL_SPEC.description(),
+                 lambda: self._par["step_impl"], lambda v: self._set_par(STEP_IMPL_SPEC, v), vmin=1, vmax=2)
 
     # ------------------------------------------------------------------ library object
     def _build(self) -> None:

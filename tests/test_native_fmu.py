@@ -65,9 +65,18 @@ def test_validators_report_nothing(native_dir, n):
 
 @pytest.mark.parametrize("n", NS)
 def test_variables_are_the_python_fmus(native_dir, fmu_dir, n):
-    """One definition: every ScalarVariable (name, vr, causality, unit, min, max, start) is the pythonfmu FMU's."""
+    """One definition: every ScalarVariable (name, vr, causality, unit, min, max, start) is the pythonfmu FMU's.
+
+    Except ``step_impl`` (numpy or C step), registered last by the pythonfmu FMU: the native FMU is the C step.
+    """
     nat, py = _md(native_dir / f"fjedr_controller_native_n{n}.fmu"), _md(fmu_dir / f"fjedr_controller_n{n}.fmu")
-    assert ET.tostring(nat.find("ModelVariables")) == ET.tostring(py.find("ModelVariables"))
+    py_vars = py.find("ModelVariables")
+    assert list(py_vars)[-1].get("name") == "step_impl"  # the one variable the C-only FMU leaves out
+    py_vars.remove(list(py_vars)[-1])
+    def variables(el):
+        return [ET.tostring(sv).strip() for sv in el]
+
+    assert variables(nat.find("ModelVariables")) == variables(py_vars)
     assert ET.tostring(nat.find("UnitDefinitions")) == ET.tostring(py.find("UnitDefinitions"))
     assert ET.tostring(nat.find("ModelStructure")) == ET.tostring(py.find("ModelStructure"))
     co = nat.find("CoSimulation")
@@ -169,24 +178,24 @@ def test_cosim_equals_python_fmu_every_preset(fmu_dir, native_dir, model, preset
     start = {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}
     plant_fmu = fmu_dir / f"fjedr_plant_{model}.fmu"
     py = cosim(fmu_dir / f"fjedr_controller_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
-               parameters={"controller": {**start, "step_impl": 2}})
+               parameters={"controller": {**start, "step_impl": 1}})
     nat = cosim(native_dir / f"fjedr_controller_native_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
                 parameters={"controller": start})
     py_c = cosim(fmu_dir / f"fjedr_controller_n{plant.n}.fmu", plant_fmu, 20.0, 0.01,
-                 parameters={"controller": {**start, "step_impl": 1}})
+                 parameters={"controller": {**start, "step_impl": 2}})
     for other in (nat, py_c):
         du, dd = _compare(py, other, plant.n)
         assert du <= 1e-12 and dd <= 1e-12, (du, dd)
 
 
 def test_pythonfmu_c_step_equals_its_numpy_step(fmu_dir):
-    """The pythonfmu controller FMU's step_impl = 1 (C) and 2 (numpy reference) give the same loop."""
+    """The pythonfmu controller FMU's step_impl = 2 (C) and 1 (numpy reference, default) give the same loop."""
     plant = load_plant("single_link_rig")
     ctrl, _, _ = make_controller("fat", plant, 0.01)
     start = {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}
     runs = [cosim(fmu_dir / "fjedr_controller_n1.fmu", fmu_dir / "fjedr_plant_single_link_rig.fmu", 20.0, 0.01,
-                  parameters={"controller": {**start, "step_impl": impl}}) for impl in (1, 2)]
-    assert not runs[0].summary.get("warnings")  # the bundled C library was loaded (no fallback warning)
+                  parameters={"controller": {**start, "step_impl": impl}}) for impl in (2, 1)]
+    assert not any("C step is not available" in w for w in runs[0].summary["fmu_warnings"])  # library loaded
     for col in runs[1].columns:
         a, b = runs[1].columns[col], runs[0].columns[col]
         assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(a)))), col
@@ -369,18 +378,22 @@ def test_reset_reproduces_the_first_run(native_dir):
     fmu.freeInstance()
 
 
-def test_step_impl_numpy_is_refused_by_the_native_fmu(native_dir):
-    """The native FMU implements step_impl = 1 only; 2 (numpy) is refused at exitInitializationMode, by name."""
-    lf = native(native_dir, 1)
-    lf.clear_messages()
-    fmu = lf.instance(init=False)
-    fmu.setInteger([lf.vr["step_impl"]], [2])
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    with pytest.raises(FMICallException):
-        fmu.exitInitializationMode()
-    assert any("step_impl = 2" in m for _, m in lf.messages), lf.messages
-    fmu.freeInstance()
+def test_unmapped_parameter_is_refused_unless_at_its_start_value(native_dir, tmp_path):
+    """A parameter of the description that the C code does not map is listed, and refused if changed, by name."""
+    from fjedr.native.fmu import python_model_description, vars_header
+
+    root, _ = python_model_description(1)
+    variables = root.find("ModelVariables")
+    variables.remove(list(variables)[-1])  # step_impl, which the native FMU leaves out
+    extra = ET.fromstring(ET.tostring(next(sv for sv in variables if sv.get("name") == "tau_v")))
+    extra.set("name", "new_option")
+    extra.set("valueReference", str(len(variables)))
+    variables.append(extra)
+    header = vars_header(root, 1, 5, "{guid}")
+    assert '{"new_option", FJV_REAL, FJV_PAR' in header
+    assert f"static const int FJV_UNSUPPORTED[1] = {{{len(variables) - 1}}};" in header
+    native_md = _md(native_dir / "fjedr_controller_native_n1.fmu")
+    assert "step_impl" not in {sv.get("name") for sv in native_md.find("ModelVariables")}
 
 
 def test_build_without_zig_gives_linux_only(tmp_path):

@@ -89,19 +89,28 @@ def _cache_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"fjedr_native_{os.getuid() if hasattr(os, 'getuid') else 0}"
 
 
-def library_path(build: bool = True) -> Path:
-    """Path of the shared library to load (compiled into the cache if needed and ``build``)."""
-    env = os.environ.get("FJEDR_NATIVE_LIB")
-    if env:
-        return Path(env)
-    bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
-    if bundled.exists():
-        return bundled
-    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{_SUFFIX}"
+def library_path(build: bool = True, target: str | None = None) -> Path:
+    """Path of the shared library to load (compiled into the cache if needed and ``build``).
+
+    ``target``: a zig target triple (e.g. ``x86_64-windows-gnu``) for a cross-compiled copy
+    in the cache (what FMU builds bundle; cached, so every build bundles the same bytes).
+    """
+    suffix = _SUFFIX
+    if target is None:
+        env = os.environ.get("FJEDR_NATIVE_LIB")
+        if env:
+            return Path(env)
+        bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
+        if bundled.exists():
+            return bundled
+    else:
+        suffix = ".dll" if "windows" in target else ".dylib" if "macos" in target else ".so"
+    tag = "" if target is None else f"-{target}"
+    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
     if not path.exists() and build:
         from .toolchain import compile_shared
 
-        compile_shared([SOURCE_DIR / "fat.c"], path, include=[SOURCE_DIR])
+        compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path
 
 
@@ -342,7 +351,7 @@ def bundle(dest) -> Path:
     """
     import shutil
 
-    from .toolchain import compile_shared, zig_available
+    from .toolchain import zig_available
 
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
@@ -350,10 +359,7 @@ def bundle(dest) -> Path:
         shutil.copy2(p, dest / p.name)
     shutil.copy2(library_path(), dest / f"libfjedr_fat{_SUFFIX}")
     if zig_available() and _SUFFIX != ".dll":
-        compile_shared([SOURCE_DIR / "fat.c"], dest / "libfjedr_fat.dll", target="x86_64-windows-gnu",
-                       include=[SOURCE_DIR])
-        for extra in list(dest.glob("*.pdb")) + list(dest.glob("*.lib")):  # zig's debug and import files
-            extra.unlink()
+        shutil.copy2(library_path(target="x86_64-windows-gnu"), dest / "libfjedr_fat.dll")
     return dest
 
 

@@ -52,6 +52,8 @@ PARAM_FIELDS = {
     "reference.q1": ("ref_q1", True), "reference.t0": ("ref_t0", False), "reference.t1": ("ref_t1", False),
 }
 """The parameters the C code implements: FMU base name -> fat_params field (and whether per joint)."""
+PYTHON_ONLY = ("step_impl",)
+"""Trailing variables of the pythonfmu controller FMU that the native FMU leaves out (it is the C step)."""
 FMI_FUNCTIONS = (
     "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
     "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
@@ -122,6 +124,13 @@ def model_description(n: int, source_hash: str) -> tuple[bytes, str, ET.Element]
     root.set("guid", guid)
     root.set("description", f"native C {spec.attrs['DESCRIPTION'][0].lower()}{spec.attrs['DESCRIPTION'][1:]}")
     root.set("generationTool", f"fjedr {__version__} (fjedr.native.fmu, C99)")
+    variables = root.find("ModelVariables")
+    tail = list(variables)[-len(PYTHON_ONLY):]
+    if [sv.get("name") for sv in tail] != list(PYTHON_ONLY):
+        raise ValueError(f"the pythonfmu controller must register {PYTHON_ONLY} last; its last variables are "
+                         f"{[sv.get('name') for sv in tail]}")
+    for sv in tail:  # last, so no other value reference or ModelStructure index changes
+        variables.remove(sv)
     co = root.find("CoSimulation")
     co.set("modelIdentifier", name)
     co.set("needsExecutionTool", "false")
