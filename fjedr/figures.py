@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_open
 from .plot import error_axes, pyplot, voltage_axes
 from .sim import Result, controller_rows
 
@@ -87,7 +88,8 @@ def paper_figures(res: Result, out_dir: str | Path, label: str, u_max, formats=(
         fig.tight_layout()
         for fmt in formats:
             path = out / f"{label}_{stem}.{fmt}"
-            fig.savefig(path)
+            with atomic_open(path, "wb") as fh:
+                fig.savefig(fh, format=fmt)
             written.append(path)
         plt.close(fig)
     return written
