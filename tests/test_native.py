@@ -30,8 +30,10 @@ def variants(n: int):
     yield "preset", base
     yield "measured+sigma+quintic", dataclasses.replace(
         base, velocity="measured", sigma_D=(1e-3,) * n, sigma_C=(2e-3,) * n, sigma_g=(0.05,) * n,
-        sigma_eta=(0.1,) * n, reference=dataclasses.replace(base.reference, kind="quintic", q1=(0.8,) * n, t1=1.5))
-    yield "external+no-filters", dataclasses.replace(base, tau_v=0.0, tau_md=0.0, D_hat0=(1e-3,) * n,
+        sigma_eta=(0.1,) * n, hold_saturated=True, u_max=(2.0,) * n,
+        reference=dataclasses.replace(base.reference, kind="quintic", q1=(0.8,) * n, t1=1.5))
+    yield "external+no-filters+desired", dataclasses.replace(base, tau_v=0.0, tau_md=0.0, D_hat0=(1e-3,) * n,
+                                                             regressor="desired",
                                                      C_hat0=(1e-4,) * n,
                                                      reference=dataclasses.replace(base.reference, kind="external"))
 
@@ -41,6 +43,7 @@ def run_open_loop(p, n, steps=400, seed=0):
     a, b = FatController(p, n, 0.01), NativeFatController(p, n, 0.01)
     rng = np.random.default_rng(seed)
     du = dd = 0.0
+    clipped = 0
     for k in range(steps):
         t = k * 0.01
         th = 0.8 * np.sin(0.9 * t + np.arange(n)) + 1e-3 * rng.standard_normal(n)
@@ -53,6 +56,9 @@ def run_open_loop(p, n, steps=400, seed=0):
         da, db = a.diagnostics(), b.diagnostics()
         assert set(da) == set(db)
         dd = max(dd, max(close(da[k_], db[k_]) for k_ in da))
+        clipped += int(np.sum(da["u"] != da["u_unsat"]))
+    if p.hold_saturated:
+        assert 0 < clipped < steps * n  # the hold is exercised both ways (joint-samples clipped and not)
     return du, dd, a, b
 
 
@@ -68,12 +74,19 @@ def test_step_equals_fatcontroller_for_every_option(n):
 
 def shipped_presets():
     out = []
+    from fjedr.presets import controller_file
+
     for m in shipped_plant_models():
-        out += [(m, "fat"), (m, "paper")]
+        for preset in ("fat", "fat_priors", "paper"):
+            try:
+                controller_file(preset, load_plant(m))
+            except ValueError:  # no such preset for this plant
+                continue
+            out.append((m, preset))
     return out
 
 
-@pytest.mark.parametrize("model,preset", [pytest.param(m, p, marks=[pytest.mark.slow] if m == "arm3" or p == "paper"
+@pytest.mark.parametrize("model,preset", [pytest.param(m, p, marks=[pytest.mark.slow] if m == "arm3" or p != "fat"
                                                        else []) for m, p in shipped_presets()])
 def test_closed_loop_equals_fatcontroller(model, preset):
     """20 s in-process loop with the shipped plant: u to 1e-12 V, diagnostics to 1e-12 (relative above 1)."""
@@ -192,7 +205,7 @@ def test_diagnostic_order_is_the_fmu_output_order(monkeypatch):
 
 
 def test_every_shipped_preset_loads_natively():
-    for path in sorted(MODELS_DIR.glob("*.fat.toml")) + [MODELS_DIR / "fat_paper.toml"]:
+    for path in sorted(MODELS_DIR.glob("*.fat*.toml")) + [MODELS_DIR / "fat_paper.toml"]:
         data = dict(load_toml(path))
         data.pop("controller", None)
         stem = path.name.split(".")[0]

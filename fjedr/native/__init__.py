@@ -7,8 +7,8 @@ reference implementation, this one is the fast option (about 50-100x less time p
 
 The shared library is looked for, in order, at ``$FJEDR_NATIVE_LIB``, next to this module
 (``libfjedr_fat.so`` / ``.dll`` / ``.dylib``: what an FMU bundles), and in the build cache
-(``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of the source tree, or a temporary
-folder), where it is compiled on first use with the host C compiler
+(``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of a source checkout, else
+``~/.cache/fjedr/native``), where it is compiled on first use with the host C compiler
 (:mod:`fjedr.native.toolchain`).  The cached file name carries a hash of the C sources, so
 a changed source is recompiled.
 """
@@ -45,6 +45,7 @@ DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("the
 _SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
 _VELOCITY = {"measured": 1, "estimated": 2}
 _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
+_REGRESSOR = {"measured": 1, "desired": 2}
 
 
 class NativeError(RuntimeError):
@@ -65,7 +66,8 @@ class fat_params(ctypes.Structure):
         [(k, _V) for k in ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")] + \
         [("ref_kind", ctypes.c_int)] + \
         [(k, _V) for k in ("ref_offset", "ref_amplitude", "ref_frequency", "ref_q0", "ref_q1")] + \
-        [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double)]
+        [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double), ("regressor", ctypes.c_int),
+         ("hold_saturated", ctypes.c_int)]
 
 
 def _source_hash() -> str:
@@ -76,16 +78,19 @@ def _source_hash() -> str:
 
 
 def _cache_dir() -> Path:
+    """$FJEDR_NATIVE_CACHE, else build/native/ of a source checkout, else ~/.cache/fjedr/native (or a temp dir)."""
     env = os.environ.get("FJEDR_NATIVE_CACHE")
     if env:
         return Path(env)
-    repo_build = SOURCE_DIR.parent.parent / "build" / "native"
-    try:
-        repo_build.mkdir(parents=True, exist_ok=True)
-        if os.access(repo_build, os.W_OK):
-            return repo_build
-    except OSError:
-        pass
+    checkout = SOURCE_DIR.parent.parent
+    for cand in ([checkout / "build" / "native"] if (checkout / "pyproject.toml").exists() else []) + \
+            [Path.home() / ".cache" / "fjedr" / "native"]:
+        try:
+            cand.mkdir(parents=True, exist_ok=True)
+            if os.access(cand, os.W_OK):
+                return cand
+        except OSError:
+            pass
     return Path(tempfile.gettempdir()) / f"fjedr_native_{os.getuid() if hasattr(os, 'getuid') else 0}"
 
 
@@ -169,6 +174,8 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     for key in ("offset", "amplitude", "frequency", "q0", "q1"):
         setattr(p, f"ref_{key}", vec(getattr(ref, key)))
     p.ref_t0, p.ref_t1 = float(ref.t0), float(ref.t1)
+    p.regressor = _REGRESSOR[params.regressor]
+    p.hold_saturated = int(bool(params.hold_saturated))
     return p
 
 

@@ -26,6 +26,8 @@ void fat_default_params(fat_params *p, int n, int beta, double ts)
     p->omega = 0.4 * PI;
     p->velocity = FAT_VELOCITY_ESTIMATED;
     p->ref_kind = FAT_REF_SINUSOID;
+    p->regressor = FAT_REGRESSOR_MEASURED;
+    p->hold_saturated = 0;
     p->ref_t0 = 0.0;
     p->ref_t1 = 2.0;
     for (j = 0; j < FAT_NMAX; ++j) {
@@ -110,6 +112,10 @@ int fat_check(const fat_params *p, char *msg, size_t len)
     if (p->velocity != FAT_VELOCITY_MEASURED && p->velocity != FAT_VELOCITY_ESTIMATED)
         return bad(msg, len, "velocity", -1, p->velocity, "must be one of the codes 1 (measured), 2 (estimated)");
     CHECK_SCALAR(tau_v, "tau_v", R_NONNEGATIVE)
+    if (p->regressor != FAT_REGRESSOR_MEASURED && p->regressor != FAT_REGRESSOR_DESIRED)
+        return bad(msg, len, "regressor", -1, p->regressor, "must be one of the codes 1 (measured), 2 (desired)");
+    if (p->hold_saturated != 0 && p->hold_saturated != 1)
+        return bad(msg, len, "hold_saturated", -1, p->hold_saturated, "must be true or false");
     CHECK_SCALAR(tau_md, "tau_md", R_NONNEGATIVE)
     CHECK_VEC(D_hat0, "D_hat0", R_FINITE)
     CHECK_VEC(C_hat0, "C_hat0", R_FINITE)
@@ -254,6 +260,7 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
     double thd[FAT_NMAX], dthd[FAT_NMAX], ddthd[FAT_NMAX], dth[FAT_NMAX], z[FAT_BETA_MAX];
     double est[FAT_NMAX][FAT_NCOL], e[FAT_NMAX], v[FAT_NMAX], dv[FAT_NMAX], S[FAT_NMAX];
     double thmd[FAT_NMAX], dthmd[FAT_NMAX], eth[FAT_NMAX], uu[FAT_NMAX], uc[FAT_NMAX], check;
+    const double *ra, *rw; /* regressor signals (a, w) at D_hat, C_hat: (dv, v) or (ddtheta_d, dtheta_d) */
     int j, k, b;
 
     if (theta_d == NULL) {
@@ -302,12 +309,14 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
         dv[j] = ddthd[j] - p->Lambda[j] * (dth[j] - dthd[j]);
         S[j] = dth[j] - v[j];
     }
+    ra = p->regressor == FAT_REGRESSOR_DESIRED ? ddthd : dv;
+    rw = p->regressor == FAT_REGRESSOR_DESIRED ? dthd : v;
     for (j = 0; j < n; ++j) {
         double Ddv = 0.0, Cv = 0.0;
         for (k = 0; k < n; ++k)
-            Ddv += est[j][k] * dv[k];
+            Ddv += est[j][k] * ra[k];
         for (k = 0; k < n; ++k)
-            Cv += est[j][n + k] * v[k];
+            Cv += est[j][n + k] * rw[k];
         thmd[j] = Ddv + Cv + est[j][2 * n] + c->r_inv[j] * theta[j] - p->K_D[j] * S[j];
     }
     /* voltage law, eq. (15) */
@@ -346,10 +355,10 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
         uc[j] = x < p->u_max[j] ? x : p->u_max[j];
     }
 
-    /* update laws (corrected (25)), one explicit Euler step */
+    /* update laws (corrected (25)), one explicit Euler step; hold_saturated: none for a clipped joint */
     for (j = 0; j < n; ++j)
-        for (k = 0; k < ncol; ++k) {
-            double phi = k < n ? S[j] * dv[k] : k < 2 * n ? S[j] * v[k - n] : k == 2 * n ? S[j] : eth[j];
+        for (k = 0; k < ncol && !(p->hold_saturated && uc[j] != uu[j]); ++k) {
+            double phi = k < n ? S[j] * ra[k] : k < 2 * n ? S[j] * rw[k - n] : k == 2 * n ? S[j] : eth[j];
             double iq = c->inv_q[j][k], sg = c->sigma[j][k];
             double *w = c->W[j][k];
             for (b = 0; b < beta; ++b) {

@@ -41,6 +41,7 @@ extern "C" {
 /* Codes of the text settings, 1-based as in the FMU (same order as fjedr's FatParams). */
 enum { FAT_VELOCITY_MEASURED = 1, FAT_VELOCITY_ESTIMATED = 2 };
 enum { FAT_REF_SINUSOID = 1, FAT_REF_QUINTIC = 2, FAT_REF_EXTERNAL = 3 };
+enum { FAT_REGRESSOR_MEASURED = 1, FAT_REGRESSOR_DESIRED = 2 };
 
 /* Return codes of fat_step() and fat_check(). */
 enum {
@@ -73,6 +74,9 @@ typedef struct fat_params {
     double ref_offset[FAT_NMAX], ref_amplitude[FAT_NMAX], ref_frequency[FAT_NMAX]; /* rad, rad, Hz */
     double ref_q0[FAT_NMAX], ref_q1[FAT_NMAX];   /* quintic end points, rad */
     double ref_t0, ref_t1;                       /* quintic start and end time, s */
+    int regressor;               /* signals at D_hat, C_hat in eq. (13) and their laws: FAT_REGRESSOR_MEASURED
+                                    (dv, v of eq. (7), the paper) or FAT_REGRESSOR_DESIRED (ddtheta_d, dtheta_d) */
+    int hold_saturated;          /* 1: hold the weights of joint j while its command is clipped */
 } fat_params;
 
 /* Diagnostics written by fat_diagnostics(), in this order (the FMU's output order):

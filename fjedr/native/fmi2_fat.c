@@ -69,7 +69,7 @@ static void start_values(Comp *c)
         const fjv_var *v = &FJV_VARS[i];
         if (v->kind == FJV_PAR && v->type == FJV_REAL)
             c->rpar[v->index] = v->start;
-        else if ((v->kind == FJV_PAR || v->kind == FJV_CONST) && v->type == FJV_INT)
+        else if ((v->kind == FJV_PAR || v->kind == FJV_CONST) && (v->type == FJV_INT || v->type == FJV_BOOL))
             c->ipar[v->index] = (int)v->start;
         else if (v->kind == FJV_OUT)
             c->out[v->index] = v->start;
@@ -251,8 +251,17 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetBoolean"), fmi2Error);
+    Comp *c = (Comp *)comp;
+    size_t i;
+    if (!c || (nvr && (!vr || !value)))
+        return fmi2Error;
+    for (i = 0; i < nvr; ++i) {
+        const fjv_var *v = lookup(c, vr[i], FJV_BOOL, "GetBoolean");
+        if (!v)
+            return fmi2Error;
+        value[i] = c->ipar[v->index] ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
@@ -313,8 +322,17 @@ fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
 
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
 {
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetBoolean"), fmi2Error);
+    Comp *c = (Comp *)comp;
+    size_t i;
+    if (!c || (nvr && (!vr || !value)))
+        return fmi2Error;
+    for (i = 0; i < nvr; ++i) {
+        const fjv_var *v = lookup(c, vr[i], FJV_BOOL, "SetBoolean");
+        if (!v || !settable(c, v, value[i]))
+            return fmi2Error;
+        c->ipar[v->index] = value[i] ? 1 : 0;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])

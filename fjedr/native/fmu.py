@@ -50,6 +50,7 @@ PARAM_FIELDS = {
     "reference.offset": ("ref_offset", True), "reference.amplitude": ("ref_amplitude", True),
     "reference.frequency": ("ref_frequency", True), "reference.q0": ("ref_q0", True),
     "reference.q1": ("ref_q1", True), "reference.t0": ("ref_t0", False), "reference.t1": ("ref_t1", False),
+    "regressor": ("regressor", False), "hold_saturated": ("hold_saturated", False),
 }
 """The parameters the C code implements: FMU base name -> fat_params field (and whether per joint)."""
 PYTHON_ONLY = ("step_impl",)
@@ -161,7 +162,7 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
         if int(sv.get("valueReference")) != i:
             raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
         typ = sv[0]
-        kind = {"Real": "FJV_REAL", "Integer": "FJV_INT"}.get(typ.tag)
+        kind = {"Real": "FJV_REAL", "Integer": "FJV_INT", "Boolean": "FJV_BOOL"}.get(typ.tag)
         if kind is None:
             raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native FMU")
         caus = sv.get("causality")
@@ -183,7 +184,8 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
             offsets.setdefault(base, (store, idx))
             if base not in PARAM_FIELDS:
                 unsupported.append(i)
-        start = float(typ.get("start", "0"))
+        start = {"true": 1.0, "false": 0.0}.get(typ.get("start"), None)
+        start = float(typ.get("start", "0")) if start is None else start
         rows.append(f"    {{{_c_str(sv.get('name'))}, {kind}, {cls}, {idx}, {_c_num(start)}}},")
     expected_in = [b for b in _INPUT_ORDER for _ in range(n)]
     if inputs != expected_in:
@@ -217,7 +219,7 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
         f"#define FJV_NIPAR {max(counts['ipar'], 1)}", f"#define FJV_NIN {counts['in']}",
         f"#define FJV_NOUT {counts['out']}", f"#define FJV_FAT_STATE {fat_state}",
         f"#define FJV_TS(rpar) ((rpar)[{ts_idx}])", "",
-        "enum { FJV_REAL, FJV_INT };", "enum { FJV_PAR, FJV_IN, FJV_OUT, FJV_CONST };",
+        "enum { FJV_REAL, FJV_INT, FJV_BOOL }; /* FJV_BOOL is stored as 0/1 in ipar */", "enum { FJV_PAR, FJV_IN, FJV_OUT, FJV_CONST };",
         "typedef struct { const char *name; int type; int kind; int index; double start; } fjv_var;", "",
         "/* indexed by value reference */", "static const fjv_var FJV_VARS[FJV_NVARS] = {", *rows, "};", "",
         "/* parameters the C code does not implement: refused unless at their start value */",
