@@ -7,7 +7,7 @@
  * inputs.csv: header "time,<input>,<input>,..." (e.g. time,theta[1],theta_m[1]) and one row per
  * sample t_k.  For each row the host sets the inputs, calls fmi2DoStep(t_k, t_k+1 - t_k) and
  * writes the time and every output after the step (u[1], e[1], ... in modelDescription order).
- * name=value arguments set parameters before initialisation (Real or Integer).  No Python and
+ * name=value arguments set parameters before initialisation (Real, Integer or Boolean).  No Python and
  * no runtime other than libc, libm and libdl is involved. */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -111,7 +111,8 @@ int main(int argc, char **argv)
         var[nvar].vr = (unsigned)strtoul(tmp, NULL, 10);
         attr(p, end, "causality", tmp, sizeof tmp);
         var[nvar].causality = tmp[0]; /* p(arameter), i(nput), o(utput), l(ocal) */
-        var[nvar].type = strstr(p, "<Integer") && strstr(p, "<Integer") < end ? 'I' : 'R';
+        var[nvar].type = strstr(p, "<Integer") && strstr(p, "<Integer") < end ? 'I'
+                       : strstr(p, "<Boolean") && strstr(p, "<Boolean") < end ? 'B' : 'R';
         ++nvar;
     }
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", argv[1], id);
@@ -121,7 +122,8 @@ int main(int argc, char **argv)
     }
     {
         LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
-        LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2SetInteger) LOAD(fmi2GetReal)
+        LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2SetInteger) LOAD(fmi2SetBoolean)
+        LOAD(fmi2GetReal)
         LOAD(fmi2DoStep) LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
         snprintf(path, sizeof path, "file://%s/resources", argv[1]);
         c = fmi2Instantiate("native_host", fmi2CoSimulation, guid, path, &cb, fmi2False, fmi2True);
@@ -140,6 +142,9 @@ int main(int argc, char **argv)
             if (var[v].type == 'I') {
                 fmi2Integer x = atoi(eq + 1);
                 CHECK(fmi2SetInteger(c, &var[v].vr, 1, &x));
+            } else if (var[v].type == 'B') { /* true, True or 1 */
+                fmi2Boolean x = (eq[1] == 't' || eq[1] == 'T' || eq[1] == '1') ? fmi2True : fmi2False;
+                CHECK(fmi2SetBoolean(c, &var[v].vr, 1, &x));
             } else {
                 fmi2Real x = atof(eq + 1);
                 CHECK(fmi2SetReal(c, &var[v].vr, 1, &x));
