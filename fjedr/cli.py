@@ -107,17 +107,37 @@ def cmd_reproduce(args) -> int:
 
     from .params import load_plant
 
+    from .presets import make_controller
+
     plant = load_plant(args.plant)
     out = Path(args.out)
-    print(f"Reproducing the experiment of section 5 on {plant.name}: theta_d = 1 - 0.5 sin(0.4 pi t), "
+    ref = make_controller(REPRODUCE_PRESETS[0][0], plant, args.ts)[0].params.reference
+    print(f"Reproducing the experiment of section 5 on {plant.name}: {_reference_text(ref, plant.n)}, "
           f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
     fmus = _reproduce_fmus(plant, out / "fmu") if args.engine == "fmu" else None
     rows = [(label, *_reproduce_run(plant, preset, label, args, fmus, out)) for preset, label in REPRODUCE_PRESETS]
-    print("\nrun      rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
+    print("\nrun      joint  rms|e| [rad]  max|e| [rad]  max|u| [V]  saturated after 2 s  linear analysis")
     for label, s, verdict in rows:
-        print(f"{label:<8} {s['rms_error'][0]:12.4f}  {s['max_abs_error'][0]:12.4f}  {s['max_abs_u'][0]:10.2f}  "
-              f"{s['saturation_fraction_after_2s'][0]:19.1%}  {verdict or '-'}")
+        for i in range(plant.n):
+            print(f"{label:<8} {i + 1:5d} {s['rms_error'][i]:13.4f}  {s['max_abs_error'][i]:12.4f}  "
+                  f"{s['max_abs_u'][i]:10.2f}  {s['saturation_fraction_after_2s'][i]:19.1%}  "
+                  f"{(verdict or '-') if i == 0 else ''}")
     return 0
+
+
+def _reference_text(ref, n: int) -> str:
+    """theta_d(t) of a :class:`fjedr.reference.ReferenceParams`, as ``reproduce`` prints it (per joint if they differ)."""
+    if ref.kind == "sinusoid":
+        c, a, f = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.offset, ref.amplitude, ref.frequency))
+        parts = [f"{c[i]:g} - {a[i]:g} sin(2 pi {f[i]:g} t)" for i in range(n)]
+    elif ref.kind == "quintic":
+        q0, q1 = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.q0, ref.q1))
+        parts = [f"quintic {q0[i]:g} -> {q1[i]:g} rad over {ref.t0:g}-{ref.t1:g} s" for i in range(n)]
+    else:
+        return "theta_d from the controller's reference input"
+    if len(set(parts)) == 1:
+        return f"theta_d = {parts[0]}" + (f" on each of the {n} joints" if n > 1 else "")
+    return ", ".join(f"theta_d[{i + 1}] = {p}" for i, p in enumerate(parts))
 
 
 def cmd_build_fmu(args) -> int:

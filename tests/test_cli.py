@@ -111,6 +111,18 @@ def test_reproduce_runs_both_presets_through_the_fmus(tmp_path, capsys):
     assert "tuned" in out and "paper" in out and "max |theta difference|" in out
 
 
+def test_reproduce_prints_the_plants_reference_and_every_joint(tmp_path, capsys):
+    assert main(["reproduce", "--plant", "two_link_planar", "--engine", "inprocess", "--stop-time", "1",
+                 "--points", "0", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "theta_d[1] = 0.8 - 0.4 sin(2 pi 0.2 t), theta_d[2] = 0.6 - 0.4 sin(2 pi 0.2 t)" in out
+    assert "1 - 0.5 sin" not in out
+    table = out[out.index("run      joint"):].splitlines()[1:]
+    assert [r.split()[:2] for r in table] == [["tuned", "1"], ["tuned", "2"], ["paper", "1"], ["paper", "2"]]
+    s = json.loads((tmp_path / "tuned" / "summary.json").read_text())
+    assert f"{s['rms_error'][1]:.4f}" in table[1]
+
+
 def test_reproduce_engine_fmu_refuses_a_plant_file_with_exit_2(tmp_path, capsys):
     from fjedr.params import MODELS_DIR
 
