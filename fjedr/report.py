@@ -26,7 +26,7 @@ from .argtypes import int_at_least, positive_float
 from .linear import to_jsonable
 from .plot import pyplot as _plt, shade_saturation
 
-__all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines"]
+__all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines", "run_stability"]
 
 _SAT_LABEL = "|u| > u_max (linear model not valid)"
 
@@ -267,7 +267,7 @@ def _html(a: dict, imgs: dict) -> str:
         *(["<p>Why:</p><ul>"] + [f"<li>{e(x)}</li>" for x in a.get("verdict_reasons") or []] + ["</ul>"]
           if a.get("verdict_reasons") else []),
         f"<p>Continuous model: {e(a['verdict_continuous'])}.<br>"
-        f"Run: {'stable' if a['run']['stable'] else 'not stable'} ({e(a['run']['stable_rule'])}); "
+        f"Run: {e(run_stability(a['run']))}; "
         f"the verdict {'agrees' if a['run']['agrees_with_verdict'] else '<b>disagrees</b>'} with it; "
         + (f"tracking {'within' if a['run']['tracks'] else '<b>outside</b>'} the bounds "
            f"({e(a['run']['tracking_rule'])}). " if "tracks" in a["run"] else "") +
@@ -413,6 +413,20 @@ def add_analyze_arguments(parser) -> None:
                              "cross-check the plant linearisation against finite differences of the FMU")
 
 
+def run_stability(run: dict) -> str:
+    """Whether the analysed run counts as stable, with the number that decides it against the rule.
+
+    "stable: max|e| 0.0125 rad over the second half meets the rule (...)" or "not stable:
+    max|e| 1.57 rad ... breaks the rule (...)"; a run with non-finite states says so.
+    """
+    rule = run["stable_rule"]
+    if not run.get("finite", True):
+        return f"not stable: the states are not finite (rule for a stable run: {rule})"
+    got = f"max|e| {max(run['max_abs_error']):.3g} rad over the second half"
+    return f"stable: {got} meets the rule ({rule})" if run["stable"] else \
+        f"not stable: {got} breaks the rule ({rule})"
+
+
 def verdict_lines(a: dict) -> list[str]:
     """A few lines that say what the analysis found (printed by :func:`cmd_analyze`)."""
     r = a["run"]
@@ -420,8 +434,7 @@ def verdict_lines(a: dict) -> list[str]:
     lines.append(f"run: rms|e| {max(r['rms_error']):.3g} rad, max|e| {max(r['max_abs_error']):.3g} rad over the "
                  f"second half, saturated {max(r['saturation_fraction']):.1%} of the samples: "
                  f"{'tracks' if r.get('tracks') else 'does not track'} ({r.get('tracking_rule', '')}); "
-                 f"{'stable' if r['stable'] else 'not stable'}, the verdict "
-                 f"{'agrees' if r['agrees_with_verdict'] else 'DISAGREES'}")
+                 f"{run_stability(r)}; the verdict {'agrees' if r['agrees_with_verdict'] else 'DISAGREES'}")
     lines += [f"  because {x}" for x in a.get("verdict_reasons") or []]
     fc = a.get("fmu_check")
     if fc:

@@ -1,0 +1,194 @@
+"""Numbers quoted in README.md and docs/*.md are those the current code produces.
+
+Each :class:`Quote` names a file, the quoted text with ``{field:format}`` placeholders
+where the numbers stand, and the computation (:data:`SOURCES`) that gives the fields.
+The test formats the text with the computed values, at the printed precision, and
+requires it in the file (whitespace, including line breaks, is normalised).  A number
+that changes with the code therefore fails here until the docs are updated.
+
+To add a number: put a ``Quote`` in :data:`QUOTES` (and a source if none computes it
+yet; a source is a function of no arguments returning a dict of fields, cached).
+Sources that take minutes are marked ``slow`` (``pytest -m slow``); the non-slow ones
+run the 20 s single-link experiments of the README (about 20 s of CPU in all).
+
+Numbers that are not checked here are printed by the command shown next to them
+(benchmark timings, which vary with the machine) or are inputs (model parameters,
+bounds of the acceptance).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Quote:
+    file: str
+    text: str
+    source: str
+    slow: bool = False
+
+
+# ------------------------------------------------------------------------------------------------ sources
+@functools.lru_cache(maxsize=None)
+def _analysis(plant: str, controller: str):
+    """``fjedr analyze --plant P --controller C`` (20 s, Ts = 10 ms, 50 points): (analysis, run)."""
+    from fjedr.linear import analyze
+    from fjedr.params import load_plant
+
+    return analyze(load_plant(plant), controller, stop_time=20.0, ts=0.01, points=50, return_result=True)
+
+
+def _pct(x) -> float:
+    return 100.0 * float(x)
+
+
+def _run_fields(plant: str, controller: str) -> dict:
+    """Per-joint run metrics (j1_rms, j1_max, j1_umax, j1_sat in %, ...) and the analysis' worst values."""
+    a, res = _analysis(plant, controller)
+    s = res.summary
+    out = {}
+    for i in range(len(s["rms_error"])):
+        out.update({f"j{i + 1}_rms": s["rms_error"][i], f"j{i + 1}_max": s["max_abs_error"][i],
+                    f"j{i + 1}_umax": s["max_abs_u"][i], f"j{i + 1}_sat": _pct(s["saturation_fraction_after_2s"][i])})
+    out["sat_all"] = _pct(max(s["saturation_fraction"]))
+    w = a["worst"]
+    out.update(rho=w["spectral_radius"], max_re=w["max_real_eig"], verdict=a["verdict"],
+               dm_ms=1e3 * w["dm_sampled"] if w.get("dm_sampled") is not None else math.nan)
+    unstable = [p["t"] for p in a["points"] if p["spectral_radius"] is not None and p["spectral_radius"] >= 1]
+    out["t_unstable"] = unstable[0] if unstable else math.nan
+    return out
+
+
+def _verdict_lines(plant: str, controller: str) -> dict:
+    from fjedr.report import verdict_lines
+
+    return {"lines": "\n".join(verdict_lines(_analysis(plant, controller)[0]))}
+
+
+def _sup10(x: float, digits: int = 2) -> str:
+    """3.8·10⁴ style (as the README prints powers of ten)."""
+    e = int(math.floor(math.log10(abs(x))))
+    sup = str(e).translate(str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹"))
+    return f"{x / 10 ** e:.{digits - 1}f}·10{sup}"
+
+
+def _paper_s_loop() -> dict:
+    """K_D/D_i of the paper's gains on the rig (D_i = D/(rK), eq. 12) against pi/Ts."""
+    from fjedr.params import load_plant
+    from fjedr.presets import make_controller
+    from fjedr.rigid import make_rigid
+
+    plant = load_plant("single_link_rig")
+    D_i = float(make_rigid(plant).D(np.zeros(1))[0, 0]) / (plant.joint.r[0] * plant.joint.K[0])
+    K_D = float(make_controller("paper", plant, 0.01)[0].params.K_D[0])
+    return {"D_i": D_i, "D_i_sup": _sup10(D_i), "ratio": K_D / D_i, "ratio_sup": _sup10(K_D / D_i),
+            "nyquist": math.pi / 0.01}
+
+
+@functools.lru_cache(maxsize=None)
+def _robustness(plant: str) -> dict:
+    """``fjedr campaign --plant P``: nominal, 20 seeded +-20 % plants, nominal + constant phi = 10 % u_max.
+
+    Worst over the cases, per joint: rms, max (rad), saturation after 2 s (%).
+    """
+    from fjedr.campaign import robustness_cases, run_case
+    from fjedr.params import load_plant
+
+    recs = [run_case(c) for c in robustness_cases(load_plant(plant), "fat", count=20, rel=0.2)]
+    assert all(r["status"] == "ok" for r in recs), [r.get("error") for r in recs]
+    out = {}
+    for key, name in (("rms_error", "rms"), ("max_abs_error", "max"), ("saturation_fraction_after_2s", "sat")):
+        worst = np.max([r["summary"][key] for r in recs], axis=0)
+        for i, v in enumerate(worst):
+            out[f"j{i + 1}_{name}"] = _pct(v) if name == "sat" else float(v)
+        out[f"all_{name}"] = _pct(worst.max()) if name == "sat" else float(worst.max())
+    return out
+
+
+SOURCES = {
+    "rig tuned": lambda: _run_fields("single_link_rig", "fat"),
+    "rig paper": lambda: _run_fields("single_link_rig", "paper"),
+    "rig paper verdict": lambda: _verdict_lines("single_link_rig", "paper"),
+    "rig paper S-loop": _paper_s_loop,
+    "quanser tuned": lambda: _run_fields("quanser_rotflex", "fat"),
+    "two_link tuned": lambda: _run_fields("two_link_planar", "fat"),
+    "arm3 tuned": lambda: _run_fields("arm3", "fat"),
+    "rig robustness": lambda: _robustness("single_link_rig"),
+    "quanser robustness": lambda: _robustness("quanser_rotflex"),
+    "two_link robustness": lambda: _robustness("two_link_planar"),
+    "arm3 robustness": lambda: _robustness("arm3"),
+}
+
+# ------------------------------------------------------------------------------------------------ quotes
+QUOTES = (
+    # README: the experiment of section 5 (fjedr reproduce)
+    Quote("README.md", "| tuned (`models/single_link_rig.fat.toml`) | {j1_rms:.4f} | {j1_max:.4f} | {j1_umax:.2f} | "
+          "{j1_sat:.1f} % | sampled loop at Ts = 10 ms stable along the trajectory (max spectral radius {rho:.4f}) |",
+          "rig tuned"),
+    Quote("README.md", "| paper (eqs. 39–40, `models/fat_paper.toml`) | {j1_rms:.4f} | {j1_max:.4f} | {j1_umax:.2f} | "
+          "{j1_sat:.0f} % | unstable from t = {t_unstable:g} s: spectral radius {rho:.1f}, at samples where the "
+          "command saturates |", "rig paper"),
+    Quote("README.md", "the S-loop pole K_D/D_i is about {ratio_sup} rad/s (D_i = D/(rK) = {D_i_sup} s² for the "
+          "rig's plausible values), far above the Nyquist frequency π/Ts = {nyquist:.0f} rad/s", "rig paper S-loop"),
+    Quote("README.md", "(rms {j1_rms:.2f} rad)", "rig paper"),
+    # README: all tuned presets, nominal columns (the robustness columns: slow)
+    Quote("README.md", "| `single_link_rig` (paper's) | {j1_rms:.4f} / {j1_max:.4f}, {j1_sat:.0f} % |", "rig tuned"),
+    Quote("README.md", "| `quanser_rotflex` (paper's) | {j1_rms:.4f} / {j1_max:.4f}, {j1_sat:.0f} % |", "quanser tuned"),
+    Quote("README.md", "| {rho:.3f} |\n| `quanser_rotflex`", "rig tuned"),
+    Quote("README.md", "| {rho:.3f} |\n| `two_link_planar`", "quanser tuned"),
+    Quote("README.md", "| joint 1: {j1_rms:.4f} / {j1_max:.4f}, joint 2: {j2_rms:.4f} / {j2_max:.4f}, "
+          "{j1_sat:.0f} % |", "two_link tuned", slow=True),
+    Quote("README.md", "| {rho:.3f} |\n| `arm3`", "two_link tuned", slow=True),
+    Quote("README.md", "| {j1_rms:.4f} / {j1_max:.4f}, {j2_rms:.4f} / {j2_max:.4f}, {j3_rms:.4f} / {j3_max:.4f}, "
+          "{j1_sat:.0f} % |", "arm3 tuned", slow=True),
+    Quote("README.md", "| {rho:.3f} (delay margin only {dm_ms:.1f} ms) |", "arm3 tuned", slow=True),
+    Quote("README.md", "| `single_link_rig` (paper's) | 0.0064 / 0.0125, 0 % | {all_rms:.4f} / {all_max:.4f}, "
+          "{all_sat:.0f} % |", "rig robustness", slow=True),
+    Quote("README.md", "| {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.978 |", "quanser robustness", slow=True),
+    Quote("README.md", "| joint 1: {j1_rms:.4f} / {j1_max:.4f}, joint 2: {j2_rms:.4f} / {j2_max:.4f}, {all_sat:.0f} % "
+          "| 0.984 |", "two_link robustness", slow=True),
+    Quote("README.md", "| worst joint {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.940", "arm3 robustness",
+          slow=True),
+    # docs/analysis.md
+    Quote("docs/analysis.md", "{lines}", "rig paper verdict"),
+    Quote("docs/analysis.md", "the verdict is \"{verdict}\", the continuous model's max Re(eig) is {max_re:.3g} 1/s, "
+          "and the run has rms|e| {j1_rms:.4f} rad, max|e| {j1_max:.4f} rad over 10-20 s with {sat_all:.1f} % of the "
+          "samples saturated", "rig tuned"),
+    Quote("docs/analysis.md", "K_D/D_i = {ratio:.1e} rad/s far above pi/Ts = {nyquist:.0f} rad/s", "rig paper S-loop"),
+    Quote("docs/analysis.md", "and a spectral radius of {rho:.1f}", "rig paper"),
+    # docs/cosim.md
+    Quote("docs/cosim.md", "({j1_rms:.4f} / {j1_max:.4f} rad on the paper case)", "rig tuned"),
+)
+
+
+def _norm(text: str) -> str:
+    return " ".join(text.split())
+
+
+@functools.lru_cache(maxsize=None)
+def _fields(source: str) -> dict:
+    return SOURCES[source]()
+
+
+@pytest.mark.parametrize("quote", [pytest.param(q, marks=[pytest.mark.slow] if q.slow else [],
+                                                id=f"{q.file}:{q.source}:{k}") for k, q in enumerate(QUOTES)])
+def test_quoted_numbers_are_current(quote):
+    expected = quote.text.format(**_fields(quote.source))
+    doc = (REPO / quote.file).read_text(encoding="utf-8")
+    assert _norm(expected) in _norm(doc), f"{quote.file} should say (from the current code):\n{expected}"
+
+
+def test_every_quote_has_a_source_and_a_file():
+    assert {q.source for q in QUOTES} <= set(SOURCES)
+    assert all((REPO / q.file).is_file() for q in QUOTES)
+    from string import Formatter
+
+    assert all(any(f for _, f, _, _ in Formatter().parse(q.text)) for q in QUOTES), "a quote without a number"
