@@ -822,6 +822,10 @@ def linearize_point(models: _Models, ctrl, rec: dict, x: np.ndarray, u_applied, 
                                  "sampled_max_abs": float(np.abs(removed_dt).max()) if removed_dt.size else None,
                                  "count": int(removed_ct.size)},
     }
+    out["eigs"] = [[float(e.real), float(e.imag)] for e in eig_ct]          # pole maps of the report
+    out["eigs_sampled"] = [[float(e.real), float(e.imag)] for e in eig_dt]
+    out["_loop"] = {"continuous": [m.tolist() for m in (A_L, B_L, C_L, D_L)],
+                    "sampled": [m.tolist() for m in (A_Ld, B_Ld, C_Ld, D_L)]}
     if bode_omega is not None:
         Lw = _freqresp(A_L, B_L, C_L, D_L, 1j * bode_omega)
         wd = bode_omega[bode_omega < math.pi / ts]
@@ -1679,7 +1683,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
     bode_at = set(idx[np.unique(np.round(np.linspace(0, idx.size - 1, bode_points)).astype(int))].tolist()) \
         if bode_points else set()
     bode_omega = np.logspace(-1, math.log10(max(10 * math.pi / ts, 1e3)), 400)
-    rows, bode = [], []
+    rows, bode, loops = [], [], []
     saved = ctrl.get_state()
     t_lin = _time.perf_counter()
     for i_pt, k in enumerate(idx):
@@ -1691,6 +1695,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
         pt = linearize_point(models, ctrl, r_, X[k], UA[k], phi_f(r_["t"]), ts,
                              bode_omega=bode_omega if int(k) in bode_at else None)
         pt["saturated"] = bool(over[k])
+        loops.append(pt.pop("_loop"))
         if "_bode" in pt:
             b = pt.pop("_bode")
             b["saturated"] = pt["saturated"]
@@ -1775,6 +1780,8 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
     }
     out["worst"]["delay_margin_vs_zoh"] = (None if not np.isfinite(out["worst"]["dm"])
                                            else out["worst"]["dm"] / (ts / 2))
+    # state-space (A, B, C, D) of L = -K P at the point of the largest spectral radius (Nyquist, |S|, |T|)
+    out["worst_loop"] = {"t": float(tt[int(np.argmax(rho))]), "ts": ts, **loops[int(np.argmax(rho))]}
     out["fmu_check"] = None
     if fmu_dir is not None:
         out["fmu_check"] = _fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)

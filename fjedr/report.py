@@ -59,8 +59,10 @@ def figures(analysis: dict, run_result=None) -> dict:
 
     ``eigs`` (max Re(eig) of the continuous model), ``rho`` (spectral radius of the
     sampled loop), ``margins`` (gain, phase, delay margins and Ms, continuous and
-    sampled), ``bode`` (L at the Bode points), and with a run ``run`` (tracking
-    and command).
+    sampled), ``bode`` (L at the Bode points), ``poles`` (eigenvalue maps, s- and
+    z-plane, colour = time), ``nyquist`` and ``sensitivity`` (L, |S|, |T| at the
+    point of the largest spectral radius), and with a run ``run`` (tracking and
+    command).
     """
     plt = _plt()
     pts = analysis["points"]
@@ -133,6 +135,9 @@ def figures(analysis: dict, run_result=None) -> dict:
         fig.tight_layout()
         figs["bode"] = fig
 
+    figs.update(_pole_figures(plt, analysis))
+    figs.update(_frequency_figures(plt, analysis))
+
     if run_result is not None:
         n = analysis["n"]
         tr = run_result.time
@@ -162,6 +167,92 @@ def figures(analysis: dict, run_result=None) -> dict:
         fig.tight_layout()
         figs["run"] = fig
     return figs
+
+
+def _pole_figures(plt, analysis: dict) -> dict:
+    """``poles``: closed-loop eigenvalues at every point, s-plane and z-plane, colour = time, x = saturated."""
+    pts = [p for p in analysis["points"] if p.get("eigs")]
+    if not pts:
+        return {}
+    import matplotlib.colors as mcolors
+
+    t0, t1 = pts[0]["t"], max(pts[-1]["t"], pts[0]["t"] + 1e-9)
+    norm = mcolors.Normalize(t0, t1)
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4.4))
+    for ax, key in zip(axs, ("eigs", "eigs_sampled")):
+        for sat, marker in ((False, "o"), (True, "x")):
+            sel = [p for p in pts if p["saturated"] == sat]
+            if not sel:
+                continue
+            e = np.array([v for p in sel for v in p[key]], float).reshape(-1, 2)
+            c = np.concatenate([np.full(len(p[key]), p["t"]) for p in sel])
+            sc = ax.scatter(e[:, 0], e[:, 1], c=c, cmap="viridis", norm=norm, s=12, marker=marker,
+                            label="saturated sample" if sat else "unsaturated sample")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    axs[0].axvline(0.0, color="k", lw=0.8)
+    axs[0].set_xscale("symlog", linthresh=1.0)
+    axs[0].set_xlabel("Re(s) [1/s] (symlog)")
+    axs[0].set_ylabel("Im(s) [rad/s]")
+    axs[0].set_title("Continuous model, frozen time", fontsize=9)
+    th = np.linspace(0, 2 * np.pi, 400)
+    axs[1].plot(np.cos(th), np.sin(th), "k", lw=0.8)
+    axs[1].set_aspect("equal", adjustable="datalim")
+    axs[1].set_xlabel("Re(z)")
+    axs[1].set_ylabel("Im(z)")
+    axs[1].set_title(f"Sampled loop (Ts = {analysis['ts'] * 1e3:g} ms), unit circle", fontsize=9)
+    fig.colorbar(sc, ax=axs, label="t [s]", shrink=0.9)
+    fig.suptitle("Closed-loop eigenvalues along the run (colour = time of the analysis point)", fontsize=10)
+    return {"poles": fig}
+
+
+def _frequency_figures(plt, analysis: dict) -> dict:
+    """``nyquist`` and ``sensitivity`` (|S|, |T|) of L at the point of the largest spectral radius."""
+    from .analysis.frequency import worst_point_responses
+
+    r = worst_point_responses(analysis)
+    if r is None:
+        return {}
+    n = analysis["n"]
+    where = f"at t = {r['t']:.3g} s (largest spectral radius)"
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    for which, style in (("continuous", "-"), ("sampled", "--")):
+        L = r[which]["L"]
+        for j in range(n):
+            z = L[:, j, j]
+            jl = f" L[{j + 1},{j + 1}]" if n > 1 else ""
+            line, = ax.plot(z.real, z.imag, style, color=f"C{j}", lw=1.0, label=f"{which}{jl}")
+            ax.plot(z.real, -z.imag, style, color=line.get_color(), lw=0.5, alpha=0.5)
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(th), np.sin(th), color="grey", lw=0.6, ls=":", label="|L| = 1")
+    ax.plot([-1], [0], "r+", ms=12, mew=2, label="-1")
+    ax.set_xlim(-3, 3)
+    ax.set_ylim(-3, 3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title(f"Nyquist plot of L = -K P {where}\n(zoomed to |Re|, |Im| <= 3; thin: negative frequencies)",
+                 fontsize=9)
+    fig.tight_layout()
+    out = {"nyquist": fig}
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for which, style in (("continuous", "-"), ("sampled", "--")):
+        w, S, T = (r[which][k] for k in ("omega", "S", "T"))
+        ax.semilogx(w, 20 * np.log10(S), style, color="C0", label=f"|S| {which} (peak {S.max():.3g})")
+        ax.semilogx(w, 20 * np.log10(T), style, color="C1", label=f"|T| {which} (peak {T.max():.3g})")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.axvline(math.pi / r["ts"], color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("omega [rad/s]  (dotted: Nyquist frequency pi/Ts)")
+    ax.set_ylabel("[dB]" + (" (largest singular value)" if n > 1 else ""))
+    ax.set_title(f"S = (I + L)^-1 and T = I - S at the plant voltage input, {where}", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    out["sensitivity"] = fig
+    return out
 
 
 def _phase_limits(bode):
@@ -295,6 +386,10 @@ def _html(a: dict, imgs: dict) -> str:
         _img(imgs, "rho", "spectral radius of the sampled loop vs time"),
         "<h2>Margins</h2>", _img(imgs, "margins", "gain, phase and delay margins and Ms vs time"),
         "<h2>Bode plots of L</h2>", _img(imgs, "bode", "Bode plots of the loop transfer at three times"),
+        "<h2>Pole maps</h2>", _img(imgs, "poles", "closed-loop eigenvalues in the s- and z-plane, colour = time"),
+        "<h2>Nyquist plot and sensitivities at the worst point</h2>",
+        _img(imgs, "nyquist", "Nyquist plot of the loop transfer at the point of the largest spectral radius"),
+        _img(imgs, "sensitivity", "magnitude of S and T at the point of the largest spectral radius"),
     ]
     if "run" in imgs:
         parts += ["<h2>The run</h2>", _img(imgs, "run", "tracking and command of the run")]

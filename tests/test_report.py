@@ -6,6 +6,7 @@ import json
 import re
 from html.parser import HTMLParser
 
+import numpy as np
 import pytest
 
 from fmu_fixtures import fmu_dir  # noqa: F401
@@ -48,13 +49,42 @@ def test_report_files_exist_and_embed_the_figures(baseline_report):
     tags = _Tags()
     tags.feed(text)
     assert not tags.external                          # readable offline: nothing to fetch
-    assert len(tags.imgs) >= 5                       # eigs, rho, margins, bode, run
+    assert len(tags.imgs) >= 8                       # eigs, rho, margins, bode, poles, nyquist, sensitivity, run
     for src in tags.imgs:
         png = base64.b64decode(src.split(",", 1)[1], validate=True)
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
-    for name in ("eigs", "rho", "margins", "bode", "run"):
+    for name in ("eigs", "rho", "margins", "bode", "run", "poles", "nyquist", "sensitivity"):
         assert (out / f"fig_{name}.png").stat().st_size > 1000
     assert a["verdict"] in text
+
+
+def test_pole_map_holds_every_points_eigenvalues_coloured_by_time(baseline_report):
+    a, _, _ = baseline_report
+    fig = figures(a)["poles"]
+    s_plane, z_plane = fig.axes[:2]
+    for ax, key in ((s_plane, "eigs"), (z_plane, "eigs_sampled")):
+        offsets = np.concatenate([c.get_offsets() for c in ax.collections])
+        colours = np.concatenate([c.get_array() for c in ax.collections])
+        want = np.array([e for p in a["points"] for e in p[key]])
+        np.testing.assert_allclose(np.sort(offsets[:, 0]), np.sort(want[:, 0]))
+        assert set(np.round(colours, 9)) == {round(p["t"], 9) for p in a["points"]}
+    # the largest |z| on the z-plane map is the spectral radius of the verdict
+    rho = max(abs(complex(*e)) for p in a["points"] for e in p["eigs_sampled"])
+    assert rho == pytest.approx(a["worst"]["spectral_radius"], rel=1e-12)
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
+def test_verdict_lines_say_which_way_the_stability_rule_went():
+    from fjedr.report import run_stability
+
+    rule = "finite and max |e| over the second half < 0.25 rad"
+    bad = {"finite": True, "stable": False, "max_abs_error": [1.5654], "stable_rule": rule}
+    good = {"finite": True, "stable": True, "max_abs_error": [0.0125], "stable_rule": rule}
+    assert run_stability(bad) == f"not stable: max|e| 1.57 rad over the second half breaks the rule ({rule})"
+    assert run_stability(good).startswith("stable: max|e| 0.0125 rad over the second half meets the rule")
+    assert "not finite" in run_stability({**bad, "finite": False})
 
 
 def test_analysis_json_is_strict_and_complete(baseline_report):
