@@ -150,10 +150,28 @@ def voltage_axes(ax, t, u, u_unsat, u_max, *, label: str, color="C0") -> None:
     ax.grid(True, alpha=0.3)
 
 
+STEADY_FROM = 2.0
+"""s: the linear error axis is scaled to the error after this time (the start-up transient is clipped)."""
+
+
 def error_axes(ax_lin, ax_log, t, e, *, label: str, color="C0") -> None:
-    """e(t) in mrad on ``ax_lin``; |e| on a log scale on ``ax_log`` (either may be None)."""
+    """e(t) in mrad on ``ax_lin``, scaled to the error after :data:`STEADY_FROM`; |e| on a log scale on ``ax_log``.
+
+    Either axis may be None.  Several calls on the same axes widen the linear scale
+    to the largest steady error of the runs drawn; the larger start-up error (theta(0)
+    = 0 against theta_d(0) = 1 rad in the paper's experiment) is clipped and said so.
+    """
     if ax_lin is not None:
         ax_lin.plot(t, 1e3 * e, color=color, lw=0.9, label=label)
+        steady = np.abs(e[t >= STEADY_FROM])
+        zoom = max(getattr(ax_lin, "_fjedr_zoom", 0.0), 1.3e3 * float(steady.max()) if steady.size else 0.0)
+        if zoom > 0 and 1e3 * np.max(np.abs(e)) > zoom:
+            ax_lin._fjedr_zoom = zoom
+            ax_lin.set_ylim(-zoom, zoom)
+            if not getattr(ax_lin, "_fjedr_clip_note", False):
+                ax_lin.text(0.01, 0.03, f"scaled to t >= {STEADY_FROM:g} s: start-up transient clipped",
+                            transform=ax_lin.transAxes, fontsize=7, color="grey")
+                ax_lin._fjedr_clip_note = True
         ax_lin.set_ylabel("e = theta - theta_d [mrad]")
         ax_lin.grid(True, alpha=0.3)
     if ax_log is not None:
