@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmu_fixtures import fmu_dir  # noqa: F401
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -192,3 +193,33 @@ def test_every_quote_has_a_source_and_a_file():
     from string import Formatter
 
     assert all(any(f for _, f, _, _ in Formatter().parse(q.text)) for q in QUOTES), "a quote without a number"
+
+
+# ------------------------------------------------------------------------------------------------ doc examples
+def _python_blocks(md: str) -> list[str]:
+    text = (REPO / md).read_text(encoding="utf-8")
+    return [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+
+
+def test_cosim_doc_python_example_runs(fmu_dir, tmp_path):
+    """docs/cosim.md's Python example, as written, from a directory laid out as the repository after build-fmu."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from fjedr.ssp import build_loop_ssp
+
+    pytest.importorskip("libcosimpy")
+    (block,) = _python_blocks("docs/cosim.md")
+    build = tmp_path / "build" / "fmu"
+    build.mkdir(parents=True)
+    for f in fmu_dir.glob("*.fmu"):
+        shutil.copy(f, build / f.name)
+    build_loop_ssp("single_link_rig", build, build / "fjedr_loop_single_link_rig.ssp")
+    (tmp_path / "models").symlink_to(REPO / "models")
+    code = block + "\nprint(res.summary['finite'], lib.summary['finite'], con.summary['finite'])\n"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.split()[-3:] == ["True", "True", "True"]
