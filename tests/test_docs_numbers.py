@@ -155,7 +155,7 @@ QUOTES = (
           "{all_sat:.0f} % |", "rig robustness", slow=True),
     Quote("README.md", "| {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.978 |", "quanser robustness", slow=True),
     Quote("README.md", "| joint 1: {j1_rms:.4f} / {j1_max:.4f}, joint 2: {j2_rms:.4f} / {j2_max:.4f}, {all_sat:.0f} % "
-          "| 0.984 |", "two_link robustness", slow=True),
+          "| 0.995 |", "two_link robustness", slow=True),
     Quote("README.md", "| worst joint {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.940", "arm3 robustness",
           slow=True),
     # docs/analysis.md
