@@ -39,14 +39,21 @@ REPRODUCE_PRESETS = (("fat", "tuned"), ("paper", "paper"))
 """(controller spec, run label) of the two runs of ``fjedr reproduce``."""
 
 
-def _reproduce_fmus(plant, out):
-    """Build the controller FMU for plant.n joints and the plant FMU into ``out`` (fresh every time)."""
-    from .fmu_build import build_all, plant_models
+def _check_fmu_plant(plant) -> None:
+    """The FMU engine of ``reproduce`` needs a shipped model (its plant FMU); else one line, exit 2."""
+    from .fmu_build import plant_models
     from .params import ParamError
 
     if plant.name not in plant_models():
         raise ParamError("--plant", "--plant", plant.name, "the FMU engine needs a shipped model "
                          f"({', '.join(plant_models())}); use --engine inprocess for a plant file")
+
+
+def _reproduce_fmus(plant, out):
+    """Build the controller FMU for plant.n joints and the plant FMU into ``out`` (fresh every time)."""
+    from .fmu_build import build_all
+
+    _check_fmu_plant(plant)
     print(f"building the FMUs into {out} ...", flush=True)
     ctrl_fmu, plant_fmu = build_all(out, docs=None, n_values=(plant.n,), models=[plant.name])
     return ctrl_fmu, plant_fmu
@@ -111,6 +118,8 @@ def cmd_reproduce(args) -> int:
 
     plant = load_plant(args.plant)
     out = Path(args.out)
+    if args.engine == "fmu":
+        _check_fmu_plant(plant)
     ref = make_controller(REPRODUCE_PRESETS[0][0], plant, args.ts)[0].params.reference
     print(f"Reproducing the experiment of section 5 on {plant.name}: {_reference_text(ref, plant.n)}, "
           f"theta(0) = 0, {args.stop_time:g} s, Ts = {args.ts * 1e3:g} ms, engine: {args.engine}", flush=True)
