@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from fjedr.analysis.frequency import loop_response, loop_system, sensitivities, worst_point_responses
-from fjedr.linear import analyze
+from fjedr.analysis import analyze
 
 
 def test_sensitivities_of_a_known_loop():

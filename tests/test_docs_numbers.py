@@ -41,7 +41,7 @@ class Quote:
 @functools.lru_cache(maxsize=None)
 def _analysis(plant: str, controller: str):
     """``fjedr analyze --plant P --controller C`` (20 s, Ts = 10 ms, 50 points): (analysis, run)."""
-    from fjedr.linear import analyze
+    from fjedr.analysis import analyze
     from fjedr.params import load_plant
 
     return analyze(load_plant(plant), controller, stop_time=20.0, ts=0.01, points=50, return_result=True)
