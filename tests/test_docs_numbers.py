@@ -94,23 +94,47 @@ def _paper_s_loop() -> dict:
             "nyquist": math.pi / 0.01}
 
 
-@functools.lru_cache(maxsize=None)
-def _robustness(plant: str) -> dict:
-    """``fjedr campaign --plant P``: nominal, 20 seeded +-20 % plants, nominal + constant phi = 10 % u_max.
+def _metrics(summaries: list[dict], prefix: str) -> dict:
+    """Worst over ``summaries`` per joint: {prefix}j1_rms, {prefix}j1_max, {prefix}j1_sat (%), ... and {prefix}all_*."""
+    out = {}
+    for key, name in (("rms_error", "rms"), ("max_abs_error", "max"), ("saturation_fraction_after_2s", "sat")):
+        worst = np.max([s[key] for s in summaries], axis=0)
+        scale = 100.0 if name == "sat" else 1.0
+        for i, v in enumerate(worst):
+            out[f"{prefix}j{i + 1}_{name}"] = scale * float(v)
+        out[f"{prefix}all_{name}"] = scale * float(worst.max())
+    return out
 
-    Worst over the cases, per joint: rms, max (rad), saturation after 2 s (%).
-    """
+
+@functools.lru_cache(maxsize=None)
+def _nominal(plant: str, controller: str = "fat") -> dict:
+    """``fjedr simulate --plant P --controller C`` at delay 0 (fields d0_...) and delay 1 (d1_...)."""
+    from fjedr.params import load_plant
+    from fjedr.presets import make_controller
+    from fjedr.sim import simulate
+
+    p = load_plant(plant)
+    out = {}
+    for delay in (0, 1):
+        ctrl = make_controller(controller, p, 0.01)[0]
+        out.update(_metrics([simulate(p, ctrl, stop_time=20.0, ts=0.01, delay=delay).summary], f"d{delay}_"))
+    out["sat"] = max(out["d0_all_sat"], out["d1_all_sat"])
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _robustness(plant: str, count: int = 20) -> dict:
+    """``fjedr campaign --plant P --delay 0|1``: the worst of the nominal plant, ``count`` seeded +-20 % plants
+    and the nominal plant with a constant phi = 10 % u_max (fields d0_..., d1_...)."""
     from fjedr.campaign import robustness_cases, run_case
     from fjedr.params import load_plant
 
-    recs = [run_case(c) for c in robustness_cases(load_plant(plant), "fat", count=20, rel=0.2)]
-    assert all(r["status"] == "ok" for r in recs), [r.get("error") for r in recs]
     out = {}
-    for key, name in (("rms_error", "rms"), ("max_abs_error", "max"), ("saturation_fraction_after_2s", "sat")):
-        worst = np.max([r["summary"][key] for r in recs], axis=0)
-        for i, v in enumerate(worst):
-            out[f"j{i + 1}_{name}"] = _pct(v) if name == "sat" else float(v)
-        out[f"all_{name}"] = _pct(worst.max()) if name == "sat" else float(worst.max())
+    for delay in (0, 1):
+        recs = [run_case(c) for c in robustness_cases(load_plant(plant), "fat", count=count, rel=0.2, delay=delay)]
+        assert all(r["status"] == "ok" for r in recs), [r.get("error") for r in recs]
+        out.update(_metrics([r["summary"] for r in recs], f"d{delay}_"))
+    out["sat"] = max(out["d0_all_sat"], out["d1_all_sat"])
     return out
 
 
@@ -119,45 +143,51 @@ SOURCES = {
     "rig paper": lambda: _run_fields("single_link_rig", "paper"),
     "rig paper verdict": lambda: _verdict_lines("single_link_rig", "paper"),
     "rig paper S-loop": _paper_s_loop,
-    "quanser tuned": lambda: _run_fields("quanser_rotflex", "fat"),
-    "two_link tuned": lambda: _run_fields("two_link_planar", "fat"),
-    "arm3 tuned": lambda: _run_fields("arm3", "fat"),
+    "rig priors": lambda: _nominal("single_link_rig", "fat_priors"),
+    "rig nominal": lambda: _nominal("single_link_rig"),
+    "quanser nominal": lambda: _nominal("quanser_rotflex"),
+    "two_link nominal": lambda: _nominal("two_link_planar"),
+    "arm3 nominal": lambda: _nominal("arm3"),
     "rig robustness": lambda: _robustness("single_link_rig"),
     "quanser robustness": lambda: _robustness("quanser_rotflex"),
     "two_link robustness": lambda: _robustness("two_link_planar"),
-    "arm3 robustness": lambda: _robustness("arm3"),
+    "arm3 robustness, seeds 1-4": lambda: _robustness("arm3", count=4),
 }
 
 # ------------------------------------------------------------------------------------------------ quotes
+_D = "{d0_j1_rms:.4f} / {d0_j1_max:.4f} · {d1_j1_rms:.4f} / {d1_j1_max:.4f}"   # one joint, delay 0 · delay 1
+_TWO = ("rms j1/j2 {d0_j1_rms:.4f}/{d0_j2_rms:.4f}, max j1/j2 {d0_j1_max:.4f}/{d0_j2_max:.4f} · "
+        "{d1_j1_rms:.4f}/{d1_j2_rms:.4f}, {d1_j1_max:.4f}/{d1_j2_max:.4f}")
+_TWO_ROBUST = ("rms j1/j2 {d0_j1_rms:.4f}/{d0_j2_rms:.4f}, max j1/j2 {d0_j1_max:.4f}/{d0_j2_max:.4f} · "
+               "rms {d1_j1_rms:.4f}/{d1_j2_rms:.4f}, max {d1_j1_max:.4f}/{d1_j2_max:.4f}")
+_THREE = ("rms {d0_j1_rms:.4f}/{d0_j2_rms:.4f}/{d0_j3_rms:.4f}, max {d0_j1_max:.4f}/{d0_j2_max:.4f}/{d0_j3_max:.4f} · "
+          "rms {d1_j1_rms:.4f}/{d1_j2_rms:.4f}/{d1_j3_rms:.4f}, max {d1_j1_max:.4f}/{d1_j2_max:.4f}/{d1_j3_max:.4f}")
+
 QUOTES = (
     # README: the experiment of section 5 (fjedr reproduce)
-    Quote("README.md", "| tuned (`models/single_link_rig.fat.toml`) | {j1_rms:.4f} | {j1_max:.4f} | {j1_umax:.2f} | "
-          "{j1_sat:.1f} % | sampled loop at Ts = 10 ms stable along the trajectory (max spectral radius {rho:.4f}) |",
-          "rig tuned"),
-    Quote("README.md", "| paper (eqs. 39–40, `models/fat_paper.toml`) | {j1_rms:.4f} | {j1_max:.4f} | {j1_umax:.2f} | "
-          "{j1_sat:.0f} % | unstable from t = {t_unstable:g} s: spectral radius {rho:.1f}, at samples where the "
-          "command saturates |", "rig paper"),
+    Quote("README.md", "| tuned, model-free (`models/single_link_rig.fat.toml`) | zero | {j1_rms:.4f} | {j1_max:.4f} | "
+          "{j1_umax:.2f} | {j1_sat:.1f} % | sampled loop at Ts = 10 ms stable along the trajectory (max spectral "
+          "radius {rho:.4f}) |", "rig tuned"),
+    Quote("README.md", "| paper (eqs. 39–40, `models/fat_paper.toml`) | zero | {j1_rms:.4f} | {j1_max:.4f} | "
+          "{j1_umax:.2f} | {j1_sat:.0f} % | unstable from t = {t_unstable:g} s: spectral radius {rho:.1f}, at samples "
+          "where the command saturates |", "rig paper"),
+    Quote("README.md", "| g_hat0, eta_hat0 from the nominal model | {d0_j1_rms:.4f} | {d0_j1_max:.4f} | – | "
+          "{d0_j1_sat:.1f} % | – |", "rig priors"),
     Quote("README.md", "the S-loop pole K_D/D_i is about {ratio_sup} rad/s (D_i = D/(rK) = {D_i_sup} s² for the "
           "rig's plausible values), far above the Nyquist frequency π/Ts = {nyquist:.0f} rad/s", "rig paper S-loop"),
     Quote("README.md", "(rms {j1_rms:.2f} rad)", "rig paper"),
-    # README: all tuned presets, nominal columns (the robustness columns: slow)
-    Quote("README.md", "| `single_link_rig` (paper's) | {j1_rms:.4f} / {j1_max:.4f}, {j1_sat:.0f} % |", "rig tuned"),
-    Quote("README.md", "| `quanser_rotflex` (paper's) | {j1_rms:.4f} / {j1_max:.4f}, {j1_sat:.0f} % |", "quanser tuned"),
-    Quote("README.md", "| {rho:.3f} |\n| `quanser_rotflex`", "rig tuned"),
-    Quote("README.md", "| {rho:.3f} |\n| `two_link_planar`", "quanser tuned"),
-    Quote("README.md", "| joint 1: {j1_rms:.4f} / {j1_max:.4f}, joint 2: {j2_rms:.4f} / {j2_max:.4f}, "
-          "{j1_sat:.0f} % |", "two_link tuned", slow=True),
-    Quote("README.md", "| {rho:.3f} |\n| `arm3`", "two_link tuned", slow=True),
-    Quote("README.md", "| {j1_rms:.4f} / {j1_max:.4f}, {j2_rms:.4f} / {j2_max:.4f}, {j3_rms:.4f} / {j3_max:.4f}, "
-          "{j1_sat:.0f} % |", "arm3 tuned", slow=True),
-    Quote("README.md", "| {rho:.3f} (delay margin only {dm_ms:.1f} ms) |", "arm3 tuned", slow=True),
-    Quote("README.md", "| `single_link_rig` (paper's) | 0.0064 / 0.0125, 0 % | {all_rms:.4f} / {all_max:.4f}, "
-          "{all_sat:.0f} % |", "rig robustness", slow=True),
-    Quote("README.md", "| {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.978 |", "quanser robustness", slow=True),
-    Quote("README.md", "| joint 1: {j1_rms:.4f} / {j1_max:.4f}, joint 2: {j2_rms:.4f} / {j2_max:.4f}, {all_sat:.0f} % "
-          "| 0.995 |", "two_link robustness", slow=True),
-    Quote("README.md", "| worst joint {all_rms:.4f} / {all_max:.4f}, {all_sat:.0f} % | 0.940", "arm3 robustness",
+    # README: all tuned presets, nominal and robustness, delay 0 · delay 1
+    Quote("README.md", "| `single_link_rig` (paper's) | off | " + _D + " |", "rig nominal"),
+    Quote("README.md", "| `quanser_rotflex` (paper's) | on (`regressor = \"desired\"`) | " + _D + " |",
+          "quanser nominal"),
+    Quote("README.md", "| joint 2 (`\"desired\"`) | " + _TWO + " |", "two_link nominal", slow=True),
+    Quote("README.md", "checked like the others) | off | " + _THREE + " |", "arm3 nominal", slow=True),
+    Quote("README.md", "| " + _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `quanser_rotflex`", "rig robustness",
           slow=True),
+    Quote("README.md", _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `two_link_planar`", "quanser robustness",
+          slow=True),
+    Quote("README.md", "| " + _TWO_ROBUST + " | {sat:.0f} % |", "two_link robustness", slow=True),
+    Quote("README.md", "seeds 1–4 only: " + _THREE, "arm3 robustness, seeds 1-4", slow=True),
     # docs/analysis.md
     Quote("docs/analysis.md", "{lines}", "rig paper verdict"),
     Quote("docs/analysis.md", "the verdict is \"{verdict}\", the continuous model's max Re(eig) is {max_re:.3g} 1/s, "
