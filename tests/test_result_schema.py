@@ -121,7 +121,7 @@ def test_fine_macro_step_takes_errors_at_the_controller_samples(fmu_dir):
     voltages in ten 1 ms pieces: equal to the integrator's accuracy).
     """
     c, p = loop_fmu_names(LOOP)
-    stop = 10.0
+    stop = 20.0
     coarse = cosim(fmu_dir / c, fmu_dir / p, stop, TS)
     fine = cosim(fmu_dir / c, fmu_dir / p, stop, 0.001)
     assert fine.summary["controller_ts"] == TS and fine.summary["controller_samples"] == coarse.time.size
@@ -129,4 +129,6 @@ def test_fine_macro_step_takes_errors_at_the_controller_samples(fmu_dir):
     np.testing.assert_allclose(fine.summary["rms_error"], coarse.summary["rms_error"], rtol=1e-6)
     half = fine.time >= stop / 2
     every_row = np.max(np.abs(fine.columns["theta[1]"] - fine.columns["theta_d[1]"])[half])
-    assert every_row > 1.1 * fine.summary["max_abs_error"][0]   # what the summary used to report
+    # what the summary used to report: larger, by the held reference (at most max|dtheta_d| * Ts = 6.3 mrad)
+    # plus the true error between samples (5 mrad allowed)
+    assert fine.summary["max_abs_error"][0] * 1.001 < every_row <= fine.summary["max_abs_error"][0] + 0.0063 + 0.005
