@@ -151,9 +151,24 @@ def voltage_axes(ax, t, u, u_unsat, u_max, *, label: str, color="C0") -> None:
 
 
 def error_axes(ax_lin, ax_log, t, e, *, label: str, color="C0") -> None:
-    """e(t) in mrad on ``ax_lin``; |e| on a log scale on ``ax_log`` (either may be None)."""
+    """e(t) in mrad on ``ax_lin``, scaled to the error over the second half of the run; |e| on a log scale on ``ax_log``.
+
+    Either axis may be None.  The second half is where the summary's rms/max|e| are
+    taken; several calls on the same axes widen the linear scale to the largest such
+    error of the runs drawn, and the larger start-up and learning transient is
+    clipped, which the axis says.
+    """
     if ax_lin is not None:
         ax_lin.plot(t, 1e3 * e, color=color, lw=0.9, label=label)
+        steady = np.abs(e[t >= 0.5 * t[-1]])
+        zoom = max(getattr(ax_lin, "_fjedr_zoom", 0.0), 1.3e3 * float(steady.max()) if steady.size else 0.0)
+        if zoom > 0 and 1e3 * np.max(np.abs(e)) > zoom:
+            ax_lin._fjedr_zoom = zoom
+            ax_lin.set_ylim(-zoom, zoom)
+            if not getattr(ax_lin, "_fjedr_clip_note", False):
+                ax_lin.text(0.01, 0.03, "scaled to the second half of the run: the transient is clipped",
+                            transform=ax_lin.transAxes, fontsize=7, color="grey")
+                ax_lin._fjedr_clip_note = True
         ax_lin.set_ylabel("e = theta - theta_d [mrad]")
         ax_lin.grid(True, alpha=0.3)
     if ax_log is not None:
