@@ -246,7 +246,7 @@ def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: 
     module, _ = spec.base
     project = [pkg, models, FMU_SRC / "fjedr_fmu_base.py", FMU_SRC / f"{module}.py", work / "requirements.txt"]
     sys.modules.pop(spec.name, None)  # a previous build in this process must not be reused
-    path = FmuBuilder.build_FMU(script, dest=work / f"{spec.name}.fmu", project_files=project,
+    path = FmuBuilder.build_FMU(script, dest=staging / "built" / f"{spec.name}.fmu", project_files=project,
                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
     cls = getattr(importlib.import_module(spec.name), spec.class_name)
     slave = cls(instance_name="fjedr_build", resources=str(staging))

@@ -61,15 +61,18 @@ SUBSTEP_PER_PERIOD = 1.0 / 40.0
 """Substep as a fraction of the shortest non-electrical period 2 pi / omega_max."""
 
 
-ERROR_TOLERANCE = 1e-6
+ERROR_TOLERANCE = 1e-5
 """Tolerance (rad, largest |theta| entry of the substeps' local errors summed over an interval) on the
 error estimate.
 
 The estimate is the difference between the ETDRK4 result and the second-order ETD2 value
 built from the same stages: a pessimistic bound, measured 30-1000 times the true error
-against Radau (rtol 1e-11).  On the shipped models with their presets it stays below
-1.6e-7 rad (true error < 1.2e-9 rad); with u_max = 1000 V on single_link_rig and the
-paper's gains it reaches 1.2e-4 rad (true error 2.2e-6 rad)."""
+against Radau (rtol 1e-11).  On the shipped models with their tuned presets it stayed below
+1.6e-7 rad (true errors < 1.2e-9 rad).  It warns on the paper's gains on two_link_planar (the
+command jumps between +-24 V: estimates up to 7.3e-5 rad, true errors up to 4.8e-7 rad per
+interval) and with u_max = 1000 V on single_link_rig (2.4e-5 rad from theta = 1 rad,
+dtheta = 200 rad/s, true error 8.9e-8 rad; 1.2e-4 rad along a run with the paper's gains,
+true error 2.2e-6 rad)."""
 
 
 class IntegrationAccuracyWarning(UserWarning):

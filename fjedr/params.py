@@ -296,7 +296,7 @@ class Planar2LinkParams:
 class UrdfParams:
     """A serial arm from a URDF file; D, C, g computed by Pinocchio."""
 
-    urdf: str = param("-", "URDF file, relative to the TOML file", rule="path")
+    urdf: str = param("-", "URDF file, relative to the TOML file and inside its folder", rule="path")
     g0: float = param("m/s^2", "gravitational acceleration along -z", rule="nonnegative", default=9.81)
 
 

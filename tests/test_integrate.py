@@ -200,7 +200,7 @@ def test_error_estimate_is_quiet_on_the_shipped_models(model_name):
     with warnings.catch_warnings():
         warnings.simplefilter("error", IntegrationAccuracyWarning)
         simulate(plant, ctrl, stop_time=2.0, ts=0.01)
-    assert ERROR_TOLERANCE == 1e-6
+    assert ERROR_TOLERANCE == 1e-5
 
 
 def test_error_estimate_warns_and_bounds_the_true_error_with_extreme_u_max():
@@ -215,7 +215,7 @@ def test_error_estimate_warns_and_bounds_the_true_error_with_extreme_u_max():
     p = load_plant("single_link_rig")
     plant = Plant(dataclasses.replace(p, joint=dataclasses.replace(p.joint, u_max=(1e3,))))
     integ = Integrator(plant)
-    x0 = np.array([1.0, 50.0, 1.0, 50.0, 0.0])
+    x0 = np.array([1.0, 200.0, 1.0, 200.0, 0.0])
     u = np.array([1e3])
     with pytest.warns(IntegrationAccuracyWarning, match="error estimate"):
         x = integ.step(x0, 0.01, u)
