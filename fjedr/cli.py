@@ -15,7 +15,9 @@ __all__ = ["main"]
 DEFAULT_PLANT = "single_link_rig"
 DEFAULT_CONTROLLER = "fat"
 """The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
-CONTROLLER_HELP = ("fat (the plant's tuned FAT preset) | paper (the paper's gains, eqs. 39-40) | baseline (P-PI cascade) "
+CONTROLLER_HELP = ("fat (the plant's tuned model-free FAT preset, zero initial weights) | fat_priors (the comparison "
+                   "preset with initial weights from the nominal model) | paper (the paper's gains, eqs. 39-40) "
+                   "| baseline (P-PI cascade) "
                    f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 
@@ -131,8 +133,13 @@ def cmd_build_fmu(args) -> int:
     from .fmu_build import build_all
     from .ssp import LOOPS, build_loop_ssp
 
-    paths = build_all(args.out, docs=None)
-    paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
+    if args.native:
+        from .native.fmu import build_native
+
+        paths = build_native(args.out)
+    else:
+        paths = build_all(args.out, docs=None)
+        paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
     for p in paths:
         print(p)
     return 0
@@ -152,6 +159,12 @@ def cmd_analyze(args) -> int:
 
 def cmd_tune(args) -> int:
     from .tune import cmd_tune as run
+
+    return run(args)
+
+
+def cmd_ablate(args) -> int:
+    from .ablate import cmd_ablate as run
 
     return run(args)
 
@@ -206,6 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
                         "and an SSP archive per default loop")
     bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.add_argument("--native", action="store_true",
+                    help="build the native C controller FMUs fjedr_controller_native_n<k>.fmu instead (sources, "
+                         "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
     bp.set_defaults(func=cmd_build_fmu)
 
     from .cosim import add_arguments as add_cosim_arguments
@@ -226,6 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "analysis; writes a preset")
     add_tune_arguments(tp)
     tp.set_defaults(func=cmd_tune)
+
+    from .ablate import add_ablate_arguments
+
+    bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
+                        "learning term alone, paper gains, baseline, at delay 0 and 1")
+    add_ablate_arguments(bl)
+    bl.set_defaults(func=cmd_ablate)
 
     from .campaign import add_arguments as add_campaign_arguments
 

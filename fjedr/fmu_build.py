@@ -179,8 +179,11 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     pkg, models = staging / "fjedr", staging / "models"
     pkg.mkdir(parents=True)
     models.mkdir()
-    # hashed under their repository paths (fjedr/x.py, fmu_src/x.py, models/x): the same id from a checkout or a wheel
-    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))]
+    # hashed under their repository paths (fjedr/x.py, fjedr/native/x, fmu_src/x.py, models/x): the same id from a
+    # checkout or a wheel
+    from .native import bundle as bundle_native, source_files as native_files
+
+    srcs = ([("fjedr", p) for p in sorted(PACKAGE_DIR.glob("*.py"))] + [("fjedr/native", p) for p in native_files()]
             + [("fmu_src", p) for p in sorted(FMU_SRC.glob("*.py"))])
     for folder, p in srcs:
         h.update(f"{folder}/{p.name}".encode() + b"\0" + p.read_bytes())
@@ -191,6 +194,7 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     build_id = h.hexdigest()
     for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
+    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller option step_impl = 1)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
 
