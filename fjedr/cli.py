@@ -138,6 +138,12 @@ def cmd_cosim(args) -> int:
     return run(args)
 
 
+def cmd_map_template(args) -> int:
+    from .portmap import cmd_map_template as run
+
+    return run(args)
+
+
 def cmd_analyze(args) -> int:
     from .report import cmd_analyze as run
 
@@ -193,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
     add_cosim_arguments(cp)
     cp.set_defaults(func=cmd_cosim)
+
+    mp = sub.add_parser("map-template", help="print a port map to fill in for a plant FMU with its own names "
+                        "(its ports and parameters, with units)")
+    mp.add_argument("fmu", help="the plant FMU")
+    mp.set_defaults(func=cmd_map_template)
 
     from .report import add_analyze_arguments
 

@@ -60,6 +60,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .params import MODELS_DIR, PlantParams, load_plant
+from .portmap import as_port_map, own_names_map
 from .sim import Result, summarize, write_result
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
 
@@ -187,7 +188,10 @@ class _Slave:
         return v
 
     def set_value(self, name: str, value) -> None:
-        v = self.var(name, causality=("parameter", "input"))
+        v = self.var(name)
+        if v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
+            raise CosimError(f"{self.label}: {name!r} (causality {v.causality}, initial {v.initial}) cannot be set "
+                             f"before initialisation")
         f = {"Real": (self.fmu.setReal, float), "Integer": (self.fmu.setInteger, int),
              "Enumeration": (self.fmu.setInteger, int), "Boolean": (self.fmu.setBoolean, bool),
              "String": (self.fmu.setString, str)}[v.type]
@@ -211,9 +215,15 @@ class _Slave:
 
 
 class _Link:
-    """The Real connections from one component to another, as value-reference lists."""
+    """The Real connections from one component to another, as value-reference lists.
 
-    def __init__(self, src: _Slave, dst: _Slave, conns: list[Connection]):
+    ``scale``: per connection (gain, offset), the destination gets ``gain * (source -
+    offset)`` (a port map's unit, sign and zero; :mod:`fjedr.portmap`); ``None``: values
+    are passed unchanged.
+    """
+
+    def __init__(self, src: _Slave, dst: _Slave, conns: list[Connection],
+                 scale: Sequence[tuple[float, float]] | None = None):
         self.src, self.dst = src, dst
         for c in conns:
             sv = src.var(c.start_connector, causality="output")
@@ -222,10 +232,22 @@ class _Link:
                 raise CosimError(f"connection {c}: only Real connections are supported ({sv.type} -> {dv.type})")
         self.src_vr = [src.vars[c.start_connector].valueReference for c in conns]
         self.dst_vr = [dst.vars[c.end_connector].valueReference for c in conns]
+        identity = scale is None or all(s == (1.0, 0.0) for s in scale)
+        self.gain, self.offset = (None, None) if identity else (np.array([g for g, _ in scale], float),
+                                                                 np.array([o for _, o in scale], float))
 
-    def transfer(self, values: Sequence[float], t: float) -> None:
+    def convert(self, values: Sequence[float]) -> list[float]:
+        """The destination's values of the source's values."""
+        if self.gain is None:
+            return list(values)
+        return (self.gain * (np.asarray(values, float) - self.offset)).tolist()
+
+    def transfer(self, values: Sequence[float], t: float) -> list[float]:
+        """Set the destination's inputs from the source's values; returns the values set."""
+        out = self.convert(values)
         if self.dst_vr:
-            self.dst.call("setReal of its inputs", t, self.dst.fmu.setReal, self.dst_vr, list(values))
+            self.dst.call("setReal of its inputs", t, self.dst.fmu.setReal, self.dst_vr, out)
+        return out
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -310,20 +332,92 @@ def _plant_model(md) -> str:
     return md.modelName.removeprefix("fjedr_plant_")
 
 
-def _column(role: str, name: str) -> str:
+def _column(role: str, name: str, renames: Mapping = COLUMN_RENAMES) -> str:
     base, sep, idx = name.partition("[")
-    return COLUMN_RENAMES.get((role, base), base) + sep + idx
+    return renames.get((role, base), base) + sep + idx
 
 
-def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> PlantParams:
-    """The plant's parameters for the summary, with u_max as actually set in the FMU."""
+@dataclasses.dataclass(frozen=True)
+class ExposedPlant:
+    """What a plant FMU without a fjedr parameter file tells the summary (:func:`fjedr.sim.summarize`).
+
+    ``name``, ``n`` and the voltage limit ``u_max`` (V per joint, the controller's
+    clipping limit); ``joint`` is this object itself, so that ``joint.u_max`` reads
+    as it does on a :class:`fjedr.params.PlantParams`.
+    """
+
+    name: str
+    n: int
+    u_max: tuple
+
+    @property
+    def joint(self) -> "ExposedPlant":
+        return self
+
+
+def no_match_message(md, path) -> str:
+    """The error for a plant FMU whose ports fjedr cannot match: its ports with units and a map to fill in."""
+    from .portmap import describe_ports, template
+
+    return (f"plant FMU {Path(path).name} ({md.modelName}) has no inputs u[i] / outputs theta[i] that fjedr can "
+            f"connect; pass a port map (--map FILE; write one with `fjedr map-template {Path(path).name} > map.toml`)."
+            f"\nIts ports:\n{describe_ports(md)}\nA map to fill in:\n{template(md)}")
+
+
+def _mapped_connections(pm, ct: _Slave) -> tuple[list[Connection], list, list[Connection], list]:
+    """Connections and (gain, offset) per connection of a port map: plant -> controller, controller -> plant."""
+    p2c, p2c_scale, c2p, c2p_scale = [], [], [], []
+    for i, j in enumerate(pm.joints, start=1):
+        for sig, sensor in j.sensors().items():
+            if f"{sig}[{i}]" not in ct.vars:
+                raise CosimError(f"{ct.label}: no input {sig}[{i}] for {pm.source} joint {i} {sig}")
+            p2c.append(Connection(PLANT, sensor.output, CONTROLLER, f"{sig}[{i}]"))
+            p2c_scale.append((sensor.gain, sensor.offset))
+        c2p.append(Connection(CONTROLLER, f"u[{i}]", PLANT, j.command.input))
+        c2p_scale.append((j.command.gain, 0.0))
+    return p2c, p2c_scale, c2p, c2p_scale
+
+
+def _controller_u_max(ct: _Slave, n: int) -> tuple | None:
+    names = [f"u_max[{i + 1}]" for i in range(n)]
+    if not all(x in ct.vars for x in names):
+        return None
+    return tuple(ct.call("getReal of u_max", None, ct.fmu.getReal, [ct.vars[x].valueReference for x in names]))
+
+
+def _check_full_scale(pm, u_max) -> None:
+    """A normalised command must not be asked for more than +-1: the controller's u_max <= full_scale."""
+    for i, j in enumerate(pm.joints):
+        full = j.command.full_scale
+        if full is not None and u_max is not None and u_max[i] > full * (1 + 1e-12):
+            raise CosimError(f"{pm.source}: joint[{i + 1}].command.full_scale = {full!r} V is below the controller's "
+                             f"u_max[{i + 1}] = {u_max[i]!r} V: the normalised command would exceed 1 (set the "
+                             f"controller's u_max or the full scale)")
+
+
+def _plant_parameter_values(pl: _Slave) -> dict:
+    """The plant FMU's Real, Integer and Boolean parameters as set (what the plant exposes)."""
+    out = {}
+    for v in pl.md.modelVariables:
+        if v.causality != "parameter" or v.type not in ("Real", "Integer", "Boolean"):
+            continue
+        get = {"Real": pl.fmu.getReal, "Integer": pl.fmu.getInteger, "Boolean": pl.fmu.getBoolean}[v.type]
+        out[v.name] = pl.call(f"reading parameter {v.name}", None, get, [v.valueReference])[0]
+    return out
+
+
+def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> PlantParams | None:
+    """The plant's parameters for the summary, with u_max as actually set in the FMU.
+
+    None when none are given and the FMU is not one of fjedr's plants with a shipped model.
+    """
     if plant_params is None:
-        model = _plant_model(pl.md)
+        if "theta_true[1]" not in pl.vars:  # not one of fjedr's plant FMUs
+            return None
         try:
-            plant_params = load_plant(model)
-        except Exception as exc:  # noqa: BLE001
-            raise CosimError(f"{pl.label}: cannot load the plant parameters of model {model!r} for the summary "
-                             f"({exc}); pass plant_params") from exc
+            plant_params = load_plant(_plant_model(pl.md))
+        except (ValueError, OSError):  # a plant with fjedr's names whose model is not shipped here
+            return None
     names = [f"joint.u_max[{i + 1}]" for i in range(plant_params.n)]
     if all(n in pl.vars for n in names):
         u_max = pl.call("getReal of joint.u_max", None, pl.fmu.getReal, [pl.vars[n].valueReference for n in names])
@@ -335,7 +429,7 @@ def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> Plan
 # ------------------------------------------------------------------------------------------------ master
 def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None = None, stop_time: float = 20.0,
           step: float = 0.01, order: str = "gauss-seidel", parameters: Mapping | None = None,
-          connections=None, plant_params: PlantParams | None = None) -> Result:
+          connections=None, plant_params: PlantParams | None = None, port_map=None) -> Result:
     """Co-simulate a controller FMU and a plant FMU with a fixed macro step.
 
     Parameters
@@ -358,8 +452,17 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         controller FMU, else the standard loop derived from the model descriptions.
         Element names are ``controller`` and ``plant``.
     plant_params : PlantParams, optional
-        For the summary (default: loaded from the plant FMU's model name; u_max is
-        read back from the FMU).
+        For the summary (default: loaded from the plant FMU's model name, u_max read
+        back from the FMU; for a plant without a fjedr parameter file, what the FMUs
+        expose: n, the controller's u_max and the plant's parameter values).
+    port_map : path of a map TOML, :class:`fjedr.portmap.PortMap` or its table, optional
+        How a plant FMU with its own names meets the controller (:mod:`fjedr.portmap`):
+        the connections with their unit conversions, and values set on the plant
+        before initialisation.  Without a map, fjedr's own names are connected; a plant
+        without them raises a CosimError listing its ports and a map to fill in.
+        Exclusive with ``connections``.  Result columns: the plant's outputs as
+        ``plant.<name>``, plus ``theta[i]`` (and ``theta_m[i]``, ``dtheta[i]`` where
+        mapped) in rad / rad/s and ``u_applied[i]`` (V, the command the plant was sent).
 
     Returns
     -------
@@ -396,16 +499,31 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         slaves.append(ct)
         pl = _Slave(PLANT, plant_fmu, workdir)
         slaves.append(pl)
-        system = _system_for(connections, controller_fmu, plant_fmu, _plant_model(pl.md))
-        by_role = {CONTROLLER: ct, PLANT: pl}
-        for name in system.components:
-            if name not in by_role:
-                raise CosimError(f"{system.path or system.name}: component {name!r} is not 'controller' or 'plant'")
-        p2c = _Link(pl, ct, [c for c in system.connections if c.start_element == PLANT and c.end_element == CONTROLLER])
-        c2p = _Link(ct, pl, [c for c in system.connections if c.start_element == CONTROLLER and c.end_element == PLANT])
-        if len(system.connections) != len(p2c.src_vr) + len(c2p.src_vr):
-            raise CosimError(f"{system.path or system.name}: only controller <-> plant connections are supported")
-        values = _parameter_values({k: dict(v.parameters) for k, v in system.components.items()})
+        pm = as_port_map(port_map)
+        if pm is not None:
+            if connections is not None:
+                raise ValueError("pass either connections (an SSD) or port_map, not both")
+            pm.check(pl.md)
+            pc, pc_scale, cp, cp_scale = _mapped_connections(pm, ct)
+            p2c, c2p = _Link(pl, ct, pc, pc_scale), _Link(ct, pl, cp, cp_scale)
+            system_label = pm.source
+            values = {CONTROLLER: {}, PLANT: pm.values()}
+        else:
+            if connections is None and own_names_map(pl.md) is None:
+                raise CosimError(no_match_message(pl.md, plant_fmu))
+            system = _system_for(connections, controller_fmu, plant_fmu, _plant_model(pl.md))
+            system_label = system.path or system.name
+            by_role = {CONTROLLER: ct, PLANT: pl}
+            for name in system.components:
+                if name not in by_role:
+                    raise CosimError(f"{system_label}: component {name!r} is not 'controller' or 'plant'")
+            p2c = _Link(pl, ct, [c for c in system.connections
+                                 if c.start_element == PLANT and c.end_element == CONTROLLER])
+            c2p = _Link(ct, pl, [c for c in system.connections
+                                 if c.start_element == CONTROLLER and c.end_element == PLANT])
+            if len(system.connections) != len(p2c.src_vr) + len(c2p.src_vr):
+                raise CosimError(f"{system_label}: only controller <-> plant connections are supported")
+            values = _parameter_values({k: dict(v.parameters) for k, v in system.components.items()})
         for role, extra in _parameter_values(parameters).items():
             values[role].update(extra)
 
@@ -422,12 +540,15 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             s.initialized = True
             if s.errors():
                 raise s.fail("initialisation", 0.0, None)
+        if pm is not None:
+            _check_full_scale(pm, _controller_u_max(ct, pm.n))
 
         rec = {}
         for s in slaves:
             outs = [v for v in s.md.modelVariables if v.causality == "output" and v.type in ("Real", "Integer")]
             rec[s.role] = ([v for v in outs if v.type == "Real"], [v for v in outs if v.type == "Integer"])
         rows = {CONTROLLER: [], PLANT: []}
+        sent = []  # per row, the command values set on the plant's inputs (FMU units)
 
         def record(s: _Slave, t: float) -> None:
             reals, ints = rec[s.role]
@@ -446,17 +567,26 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             if sequential:
                 p2c.transfer(get(p2c, t), t)
                 ct.call("fmi2DoStep", t, ct.fmu.doStep, t, step)
-                c2p.transfer(get(c2p, t), t)
+                sent.append(c2p.transfer(get(c2p, t), t))
             else:
                 y, u_prev = get(p2c, t), get(c2p, t)
                 p2c.transfer(y, t)
-                c2p.transfer(u_prev, t)
+                sent.append(c2p.transfer(u_prev, t))
                 ct.call("fmi2DoStep", t, ct.fmu.doStep, t, step)
             record(pl, t)  # state at t_k, u_applied of the voltage held over [t_k, t_k+1]
             record(ct, t)  # controller outputs computed at t_k
             if k < steps:
                 pl.call("fmi2DoStep", t, pl.fmu.doStep, t, step)
-        plant_params = _plant_params_from_fmu(pl, plant_params)
+        n_joints = len(c2p.dst_vr)
+        exposed = None
+        if plant_params is None and pm is None:
+            plant_params = _plant_params_from_fmu(pl, None)
+        elif plant_params is not None:
+            plant_params = _plant_params_from_fmu(pl, plant_params)
+        if plant_params is None:  # no fjedr parameter file: what the FMUs expose
+            u_max = _controller_u_max(ct, n_joints) or (math.inf,) * n_joints
+            plant_params = ExposedPlant((pm.name if pm is not None else None) or pl.md.modelName, n_joints, u_max)
+            exposed = _plant_parameter_values(pl)
         warnings = [f"{s.role}: {m}" for s in slaves for st, m in s.messages if st != "OK"]
     finally:
         for s in reversed(slaves):
@@ -466,20 +596,37 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
 
     time = np.arange(steps + 1) * step
     cols: dict[str, np.ndarray] = {}
+    renames = COLUMN_RENAMES if "theta_true[1]" in pl.vars else {k: v for k, v in COLUMN_RENAMES.items()
+                                                                 if k[0] != PLANT}
     for role in (PLANT, CONTROLLER):
         reals, ints = rec[role]
         data = np.array(rows[role], float).reshape(steps + 1, -1)
         for j, v in enumerate(reals + ints):
-            cols[_column(role, v.name)] = data[:, j]
+            name = f"plant.{v.name}" if (pm is not None and role == PLANT) else _column(role, v.name, renames)
+            cols[name] = data[:, j]
+    if pm is not None:
+        for i, jm in enumerate(pm.joints, start=1):
+            for sig, sensor in jm.sensors().items():
+                cols[f"{sig}[{i}]"] = sensor.to_fjedr(cols[f"plant.{sensor.output}"])
+    U_sent = np.array(sent, float).reshape(steps + 1, -1)
+    for i in range(n_joints):
+        if f"u_applied[{i + 1}]" not in cols:  # the voltage the plant was sent (it may clip it further)
+            cols[f"u_applied[{i + 1}]"] = (pm.joints[i].command.to_volts(U_sent[:, i]) if pm is not None
+                                           else U_sent[:, i])
     res = Result(time, cols)
     res.summary = summarize(res, plant_params, step, stop_time)
+    if exposed is not None:
+        res.summary["plant_parameters"] = exposed
+        res.summary["plant_model"] = "none: the plant FMU's own model (no fjedr parameter file)"
+    if pm is not None:
+        res.summary["port_map"] = pm.source
     res.summary.update({
         "master": "fjedr.cosim (fmpy FMU2Slave)",
         "order": order,
         "command_delay_samples": 0 if sequential else 1,
         "controller_fmu": str(controller_fmu),
         "plant_fmu": str(plant_fmu),
-        "system": system.path or system.name,
+        "system": system_label,
         "wall_time_s": wall,
         "fmu_warnings": warnings[:50],
     })
@@ -737,6 +884,9 @@ def add_arguments(ap) -> None:
                     help=f"plant FMU (default: {DEFAULT_FMU_DIR}/fjedr_plant_single_link_rig.fmu, built if missing)")
     ap.add_argument("--ssd", default=None, help="SystemStructure.ssd or .ssp giving the connections and parameter "
                     "bindings (default: models/ssp/<plant model>.ssd)")
+    ap.add_argument("--map", default=None, metavar="FILE",
+                    help="port map TOML of a plant FMU with its own names (docs/foreign_plants.md; "
+                         "`fjedr map-template PLANT.fmu` writes one to fill in)")
     ap.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     ap.add_argument("--step", type=positive_float, default=0.01, help="macro step in s (default: 0.01)")
     ap.add_argument("--order", choices=ORDERS, default="gauss-seidel",
@@ -751,12 +901,17 @@ def cmd_cosim(args) -> int:
     if controller is None or plant is None:
         c_def, p_def = default_fmus(build=True)
         controller, plant = controller or c_def, plant or p_def
+    import sys
+
+    from .params import ParamError
+
     try:
         res = cosim(controller, plant, stop_time=args.stop_time, step=args.step, order=args.order,
-                    connections=getattr(args, "ssd", None))
+                    connections=getattr(args, "ssd", None), port_map=getattr(args, "map", None))
+    except ParamError as exc:  # bad input (a map file, a value): exit 2
+        print(f"fjedr cosim: error: {exc}", file=sys.stderr)
+        return 2
     except (CosimError, ValueError) as exc:
-        import sys
-
         print(f"fjedr cosim: error: {exc}", file=sys.stderr)
         return 1
     out = write_result(res, args.out)
