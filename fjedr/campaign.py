@@ -186,10 +186,19 @@ def add_arguments(ap) -> None:
     ap.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="dask worker processes (default: 2)")
     ap.add_argument("--out", default="out/campaign", help="output directory (default: out/campaign/)")
+    from .foreign import add_arguments as add_foreign_arguments
+
+    add_foreign_arguments(ap)
+    ap.add_argument("--controller-fmu", default=None, metavar="FMU",
+                    help="with --plant-fmu: the controller FMU (default: build/fmu/fjedr_controller_n1.fmu)")
 
 
 def cmd_campaign(args) -> int:
     """Run the robustness campaign; exit 0 when every case ran and met the (relaxed) bounds, else 1."""
+    if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.foreign
+        from .foreign import cmd_campaign_foreign
+
+        return cmd_campaign_foreign(args)
     plant = load_plant(args.plant)
     cases = robustness_cases(plant, args.controller, args.samples, args.rel, args.disturbance, args.seed,
                              args.stop_time, args.ts)

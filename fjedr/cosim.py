@@ -161,6 +161,21 @@ class _Slave:
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.instance_name)
 
+    def start(self, values: Mapping[str, object]) -> None:
+        """Instantiate, set ``values`` (parameters, start values), initialise at t = 0."""
+        if is_pythonfmu(self.md, self.unzip):
+            self.call("importing the FMU's Python module", None, guard_pythonfmu, self.unzip)
+        self.call("fmi2Instantiate", None, self.fmu.instantiate, False, self._callbacks, True)
+        self.instantiated = True
+        self.call("fmi2SetupExperiment", 0.0, self.fmu.setupExperiment, None, 0.0, None)
+        for name, value in values.items():
+            self.set_value(name, value)
+        self.call("fmi2EnterInitializationMode", 0.0, self.fmu.enterInitializationMode)
+        self.call("fmi2ExitInitializationMode", 0.0, self.fmu.exitInitializationMode)
+        self.initialized = True
+        if self.errors():
+            raise self.fail("initialisation", 0.0, None)
+
     def errors(self) -> list[str]:
         return [m for s, m in self.messages if s in ("ERROR", "FATAL", "DISCARD")]
 
@@ -528,18 +543,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
             values[role].update(extra)
 
         for s in slaves:
-            if is_pythonfmu(s.md, s.unzip):
-                s.call("importing the FMU's Python module", None, guard_pythonfmu, s.unzip)
-            s.call("fmi2Instantiate", None, s.fmu.instantiate, False, s._callbacks, True)
-            s.instantiated = True
-            s.call("fmi2SetupExperiment", 0.0, s.fmu.setupExperiment, None, 0.0, None)
-            for name, value in values[s.role].items():
-                s.set_value(name, value)
-            s.call("fmi2EnterInitializationMode", 0.0, s.fmu.enterInitializationMode)
-            s.call("fmi2ExitInitializationMode", 0.0, s.fmu.exitInitializationMode)
-            s.initialized = True
-            if s.errors():
-                raise s.fail("initialisation", 0.0, None)
+            s.start(values[s.role])
         if pm is not None:
             _check_full_scale(pm, _controller_u_max(ct, pm.n))
 

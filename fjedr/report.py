@@ -421,6 +421,9 @@ def add_analyze_arguments(parser) -> None:
     parser.add_argument("--fmu-dir", default=None,
                         help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
                              "cross-check the plant linearisation against finite differences of the FMU")
+    from .foreign import add_arguments as add_foreign_arguments
+
+    add_foreign_arguments(parser)
 
 
 def verdict_lines(a: dict) -> list[str]:
@@ -457,6 +460,10 @@ def cmd_analyze(args) -> int:
     from .linear import analyze
     from .params import load_plant
 
+    if getattr(args, "plant_fmu", None):  # a plant FMU with its own names: black-box sampled analysis
+        from .foreign import cmd_analyze_foreign
+
+        return cmd_analyze_foreign(args)
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:

@@ -1,0 +1,529 @@
+"""Plant FMUs fjedr did not generate: linearised analysis and campaigns through a port map.
+
+A foreign plant FMU is a black box with its own state: fjedr cannot set it to a chosen
+state vector.  What it can do is what a test engineer does on a rig: apply a small pulse
+of voltage on top of the run's command at sample k and record how the mapped outputs
+(theta, theta_m, and dtheta if the controller takes it) deviate afterwards.  Central
+differences of two such runs (+-delta) give the Markov parameters of the sampled plant
+linearised along the run::
+
+    h_j = d y_{k+j} / d u_k,   j = 1 .. 2m+1     (y: the controller's inputs, u: volts)
+
+and the Eigensystem Realisation Algorithm (ERA: SVD of the block Hankel matrix of the
+h_j) turns them into a state-space model (Phi, Gamma, C) of the order the data supports.
+That model is closed with the discrete controller's step map linearised by
+:func:`fjedr.linear.discrete_controller_jacobian` -- the same closed-loop matrix and
+loop margins as the sampled check of :func:`fjedr.linear.analyze`.
+
+How the run is restarted at sample k:
+
+* ``state``: the FMU can get and set its state (``canGetAndSetFMUstate``): the state is
+  saved at k during the nominal run and restored for each pulse (cheap);
+* ``re-simulation``: it cannot: the FMU is instantiated again and re-run from t = 0 with
+  the recorded commands up to k (cost ~ k steps per pulse; fewer points by default).
+
+The identified model is that of the plant *along* the run over the pulse window (2m+2
+samples), not at a frozen point: where the linearisation changes along that window the
+result differs from :func:`fjedr.linear.analyze` (which linearises the known equations at
+the sample's state) by that change.  :class:`InProcessPlant` runs the same procedure on
+fjedr's own plant model, so the two can be compared method for method.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import tempfile
+import time as _time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .portmap import PortMap, as_port_map, own_names_map
+
+__all__ = ["FmuPlant", "InProcessPlant", "markov_parameters", "era", "analyze_foreign", "default_controller",
+           "perturbed_maps", "foreign_campaign", "add_arguments", "cmd_analyze_foreign", "cmd_campaign_foreign"]
+
+PULSE = 1e-3
+"""Voltage pulse delta (V) of the central differences (times max(1, |u_k|/u_max))."""
+
+ERA_ROWS = 6
+"""Block rows (= columns) m of the ERA Hankel matrix: 2m + 1 Markov parameters per point."""
+
+ERA_RTOL = 1e-6
+"""Hankel singular values below ERA_RTOL times the largest are noise and truncated."""
+
+
+# --------------------------------------------------------------------------- plants to pulse
+class FmuPlant:
+    """A plant FMU with its own names, stepped in volts and read in fjedr's units through a port map.
+
+    Parameters
+    ----------
+    path : path of the plant FMU
+    port_map : map path, :class:`fjedr.portmap.PortMap`, or None (fjedr's own names)
+    parameters : mapping, optional
+        Extra values set before initialisation (after the map's).
+    """
+
+    def __init__(self, path, port_map=None, parameters=None):
+        from .cosim import CosimError, _Slave, no_match_message
+
+        self.path = Path(path)
+        self._workdir = Path(tempfile.mkdtemp(prefix="fjedr_foreign_"))
+        self._starts = 0
+        self._slave = None
+        probe = _Slave("plant", self.path, self._workdir / "probe")
+        self.md = probe.md
+        pm = as_port_map(port_map) or own_names_map(self.md)
+        if pm is None:
+            raise CosimError(no_match_message(self.md, self.path))
+        self.map = pm.check(self.md)
+        self.n = pm.n
+        self.values = {**pm.values(), **dict(parameters or {})}
+        self.can_get_state = bool(self.md.coSimulation.canGetAndSetFMUstate)
+        self._slave = probe
+        self._begin(probe)
+
+    def _begin(self, slave) -> None:
+        slave.start(self.values)
+        self._slave = slave
+        v = slave.vars
+        self._cmd_vr = [v[j.command.input].valueReference for j in self.map.joints]
+        self._cmd_gain = np.array([j.command.gain for j in self.map.joints])
+        self._sensors = {sig: [(v[j.sensors()[sig].output].valueReference, j.sensors()[sig])
+                               for j in self.map.joints] for sig in ("theta", "theta_m", "dtheta")
+                         if all(sig in j.sensors() for j in self.map.joints)}
+
+    @property
+    def label(self) -> str:
+        return self.map.name or self.md.modelName
+
+    def restart(self) -> None:
+        """A fresh instance at t = 0 (for re-simulation)."""
+        from .cosim import _Slave
+
+        self._slave.cleanup()
+        self._starts += 1
+        self._begin(_Slave("plant", self.path, self._workdir / f"run{self._starts}"))
+
+    def read(self) -> dict[str, np.ndarray]:
+        """The mapped outputs now, in fjedr's units: ``theta``, ``theta_m``, ``dtheta`` (those mapped)."""
+        s = self._slave
+        out = {}
+        for sig, pairs in self._sensors.items():
+            raw = s.call(f"getReal of {sig}", None, s.fmu.getReal, [vr for vr, _ in pairs])
+            out[sig] = np.array([sensor.to_fjedr(x) for (_, sensor), x in zip(pairs, raw)])
+        return out
+
+    def step(self, t: float, dt: float, u) -> None:
+        """Hold the voltage ``u`` (V, per joint) over [t, t + dt]."""
+        s = self._slave
+        s.call("setReal of the command", t, s.fmu.setReal, self._cmd_vr, (self._cmd_gain * np.asarray(u)).tolist())
+        s.call("fmi2DoStep", t, s.fmu.doStep, t, dt)
+
+    def snapshot(self):
+        """The FMU state (fmi2GetFMUstate), or None when the FMU cannot get its state."""
+        return self._slave.fmu.getFMUstate() if self.can_get_state else None
+
+    def restore(self, token) -> None:
+        self._slave.fmu.setFMUstate(token)
+
+    def close(self) -> None:
+        if self._slave is not None:
+            self._slave.cleanup()
+        shutil.rmtree(self._workdir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class InProcessPlant:
+    """fjedr's own plant model (:class:`fjedr.plant.Plant`, true states read) behind :class:`FmuPlant`'s interface."""
+
+    can_get_state = True
+
+    def __init__(self, plant_params):
+        from .integrate import Integrator
+        from .plant import Plant
+
+        self.params = plant_params
+        self.plant = Plant(plant_params)
+        self.n = self.plant.n
+        self.label = f"{plant_params.name} (in process)"
+        self._integ = Integrator(self.plant)
+        self.x = np.zeros(5 * self.n)
+
+    def restart(self) -> None:
+        self.x = np.zeros(5 * self.n)
+
+    def read(self) -> dict[str, np.ndarray]:
+        n = self.n
+        return {"theta": self.x[:n].copy(), "dtheta": self.x[n:2 * n].copy(), "theta_m": self.x[2 * n:3 * n].copy()}
+
+    def step(self, t: float, dt: float, u) -> None:
+        from .plant import sat
+
+        self.x = self._integ.step(self.x, dt, sat(np.asarray(u, float), self.plant.u_max), np.zeros(self.n))
+
+    def snapshot(self):
+        return self.x.copy()
+
+    def restore(self, token) -> None:
+        self.x = token.copy()
+
+    def close(self) -> None:
+        pass
+
+
+# --------------------------------------------------------------------------- identification
+def _outputs(y: dict, measured: bool) -> np.ndarray:
+    return np.concatenate([y["theta"], y["theta_m"]] + ([y["dtheta"]] if measured else []))
+
+
+def markov_parameters(plant, k: int, U: np.ndarray, ts: float, count: int, measured: bool, token=None,
+                      delta: float = PULSE) -> np.ndarray:
+    """h_1 .. h_count (count, ny, n): deviations of the outputs after a voltage pulse at sample k.
+
+    ``U`` (samples, n): the run's voltages; sample k + j is held over [t_k+j, t_k+j+1].
+    The plant is brought to sample k by ``restore(token)`` or, without a token, by
+    ``restart()`` and re-simulation with U[0:k].
+    """
+    n = U.shape[1]
+    cols = []
+    for j in range(n):
+        runs = []
+        for sgn in (1.0, -1.0):
+            if token is not None:
+                plant.restore(token)
+            else:
+                plant.restart()
+                for i in range(k):
+                    plant.step(i * ts, ts, U[i])
+            ys = []
+            for i in range(count):
+                u = U[k + i].copy()
+                if i == 0:
+                    u[j] += sgn * delta
+                plant.step((k + i) * ts, ts, u)
+                ys.append(_outputs(plant.read(), measured))
+            runs.append(np.array(ys))
+        cols.append((runs[0] - runs[1]) / (2 * delta))
+    return np.stack(cols, axis=2)
+
+
+def era(h: np.ndarray, rows: int = ERA_ROWS, rtol: float = ERA_RTOL, order: int | None = None):
+    """Eigensystem Realisation Algorithm: (Phi, Gamma, C, singular values) from Markov parameters h_1..h_{2m+1}.
+
+    ``h`` has shape (>= 2 rows + 1, ny, n).  The block Hankel matrix H0[i, j] = h_{i+j+1}
+    and its shift H1[i, j] = h_{i+j+2} (i, j < rows) give, with H0 ~ U_r S_r V_r^T truncated
+    to the singular values above ``rtol`` times the largest (or to ``order``)::
+
+        Phi = S^-1/2 U_r^T H1 V_r S^-1/2,   Gamma = S^1/2 V_r^T [:, :n],   C = U_r S^1/2 [:ny, :]
+    """
+    ny, n = h.shape[1], h.shape[2]
+    H0 = np.block([[h[i + j] for j in range(rows)] for i in range(rows)])
+    H1 = np.block([[h[i + j + 1] for j in range(rows)] for i in range(rows)])
+    U, s, Vt = np.linalg.svd(H0)
+    r = order or max(1, int(np.sum(s > rtol * s[0])))
+    Ur, Vr, sr = U[:, :r], Vt[:r].T, np.sqrt(s[:r])
+    Phi = (Ur.T @ H1 @ Vr) / np.outer(sr, sr)
+    Gamma = (sr[:, None] * Vr.T)[:, :n]
+    C = (Ur * sr)[:ny, :]
+    return Phi, Gamma, C, s
+
+
+def _loop(Phi, Gamma, C, jac, ts):
+    """Closed-loop matrix, its spectral radius and the sampled loop margins (broken at the plant input)."""
+    from .linear import loop_margins
+
+    Fc, Fy, Hc, Hy = jac["F_c"], jac["F_y"], jac["H_c"], jac["H_y"]
+    n = Gamma.shape[1]
+    M = np.block([[Phi + Gamma @ Hy @ C, Gamma @ Hc], [Fy @ C, Fc]])
+    A = np.block([[Phi, np.zeros((Phi.shape[0], Fc.shape[0]))], [Fy @ C, Fc]])
+    B = np.vstack([Gamma, np.zeros((Fc.shape[0], n))])
+    Cl = -np.hstack([Hy @ C, Hc])
+    m = loop_margins(A, B, Cl, np.zeros((n, n)), dt=ts)
+    if not m["closed_loop_stable"]:
+        m.update(gm=math.nan, gm_db=math.nan, pm=math.nan, Ms=math.nan, dm=0.0)
+    eig = np.linalg.eigvals(M)
+    return float(np.max(np.abs(eig))), m
+
+
+# --------------------------------------------------------------------------- the analysis
+def default_controller(n: int, ts: float, spec: str | None = None):
+    """The FAT controller the controller FMU for n joints runs by default, or one from a controller TOML file."""
+    from .controller import FatController, load_controller
+    from .fmu_build import controller_defaults
+
+    params, source = controller_defaults(n)
+    if spec:
+        params = load_controller(spec, n, r=params.r, u_max=params.u_max, file=spec)
+        source = str(spec)
+    return FatController(params, n, ts), source
+
+
+def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01, points: int | None = None,
+                    progress: Callable[[str], None] | None = None) -> dict:
+    """Sampled-data linear analysis of the loop of ``ctrl`` with a black-box ``plant`` (see the module docstring).
+
+    Parameters
+    ----------
+    plant : FmuPlant or InProcessPlant
+    ctrl : FAT controller (default: the controller FMU's defaults for plant.n joints)
+    stop_time, ts : float, s
+    points : int or sequence of sample indices, optional
+        Analysis points spread over the run (default 20 with the FMU state, 5 with
+        re-simulation), or the samples k themselves; points whose command (+- the pulse) reaches u_max are marked
+        saturated and not linearised.
+
+    Returns
+    -------
+    dict of plain data: ``plant_linearisation`` (method, in words), ``points`` (t, k,
+    spectral_radius, gm_db, pm, dm, Ms, order, saturated), ``worst``, ``verdict``,
+    ``run`` (tracking summary of the analysed run), ``timing_s``.
+    """
+    from .linear import _Recorder, discrete_controller_jacobian
+
+    say = progress or (lambda msg: None)
+    t0 = _time.perf_counter()
+    n = plant.n
+    if ctrl is None:
+        ctrl, _ = default_controller(n, ts)
+    ctrl.reset()
+    method = "state" if plant.can_get_state else "re-simulation"
+    steps = int(round(stop_time / ts))
+    count = 2 * ERA_ROWS + 1
+    last = steps - count
+    if last < 1:
+        raise ValueError(f"stop_time = {stop_time} s is too short for the pulse window of {count} samples")
+    if points is None or np.isscalar(points):
+        points = points or (20 if method == "state" else 5)
+        idx = np.unique(np.round(np.linspace(1, last, points)).astype(int))
+    else:
+        idx = np.unique(np.asarray(points, int))
+        if idx.size == 0 or idx[0] < 0 or idx[-1] > last:
+            raise ValueError(f"analysis samples {idx.tolist()}: must lie in 0..{last} (the pulse window needs "
+                             f"{count} samples after each)")
+    rec = _Recorder(ctrl, idx)
+    measured = ctrl.params.velocity == "measured"
+    U, Uu, E, tokens = [], [], [], {}
+    say(f"nominal run of {plant.label} for {stop_time:g} s")
+    for k in range(steps + 1):
+        y = plant.read()
+        if measured and "dtheta" not in y:
+            raise ValueError(f"{plant.label}: the controller takes the measured velocity; map dtheta")
+        u = np.asarray(rec.step(k * ts, y["theta"], y["theta_m"], dtheta=y.get("dtheta") if measured else None), float)
+        U.append(u)
+        Uu.append(np.asarray(ctrl.diagnostics()["u_unsat"], float))
+        E.append(np.asarray(ctrl.diagnostics()["e"], float))
+        if int(k) in rec.indices and method == "state":
+            tokens[k] = plant.snapshot()
+        if k < steps:
+            plant.step(k * ts, ts, u)
+    U, Uu, E = np.array(U), np.array(Uu), np.array(E)
+    u_max = np.asarray(ctrl.params.u_max, float)
+    saved = ctrl.get_state()
+    rows = []
+    say(f"linearising at {idx.size} points by {method}")
+    for k in idx:
+        r_ = rec.records[int(k)]
+        saturated = bool(np.any(np.abs(Uu[k]) > u_max * (1 + 1e-12)) or np.any(np.abs(U[k]) + 2 * PULSE >= u_max))
+        pt = {"t": float(k * ts), "k": int(k), "saturated": saturated}
+        if not saturated:
+            h = markov_parameters(plant, int(k), U, ts, count, measured, tokens.get(int(k)))
+            Phi, Gam, C, sv = era(h)
+            jac = discrete_controller_jacobian(ctrl, r_["state"], float(r_["t"]), r_["theta"], r_["theta_m"],
+                                               r_.get("dtheta"))
+            rho, m = _loop(Phi, Gam, C, jac, ts)
+            pt.update(spectral_radius=rho, gm_db=m["gm_db"], pm=m["pm"], dm=m["dm"], Ms=m["Ms"],
+                      loop_stable=bool(m["closed_loop_stable"]), order=int(Phi.shape[0]),
+                      hankel_sv=[float(x) for x in sv[:8]])
+        rows.append(pt)
+    ctrl.set_state(saved)
+    for tok in tokens.values():
+        if tok is not None and isinstance(plant, FmuPlant):
+            plant._slave.fmu.freeFMUstate(tok)
+    lin = [p for p in rows if not p["saturated"]]
+    rho = [p["spectral_radius"] for p in lin]
+    worst = {"spectral_radius": max(rho) if rho else math.nan,
+             "gm_db": min((p["gm_db"] for p in lin if np.isfinite(p["gm_db"])), default=math.nan, key=abs),
+             "pm": min((p["pm"] for p in lin if np.isfinite(p["pm"])), default=math.nan),
+             "dm": min((p["dm"] for p in lin), default=math.nan),
+             "Ms": max((p["Ms"] for p in lin if np.isfinite(p["Ms"])), default=math.nan)}
+    if not lin:
+        verdict = "no unsaturated point to linearise: no verdict"
+    elif worst["spectral_radius"] < 1.0:
+        verdict = (f"sampled loop stable at all {len(lin)} unsaturated points (max spectral radius "
+                   f"{worst['spectral_radius']:.4f} < 1)")
+    else:
+        verdict = f"sampled loop UNSTABLE at some points (max spectral radius {worst['spectral_radius']:.4f} >= 1)"
+    half = np.arange(steps + 1) * ts >= 0.5 * stop_time - 1e-12
+    how = (f"through the FMU's own state (fmi2GetFMUstate at each point, fmi2SetFMUstate before each pulse)"
+           if method == "state" else
+           "by re-simulation from the start (the FMU cannot get/set its state): re-run with the recorded commands "
+           "up to each point before each pulse")
+    return {
+        "plant": plant.label,
+        "n": n,
+        "ts": ts,
+        "stop_time": stop_time,
+        "plant_linearisation": f"{how}; central differences of a {PULSE:g} V pulse, outputs over {count} samples, "
+                               f"ERA ({ERA_ROWS} block rows, singular values above {ERA_RTOL:g} of the largest)",
+        "method": method,
+        "points": rows,
+        "worst": worst,
+        "verdict": verdict,
+        "saturation": {"points_saturated": int(sum(p["saturated"] for p in rows)),
+                       "fraction": float(np.mean(np.any(np.abs(Uu) > u_max * (1 + 1e-12), axis=1)))},
+        "run": {"rms_error": np.sqrt(np.mean(E[half] ** 2, axis=0)).tolist(),
+                "max_abs_error": np.max(np.abs(E[half]), axis=0).tolist(),
+                "max_abs_u": np.max(np.abs(U), axis=0).tolist(), "samples": int(steps + 1)},
+        "timing_s": _time.perf_counter() - t0,
+    }
+
+
+# --------------------------------------------------------------------------- campaigns
+def perturbed_maps(pm: PortMap, samples: int, rel: float, seed: int = 1) -> list[tuple[str, PortMap, dict]]:
+    """The nominal map and ``samples`` maps whose numeric ``[parameters]`` are each off by up to +-rel.
+
+    Sample s (seeds seed .. seed + samples - 1) multiplies every Real-valued parameter of
+    the map by 1 + rel * U(-1, 1) drawn from ``numpy.random.default_rng(s)`` in the map's
+    order (integers, booleans and strings are kept).  Returns (name, map, values) triples.
+    """
+    numeric = [k for k, v in pm.parameters.items() if isinstance(v, float)]
+    out = [("nominal", pm, {})]
+    for s in range(seed, seed + samples):
+        f = 1.0 + rel * np.random.default_rng(s).uniform(-1.0, 1.0, len(numeric))
+        values = {k: float(pm.parameters[k] * x) for k, x in zip(numeric, f)}
+        out.append((f"perturbed_{s}", pm.with_parameters(values), values))
+    return out
+
+
+def _run_fmu_case(name: str, controller_fmu: str, plant_fmu: str, pm: PortMap, values: dict, stop_time: float,
+                  step: float) -> dict:
+    """One campaign run through :func:`fjedr.cosim.cosim`; an exception becomes a ``failed`` record."""
+    import traceback
+
+    from .cosim import cosim
+
+    t0 = _time.perf_counter()
+    record = {"name": name, "plant": pm.name or Path(plant_fmu).stem, "controller": Path(controller_fmu).name,
+              "parameters": values}
+    try:
+        res = cosim(controller_fmu, plant_fmu, stop_time=stop_time, step=step, port_map=pm)
+    except Exception as exc:  # recorded, not fatal: the campaign goes on
+        record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
+    else:
+        s = dict(res.summary)
+        s.pop("plant_parameters", None)
+        record.update(status="ok", summary=s)
+    record["wall_time_s"] = _time.perf_counter() - t0
+    return record
+
+
+def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel: float = 0.2, seed: int = 1,
+                     stop_time: float = 20.0, step: float = 0.01, workers: int = 2, client=None) -> list[dict]:
+    """A robustness campaign on a plant FMU: :func:`perturbed_maps` run by cosim on a dask cluster.
+
+    Records in case order, as :func:`fjedr.campaign.run_case` makes them (plus the
+    perturbed ``parameters``), so :func:`fjedr.campaign.write_campaign` writes them.
+    """
+    from dask.distributed import Client, LocalCluster
+
+    pm = as_port_map(port_map)
+    cases = perturbed_maps(pm, samples, rel, seed)
+    own = client is None
+    if own:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = [client.submit(_run_fmu_case, name, str(controller_fmu), str(plant_fmu), m, values, stop_time,
+                                 step, pure=False) for name, m, values in cases]
+        records = []
+        for (name, _, values), fut in zip(cases, futures):
+            try:
+                records.append(fut.result())
+            except Exception as exc:  # the worker died with the task
+                records.append({"name": name, "status": "failed", "parameters": values,
+                                "error": f"{type(exc).__name__}: {exc} (task lost)"})
+        return records
+    finally:
+        if own:
+            client.close()
+            cluster.close()
+
+
+# --------------------------------------------------------------------------- command line
+def add_arguments(ap) -> None:
+    """``--plant-fmu`` and ``--map`` for ``fjedr analyze`` and ``fjedr campaign``."""
+    ap.add_argument("--plant-fmu", default=None, metavar="FMU",
+                    help="a plant FMU with its own names (needs --map unless it uses fjedr's names): "
+                         "see docs/foreign_plants.md")
+    ap.add_argument("--map", default=None, metavar="FILE", help="port map TOML of --plant-fmu")
+
+
+def cmd_analyze_foreign(args) -> int:
+    """``fjedr analyze --plant-fmu PLANT.fmu --map MAP.toml``: analysis.json and the verdict lines."""
+    import sys
+
+    t0 = _time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f"[{_time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    spec = None if args.controller in ("fat", None) else args.controller
+    with FmuPlant(args.plant_fmu, args.map) as plant:
+        ctrl, source = default_controller(plant.n, args.ts, spec)
+        points = None if args.points == 50 else args.points  # 50: analyze's default, too many for re-simulation
+        a = analyze_foreign(plant, ctrl, stop_time=args.stop_time, ts=args.ts, points=points, progress=progress)
+    a["controller"] = source
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from .linear import to_jsonable
+
+    (out / "analysis.json").write_text(json.dumps(to_jsonable(a), indent=1) + "\n")
+    w, r = a["worst"], a["run"]
+    print(a["verdict"])
+    print(f"worst over the points: gm {w['gm_db']:.2f} dB, pm {w['pm']:.1f} deg, delay margin {w['dm'] * 1e3:.1f} ms, "
+          f"Ms {w['Ms']:.2f}; {a['saturation']['points_saturated']} of {len(a['points'])} points saturated")
+    print(f"run: rms|e| {max(r['rms_error']):.4g} rad, max|e| {max(r['max_abs_error']):.4g} rad over the second half")
+    print(f"plant linearised {a['plant_linearisation']}")
+    print(f"wrote {out / 'analysis.json'}")
+    return 0
+
+
+def cmd_campaign_foreign(args) -> int:
+    """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
+    from .campaign import violations, write_campaign
+    from .cosim import default_fmus
+
+    if args.map is None:
+        from .params import ParamError
+
+        raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
+    pm = as_port_map(args.map)
+    controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
+    print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "
+          f"(+-{args.rel:.0%} on the {sum(isinstance(v, float) for v in pm.parameters.values())} Real parameters "
+          f"of {pm.source}) on {args.workers} dask workers", flush=True)
+    records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
+                               args.ts, args.workers)
+    out = write_campaign(records, args.out, args.relax)
+    ok = [r for r in records if r["status"] == "ok"]
+    bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
+    bad = {k: v for k, v in bad.items() if v}
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in ok:
+        s = r["summary"]
+        print(f"  {r['name']}: rms|e| {max(s['rms_error']):.4f} rad, max|e| {max(s['max_abs_error']):.4f} rad"
+              + (f"  VIOLATES {'; '.join(bad[r['name']])}" if r["name"] in bad else ""))
+    for r in failed:
+        print(f"  {r['name']}: failed: {r['error']}")
+    print(f"{len(ok) - len(bad)}/{len(records)} runs meet the bounds x{args.relax:g} -> {out / 'campaign.csv'}")
+    return 0 if not bad and not failed else 1
