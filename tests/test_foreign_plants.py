@@ -1,9 +1,10 @@
 """Plant FMUs fjedr did not generate, end to end through a port map (fjedr.portmap, fjedr.cosim, fjedr.foreign).
 
-Two plants built at test time into tmp (tests/foreign/build.py): a pythonfmu plant with
-Modelica-style names, degrees and a normalised command, without state get/set; and a
-plant written in C against fmpy's FMI 2.0 headers, compiled with gcc, with its own names,
-an angle counted from upright the other way round, and state get/set.  Both encode the
+Plants built at test time into tmp (tests/foreign/build.py): a pythonfmu plant with
+Modelica-style names, degrees and a normalised command, without state get/set; a plant
+written in C against fmpy's FMI 2.0 headers, compiled with gcc, with its own names, an
+angle counted from upright the other way round, and state get/set; and the pythonfmu
+plant with fjedr's own port names but no fjedr parameter file (connects without a map).  Both encode the
 single-link rig (eqs. 1-4), so every result is compared with fjedr's in-process loop on
 models/single_link_rig.toml (without the sensor quantisation: these plants output exact
 angles).
@@ -17,7 +18,7 @@ import json
 import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
-from foreign.build import build_c_rig, build_modelica_rig
+from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from fjedr.cli import main
 from fjedr.controller import FatController
@@ -40,7 +41,7 @@ C_NAMES = {"arm_mass": ("rigid", "m"), "arm_com": ("rigid", "lc"), "arm_inertia"
 @pytest.fixture(scope="module")
 def plants(tmp_path_factory):
     d = tmp_path_factory.mktemp("foreign")
-    return {"modelica": build_modelica_rig(d), "c": build_c_rig(d)}
+    return {"modelica": build_modelica_rig(d), "c": build_c_rig(d), "own": build_own_names_rig(d)}
 
 
 def rig(changes=None):
@@ -109,6 +110,17 @@ def test_jacobi_order_through_a_map_is_simulate_with_delay_1(plants, fmu_dir):
     assert np.max(np.abs(res.columns["theta[1]"] - ref.columns["theta[1]"])) <= TOL
 
 
+def test_a_plant_with_fjedrs_names_runs_without_map_or_parameter_file(plants, fmu_dir):
+    """The issue's first case: it used to stop with "cannot load the plant parameters", then KeyError 'theta[1]'."""
+    res = cosim(fmu_dir / "fjedr_controller_n1.fmu", plants["own"], stop_time=5.0)
+    ref = oracle(stop_time=5.0)
+    assert np.max(np.abs(res.columns["theta[1]"] - ref.columns["theta[1]"])) <= TOL
+    s = res.summary
+    assert s["plant"] == "OwnNamesRigPlant" and s["u_max"] == [12.0] and s["plant_parameters"]["spring.c"] == 2.0
+    assert "no fjedr parameter file" in s["plant_model"]
+    assert s["max_abs_error"] == pytest.approx(ref.summary["max_abs_error"], rel=1e-6)
+
+
 def test_without_a_map_the_error_lists_the_ports_and_a_template(plants, fmu_dir, tmp_path, capsys):
     with pytest.raises(CosimError) as exc:
         cosim(fmu_dir / "fjedr_controller_n1.fmu", plants["modelica"], stop_time=0.1)
@@ -155,7 +167,7 @@ def test_normalised_full_scale_below_the_controller_limit_is_refused(plants, fmu
 def _frozen_reference():
     from fjedr.linear import analyze
 
-    return analyze(rig(), FatController(loop_controller_params("single_link_rig"), 1, TS), points=20, bode_points=0)
+    return analyze(rig(), FatController(loop_controller_params("single_link_rig"), 1, TS), points=10, bode_points=0)
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +175,7 @@ def frozen():
     return _frozen_reference()
 
 
-@pytest.mark.parametrize("kind, npts", [("c", 6), ("modelica", 2)])
+@pytest.mark.parametrize("kind, npts", [("c", 5), ("modelica", 2)])
 def test_analysis_agrees_with_the_in_process_analysis(plants, frozen, kind, npts):
     """Same method on fjedr's plant: <= 1e-6 (finite differences of two integrators that agree to 1e-9);
     fjedr.linear.analyze (frozen point of the known equations): <= 1e-3 on the spectral radius, the

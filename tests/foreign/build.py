@@ -2,6 +2,7 @@
 
 * :func:`build_modelica_rig`: ``modelica_rig_plant.py`` with pythonfmu, then units
   declared in modelDescription.xml as a Modelica tool would (deg, deg/s, A, 1).
+* :func:`build_own_names_rig`: the same with fjedr's own port names (no map needed);
 * :func:`build_c_rig`: ``c_rig/c_rig.c`` compiled by the system C compiler against the
   FMI 2.0 headers fmpy ships (``fmpy/c-code``), zipped with its hand-written
   ``modelDescription.xml``.
@@ -46,6 +47,16 @@ def build_modelica_rig(out_dir: Path) -> Path:
         for name, data in entries.items():
             z.writestr(name, data)
     return fmu
+
+
+def build_own_names_rig(out_dir: Path) -> Path:
+    """The same pythonfmu rig with fjedr's own port names (u[1], theta[1], theta_m[1]), in ``out_dir``."""
+    from pythonfmu.builder import FmuBuilder
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return Path(FmuBuilder.build_FMU(HERE / "own_names_plant.py", dest=out_dir,
+                                     project_files={HERE / "modelica_rig_plant.py"}))
 
 
 def build_c_rig(out_dir: Path) -> Path:

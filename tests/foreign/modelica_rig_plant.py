@@ -43,6 +43,14 @@ class ModelicaRigPlant(Fmi2Slave):
 
     author = "fjedr tests"
     description = "single-link flexible-joint rig, Modelica-style names, degrees, normalised command"
+    COMMAND = ("motor.v", "normalised voltage command, -1..1")
+    NORMALISED = True
+    """The command is -1..1 (driver.V_max volts at 1); False: volts, clipped to +-driver.V_max."""
+    OUTPUTS = (("link.phi", 0, _DEG, "link angle [deg], 0 = hanging down"),
+               ("link.w", 1, _DEG, "link angular velocity [deg/s]"),
+               ("motor.phi", 2, _DEG, "motor angle [deg]"),
+               ("motor.i", 4, 1.0, "armature current [A]"))
+    """(name, state index, scale from SI, description) of each output."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -58,14 +66,10 @@ class ModelicaRigPlant(Fmi2Slave):
                                        variability=Fmi2Variability.fixed, description="RK4 substeps per step",
                                        getter=lambda: self.substeps,
                                        setter=lambda value: setattr(self, "substeps", int(value))))
-        self.register_variable(Real("motor.v", causality=Fmi2Causality.input, start=0.0,
-                                    description="normalised voltage command, -1..1",
+        self.register_variable(Real(self.COMMAND[0], causality=Fmi2Causality.input, start=0.0,
+                                    description=self.COMMAND[1],
                                     getter=lambda: self.v, setter=lambda value: setattr(self, "v", value)))
-        outputs = (("link.phi", 0, _DEG, "link angle [deg], 0 = hanging down"),
-                   ("link.w", 1, _DEG, "link angular velocity [deg/s]"),
-                   ("motor.phi", 2, _DEG, "motor angle [deg]"),
-                   ("motor.i", 4, 1.0, "armature current [A]"))
-        for name, j, scale, doc in outputs:
+        for name, j, scale, doc in self.OUTPUTS:
             self.register_variable(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                         initial=Fmi2Initial.exact, description=doc,
                                         getter=lambda j=j, s=scale: self.x[j] * s))
@@ -81,7 +85,8 @@ class ModelicaRigPlant(Fmi2Slave):
         return (dth, ddth, dthm, ddthm, dia)
 
     def do_step(self, current_time, step_size):
-        volts = self.p["driver.V_max"] * min(1.0, max(-1.0, self.v))
+        v_max = self.p["driver.V_max"]
+        volts = v_max * min(1.0, max(-1.0, self.v)) if self.NORMALISED else min(v_max, max(-v_max, self.v))
         h = step_size / self.substeps
         x = self.x
         for _ in range(self.substeps):
