@@ -43,7 +43,8 @@ import numpy as np
 
 from .portmap import PortMap, as_port_map, own_names_map
 
-__all__ = ["FmuPlant", "InProcessPlant", "markov_parameters", "era", "analyze_foreign", "default_controller",
+__all__ = ["FmuPlant", "InProcessPlant", "run_loop", "ForeignPlant", "tune_cases", "linear_check_foreign",
+           "markov_parameters", "era", "analyze_foreign", "default_controller",
            "perturbed_maps", "foreign_campaign", "add_arguments", "cmd_analyze_foreign", "cmd_campaign_foreign"]
 
 PULSE = 1e-3
@@ -255,6 +256,126 @@ def _loop(Phi, Gamma, C, jac, ts):
     return float(np.max(np.abs(eig))), m
 
 
+# --------------------------------------------------------------------------- the loop
+def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: Callable[[int], None] | None = None):
+    """The sampled loop of a fjedr controller (in process) with ``plant`` (FmuPlant or InProcessPlant).
+
+    The timing of :func:`fjedr.sim.simulate` (and of ``cosim``'s Gauss-Seidel order): the
+    outputs at t_k go to ``ctrl.step``, its u_k is held over [t_k, t_k+1].  ``on_sample(k)``
+    is called after the controller's step at t_k, before the plant's.  Returns a
+    :class:`fjedr.sim.Result` with ``theta[i]``, ``theta_m[i]`` (and ``dtheta[i]`` where the
+    plant gives it), ``u[i]``, ``u_applied[i]`` (V sent) and the controller's diagnostics,
+    summarised by :func:`fjedr.sim.summarize` (u_max: the controller's).
+    """
+    from .cosim import ExposedPlant
+    from .sim import Result, column_names, summarize
+
+    n = plant.n
+    steps = int(round(stop_time / ts))
+    if steps < 1 or not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of samples ts = {ts} s")
+    measured = getattr(ctrl.params, "velocity", None) == "measured"
+    ys, us, diags = [], [], []
+    with np.errstate(all="ignore"):
+        for k in range(steps + 1):
+            y = plant.read()
+            if measured and "dtheta" not in y:
+                raise ValueError(f"{plant.label}: the controller takes the measured velocity: map dtheta")
+            u = np.asarray(ctrl.step(k * ts, y["theta"], y["theta_m"], dtheta=y.get("dtheta") if measured else None),
+                           float)
+            ys.append(y)
+            us.append(u)
+            diags.append({key: np.array(v, float) for key, v in ctrl.diagnostics().items()})
+            if on_sample is not None:
+                on_sample(k)
+            if k < steps:
+                plant.step(k * ts, ts, u)
+    cols = {}
+    for sig in ys[0]:
+        Y = np.array([y[sig] for y in ys])
+        cols.update({f"{sig}[{i + 1}]": Y[:, i] for i in range(n)})
+    U = np.array(us)
+    cols.update({f"u[{i + 1}]": U[:, i] for i in range(n)})
+    cols.update({f"u_applied[{i + 1}]": U[:, i] for i in range(n)})
+    for key in diags[0]:
+        if key == "dtheta" and "dtheta[1]" in cols:
+            key_out = "dtheta_used"
+        else:
+            key_out = key
+        stacked = np.array([d[key] for d in diags]).reshape(len(diags), -1)
+        for j, cname in enumerate(column_names(key_out, diags[0][key])):
+            cols[cname] = stacked[:, j]
+    res = Result(np.arange(steps + 1) * ts, cols)
+    res.summary = summarize(res, ExposedPlant(plant.label, n, tuple(np.asarray(ctrl.params.u_max, float))), ts,
+                            stop_time)
+    return res
+
+
+@dataclasses.dataclass(frozen=True)
+class ForeignPlant:
+    """A plant FMU with its port map as ``fjedr tune`` runs it: in process, with a candidate FAT controller.
+
+    Looks like a :class:`fjedr.params.PlantParams` to the tuner where it needs one: ``name``,
+    ``n`` and ``joint.r``, ``joint.u_max`` (the controller's transmission ratio and voltage
+    limit, from the plant model the start preset belongs to, ``like``).
+    """
+
+    fmu: str
+    port_map: PortMap
+    name: str
+    n: int
+    r: tuple
+    u_max: tuple
+
+    @classmethod
+    def load(cls, fmu, port_map, like) -> "ForeignPlant":
+        """From an FMU path, a map (path or PortMap) and the PlantParams whose r and u_max the controller uses."""
+        pm = as_port_map(port_map)
+        with FmuPlant(fmu, pm) as fp:
+            n, label, pm = fp.n, fp.label, fp.map
+        if n != like.n:
+            raise ValueError(f"{fmu}: {n} joints, but the start preset's plant {like.name} has {like.n}")
+        return cls(str(fmu), pm, label, n, tuple(like.joint.r), tuple(like.joint.u_max))
+
+    @property
+    def joint(self) -> "ForeignPlant":
+        return self
+
+    def simulate(self, ctrl, stop_time: float = 20.0, ts: float = 0.01):
+        """:func:`run_loop` of ``ctrl`` with a fresh instance of the FMU."""
+        with FmuPlant(self.fmu, self.port_map) as fp:
+            return run_loop(fp, ctrl, stop_time, ts)
+
+    def perturbed(self, rel: float, seed: int) -> "ForeignPlant":
+        """This plant with the map's Real parameters perturbed as sample ``seed`` of :func:`perturbed_maps`."""
+        return dataclasses.replace(self, port_map=perturbed_maps(self.port_map, 1, rel, seed)[1][1])
+
+
+def tune_cases(plant: ForeignPlant, robust: int = 3, seed: int = 1000, rel: float = 0.2) -> list:
+    """``fjedr tune``'s cases on a plant FMU: the nominal map (bounds x1) and ``robust`` perturbed maps (x2).
+
+    No disturbance case: a black-box plant has no input for the disturbance phi of eq. (3).
+    """
+    from .tune import Case
+
+    return [Case("nominal", plant, 1.0)] + [Case(f"perturbed seed {seed + i}", plant.perturbed(rel, seed + i), 2.0)
+                                           for i in range(1, robust + 1)]
+
+
+def linear_check_foreign(plant: ForeignPlant, ctrl, ts: float = 0.01, stop_time: float = 20.0,
+                         points: int = 20) -> dict:
+    """:func:`analyze_foreign` of ``ctrl`` on the nominal FMU: the worst numbers, as ``fjedr tune`` writes them."""
+    with FmuPlant(plant.fmu, plant.port_map) as fp:
+        a = analyze_foreign(fp, ctrl, stop_time, ts, points)
+    w = a["worst"]
+    worst_t = max((p for p in a["points"] if not p["saturated"]), key=lambda p: p["spectral_radius"],
+                  default={"t": math.nan})["t"]
+    return {"frozen (black-box FMU analysis, fjedr.foreign)": {
+        "spectral_radius": float(w["spectral_radius"]), "t_max_spectral_radius": float(worst_t),
+        "gm_db_sampled": float(w["gm_db"]), "pm_sampled": float(w["pm"]), "dm_sampled": float(w["dm"]),
+        "verdict": a["verdict"], "plant_linearisation": a["plant_linearisation"]}}
+
+
 # --------------------------------------------------------------------------- the analysis
 def default_controller(n: int, ts: float, spec: str | None = None):
     """The FAT controller the controller FMU for n joints runs by default, or one from a controller TOML file."""
@@ -312,21 +433,11 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
                              f"{count} samples after each)")
     rec = _Recorder(ctrl, idx)
     measured = ctrl.params.velocity == "measured"
-    U, Uu, E, tokens = [], [], [], {}
+    tokens = {}
     say(f"nominal run of {plant.label} for {stop_time:g} s")
-    for k in range(steps + 1):
-        y = plant.read()
-        if measured and "dtheta" not in y:
-            raise ValueError(f"{plant.label}: the controller takes the measured velocity; map dtheta")
-        u = np.asarray(rec.step(k * ts, y["theta"], y["theta_m"], dtheta=y.get("dtheta") if measured else None), float)
-        U.append(u)
-        Uu.append(np.asarray(ctrl.diagnostics()["u_unsat"], float))
-        E.append(np.asarray(ctrl.diagnostics()["e"], float))
-        if int(k) in rec.indices and method == "state":
-            tokens[k] = plant.snapshot()
-        if k < steps:
-            plant.step(k * ts, ts, u)
-    U, Uu, E = np.array(U), np.array(Uu), np.array(E)
+    res = run_loop(plant, rec, stop_time, ts, on_sample=lambda k: tokens.__setitem__(k, plant.snapshot())
+                   if k in rec.indices and method == "state" else None)
+    U, Uu = res.joint("u", n), res.joint("u_unsat", n)
     u_max = np.asarray(ctrl.params.u_max, float)
     saved = ctrl.get_state()
     rows = []
@@ -363,7 +474,6 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
                    f"{worst['spectral_radius']:.4f} < 1)")
     else:
         verdict = f"sampled loop UNSTABLE at some points (max spectral radius {worst['spectral_radius']:.4f} >= 1)"
-    half = np.arange(steps + 1) * ts >= 0.5 * stop_time - 1e-12
     how = (f"through the FMU's own state (fmi2GetFMUstate at each point, fmi2SetFMUstate before each pulse)"
            if method == "state" else
            "by re-simulation from the start (the FMU cannot get/set its state): re-run with the recorded commands "
@@ -381,9 +491,8 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         "verdict": verdict,
         "saturation": {"points_saturated": int(sum(p["saturated"] for p in rows)),
                        "fraction": float(np.mean(np.any(np.abs(Uu) > u_max * (1 + 1e-12), axis=1)))},
-        "run": {"rms_error": np.sqrt(np.mean(E[half] ** 2, axis=0)).tolist(),
-                "max_abs_error": np.max(np.abs(E[half]), axis=0).tolist(),
-                "max_abs_u": np.max(np.abs(U), axis=0).tolist(), "samples": int(steps + 1)},
+        "run": {k_: res.summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
+                                                "saturation_fraction", "samples")},
         "timing_s": _time.perf_counter() - t0,
     }
 

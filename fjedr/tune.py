@@ -137,7 +137,8 @@ def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0)
         return FAIL_COST, None
     try:
         with np.errstate(all="ignore"):
-            res = simulate(case.plant, ctrl, stop_time=stop_time, ts=ts)
+            res = (case.plant.simulate(ctrl, stop_time, ts) if hasattr(case.plant, "simulate")  # a plant FMU
+                   else simulate(case.plant, ctrl, stop_time=stop_time, ts=ts))
     except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError):
         return FAIL_COST, None
     return case_cost(res.summary, case.relax), res.summary
@@ -321,6 +322,11 @@ def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: f
     """:func:`fjedr.linear.analyze` on the nominal plant, weights frozen and adaptive: worst numbers."""
     from .linear import analyze
 
+    if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.foreign
+        from .foreign import linear_check_foreign
+
+        return linear_check_foreign(plant, _controller(table, plant, ts), ts, stop_time, points)
+
     out = {}
     for weights in ("frozen", "adaptive"):
         a = analyze(plant, _controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
@@ -470,8 +476,12 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
          keys: Sequence[str] = DEFAULT_KEYS, rel: float = 0.2, disturbance: float = 0.1, ts: float = 0.01,
          stop_time: float = 20.0, use_prior: bool = False, analyze_points: int = 20, step: float = 0.3,
          progress_every: int = 5, log: Callable[[str], None] | None = None, margin: int = 0,
-         min_decay: float = 1.0) -> dict:
-    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes."""
+         min_decay: float = 1.0, cases: Sequence[Case] | None = None) -> dict:
+    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes.
+
+    ``cases``: the plants to run on instead of :func:`make_cases` (e.g. a plant FMU's,
+    :func:`fjedr.foreign.tune_cases`).
+    """
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     start = dict(start)
     if use_prior:
@@ -479,7 +489,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     for k in SIGMA_KEYS:
         if k in keys and not np.any(_values(start, k) > 0):
             log(f"tune: {k} starts at 0 and is not searched (log space); set it > 0 in the start preset")
-    cases = make_cases(plant, robust, seed, rel, disturbance)
+    cases = cases or make_cases(plant, robust, seed, rel, disturbance)
     log(f"tune: {plant.name}: {len(cases)} cases ({', '.join(c.label for c in cases)}), "
         f"at most {max_evals} evaluations")
     if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
@@ -549,9 +559,8 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
         h.append(f"Worst over the {len(rob)} search cases: {_fmt_summary(w)} (bounds x2: 0.04, 0.1, 10 %).")
     lin = out["linear"]
     if lin:
-        for k in ("frozen", "adaptive"):
-            L = lin[k]
-            h.append(f"fjedr.linear.analyze, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
+        for k, L in lin.items():
+            h.append(f"{'fjedr.foreign' if 'plant_linearisation' in L else 'fjedr.linear.analyze'}, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
                      f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
                      f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")
     return h
@@ -587,6 +596,9 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--analyze-points", type=int, default=20,
                         help="points of the linear check, 0 = none (default: 20)")
     parser.add_argument("--out", default=None, help="output preset (default: out/<plant>.fat.toml)")
+    from .foreign import add_arguments as add_foreign_arguments
+
+    add_foreign_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
 
 
 def cmd_tune(args) -> int:
@@ -614,8 +626,18 @@ def cmd_tune(args) -> int:
     if not keys:
         raise ParamError("--keys", "--keys", args.keys, "must name at least one key")
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
+    cases = None
+    if getattr(args, "plant_fmu", None):  # on a plant FMU through its port map (docs/foreign_plants.md)
+        from .foreign import ForeignPlant, tune_cases
+
+        if args.prior_weights or args.margin:
+            raise ParamError("--plant-fmu", "--plant-fmu", args.plant_fmu, "--prior-weights and --margin need the "
+                             "plant's equations; a plant FMU is a black box")
+        plant = ForeignPlant.load(args.plant_fmu, args.map, like=plant)
+        cases = tune_cases(plant, args.robust, args.seed, args.rel)
+        out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
     _controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
-    out = tune(plant, start, robust=args.robust, max_evals=args.max_evals, seed=args.seed, keys=keys,
+    out = tune(plant, start, cases=cases, robust=args.robust, max_evals=args.max_evals, seed=args.seed, keys=keys,
                rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
                use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
                min_decay=args.min_decay)
@@ -624,6 +646,8 @@ def cmd_tune(args) -> int:
     table["description"] = f"FAT preset tuned for {plant.name} at Ts = {args.ts * 1e3:g} ms (fjedr tune)"
     cmd = ["fjedr", "tune", "--plant", str(args.plant), "--start", str(spec), "--robust", str(args.robust),
            "--max-evals", str(args.max_evals), "--seed", str(args.seed)]
+    if cases is not None:
+        cmd += ["--plant-fmu", str(args.plant_fmu), "--map", str(args.map)]
     if args.keys != ",".join(DEFAULT_KEYS):
         cmd += ["--keys", args.keys]
     if args.prior_weights:

@@ -249,3 +249,34 @@ def test_campaign_command_line_on_the_pythonfmu_plant(plants, fmu_dir, tmp_path)
     assert [r["status"] for r in records] == ["ok"] * 5
     assert records[0]["summary"]["max_abs_error"] == pytest.approx(oracle(stop_time=2.0).summary["max_abs_error"],
                                                                    rel=1e-6)
+
+
+# --------------------------------------------------------------------------------------------- tune
+def test_tune_evaluates_a_candidate_on_the_fmu_as_on_the_model(plants):
+    from fjedr.foreign import ForeignPlant
+    from fjedr.params import load_toml
+    from fjedr.tune import Case, run_case
+
+    table = load_toml(MODELS_DIR / "single_link_rig.fat.toml")
+    fp = ForeignPlant.load(plants["c"], MAPS["c"], like=rig())
+    cost_fmu, s_fmu = run_case(table, Case("nominal", fp), stop_time=4.0)
+    cost_ref, s_ref = run_case(table, Case("nominal", rig()), stop_time=4.0)
+    assert cost_fmu == pytest.approx(cost_ref, rel=1e-6)
+    assert s_fmu["max_abs_error"] == pytest.approx(s_ref["max_abs_error"], rel=1e-6)
+
+
+def test_tune_command_line_on_a_plant_fmu(plants, tmp_path, capsys):
+    out = tmp_path / "tuned.toml"
+    rc = main(["tune", "--plant-fmu", str(plants["c"]), "--map", str(MAPS["c"]), "--robust", "1", "--max-evals", "2",
+               "--stop-time", "2", "--analyze-points", "2", "--out", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "FAT preset for c_rig" in text and "--plant-fmu" in text and "black-box FMU analysis" in text
+    from fjedr.controller import load_controller
+    from fjedr.params import load_toml
+
+    load_controller(load_toml(out), 1, r=1.0, u_max=12.0, file=out)  # a valid preset
+    capsys.readouterr()
+    assert main(["tune", "--plant-fmu", str(plants["c"]), "--map", str(MAPS["c"]), "--margin", "1", "--out",
+                 str(out)]) == 2
+    assert "a plant FMU is a black box" in capsys.readouterr().err
