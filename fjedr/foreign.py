@@ -268,6 +268,7 @@ def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: 
     summarised by :func:`fjedr.sim.summarize` (u_max: the controller's).
     """
     from .cosim import ExposedPlant
+    from .result_schema import DIAGNOSTIC_RENAMES, ordered
     from .sim import Result, column_names, summarize
 
     n = plant.n
@@ -298,16 +299,12 @@ def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: 
     cols.update({f"u[{i + 1}]": U[:, i] for i in range(n)})
     cols.update({f"u_applied[{i + 1}]": U[:, i] for i in range(n)})
     for key in diags[0]:
-        if key == "dtheta" and "dtheta[1]" in cols:
-            key_out = "dtheta_used"
-        else:
-            key_out = key
         stacked = np.array([d[key] for d in diags]).reshape(len(diags), -1)
-        for j, cname in enumerate(column_names(key_out, diags[0][key])):
+        for j, cname in enumerate(column_names(DIAGNOSTIC_RENAMES.get(key, key), diags[0][key])):
             cols[cname] = stacked[:, j]
-    res = Result(np.arange(steps + 1) * ts, cols)
+    res = Result(np.arange(steps + 1) * ts, ordered(cols))
     res.summary = summarize(res, ExposedPlant(plant.label, n, tuple(np.asarray(ctrl.params.u_max, float))), ts,
-                            stop_time)
+                            stop_time, controller_ts=ts)
     return res
 
 
@@ -586,11 +583,17 @@ def cmd_analyze_foreign(args) -> int:
     def progress(msg: str) -> None:
         print(f"[{_time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
+    from .cosim import CosimError
+
     spec = None if args.controller in ("fat", None) else args.controller
-    with FmuPlant(args.plant_fmu, args.map) as plant:
-        ctrl, source = default_controller(plant.n, args.ts, spec)
-        points = None if args.points == 50 else args.points  # 50: analyze's default, too many for re-simulation
-        a = analyze_foreign(plant, ctrl, stop_time=args.stop_time, ts=args.ts, points=points, progress=progress)
+    try:
+        with FmuPlant(args.plant_fmu, args.map) as plant:
+            ctrl, source = default_controller(plant.n, args.ts, spec)
+            points = None if args.points == 50 else args.points  # 50: analyze's default, too many for re-simulation
+            a = analyze_foreign(plant, ctrl, stop_time=args.stop_time, ts=args.ts, points=points, progress=progress)
+    except CosimError as exc:  # the FMU failed or cannot be connected: its message, exit 1
+        print(f"fjedr analyze: error: {exc}", file=sys.stderr)
+        return 1
     a["controller"] = source
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -47,7 +47,7 @@ def plants(tmp_path_factory):
 def rig(changes=None):
     """models/single_link_rig.toml without quantisation, with (section, key) -> value changes."""
     p = load_plant("single_link_rig")
-    p = dataclasses.replace(p, measurement=dataclasses.replace(p.measurement, quantum=0.0))
+    p = dataclasses.replace(p, measurement=dataclasses.replace(p.measurement, quantum=0.0, quantum_m=0.0))
     for (sect, key), value in (changes or {}).items():
         part = getattr(p, sect)
         old = getattr(part, key)
@@ -101,7 +101,9 @@ def test_cosim_command_line_matches_the_in_process_loop(plants, fmu_dir, kind, t
     assert s["plant"] == MAPS[kind].stem and s["u_max"] == [12.0] and s["port_map"] == str(MAPS[kind])
     assert s["rms_error"] == pytest.approx(ref.summary["rms_error"], rel=1e-6)
     assert s["plant_parameters"]["spring.c" if kind == "modelica" else "spring_k"] == 2.0
-    assert any(k.startswith("plant.") for k in res)  # the plant's own outputs, under their own names
+    assert s["plant_outputs"]["not_in_the_result"] == (["link.phi", "link.w", "motor.phi", "motor.i"]
+                                                       if kind == "modelica" else
+                                                       ["arm_angle", "arm_rate", "rotor_angle_out", "current"])
 
 
 def test_jacobi_order_through_a_map_is_simulate_with_delay_1(plants, fmu_dir):
@@ -208,6 +210,12 @@ def test_analyze_command_line_states_how_the_plant_was_linearised(plants, kind, 
     how = "through the FMU's own state" if kind == "c" else "by re-simulation from the start"
     assert how in a["plant_linearisation"] and how in out
     assert len(a["points"]) == 2 and a["worst"]["spectral_radius"] < 1
+
+
+def test_analyze_without_a_map_reports_the_ports(plants, tmp_path, capsys):
+    assert main(["analyze", "--plant-fmu", str(plants["modelica"]), "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("fjedr analyze: error: plant FMU ModelicaRigPlant.fmu") and "motor.v [1]" in err
 
 
 # --------------------------------------------------------------------------------------------- campaign
