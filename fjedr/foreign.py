@@ -132,6 +132,11 @@ class FmuPlant:
     def restore(self, token) -> None:
         self._slave.fmu.setFMUstate(token)
 
+    def release(self, token) -> None:
+        """Free a state taken by :meth:`snapshot` (fmi2FreeFMUstate)."""
+        if token is not None:
+            self._slave.fmu.freeFMUstate(token)
+
     def close(self) -> None:
         if self._slave is not None:
             self._slave.cleanup()
@@ -177,6 +182,9 @@ class InProcessPlant:
 
     def restore(self, token) -> None:
         self.x = token.copy()
+
+    def release(self, token) -> None:
+        pass
 
     def close(self) -> None:
         pass
@@ -397,8 +405,8 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
     stop_time, ts : float, s
     points : int or sequence of sample indices, optional
         Analysis points spread over the run (default 20 with the FMU state, 5 with
-        re-simulation), or the samples k themselves; points whose command (+- the pulse) reaches u_max are marked
-        saturated and not linearised.
+        re-simulation), or the samples k themselves; points whose command (+- the
+        pulse) reaches u_max are marked saturated and not linearised.
 
     Returns
     -------
@@ -455,8 +463,7 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         rows.append(pt)
     ctrl.set_state(saved)
     for tok in tokens.values():
-        if tok is not None and isinstance(plant, FmuPlant):
-            plant._slave.fmu.freeFMUstate(tok)
+        plant.release(tok)
     lin = [p for p in rows if not p["saturated"]]
     rho = [p["spectral_radius"] for p in lin]
     worst = {"spectral_radius": max(rho) if rho else math.nan,
