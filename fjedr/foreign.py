@@ -375,7 +375,7 @@ def linear_check_foreign(plant: ForeignPlant, ctrl, ts: float = 0.01, stop_time:
     w = a["worst"]
     worst_t = max((p for p in a["points"] if not p["saturated"]), key=lambda p: p["spectral_radius"],
                   default={"t": math.nan})["t"]
-    return {"frozen (black-box FMU analysis, fjedr.foreign)": {
+    return {"frozen": {  # weights frozen, as fjedr.linear.analyze's "frozen" entry; no "adaptive" entry
         "spectral_radius": float(w["spectral_radius"]), "t_max_spectral_radius": float(worst_t),
         "gm_db_sampled": float(w["gm_db"]), "pm_sampled": float(w["pm"]), "dm_sampled": float(w["dm"]),
         "verdict": a["verdict"], "plant_linearisation": a["plant_linearisation"]}}

@@ -280,6 +280,7 @@ def test_tune_command_line_on_a_plant_fmu(plants, tmp_path, capsys):
     assert rc == 0
     text = out.read_text()
     assert "FAT preset for c_rig" in text and "--plant-fmu" in text and "black-box FMU analysis" in text
+    assert "Start vs written" in text
     from fjedr.controller import load_controller
     from fjedr.params import load_toml
 
