@@ -204,7 +204,7 @@ def test_invalid_parameter_fails_at_initialisation(fmu_dir):
 
 def test_bad_arguments(fmu_dir, tmp_path):
     c, p = fmus(fmu_dir, "single_link_rig")
-    with pytest.raises(ValueError, match=r"whole number \(>= 1\) of samples"):
+    with pytest.raises(ValueError, match="whole positive number of steps"):
         cosim(c, p, stop_time=0.105, step=TS)
     with pytest.raises(ValueError, match="order"):
         cosim(c, p, stop_time=0.1, step=TS, order="newton")
