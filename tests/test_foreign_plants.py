@@ -30,7 +30,7 @@ from fjedr.sim import simulate
 from fjedr.ssp import loop_controller_params
 
 TS = 0.01
-TOL = 1e-6  # rad, the acceptance bound on the closed loop (measured: 5e-10)
+TOL = 1e-6  # rad, the acceptance bound on the closed loop (measured: 1.5e-10)
 MAPS = {"modelica": MODELS_DIR / "maps" / "modelica_rig.toml", "c": MODELS_DIR / "maps" / "c_rig.toml"}
 C_NAMES = {"arm_mass": ("rigid", "m"), "arm_com": ("rigid", "lc"), "arm_inertia": ("rigid", "I"),
            "spring_k": ("joint", "K"), "rotor_J": ("joint", "J"), "rotor_B": ("joint", "B"),
@@ -181,7 +181,7 @@ def frozen():
 def test_analysis_agrees_with_the_in_process_analysis(plants, frozen, kind, npts):
     """Same method on fjedr's plant: <= 1e-6 (finite differences of two integrators that agree to 1e-9);
     fjedr.linear.analyze (frozen point of the known equations): <= 1e-3 on the spectral radius, the
-    change of the linearisation over the 13-sample pulse window (measured <= 5e-4 on this run)."""
+    change of the linearisation over the 13-sample pulse window (measured <= 1.7e-4 on this run)."""
     ks = [p["k"] for p in frozen["points"] if p["k"] <= 1987][:npts]
     with FmuPlant(plants[kind], MAPS[kind]) as fp:
         a = analyze_foreign(fp, points=ks)

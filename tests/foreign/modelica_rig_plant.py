@@ -12,7 +12,7 @@ Physics: eqs. (1)-(4) of the paper for one link hanging in gravity, theta = 0 do
 
 integrated over each communication step with the command held, by classical RK4 in
 ``substeps`` equal substeps (default 20 per step: h = 0.5 ms at a 10 ms step, below
-the electrical time constant La/Ra = 1 ms: the loop matches fjedr's to 5e-10 rad).
+the electrical time constant La/Ra = 1 ms: the loop matches fjedr's to 1.5e-10 rad).
 """
 import math
 
