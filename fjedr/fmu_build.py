@@ -194,7 +194,7 @@ def _bundle(staging: Path) -> tuple[Path, Path, str]:
     build_id = h.hexdigest()
     for p in sorted(PACKAGE_DIR.glob("*.py")):
         shutil.copy2(p, pkg / p.name)
-    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller option step_impl = 1)
+    bundle_native(pkg / "native")  # the C step and its prebuilt libraries (controller parameter step_impl = 2)
     (pkg / "_fmu_build.json").write_text(json.dumps({"build": build_id, "version": __version__}) + "\n")
     return pkg, models, build_id
 
@@ -250,7 +250,7 @@ def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: 
     module, _ = spec.base
     project = [pkg, models, FMU_SRC / "fjedr_fmu_base.py", FMU_SRC / f"{module}.py", work / "requirements.txt"]
     sys.modules.pop(spec.name, None)  # a previous build in this process must not be reused
-    path = FmuBuilder.build_FMU(script, dest=work / f"{spec.name}.fmu", project_files=project,
+    path = FmuBuilder.build_FMU(script, dest=staging / "built" / f"{spec.name}.fmu", project_files=project,
                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
     cls = getattr(importlib.import_module(spec.name), spec.class_name)
     slave = cls(instance_name="fjedr_build", resources=str(staging))

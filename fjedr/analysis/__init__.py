@@ -11,6 +11,7 @@
 :mod:`.fmu_check`         the plant linearisation against finite differences of a plant FMU
 :mod:`.run`               :func:`analyze`: all of the above along one run
 :mod:`.systems`           :class:`Analysis`: the same as python-control systems at each time
+:mod:`.frequency`         L, |S| and |T| at the worst point of an analysis (Nyquist, sensitivities)
 ========================  ===============================================================
 """
 from .conditions import paper_conditions

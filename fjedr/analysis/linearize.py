@@ -106,6 +106,10 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
                                  "sampled_max_abs": float(np.abs(removed_dt).max()) if removed_dt.size else None,
                                  "count": int(removed_ct.size)},
     }
+    out["eigs"] = [[float(e.real), float(e.imag)] for e in eig_ct]          # pole maps of the report
+    out["eigs_sampled"] = [[float(e.real), float(e.imag)] for e in eig_dt]
+    out["_loop"] = {"continuous": [m.tolist() for m in (A_L, B_L, C_L, D_L)],
+                    "sampled": [m.tolist() for m in (A_Ld, B_Ld, C_Ld, D_L)]}
     if bode_omega is not None:
         Lw = _freqresp(A_L, B_L, C_L, D_L, 1j * bode_omega)
         wd = bode_omega[bode_omega < math.pi / ts]

@@ -7,8 +7,8 @@ reference implementation, this one is the fast option (about 50-100x less time p
 
 The shared library is looked for, in order, at ``$FJEDR_NATIVE_LIB``, next to this module
 (``libfjedr_fat.so`` / ``.dll`` / ``.dylib``: what an FMU bundles), and in the build cache
-(``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of the source tree, or a temporary
-folder), where it is compiled on first use with the host C compiler
+(``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of a source checkout, else
+``~/.cache/fjedr/native``), where it is compiled on first use with the host C compiler
 (:mod:`fjedr.native.toolchain`).  The cached file name carries a hash of the C sources, so
 a changed source is recompiled.
 """
@@ -45,6 +45,7 @@ DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("the
 _SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
 _VELOCITY = {"measured": 1, "estimated": 2}
 _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
+_REGRESSOR = {"measured": 1, "desired": 2}
 
 
 class NativeError(RuntimeError):
@@ -65,7 +66,8 @@ class fat_params(ctypes.Structure):
         [(k, _V) for k in ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")] + \
         [("ref_kind", ctypes.c_int)] + \
         [(k, _V) for k in ("ref_offset", "ref_amplitude", "ref_frequency", "ref_q0", "ref_q1")] + \
-        [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double)]
+        [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double), ("regressor", ctypes.c_int),
+         ("hold_saturated", ctypes.c_int)]
 
 
 def _source_hash() -> str:
@@ -76,32 +78,44 @@ def _source_hash() -> str:
 
 
 def _cache_dir() -> Path:
+    """$FJEDR_NATIVE_CACHE, else build/native/ of a source checkout, else ~/.cache/fjedr/native (or a temp dir)."""
     env = os.environ.get("FJEDR_NATIVE_CACHE")
     if env:
         return Path(env)
-    repo_build = SOURCE_DIR.parent.parent / "build" / "native"
-    try:
-        repo_build.mkdir(parents=True, exist_ok=True)
-        if os.access(repo_build, os.W_OK):
-            return repo_build
-    except OSError:
-        pass
+    checkout = SOURCE_DIR.parent.parent
+    for cand in ([checkout / "build" / "native"] if (checkout / "pyproject.toml").exists() else []) + \
+            [Path.home() / ".cache" / "fjedr" / "native"]:
+        try:
+            cand.mkdir(parents=True, exist_ok=True)
+            if os.access(cand, os.W_OK):
+                return cand
+        except OSError:
+            pass
     return Path(tempfile.gettempdir()) / f"fjedr_native_{os.getuid() if hasattr(os, 'getuid') else 0}"
 
 
-def library_path(build: bool = True) -> Path:
-    """Path of the shared library to load (compiled into the cache if needed and ``build``)."""
-    env = os.environ.get("FJEDR_NATIVE_LIB")
-    if env:
-        return Path(env)
-    bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
-    if bundled.exists():
-        return bundled
-    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{_SUFFIX}"
+def library_path(build: bool = True, target: str | None = None) -> Path:
+    """Path of the shared library to load (compiled into the cache if needed and ``build``).
+
+    ``target``: a zig target triple (e.g. ``x86_64-windows-gnu``) for a cross-compiled copy
+    in the cache (what FMU builds bundle; cached, so every build bundles the same bytes).
+    """
+    suffix = _SUFFIX
+    if target is None:
+        env = os.environ.get("FJEDR_NATIVE_LIB")
+        if env:
+            return Path(env)
+        bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
+        if bundled.exists():
+            return bundled
+    else:
+        suffix = ".dll" if "windows" in target else ".dylib" if "macos" in target else ".so"
+    tag = "" if target is None else f"-{target}"
+    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
     if not path.exists() and build:
         from .toolchain import compile_shared
 
-        compile_shared([SOURCE_DIR / "fat.c"], path, include=[SOURCE_DIR])
+        compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path
 
 
@@ -160,6 +174,8 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     for key in ("offset", "amplitude", "frequency", "q0", "q1"):
         setattr(p, f"ref_{key}", vec(getattr(ref, key)))
     p.ref_t0, p.ref_t1 = float(ref.t0), float(ref.t1)
+    p.regressor = _REGRESSOR[params.regressor]
+    p.hold_saturated = int(bool(params.hold_saturated))
     return p
 
 
@@ -342,7 +358,7 @@ def bundle(dest) -> Path:
     """
     import shutil
 
-    from .toolchain import compile_shared, zig_available
+    from .toolchain import zig_available
 
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
@@ -350,10 +366,7 @@ def bundle(dest) -> Path:
         shutil.copy2(p, dest / p.name)
     shutil.copy2(library_path(), dest / f"libfjedr_fat{_SUFFIX}")
     if zig_available() and _SUFFIX != ".dll":
-        compile_shared([SOURCE_DIR / "fat.c"], dest / "libfjedr_fat.dll", target="x86_64-windows-gnu",
-                       include=[SOURCE_DIR])
-        for extra in list(dest.glob("*.pdb")) + list(dest.glob("*.lib")):  # zig's debug and import files
-            extra.unlink()
+        shutil.copy2(library_path(target="x86_64-windows-gnu"), dest / "libfjedr_fat.dll")
     return dest
 
 
