@@ -260,8 +260,8 @@ def pack_weights(W_D, W_C, W_g, W_eta) -> np.ndarray:
 
 def unpack_weights(W: np.ndarray):
     """Views (W_D, W_C, W_g, W_eta) into a packed weight array (see :func:`pack_weights`)."""
-    n = W.shape[0]
-    return W[:, :n], W[:, n:2 * n], W[:, 2 * n], W[:, 2 * n + 1]
+    n = W.shape[-3]  # a leading batch axis (B, n, 2n+2, beta) is kept
+    return W[..., :n, :], W[..., n:2 * n, :], W[..., 2 * n, :], W[..., 2 * n + 1, :]
 
 
 def estimates(W: np.ndarray, z: np.ndarray):
@@ -269,10 +269,11 @@ def estimates(W: np.ndarray, z: np.ndarray):
 
     D_hat[j, k] = W_D[j, k, :] @ z (s^2), C_hat[j, k] = W_C[j, k, :] @ z (s),
     g_hat[j] = W_g[j, :] @ z (rad), eta_hat[j] = W_eta[j, :] @ z (V).
+    A leading batch axis of W (B, n, 2n+2, beta) gives estimates with that axis first.
     """
     est = W @ z
-    n = W.shape[0]
-    return est[:, :n], est[:, n:2 * n], est[:, 2 * n], est[:, 2 * n + 1]
+    n = W.shape[-3]
+    return est[..., :n], est[..., n:2 * n], est[..., 2 * n], est[..., 2 * n + 1]
 
 
 def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv):
@@ -291,7 +292,11 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     v = dtheta_d - Lambda * e
     dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
     S = dtheta - v
-    theta_md = np.dot(D_hat, dv) + np.dot(C_hat, v) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+    if D_hat.ndim == 2:
+        theta_md = np.dot(D_hat, dv) + np.dot(C_hat, v) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+    else:  # a leading batch axis (fjedr.batch): (B, n, n) times (B, n) per member
+        theta_md = (np.matmul(D_hat, dv[..., None])[..., 0] + np.matmul(C_hat, v[..., None])[..., 0] + g_hat
+                    + r_inv * theta - K_D * S)
     return theta_md, e, S, v, dv
 
 
@@ -307,7 +312,8 @@ def voltage_control(theta_m, theta_md, dtheta_md, eta_hat, Kb_hat, alpha):
 def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     """Rates dW/dt of the packed weights: the update laws derived from V of (21).
 
-    Row j of every block is driven by joint j's error (S[j] for D, C, g;
+    S, v, dv, e_theta (B, n), W (B, n, 2n+2, beta) and inv_q, sigma (B, n, 2n+2, 1) step B
+    controllers at once (:mod:`fjedr.batch`).  Row j of every block is driven by joint j's error (S[j] for D, C, g;
     e_theta[j] for eta)::
 
         dW[j, c, :] = -inv_q[j, c] * (phi[j, c] * z + sigma[j, c] * W[j, c, :])
@@ -323,10 +329,11 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     ``sigma=None`` means no leakage (as zeros, up to the sign of zero entries of the result).
     out : optional array like W to write the result into.
     """
-    n = S.shape[0]
-    phi = S[:, None] * np.concatenate((dv, v, _ONE_ZERO))  # [S dv, S v, S, -]; S * 1 is exact
-    phi[:, 2 * n + 1] = e_theta
-    out = np.multiply(phi[:, :, None], z, out=out)
+    n = S.shape[-1]
+    one_zero = _ONE_ZERO if S.ndim == 1 else np.broadcast_to(_ONE_ZERO, S.shape[:-1] + (2,))
+    phi = S[..., None] * np.concatenate((dv, v, one_zero), axis=-1)[..., None, :]  # [S dv, S v, S, -]; S*1 exact
+    phi[..., 2 * n + 1] = e_theta
+    out = np.multiply(phi[..., None], z, out=out)
     if sigma is not None:
         out += sigma * W
     out *= inv_q

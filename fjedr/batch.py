@@ -1,0 +1,263 @@
+"""Batched engine: many closed loops of one model, integrated together in one numpy loop.
+
+:func:`simulate_batch` runs B plants (same model kind, any parameter values) with
+B controllers (all FAT or all baseline, same structure) through the timing of
+:func:`fjedr.sim.simulate`, with every array carrying a leading batch axis:
+
+* the plants: the ETDRK4 substep of :class:`fjedr.integrate.Integrator`, whose
+  stage and update matrices (one set per member, from each member's own
+  Integrator) are stacked and applied with one batched product per stage;
+* the FAT controllers: the pure laws of :mod:`fjedr.controller` (``estimates``,
+  ``fictitious_control``, ``voltage_control``, ``weight_rates``), which accept a
+  leading batch axis, with the gains stacked (:class:`FatBatch`);
+* the baseline controllers: :class:`fjedr.baseline.BaselineController` itself,
+  whose step is elementwise, with its gains replaced by stacked arrays.
+
+Each member's summary is :func:`fjedr.sim.summarize` of its own columns, so the
+metrics are those of the per-run loop; the trajectories agree with it to
+rounding (tested: <= 1e-12 rad).  A member whose states become non-finite is
+reported as diverged (its per-run record, with the run's exception, is the
+caller's to compute).
+
+:func:`batch_key` says which runs can share a batch (None: not batchable; the
+per-run loop is used).  Batchable today: the closed-form single link (the paper's
+rig and the Quanser model); multi-link models solve eq. (1) per member and fall
+back to the per-run loop.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+
+import numpy as np
+
+from .controller import FatController, estimates, fictitious_control, unpack_weights, voltage_control, weight_rates
+from .differentiator import filtered_derivative
+from .integrate import Integrator
+from .params import PlantParams
+from .plant import Plant, make_disturbance, measure, sat
+from .sim import Result, summarize
+
+__all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
+
+
+class BatchTimeout(TimeoutError):
+    """The batch ran past its deadline."""
+
+
+def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0):
+    """Hashable key of the runs that can be integrated together, or None if this run is not batchable.
+
+    Same model kind (closed-form single link), sensor model, controller kind and
+    structure (basis size and frequency, velocity source, reference), sample time,
+    delay and ETDRK4 substep count.
+    """
+    if plant.kind != "single_link":
+        return None
+    m = Integrator(Plant(plant)).substeps(ts)
+    if isinstance(controller, FatController):
+        p = controller.params
+        ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference)
+    elif type(controller).__name__ == "BaselineController":
+        p = controller.params
+        ctrl = ("baseline", p.tau_v, p.reference)
+    else:
+        return None
+    return (plant.kind, plant.n, plant.measurement, m, ctrl, float(ts), int(delay))
+
+
+class FatBatch:
+    """B FAT controllers stepped together: :meth:`FatController.step` with a leading batch axis.
+
+    Built from B configured :class:`FatController` objects (same n, beta, omega,
+    velocity source and reference); their gains and initial weights are stacked.
+    """
+
+    def __init__(self, ctrls: list[FatController]):
+        c0 = ctrls[0]
+        self.n, self.ts = c0.n, c0.ts
+        g = [c.gains for c in ctrls]
+        stack = lambda name: np.stack([getattr(x, name) for x in g])  # noqa: E731
+        self.K_D, self.Kb_hat, self.alpha, self.Lambda = (stack(k) for k in ("K_D", "Kb_hat", "alpha", "Lambda"))
+        self.r_inv, self.u_max, self.inv_q = stack("r_inv"), stack("u_max"), stack("inv_q")
+        sig = stack("sigma")
+        self.sigma = sig if np.any(sig) else None
+        self.kw, self.phase = g[0].kw, g[0].phase
+        self._tau_v = np.array([[float(c.params.tau_v)] for c in ctrls])
+        self._tau_md = np.array([[float(c.params.tau_md)] for c in ctrls])
+        self._ts_1 = np.array([float(c0.ts)])
+        self._measured = c0.params.velocity == "measured"
+        self._ref = c0._ref
+        self.W = np.stack([c._W0 for c in ctrls])
+        B, n = len(ctrls), self.n
+        self._k = 0
+        self._theta_prev = np.zeros((B, n))
+        self._dtheta_est = np.zeros((B, n))
+        self._theta_md_prev = np.zeros((B, n))
+        self._dtheta_md = np.zeros((B, n))
+        self._rates = np.empty_like(self.W)
+        self.last: dict = {}
+
+    def step(self, t, theta, theta_m, dtheta=None):
+        """Commands u (B, n) in V for measured angles (B, n); then every member's weights are updated."""
+        theta_d, dtheta_d, ddtheta_d = self._ref(t)
+        first = self._k == 0
+        if self._measured:
+            dth = dtheta
+        else:
+            dth = np.zeros_like(theta) if first else filtered_derivative(theta, self._theta_prev, self._dtheta_est,
+                                                                         self._tau_v, self._ts_1)
+        z = np.sin(self.kw * t + self.phase)
+        z[0] = 1.0
+        D_hat, C_hat, g_hat, eta_hat = estimates(self.W, z)
+        theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat,
+                                                   self.K_D, self.Lambda, self.r_inv)
+        dtheta_md = np.zeros_like(theta) if first else filtered_derivative(
+            theta_md, self._theta_md_prev, self._dtheta_md, self._tau_md, self._ts_1)
+        u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, self.Kb_hat, self.alpha)
+        u = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)
+        rates = weight_rates(z, S, v, dv, e_theta, self.W, self.inv_q, self.sigma, out=self._rates)
+        rates *= self._ts_1
+        self.W += rates
+        self._k += 1
+        self._theta_prev = theta.copy()
+        self._dtheta_est = dth
+        self._theta_md_prev = theta_md
+        self._dtheta_md = dtheta_md
+        self.last = {"theta_d": theta_d, "u_unsat": u_unsat}
+        return u
+
+    def diagnostics(self) -> dict:
+        """theta_d, u_unsat of the last step and the Frobenius norm of each weight block, per member (B,)."""
+        B = self.W.shape[0]
+        d = dict(self.last)
+        for name, block in zip(("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"), unpack_weights(self.W)):
+            flat = block.reshape(B, -1)
+            d[name] = np.sqrt(np.einsum("bi,bi->b", flat, flat))
+        return d
+
+
+def _baseline_batch(ctrls):
+    """One :class:`BaselineController` whose per-joint gains are the members' gains stacked (B, n)."""
+    batch = copy.copy(ctrls[0])
+    for key in ("kp", "kv", "Ti", "r", "u_max"):
+        setattr(batch, key, np.stack([np.broadcast_to(getattr(c, key), (c.n,)) for c in ctrls]).astype(float))
+    batch.reset()
+    return batch
+
+
+class _PlantBatch:
+    """B single-link plants, one ETDRK4 interval at a time (:meth:`Integrator.step` per member, stacked)."""
+
+    def __init__(self, plants: list[PlantParams], ts: float):
+        models = [Plant(p) for p in plants]
+        integs = [Integrator(m) for m in models]
+        plans = [it._plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
+        self.m = plans[0][0]
+        if any(p[0] != self.m for p in plans):
+            raise ValueError("members of a batch must have the same ETDRK4 substep count")
+        self.n = n = models[0].n
+        self.stages = [np.stack([p[1][s] for p in plans]) for s in range(4)]
+        self.Y_new = np.stack([p[2] for p in plans])
+        self.widths = [G.shape[2] for G in self.stages]
+        self.u_max = np.stack([m.u_max for m in models])
+        self.La = np.stack([m.La for m in models])
+        # the single link's N (rigid.SingleLink.nonlinear_acceleration) with its coefficient stacked (B, 1)
+        self.rigid = copy.copy(models[0].rigid)
+        self.rigid._mgl_D_1 = np.stack([m.rigid._mgl_D_1 for m in models])
+        self.B = len(plants)
+        self._z = np.zeros((self.B, 10 * n))
+
+    def step(self, x, u, phi):
+        """States (B, 5n) after one interval with u (B, n) held and saturated (eq. 4), disturbance phi (B, n)."""
+        n, z = self.n, self._z
+        z[:, 5 * n:6 * n] = (np.minimum(np.maximum(u, -self.u_max), self.u_max) - phi) / self.La
+        N = self.rigid.nonlinear_acceleration
+        for _ in range(self.m):
+            z[:, :5 * n] = x
+            for k, (G, w) in enumerate(zip(self.stages, self.widths)):
+                Sy = np.matmul(G, z[:, :w, None])[..., 0]
+                z[:, (6 + k) * n:(7 + k) * n] = N(Sy)
+            x = np.matmul(self.Y_new, z[:, :, None])[..., 0]
+        return x
+
+
+def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,
+                   x0s=None, delay: int = 0, deadline: float | None = None) -> list[Result | None]:
+    """Run B closed loops together; one :class:`fjedr.sim.Result` per member (None: it diverged).
+
+    Parameters
+    ----------
+    plants : list of PlantParams
+        One plant per member, all with the same :func:`batch_key` (with their controller).
+    controllers : list
+        Freshly built controllers (all FatController or all BaselineController), one per member.
+    stop_time, ts : float, s
+    x0s : list of (5n,) arrays or None, optional
+        Initial states (None: at rest, theta = 0).
+    delay : {0, 1}
+        As in :func:`fjedr.sim.simulate`.
+    deadline : float, optional
+        ``time.perf_counter()`` value after which :class:`BatchTimeout` is raised.
+
+    Returns
+    -------
+    list of Result (columns theta, theta_d, u, u_applied, u_unsat, weight norms) or None.
+    """
+    B = len(plants)
+    batch = _PlantBatch(plants, ts)
+    n = batch.n
+    fat = isinstance(controllers[0], FatController)
+    ctrl = FatBatch(controllers) if fat else _baseline_batch(controllers)
+    steps = int(round(stop_time / ts))
+    x0s = [None] * B if x0s is None else x0s
+    x = np.stack([np.zeros(5 * n) if x0 is None else np.asarray(x0, float) for x0 in x0s])
+    phis = [make_disturbance(p.disturbance, n) for p in plants]
+    static = all(p.disturbance.kind in ("none", "constant") for p in plants)
+    phi_static = np.stack([f(0.0) for f in phis]) if static else None
+    meas = plants[0].measurement
+    time_ = np.arange(steps + 1) * ts
+    TH = np.empty((steps + 1, B, n))
+    THD = np.empty((steps + 1, B, n))
+    U = np.empty((steps + 1, B, n))
+    UA = np.empty((steps + 1, B, n))
+    UU = np.empty((steps + 1, B, n))
+    norms: dict[str, np.ndarray] = {}
+    u_held = np.zeros((B, n))
+    with np.errstate(all="ignore"):   # a diverging member must not stop the others
+        for k in range(steps + 1):
+            if deadline is not None and time.perf_counter() > deadline:
+                raise BatchTimeout(f"batch of {B} runs passed its deadline at t = {time_[k]:g} s")
+            t = time_[k]
+            th, thm = x[:, :n], x[:, 2 * n:3 * n]
+            th_meas, thm_meas = measure(th, thm, meas, k)
+            u = ctrl.step(t, th_meas, thm_meas)
+            u_now = u if delay == 0 else u_held
+            d = ctrl.diagnostics()
+            TH[k], THD[k], U[k], UU[k] = th, d["theta_d"], u, d["u_unsat"]
+            UA[k] = sat(u_now, batch.u_max)
+            for name in ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"):
+                if name in d:
+                    norms.setdefault(name, np.empty((steps + 1, B)))[k] = d[name]
+            if k < steps:
+                x = batch.step(x, u_now, phi_static if static else np.stack([f(t) for f in phis]))
+            u_held = u
+    out: list[Result | None] = []
+    for b, p in enumerate(plants):
+        if not (np.all(np.isfinite(TH[:, b])) and np.all(np.isfinite(U[:, b])) and np.all(np.isfinite(UU[:, b]))):
+            out.append(None)
+            continue
+        cols = {}
+        for i in range(n):
+            cols[f"theta[{i + 1}]"] = TH[:, b, i]
+            cols[f"theta_d[{i + 1}]"] = THD[:, b, i]
+            cols[f"u[{i + 1}]"] = U[:, b, i]
+            cols[f"u_applied[{i + 1}]"] = UA[:, b, i]
+            cols[f"u_unsat[{i + 1}]"] = UU[:, b, i]
+        for name, arr in norms.items():
+            cols[name] = arr[:, b]
+        res = Result(time_, cols)
+        res.summary = summarize(res, p, ts, stop_time)
+        out.append(res)
+    return out
