@@ -1,0 +1,97 @@
+"""``fjedr campaign``: run a study file, or the robustness study of the flags; exit codes 0 / 1 / 2 / 130."""
+from __future__ import annotations
+
+import argparse
+
+from ..argtypes import int_at_least, positive_float
+
+__all__ = ["add_arguments", "cmd_campaign", "LEGACY_DEFAULTS"]
+
+LEGACY_DEFAULTS = {"plant": "single_link_rig", "controller": "fat", "samples": 20, "rel": 0.2, "disturbance": 0.1,
+                   "seed": 1, "stop_time": 20.0, "ts": 0.01, "relax": 2.0}
+"""The robustness study of the flags (models/studies/robustness.toml is the same study as a file)."""
+
+
+def _number(text: str) -> float:
+    """Any float, NaN included: the study's rules reject what is out of range, naming the flag."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def add_arguments(ap) -> None:
+    """The ``fjedr campaign`` options."""
+    ap.add_argument("study", nargs="?", help="study TOML file or shipped study name (models/studies/); "
+                    "without it, the robustness study of the flags below")
+    g = ap.add_argument_group("robustness study without a study file")
+    g.add_argument("--plant", help="plant TOML file or model name (default: single_link_rig)")
+    g.add_argument("--controller", help="baseline | fat | paper | TOML file (default: fat)")
+    g.add_argument("--samples", type=int_at_least(0), help="number of perturbed plants (default: 20)")
+    g.add_argument("--rel", type=_number, help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
+    g.add_argument("--disturbance", type=_number,
+                   help="constant disturbance as a share of u_max, >= 0, 0 = none (default: 0.1)")
+    g.add_argument("--seed", type=_integer, help="first perturbation seed, >= 0 (default: 1)")
+    g.add_argument("--stop-time", type=positive_float, help="run length in s (default: 20)")
+    g.add_argument("--ts", type=positive_float, help="controller sample time in s (default: 0.01)")
+    g.add_argument("--relax", type=positive_float, help="factor on the tracking bounds (default: 2)")
+    ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu"),
+                    help="auto: batched where it applies (default: the study's run.engine, auto)")
+    ap.add_argument("--workers", type=int_at_least(1), default=2, help="LocalCluster worker processes (default: 2)")
+    ap.add_argument("--scheduler", help="address of a running dask scheduler (default: dask's configuration "
+                    "'scheduler-address', else a LocalCluster)")
+    ap.add_argument("--batch-size", type=int_at_least(1), default=64, help="runs per task, batched engine (default: 64)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--out", default="out/campaign", help="output folder; the same folder resumes (default: out/campaign/)")
+
+
+def _study(args):
+    from ..params import ParamError
+    from ..study import load_study, robustness_study
+
+    given = {k: getattr(args, k) for k in LEGACY_DEFAULTS if getattr(args, k) is not None}
+    if args.study:
+        if given:
+            flag = "--" + next(iter(given)).replace("_", "-")
+            raise ParamError(flag, flag, next(iter(given.values())),
+                             "the study file sets plant, controllers, samples and run settings; give either a "
+                             "study file or the robustness flags")
+        return load_study(args.study)
+    settings = {**LEGACY_DEFAULTS, **given}
+    return robustness_study(settings.pop("plant"), **settings)
+
+
+def cmd_campaign(args) -> int:
+    """Run the study; exit 0 if every run met the bounds, 1 on violations or failures, 130 if interrupted."""
+    from .execute import run_campaign
+    from .summary import write_outputs
+
+    study = _study(args)
+    outcome = run_campaign(study, args.out, scheduler=args.scheduler, workers=args.workers, engine=args.engine,
+                           batch_size=args.batch_size, progress=not args.no_progress)
+    if outcome.interrupted:
+        return 130
+    summary = write_outputs(study, outcome.rows, outcome.out)
+    print(f"{'controller':<16} {'runs':>5} {'ok':>5} {'viol.':>5} {'fail':>5}   rms|e| median / p95 / worst [rad]"
+          f"   max|e| worst [rad]   saturated after 2 s worst")
+    for label, st in summary["per_controller"].items():
+        rms, mx, sat = st["rms_error"], st["max_abs_error"], st["saturation_fraction_after_2s"]
+        line = f"{label:<16} {st['runs']:>5} {st['ok']:>5} {st['violation']:>5} {st['failures']:>5}   "
+        if rms:
+            line += (f"{rms['median']:.4f} / {rms['p95']:.4f} / {rms['worst']:.4f}"
+                     f"   {mx['worst']:.4f}   {sat['worst']:.1%}")
+        print(line)
+    bad = [r for r in outcome.rows if r["status"] != "ok"]
+    for r in bad[:10]:
+        print(f"  {r['sample_name']} / {r['controller']}: {r['status']}: {r['reason']}")
+    if len(bad) > 10:
+        print(f"  ... {len(bad) - 10} more in {outcome.out / 'campaign.csv'}")
+    print(f"-> {outcome.out / 'summary.json'}, campaign.csv, index.html, {outcome.out / 'results.sqlite'}")
+    return 0 if not bad else 1

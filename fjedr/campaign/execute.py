@@ -1,0 +1,199 @@
+"""Running a study on dask.distributed: chunks of jobs as tasks, every finished run stored at once.
+
+:func:`run_campaign` computes the (sample, controller) jobs of a study that its
+results store does not hold yet, on a ``LocalCluster`` it starts (worker
+processes, one thread each, dask's scratch space in a private folder inside the
+output folder) or on an existing scheduler (``scheduler=ADDRESS``, or dask's own
+``scheduler-address`` configuration).  A task lost with its worker is retried by
+dask on another worker; if dask gives up, its jobs are stored as ``lost`` and the
+next run computes them.  Ctrl-C cancels what is running, keeps every stored row
+and says how to resume.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ..study import Study
+from .runs import run_chunk
+from .store import ResultStore
+
+__all__ = ["run_campaign", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
+
+STORE_NAME = "results.sqlite"
+
+
+@dataclasses.dataclass
+class CampaignOutcome:
+    """What :func:`run_campaign` did: total jobs, stored before, computed now, the rows, interrupted or not."""
+
+    out: Path
+    total: int
+    stored_before: int
+    computed: int
+    rows: list
+    interrupted: bool = False
+
+
+def resolve_engine(study: Study, engine: str | None = None) -> str:
+    """``auto`` -> ``batch`` for the models the batched engine handles (single link), else ``perrun``."""
+    engine = engine or study.engine
+    if engine == "auto":
+        return "batch" if study.plant_table["rigid"]["kind"] == "single_link" else "perrun"
+    return engine
+
+
+def plan_chunks(jobs: list, engine: str, batch_size: int) -> list[list]:
+    """Tasks: one job each (per-run engines) or up to ``batch_size`` jobs of one controller (batch)."""
+    if engine != "batch":
+        return [[j] for j in jobs]
+    by_ctrl: dict[str, list] = {}
+    for job in jobs:
+        by_ctrl.setdefault(job[1], []).append(job)
+    return [js[i:i + batch_size] for js in by_ctrl.values() for i in range(0, len(js), batch_size)]
+
+
+class _Progress:
+    """One line on stderr: bar, runs done/total, rate, time left, counts per status."""
+
+    def __init__(self, total: int, done: int, enabled: bool):
+        self.total, self.done, self.enabled = total, done, enabled
+        self.start_done, self.t0, self._last = done, time.perf_counter(), 0.0
+        self.counts: dict[str, int] = {}
+
+    def update(self, records: list[dict]) -> None:
+        self.done += len(records)
+        for r in records:
+            self.counts[r["status"]] = self.counts.get(r["status"], 0) + 1
+        now = time.perf_counter()
+        if self.enabled and (now - self._last > 0.25 or self.done == self.total):
+            self._last = now
+            sys.stderr.write("\r" + self.line(now))
+            sys.stderr.flush()
+
+    def line(self, now: float) -> str:
+        new, dt = self.done - self.start_done, max(now - self.t0, 1e-9)
+        rate = new / dt
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        width = 24
+        fill = int(width * self.done / self.total) if self.total else width
+        eta = f"{int(left // 60)}:{int(left % 60):02d}" if math.isfinite(left) else "?"
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
+        return f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} runs  {rate:.2f} runs/s  " \
+               f"left {eta}  ({counts})   "
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _client(scheduler: str | None, workers: int, scratch_parent: Path):
+    """(client, cluster or None, private scratch folder or None)."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    address = scheduler or dask.config.get("scheduler-address", None)
+    if address:
+        return Client(address, timeout="30s"), None, None
+    scratch = Path(tempfile.mkdtemp(prefix=".dask-scratch-", dir=scratch_parent))
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           local_directory=str(scratch))
+    return Client(cluster), cluster, scratch
+
+
+def _lost(job, exc: BaseException) -> dict:
+    sample, label = job
+    return {"sample": sample.id, "sample_name": sample.name, "controller": label, "sampled": sample.values,
+            "status": "lost", "reason": f"task lost: {type(exc).__name__}: {exc}", "engine": None}
+
+
+def run_campaign(study: Study, out: str | Path, *, scheduler: str | None = None, workers: int = 2,
+                 engine: str | None = None, batch_size: int = 64, progress: bool = True,
+                 client=None) -> CampaignOutcome:
+    """Compute every missing (sample, controller) row of ``study`` into ``out/results.sqlite``.
+
+    Parameters
+    ----------
+    study : Study
+    out : path
+        Output folder (created); the results store lives there, so the same call resumes.
+    scheduler : str, optional
+        Address of a running dask scheduler; default: dask's configuration, else a LocalCluster.
+    workers : int
+        Worker processes of the LocalCluster.
+    engine : {"auto", "batch", "perrun", "fmu"}, optional
+        Default: the study's ``run.engine``.
+    batch_size : int
+        Jobs per task for the batched engine.
+    client : dask.distributed.Client, optional
+        Use this client (and its cluster) as it is.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    engine = resolve_engine(study, engine)
+    store = ResultStore(out / STORE_NAME, study.fingerprint(), study.name)
+    try:
+        labels = [label for label, _ in study.controllers]
+        jobs = [(s, label) for s in study.samples() for label in labels]
+        done = store.done()
+        pending = [j for j in jobs if (j[0].id, j[1]) not in done]
+        stored_before = len(jobs) - len(pending)
+        print(f"campaign {study.name}: {len(jobs)} runs ({len(jobs) // max(len(labels), 1)} samples x "
+              f"{len(labels)} controllers), {stored_before} already stored in {store.path}, computing "
+              f"{len(pending)} with the {engine} engine", flush=True)
+        computed, interrupted = 0, False
+        if pending:
+            computed, interrupted = _compute(study, pending, engine, batch_size, store, len(jobs), stored_before,
+                                             scheduler, workers, out, progress, client)
+        if interrupted:
+            print(f"interrupted: {stored_before + computed} of {len(jobs)} runs are stored in {store.path}; "
+                  "run the same command again to compute the rest", file=sys.stderr, flush=True)
+        return CampaignOutcome(out, len(jobs), stored_before, computed, store.rows(), interrupted)
+    finally:
+        store.close()
+
+
+def _compute(study, pending, engine, batch_size, store, total, stored_before, scheduler, workers, out, progress,
+             client):
+    from dask.distributed import as_completed
+
+    own_cluster = scratch = None
+    if client is None:
+        client, own_cluster, scratch = _client(scheduler, workers, out)
+        own_client = True
+    else:
+        own_client = False
+    bar = _Progress(total, stored_before, progress)
+    futures = {}
+    computed = 0
+    try:
+        chunks = plan_chunks(pending, engine, batch_size)
+        futures = {client.submit(run_chunk, study, chunk, engine, pure=False): chunk for chunk in chunks}
+        for fut in as_completed(list(futures)):
+            chunk = futures.pop(fut)
+            try:
+                records = fut.result()
+            except Exception as exc:     # the task itself was lost (its worker died too often, cancelled)
+                records = [_lost(job, exc) for job in chunk]
+            for r in records:
+                computed += store.add(r) and r["status"] != "lost"
+            bar.update(records)
+        return computed, False
+    except KeyboardInterrupt:
+        for fut in futures:
+            fut.cancel()
+        return computed, True
+    finally:
+        bar.close()
+        if own_client:
+            client.close()
+            if own_cluster is not None:
+                own_cluster.close()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)

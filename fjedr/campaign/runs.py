@@ -1,0 +1,178 @@
+"""The work of one campaign task, on a worker: a chunk of (sample, controller) jobs -> one record each.
+
+Engines:
+
+* ``perrun``: :func:`fjedr.sim.simulate` per job;
+* ``batch``: the jobs of the chunk that share a :func:`fjedr.batch.batch_key` are
+  integrated together by :func:`fjedr.batch.simulate_batch` (the rest, and any
+  member that diverged, run per job so that their records are the per-run ones);
+* ``auto``: ``batch`` (the same rows, faster where it applies);
+* ``fmu``: :func:`fjedr.cosim.cosim` of the study's controller and plant FMUs per
+  job, the sampled plant and controller parameters set as FMU start values.
+
+A record: sample id and name, controller label, the sampled values, status
+(``ok``/``violation``/``failed``/``timeout``), reason, the run's summary, engine,
+wall time.  A run that raises is a ``failed`` record with the exception text,
+never an error of the task.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..params import ParamError, load_toml
+from ..study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
+from .bounds import violations
+
+__all__ = ["run_chunk", "build_controller", "RunTimeout"]
+
+
+class RunTimeout(TimeoutError):
+    """A run passed the study's per-run timeout."""
+
+
+class _Deadline:
+    """A controller that raises :class:`RunTimeout` once ``time.perf_counter()`` passes ``deadline``."""
+
+    def __init__(self, ctrl, deadline: float, timeout: float):
+        self._ctrl, self._deadline, self._timeout = ctrl, deadline, timeout
+
+    def step(self, t, *args, **kwargs):
+        if time.perf_counter() > self._deadline:
+            raise RunTimeout(f"run passed the per-run timeout of {self._timeout:g} s at t = {t:g} s")
+        return self._ctrl.step(t, *args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._ctrl, name)
+
+
+def build_controller(study: Study, label: str, plant, sample: Sample):
+    """The controller ``label`` of the study for one sample's plant, with the sample's gain overrides."""
+    from ..presets import controller_file, make_controller
+
+    spec = dict(study.controllers)[label]
+    if not any(d.quantity.startswith("controller.") for d in study.dims) and not any(
+            q.startswith("controller.") for _, vals in study.cases for q in vals):
+        return make_controller(spec, plant, study.ts)[0]
+    from ..controller import FatController, FatParams, load_controller
+
+    path = controller_file(spec, plant)
+    data = load_toml(path) if path else {}
+    if data.pop("controller", "baseline" if spec == "baseline" else "fat") != "fat":
+        raise ParamError(study.source, "uncertain.quantity", "controller.*",
+                         f"controller quantities apply to FAT controllers; {label!r} is not one")
+    defaults = {f.name: f.default for f in FatParams.__dataclass_fields__.values()}
+    base = {**defaults, **data}
+    overrides = sample_controller_overrides(study, sample, base)
+    p = load_controller({**data, **overrides}, plant.n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
+    return FatController(p, plant.n, study.ts)
+
+
+def _record(study: Study, sample: Sample, label: str, engine: str) -> dict:
+    return {"sample": sample.id, "sample_name": sample.name, "controller": label, "sampled": sample.values,
+            "engine": engine}
+
+
+def _finish(study: Study, rec: dict, summary: dict, t0: float) -> dict:
+    bad = violations(summary, study.relax)
+    rec.update(status="violation" if bad else "ok", reason="; ".join(bad), summary=summary,
+               wall_time_s=time.perf_counter() - t0)
+    return rec
+
+
+def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
+    status = "timeout" if isinstance(exc, TimeoutError) else "failed"
+    rec.update(status=status, reason=f"{type(exc).__name__}: {exc}", summary=None,
+               wall_time_s=time.perf_counter() - t0)
+    return rec
+
+
+def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun") -> dict:
+    from ..sim import simulate
+
+    t0 = time.perf_counter()
+    rec = _record(study, sample, label, engine)
+    try:
+        plant = sample_plant(study, sample)
+        ctrl = _Deadline(build_controller(study, label, plant, sample), t0 + study.timeout, study.timeout)
+        if engine == "fmu":
+            res = _cosim(study, plant, ctrl, sample_x0(study, sample))
+        else:
+            res = simulate(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
+                           delay=study.delay)
+    except Exception as exc:  # recorded, not fatal: the campaign goes on
+        return _failed(rec, exc, t0)
+    return _finish(study, rec, res.summary, t0)
+
+
+_FMU_CHECKED: set = set()
+
+
+def _cosim(study: Study, plant, ctrl, x0):
+    """One run through the study's FMUs (``plant.fmu``, ``plant.controller_fmu``), parameters as start values."""
+    from ..cosim import cosim
+    from ..ssp import fmu_parameter_values
+
+    if not study.plant_fmu or not study.controller_fmu:
+        raise ParamError(study.source, "plant.fmu", study.plant_fmu,
+                         "engine = 'fmu' needs plant.fmu and plant.controller_fmu (built by fjedr build-fmu)")
+    ctrl_p = {"Ts": study.ts, **fmu_parameter_values(ctrl.params)}
+    plant_p = {"Ts": study.ts}
+    for prefix, table in (("joint.", plant.joint), ("measurement.", plant.measurement),
+                          ("disturbance.", plant.disturbance)):
+        plant_p.update(fmu_parameter_values(table, prefix))
+    if plant.kind != "urdf":
+        plant_p.update(fmu_parameter_values(plant.rigid, "rigid."))
+    if x0 is not None:
+        raise ParamError(study.source, "uncertain.quantity", "initial.theta",
+                         "is not supported by the FMU engine (use the in-process engines)")
+    order = "jacobi" if study.delay else "gauss-seidel"
+    kwargs = {"port_map": study.port_map} if study.port_map else {}
+    base = Path(study.source).parent
+    fmus = [str(p if Path(p).is_absolute() else base / p) for p in (study.controller_fmu, study.plant_fmu)]
+    return cosim(fmus[0], fmus[1], stop_time=study.stop_time, step=study.ts, order=order,
+                 parameters={"controller": ctrl_p, "plant": plant_p}, plant_params=plant, **kwargs)
+
+
+def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
+    from ..batch import BatchTimeout, batch_key, simulate_batch
+
+    records: dict[int, dict] = {}
+    groups: dict = {}
+    for i, (sample, label) in enumerate(jobs):
+        try:
+            plant = sample_plant(study, sample)
+            ctrl = build_controller(study, label, plant, sample)
+            key = batch_key(plant, ctrl, study.ts, study.delay)
+        except Exception:
+            key = None
+        if key is None:
+            records[i] = _run_perrun(study, sample, label)
+        else:
+            groups.setdefault(key, []).append((i, plant, ctrl, sample_x0(study, sample)))
+    for members in groups.values():
+        t0 = time.perf_counter()
+        idx = [m[0] for m in members]
+        try:
+            results = simulate_batch([m[1] for m in members], [m[2] for m in members], study.stop_time, study.ts,
+                                     x0s=[m[3] for m in members], delay=study.delay, deadline=deadline)
+        except BatchTimeout as exc:
+            for i in idx:
+                records[i] = _failed(_record(study, *jobs[i], "batch"), exc, t0)
+            continue
+        per_run = (time.perf_counter() - t0) / len(members)
+        for i, res in zip(idx, results):
+            if res is None:                 # diverged: the per-run loop gives its exact record
+                records[i] = _run_perrun(study, *jobs[i])
+            else:
+                rec = _finish(study, _record(study, *jobs[i], "batch"), res.summary, time.perf_counter())
+                rec["wall_time_s"] = per_run
+                records[i] = rec
+    return [records[i] for i in range(len(jobs))]
+
+
+def run_chunk(study: Study, jobs: list[tuple[Sample, str]], engine: str) -> list[dict]:
+    """Run a chunk of (sample, controller label) jobs with ``engine``; one record per job, in order."""
+    if engine in ("batch", "auto"):
+        return _run_batched(study, jobs, time.perf_counter() + study.timeout)
+    return [_run_perrun(study, sample, label, engine) for sample, label in jobs]
