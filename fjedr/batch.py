@@ -49,8 +49,7 @@ class BatchTimeout(TimeoutError):
 def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0):
     """Hashable key of the runs that can be integrated together, or None if this run is not batchable.
 
-    Same model kind (closed-form single link), sensor model, controller kind and
-    structure (basis size and frequency, velocity source, reference), sample time,
+    Same model kind (closed-form single link), controller kind and structure (basis size and frequency, velocity source, reference), sample time,
     delay and ETDRK4 substep count.
     """
     if plant.kind != "single_link":
@@ -58,13 +57,15 @@ def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0):
     m = Integrator(Plant(plant)).substeps(ts)
     if isinstance(controller, FatController):
         p = controller.params
+        if p.velocity == "measured":   # simulate() does not pass dtheta: the per-run loop reports that
+            return None
         ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference)
     elif type(controller).__name__ == "BaselineController":
         p = controller.params
         ctrl = ("baseline", p.tau_v, p.reference)
     else:
         return None
-    return (plant.kind, plant.n, plant.measurement, m, ctrl, float(ts), int(delay))
+    return (plant.kind, plant.n, m, ctrl, float(ts), int(delay))
 
 
 class FatBatch:
@@ -216,7 +217,11 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     phis = [make_disturbance(p.disturbance, n) for p in plants]
     static = all(p.disturbance.kind in ("none", "constant") for p in plants)
     phi_static = np.stack([f(0.0) for f in phis]) if static else None
-    meas = plants[0].measurement
+    # members with the same sensor model are measured together (fjedr.plant.measure per group)
+    by_meas: dict = {}
+    for b, p in enumerate(plants):
+        by_meas.setdefault(p.measurement, []).append(b)
+    meas_groups = [(p, np.array(idx)) for p, idx in by_meas.items()]
     time_ = np.arange(steps + 1) * ts
     TH = np.empty((steps + 1, B, n))
     THD = np.empty((steps + 1, B, n))
@@ -231,7 +236,12 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
                 raise BatchTimeout(f"batch of {B} runs passed its deadline at t = {time_[k]:g} s")
             t = time_[k]
             th, thm = x[:, :n], x[:, 2 * n:3 * n]
-            th_meas, thm_meas = measure(th, thm, meas, k)
+            if len(meas_groups) == 1:
+                th_meas, thm_meas = measure(th, thm, meas_groups[0][0], k)
+            else:
+                th_meas, thm_meas = np.empty_like(th), np.empty_like(thm)
+                for p, idx in meas_groups:
+                    th_meas[idx], thm_meas[idx] = measure(th[idx], thm[idx], p, k)
             u = ctrl.step(t, th_meas, thm_meas)
             u_now = u if delay == 0 else u_held
             d = ctrl.diagnostics()
