@@ -194,9 +194,12 @@ class Study:
         return [(f"lhs_{i + 1}", {d.name: d.value(float(U[i, j])) for j, d in enumerate(dims)}) for i in range(n)]
 
     def fingerprint(self) -> str:
-        """A hash of everything that decides the rows (not of engine, timeout, relax)."""
-        key = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("engine", "timeout", "relax",
-                                                                               "description", "source")}
+        """A hash of everything that decides the rows (not engine, timeout, name; not the Monte-Carlo count,
+        since a Monte-Carlo sample does not depend on it: such a study can be extended in its folder)."""
+        skip = {"engine", "timeout", "description", "source", "name"}
+        if self.sampling == "montecarlo":
+            skip.add("samples_count")
+        key = {k: v for k, v in dataclasses.asdict(self).items() if k not in skip}
         return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -134,5 +134,7 @@ def test_a_sample_sets_plant_controller_and_initial_state():
 def test_fingerprint_follows_what_decides_the_rows():
     a = study_from_table(table(), file="s.toml")
     assert a.fingerprint() == study_from_table(table(run={"stop_time": 1.0, "engine": "perrun"}), file="x.toml").fingerprint()
+    assert a.fingerprint() == study_from_table(table(samples=20), file="s.toml").fingerprint()   # Monte-Carlo: extendable
+    assert a.fingerprint() != study_from_table(table(run={"stop_time": 1.0, "relax": 2.0}), file="s.toml").fingerprint()
     assert a.fingerprint() != study_from_table(table(seed=4), file="s.toml").fingerprint()
     assert a.fingerprint() != dataclasses.replace(a, stop_time=2.0).fingerprint()

@@ -49,6 +49,7 @@ def add_arguments(ap) -> None:
                     "'scheduler-address', else a LocalCluster)")
     ap.add_argument("--batch-size", type=int_at_least(1), default=64, help="runs per task, batched engine (default: 64)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-figures", action="store_true", help="summary.json, campaign.csv and index.html only")
     ap.add_argument("--out", default="out/campaign", help="output folder; the same folder resumes (default: out/campaign/)")
 
 
@@ -78,7 +79,7 @@ def cmd_campaign(args) -> int:
                            batch_size=args.batch_size, progress=not args.no_progress)
     if outcome.interrupted:
         return 130
-    summary = write_outputs(study, outcome.rows, outcome.out)
+    summary = write_outputs(study, outcome.rows, outcome.out, figures=not args.no_figures)
     print(f"{'controller':<16} {'runs':>5} {'ok':>5} {'viol.':>5} {'fail':>5}   rms|e| median / p95 / worst [rad]"
           f"   max|e| worst [rad]   saturated after 2 s worst")
     for label, st in summary["per_controller"].items():

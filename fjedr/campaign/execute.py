@@ -102,8 +102,9 @@ def _client(scheduler: str | None, workers: int, scratch_parent: Path):
     if address:
         return Client(address, timeout="30s"), None, None
     scratch = Path(tempfile.mkdtemp(prefix=".dask-scratch-", dir=scratch_parent))
+    # no dashboard; the scheduler's HTTP endpoint on a free port rather than a shared fixed one
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           local_directory=str(scratch))
+                           scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch))
     return Client(cluster), cluster, scratch
 
 

@@ -137,6 +137,7 @@ def _csv_text(rows, dims) -> str:
 def write_outputs(study, rows: list[dict], out: str | Path, figures: bool = True) -> dict:
     """Write summary.json, campaign.csv, the figures and index.html into ``out``; returns the summary."""
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     labels = [label for label, _ in study.controllers]
     dims = [d.name for d in study.dims]
     stats = controller_statistics(rows, labels)
