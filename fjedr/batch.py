@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from .controller import FatController, estimates, fictitious_control, unpack_weights, voltage_control, weight_rates
+from .controller import FatController, estimates, fictitious_control, voltage_control, weight_rates
 from .differentiator import filtered_derivative
 from .integrate import Integrator
 from .params import PlantParams
@@ -131,11 +131,13 @@ class FatBatch:
 
     def diagnostics(self) -> dict:
         """theta_d, u_unsat of the last step and the Frobenius norm of each weight block, per member (B,)."""
-        B = self.W.shape[0]
+        n = self.n
+        sq = np.einsum("bjcs,bjcs->bc", self.W, self.W)     # squared norm per packed column block c
         d = dict(self.last)
-        for name, block in zip(("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"), unpack_weights(self.W)):
-            flat = block.reshape(B, -1)
-            d[name] = np.sqrt(np.einsum("bi,bi->b", flat, flat))
+        d["norm_W_D"] = np.sqrt(sq[:, :n].sum(axis=1))
+        d["norm_W_C"] = np.sqrt(sq[:, n:2 * n].sum(axis=1))
+        d["norm_W_g"] = np.sqrt(sq[:, 2 * n])
+        d["norm_W_eta"] = np.sqrt(sq[:, 2 * n + 1])
         return d
 
 
@@ -178,9 +180,9 @@ class _PlantBatch:
         for _ in range(self.m):
             z[:, :5 * n] = x
             for k, (G, w) in enumerate(zip(self.stages, self.widths)):
-                Sy = np.matmul(G, z[:, :w, None])[..., 0]
+                Sy = np.einsum("bij,bj->bi", G, z[:, :w])      # G @ z per member
                 z[:, (6 + k) * n:(7 + k) * n] = N(Sy)
-            x = np.matmul(self.Y_new, z[:, :, None])[..., 0]
+            x = np.einsum("bij,bj->bi", self.Y_new, z)
         return x
 
 

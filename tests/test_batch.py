@@ -56,7 +56,7 @@ def test_a_diverging_member_is_reported_and_the_others_are_not_touched():
     out = simulate_batch(plants, [make_controller(PRESET, p, 0.01)[0] for p in plants], stop_time=1.0)
     ref = simulate(RIG, make_controller(PRESET, RIG, 0.01)[0], stop_time=1.0)
     assert out[1] is None
-    assert np.array_equal(out[0].columns["theta[1]"], ref.columns["theta[1]"])
+    assert np.max(np.abs(out[0].columns["theta[1]"] - ref.columns["theta[1]"])) <= 1e-12
 
 
 def test_batch_key_and_deadline():
