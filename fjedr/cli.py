@@ -209,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .campaign import add_arguments as add_campaign_arguments
 
-    kp = sub.add_parser("campaign", help="robustness campaign: perturbed plants and a disturbance on dask workers")
+    kp = sub.add_parser("campaign", help="run a study (models/studies/*.toml) or the robustness study of the flags "
+                        "on dask workers; resumable; exit 0 all within bounds, 1 violations/failures, 2 bad input, "
+                        "130 interrupted")
     add_campaign_arguments(kp)
     kp.set_defaults(func=cmd_campaign)
     return ap

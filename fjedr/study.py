@@ -45,14 +45,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .params import (PERTURBED_JOINT_KEYS, JointParams, ParamError, load_toml, plant_from_dict,
+from .params import (MODELS_DIR, PERTURBED_JOINT_KEYS, JointParams, ParamError, load_toml, plant_from_dict,
                      resolve_model_file, shipped_plant_models)
 
 __all__ = ["Dimension", "Study", "Sample", "load_study", "study_from_table", "robustness_study",
            "sample_plant", "sample_controller_overrides", "sample_x0", "SAMPLINGS", "DISTRIBUTIONS",
            "ENGINES", "STUDIES_DIR"]
 
-STUDIES_DIR = Path(__file__).resolve().parent.parent / "models" / "studies"
+STUDIES_DIR = MODELS_DIR / "studies"
 """Shipped study files."""
 
 SAMPLINGS = ("montecarlo", "lhs", "grid")

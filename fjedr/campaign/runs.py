@@ -116,6 +116,9 @@ def _cosim(study: Study, plant, ctrl, x0):
     if not study.plant_fmu or not study.controller_fmu:
         raise ParamError(study.source, "plant.fmu", study.plant_fmu,
                          "engine = 'fmu' needs plant.fmu and plant.controller_fmu (built by fjedr build-fmu)")
+    if not hasattr(ctrl.params, "Kb_hat"):
+        raise ParamError(study.source, "controllers", type(ctrl.params).__name__,
+                         "the FMU engine runs the FAT controller FMU; use the in-process engines for the baseline")
     ctrl_p = {"Ts": study.ts, **fmu_parameter_values(ctrl.params)}
     plant_p = {"Ts": study.ts}
     for prefix, table in (("joint.", plant.joint), ("measurement.", plant.measurement),
