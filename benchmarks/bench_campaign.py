@@ -39,8 +39,8 @@ def jobs_of(s):
     return [(x, label) for x in s.samples() for label, _ in s.controllers]
 
 
-def workers_ratio(runs: int) -> tuple[float, float]:
-    """Wall time of ``runs`` per-run jobs on a LocalCluster of 1 and of 2 workers (s)."""
+def workers_ratio(runs: int, rounds: int = 2) -> tuple[float, float]:
+    """Best wall time of ``runs`` per-run jobs on a LocalCluster of 1 and of 2 workers (s), alternating."""
     from dask.distributed import wait
 
     from fjedr.campaign.execute import _client
@@ -48,37 +48,50 @@ def workers_ratio(runs: int) -> tuple[float, float]:
 
     s = study(runs, "perrun")
     jobs = jobs_of(s)
-    out = []
-    for n in (1, 2):
-        with tempfile.TemporaryDirectory() as tmp:
-            client, cluster, _ = _client(None, n, Path(tmp))
-            try:
-                client.wait_for_workers(n)
-                wait([client.submit(run_chunk, s, [j], "perrun", pure=False) for j in jobs[:n]])   # warm-up
-                t0 = time.perf_counter()
-                wait([client.submit(run_chunk, s, [j], "perrun", pure=False) for j in jobs])
-                out.append(time.perf_counter() - t0)
-            finally:
-                client.close()
-                cluster.close()
-    return out[0], out[1]
+    best = {1: float("inf"), 2: float("inf")}
+    for _ in range(rounds):
+        for n in (1, 2):
+            with tempfile.TemporaryDirectory() as tmp:
+                client, cluster, _ = _client(None, n, Path(tmp))
+                try:
+                    client.wait_for_workers(n)
+                    wait([client.submit(run_chunk, s, [j], "perrun", pure=False) for j in jobs[:n]])   # warm-up
+                    t0 = time.perf_counter()
+                    wait([client.submit(run_chunk, s, [j], "perrun", pure=False) for j in jobs])
+                    best[n] = min(best[n], time.perf_counter() - t0)
+                finally:
+                    client.close()
+                    cluster.close()
+    return best[1], best[2]
 
 
-def batch_ratio(samples: int) -> tuple[float, float, float]:
-    """(per-run loop s, batched s, max |metric difference|) on the same ``samples`` plants, in this process."""
+def batch_ratio(samples: int, rounds: int = 4) -> tuple[float, float, float, float]:
+    """The batched engine on ``samples`` plants vs the per-run loop on the same plants, in this process.
+
+    The per-run loop (the long part) is split into ``rounds`` slices, each timed right after one
+    timing of the whole batch, so that both see the same load.  Returns (per-run loop total s,
+    median batched s, median over rounds of the per-run ratio, max |rms difference| rad).
+    """
+    import numpy as np
+
     from fjedr.campaign.runs import run_chunk
 
     s = study(samples, "batch")
     jobs = jobs_of(s)
-    t0 = time.perf_counter()
-    batched = run_chunk(s, jobs, "batch")
-    t_batch = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    per_run = run_chunk(s, jobs, "perrun")
-    t_per_run = time.perf_counter() - t0
-    diff = max(abs(max(a["summary"]["rms_error"]) - max(b["summary"]["rms_error"]))
-               for a, b in zip(batched, per_run))
-    return t_per_run, t_batch, diff
+    slices = [jobs[i::rounds] for i in range(rounds)]
+    t_batch, t_slices, ratios, per_run = [], [], [], []
+    for sl in slices:
+        t0 = time.perf_counter()
+        batched = run_chunk(s, jobs, "batch")
+        t_batch.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        per_run += run_chunk(s, sl, "perrun")
+        t_slices.append(time.perf_counter() - t0)
+        ratios.append((t_slices[-1] / len(sl)) / (t_batch[-1] / len(jobs)))
+    by_key = {(r["sample"], r["controller"]): r for r in batched}
+    diff = max(abs(max(r["summary"]["rms_error"]) - max(by_key[(r["sample"], r["controller"])]["summary"]["rms_error"]))
+               for r in per_run)
+    return sum(t_slices), float(np.median(t_batch)), float(np.median(ratios)), diff
 
 
 def fmu_overhead(fmu_dir: Path, runs: int) -> tuple[float, float]:
@@ -109,11 +122,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.1f} (1 min) on {os.cpu_count()} cores", flush=True)
     t1, t2 = workers_ratio(args.runs)
-    print(f"1. {args.runs} runs of 20 s: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s -> {t1 / t2:.2f}x", flush=True)
-    tp, tb, diff = batch_ratio(args.samples)
+    print(f"1. {args.runs} runs of 20 s: 1 worker {t1:.1f} s, 2 workers {t2:.1f} s (best of 2 alternating) "
+          f"-> {t1 / t2:.2f}x", flush=True)
+    tp, tb, ratio, diff = batch_ratio(args.samples)
     print(f"2. {args.samples} runs of 20 s: per-run loop {tp:.1f} s ({tp / args.samples * 1e3:.0f} ms/run), "
-          f"batched {tb:.2f} s ({tb / args.samples * 1e3:.1f} ms/run) -> {tp / tb:.1f}x; "
-          f"max |rms difference| {diff:.1e} rad", flush=True)
+          f"batched {tb:.2f} s ({tb / args.samples * 1e3:.1f} ms/run, median of 4) -> {ratio:.1f}x "
+          f"(median of the 4 interleaved rounds); max |rms difference| {diff:.1e} rad", flush=True)
     if args.fmu_dir:
         ti, tf = fmu_overhead(args.fmu_dir, args.fmu_runs)
         print(f"3. per run of 20 s: in-process {ti:.2f} s, FMU engine {tf:.2f} s -> {tf / ti:.2f}x "

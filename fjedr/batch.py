@@ -46,15 +46,15 @@ class BatchTimeout(TimeoutError):
     """The batch ran past its deadline."""
 
 
-def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0):
+def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0, integrator: Integrator | None = None):
     """Hashable key of the runs that can be integrated together, or None if this run is not batchable.
 
     Same model kind (closed-form single link), controller kind and structure (basis size and frequency, velocity source, reference), sample time,
-    delay and ETDRK4 substep count.
+    delay and ETDRK4 substep count.  ``integrator``: the plant's own, if already built.
     """
     if plant.kind != "single_link":
         return None
-    m = Integrator(Plant(plant)).substeps(ts)
+    m = (integrator or Integrator(Plant(plant))).substeps(ts)
     if isinstance(controller, FatController):
         p = controller.params
         if p.velocity == "measured":   # simulate() does not pass dtheta: the per-run loop reports that
@@ -153,9 +153,9 @@ def _baseline_batch(ctrls):
 class _PlantBatch:
     """B single-link plants, one ETDRK4 interval at a time (:meth:`Integrator.step` per member, stacked)."""
 
-    def __init__(self, plants: list[PlantParams], ts: float):
-        models = [Plant(p) for p in plants]
-        integs = [Integrator(m) for m in models]
+    def __init__(self, plants: list[PlantParams], ts: float, integrators=None):
+        integs = integrators or [Integrator(Plant(p)) for p in plants]
+        models = [it.plant for it in integs]
         plans = [it._plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
         self.m = plans[0][0]
         if any(p[0] != self.m for p in plans):
@@ -186,8 +186,34 @@ class _PlantBatch:
         return x
 
 
+def _disturbance_batch(dists: list, n: int):
+    """phi(t) of B members (B, n): :func:`fjedr.plant.make_disturbance` once per shape, times each amplitude.
+
+    Members whose disturbances differ only in amplitude share one unit-amplitude shape, so
+    phi_b(t) = amplitude_b * unit(t) (to rounding of the per-run product; exact for constant,
+    sinusoid and step).  Constant and absent disturbances give one array for the whole run.
+    """
+    shapes: dict = {}
+    for b, d in enumerate(dists):
+        shapes.setdefault(dataclasses.replace(d, amplitude=1.0), []).append(b)
+    amp = np.array([[d.amplitude if d.kind != "none" else 0.0] for d in dists])
+    units = [(make_disturbance(shape, n), np.array(idx)) for shape, idx in shapes.items()]
+    unit = np.zeros((len(dists), n))
+
+    def phi(t):
+        for f, idx in units:
+            unit[idx] = f(t)
+        return amp * unit
+
+    if all(d.kind in ("none", "constant") for d in dists):
+        static = phi(0.0)
+        return lambda t: static
+    return phi
+
+
 def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,
-                   x0s=None, delay: int = 0, deadline: float | None = None) -> list[Result | None]:
+                   x0s=None, delay: int = 0, deadline: float | None = None,
+                   integrators: list[Integrator] | None = None) -> list[Result | None]:
     """Run B closed loops together; one :class:`fjedr.sim.Result` per member (None: it diverged).
 
     Parameters
@@ -203,22 +229,22 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
         As in :func:`fjedr.sim.simulate`.
     deadline : float, optional
         ``time.perf_counter()`` value after which :class:`BatchTimeout` is raised.
+    integrators : list of Integrator, optional
+        The members' integrators if already built (else built here).
 
     Returns
     -------
     list of Result (columns theta, theta_d, u, u_applied, u_unsat, weight norms) or None.
     """
     B = len(plants)
-    batch = _PlantBatch(plants, ts)
+    batch = _PlantBatch(plants, ts, integrators)
     n = batch.n
     fat = isinstance(controllers[0], FatController)
     ctrl = FatBatch(controllers) if fat else _baseline_batch(controllers)
     steps = int(round(stop_time / ts))
     x0s = [None] * B if x0s is None else x0s
     x = np.stack([np.zeros(5 * n) if x0 is None else np.asarray(x0, float) for x0 in x0s])
-    phis = [make_disturbance(p.disturbance, n) for p in plants]
-    static = all(p.disturbance.kind in ("none", "constant") for p in plants)
-    phi_static = np.stack([f(0.0) for f in phis]) if static else None
+    phi_of = _disturbance_batch([p.disturbance for p in plants], n)
     # members with the same sensor model are measured together (fjedr.plant.measure per group)
     by_meas: dict = {}
     for b, p in enumerate(plants):
@@ -253,7 +279,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
                 if name in d:
                     norms.setdefault(name, np.empty((steps + 1, B)))[k] = d[name]
             if k < steps:
-                x = batch.step(x, u_now, phi_static if static else np.stack([f(t) for f in phis]))
+                x = batch.step(x, u_now, phi_of(t))
             u_held = u
     out: list[Result | None] = []
     for b, p in enumerate(plants):

@@ -97,21 +97,26 @@ def _campaign(study_file: Path, out: Path, address: str):
                              "--no-progress", "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_interrupted_client_then_the_same_command_completes_each_row_once(cluster, tmp_path):
+def _running_campaign(tmp_path: Path, address: str, samples: int, stop: float, rows: int):
+    """(study file, results store, client process) once ``rows`` rows are stored and the client still runs."""
     study_file = tmp_path / "study.toml"
-    study_file.write_text(STUDY.format(samples=7, stop=3.0, engine="perrun"))
-    out = tmp_path / "out"
-    db = out / "results.sqlite"
-    proc = _campaign(study_file, out, cluster["address"])
-    _wait(lambda: _count(db) >= 3 or proc.poll() is not None, 180, "the first stored rows")
-    assert proc.poll() is None, "the campaign ended before it could be interrupted"
+    study_file.write_text(STUDY.format(samples=samples, stop=stop, engine="perrun"))
+    db = tmp_path / "out" / "results.sqlite"
+    proc = _campaign(study_file, tmp_path / "out", address)
+    _wait(lambda: _count(db) >= rows or proc.poll() is not None, 180, "the first stored rows")
+    assert proc.poll() is None, "the campaign ended before the test could act on it"
+    return study_file, db, proc
+
+
+def test_interrupted_client_then_the_same_command_completes_each_row_once(cluster, tmp_path):
+    study_file, db, proc = _running_campaign(tmp_path, cluster["address"], samples=7, stop=3.0, rows=3)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "run the same command again" in stderr and "Traceback" not in stderr
     kept = _count(db)
     assert 3 <= kept < 16
-    again = _campaign(study_file, out, cluster["address"])
+    again = _campaign(study_file, tmp_path / "out", cluster["address"])
     stdout, stderr = again.communicate(timeout=300)
     assert again.returncode in (0, 1), stderr
     assert f"{kept} already stored" in stdout and f"computing {16 - kept} with" in stdout
@@ -122,13 +127,7 @@ def test_interrupted_client_then_the_same_command_completes_each_row_once(cluste
 
 
 def test_a_worker_killed_mid_run_loses_nothing(cluster, tmp_path):
-    study_file = tmp_path / "study.toml"
-    study_file.write_text(STUDY.format(samples=5, stop=5.0, engine="perrun"))
-    out = tmp_path / "out"
-    db = out / "results.sqlite"
-    proc = _campaign(study_file, out, cluster["address"])
-    _wait(lambda: _count(db) >= 2 or proc.poll() is not None, 180, "the first stored rows")
-    assert proc.poll() is None, "the campaign ended before a worker could be killed"
+    study_file, db, proc = _running_campaign(tmp_path, cluster["address"], samples=5, stop=5.0, rows=2)
     victim = cluster["workers"][1]
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait(timeout=30)

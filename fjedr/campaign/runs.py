@@ -139,6 +139,8 @@ def _cosim(study: Study, plant, ctrl, x0):
 
 def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
     from ..batch import BatchTimeout, batch_key, simulate_batch
+    from ..integrate import Integrator
+    from ..plant import Plant
 
     records: dict[int, dict] = {}
     groups: dict = {}
@@ -146,19 +148,21 @@ def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
         try:
             plant = sample_plant(study, sample)
             ctrl = build_controller(study, label, plant, sample)
-            key = batch_key(plant, ctrl, study.ts, study.delay)
+            integ = Integrator(Plant(plant)) if plant.kind == "single_link" else None
+            key = batch_key(plant, ctrl, study.ts, study.delay, integ)
         except Exception:
             key = None
         if key is None:
             records[i] = _run_perrun(study, sample, label)
         else:
-            groups.setdefault(key, []).append((i, plant, ctrl, sample_x0(study, sample)))
+            groups.setdefault(key, []).append((i, plant, ctrl, sample_x0(study, sample), integ))
     for members in groups.values():
         t0 = time.perf_counter()
         idx = [m[0] for m in members]
         try:
             results = simulate_batch([m[1] for m in members], [m[2] for m in members], study.stop_time, study.ts,
-                                     x0s=[m[3] for m in members], delay=study.delay, deadline=deadline)
+                                     x0s=[m[3] for m in members], delay=study.delay, deadline=deadline,
+                                     integrators=[m[4] for m in members])
         except BatchTimeout as exc:
             for i in idx:
                 records[i] = _failed(_record(study, *jobs[i], "batch"), exc, t0)

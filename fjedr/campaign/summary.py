@@ -68,51 +68,50 @@ def influence(rows: list[dict], dims: list[str], labels: list[str]) -> list[tupl
     return sorted(score.items(), key=lambda kv: -kv[1])
 
 
-def _ecdf_figure(rows, labels, key, xlabel, path, bound):
+def _axes():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    return plt.subplots(figsize=(6, 3.6))
+
+
+def _save(fig, ax, path) -> None:
+    import matplotlib.pyplot as plt
+
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _ecdf_figure(rows, labels, key, xlabel, path, bound):
+    fig, ax = _axes()
     for label in labels:
         v = np.sort([r[key] for r in _finished(rows) if r["controller"] == label])
         if v.size:
             ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", label=f"{label} ({v.size} runs)")
-    if bound is not None:
-        ax.axvline(bound, color="k", ls="--", lw=0.8, label="bound x relax")
+    ax.axvline(bound, color="k", ls="--", lw=0.8, label="bound x relax")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("share of runs <= x")
     if key == "rms_error":
         ax.set_xscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def _scatter_figure(rows, labels, dim, path, bound):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = _axes()
     for label in labels:
         fin = [r for r in _finished(rows) if r["controller"] == label and isinstance(r["sampled"].get(dim),
                                                                                    (int, float))]
         ax.plot([r["sampled"][dim] for r in fin], [r["rms_error"] for r in fin], ".", ms=3, label=label)
-    if bound is not None:
-        ax.axhline(bound, color="k", ls="--", lw=0.8)
+    ax.axhline(bound, color="k", ls="--", lw=0.8)
     ax.set_xlabel(dim)
     ax.set_ylabel("rms |e| over 10-20 s [rad]")
     ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def _atomic_write(path: Path, text: str) -> None:
