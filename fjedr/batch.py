@@ -15,9 +15,11 @@ B controllers (all FAT or all baseline, same structure) through the timing of
 
 Each member's summary is :func:`fjedr.sim.summarize` of its own columns, so the
 metrics are those of the per-run loop; the trajectories agree with it to
-rounding (tested: <= 1e-12 rad).  A member whose states become non-finite is
-reported as diverged (its per-run record, with the run's exception, is the
-caller's to compute).
+rounding (tested: <= 1e-12 rad).  A member whose state leaves the plant's
+plausible bound (:meth:`fjedr.plant.Plant.check_state`: non-finite or beyond
+:attr:`~fjedr.plant.Plant.state_bound`) or whose command is not finite is reported
+as diverged (None): its per-run record, with the run's exception, is the caller's
+to compute.
 
 :func:`batch_key` says which runs can share a batch (None: not batchable; the
 per-run loop is used).  Batchable today: the closed-form single link (the paper's
@@ -165,6 +167,7 @@ class _PlantBatch:
         self.Y_new = np.stack([p[2] for p in plans])
         self.widths = [G.shape[2] for G in self.stages]
         self.u_max = np.stack([m.u_max for m in models])
+        self.state_bound = np.stack([m.state_bound for m in models])   # fjedr.plant.Plant.check_state
         self.La = np.stack([m.La for m in models])
         # the single link's N (rigid.SingleLink.nonlinear_acceleration) with its coefficient stacked (B, 1)
         self.rigid = copy.copy(models[0].rigid)
@@ -214,7 +217,7 @@ def _disturbance_batch(dists: list, n: int):
 def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,
                    x0s=None, delay: int = 0, deadline: float | None = None,
                    integrators: list[Integrator] | None = None) -> list[Result | None]:
-    """Run B closed loops together; one :class:`fjedr.sim.Result` per member (None: it diverged).
+    """Run B closed loops together; one :class:`fjedr.sim.Result` per member (None: it ran away or diverged).
 
     Parameters
     ----------
@@ -258,6 +261,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     UU = np.empty((steps + 1, B, n))
     norms: dict[str, np.ndarray] = {}
     u_held = np.zeros((B, n))
+    runaway = ~np.all(np.abs(x) <= batch.state_bound, axis=1)   # Plant.check_state, per member
     with np.errstate(all="ignore"):   # a diverging member must not stop the others
         for k in range(steps + 1):
             if deadline is not None and time.perf_counter() > deadline:
@@ -280,10 +284,11 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
                     norms.setdefault(name, np.empty((steps + 1, B)))[k] = d[name]
             if k < steps:
                 x = batch.step(x, u_now, phi_of(t))
+                runaway |= ~np.all(np.abs(x) <= batch.state_bound, axis=1)
             u_held = u
     out: list[Result | None] = []
     for b, p in enumerate(plants):
-        if not (np.all(np.isfinite(TH[:, b])) and np.all(np.isfinite(U[:, b])) and np.all(np.isfinite(UU[:, b]))):
+        if runaway[b] or not (np.all(np.isfinite(U[:, b])) and np.all(np.isfinite(UU[:, b]))):
             out.append(None)
             continue
         cols = {}

@@ -61,7 +61,8 @@ ENGINES = ("auto", "batch", "perrun", "fmu")
 """auto: the batched engine where it applies (:func:`fjedr.batch.batchable`), else perrun."""
 
 _SCALAR_QUANTITIES = {
-    "measurement.quantum": "nonnegative", "measurement.noise_std": "nonnegative",
+    "measurement.quantum": "nonnegative", "measurement.quantum_m": "nonnegative",
+    "measurement.noise_std": "nonnegative",
     "disturbance.amplitude": "finite", "disturbance.frequency": "nonnegative", "disturbance.t0": "nonnegative",
     "disturbance.kind": "text", "payload": "nonnegative",
 }

@@ -42,8 +42,10 @@ def test_batch_equals_per_run_loop(spec, delay):
     assert sorted(i for i, _ in results) == list(range(len(plants)))
     for i, res in results:
         ref = simulate(plants[i], make_controller(spec, plants[i], 0.01)[0], stop_time=2.0, x0=x0s[i], delay=delay)
-        for col in ("theta[1]", "u[1]", "u_applied[1]", "u_unsat[1]"):
-            assert np.max(np.abs(res.columns[col] - ref.columns[col])) <= 1e-12, (i, col)
+        assert np.max(np.abs(res.columns["theta[1]"] - ref.columns["theta[1]"])) <= 1e-12   # rad
+        for col in ("u[1]", "u_applied[1]", "u_unsat[1]"):   # V, to rounding of the largest command
+            scale = max(1.0, np.max(np.abs(ref.columns[col])))
+            assert np.max(np.abs(res.columns[col] - ref.columns[col])) <= 1e-12 * scale, (i, col)
         assert res.summary.keys() == ref.summary.keys()
         for key, value in res.summary.items():
             want = ref.summary[key]

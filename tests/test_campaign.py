@@ -58,7 +58,7 @@ def test_campaign_stores_every_row_once_and_resumes(client, first_run):
                                                                    for c in ("baseline", "fat", "measured"))
     by = {(r["sample_name"], r["controller"]): r for r in rows}
     failed = by[("nominal", "measured")]
-    assert failed["status"] == "failed" and "needs the input 'dtheta'" in failed["reason"]
+    assert failed["status"] == "failed" and "needs a measured link velocity" in failed["reason"]
     assert by[("nominal", "fat")]["status"] == "ok" and by[("nominal", "fat")]["summary"]["samples"] == 201
     assert by[("mc_4", "fat")]["sampled"]["joint.K"] != 1.0
     # the same call again computes nothing; an extended Monte-Carlo study computes only the new samples
@@ -88,6 +88,13 @@ def test_violations_failures_and_timeouts_are_marked(tmp_path):
     recs = run_chunk(study, [(study.samples()[0], "baseline")], "perrun")
     assert recs[0]["status"] == "violation" and "rms_error" in recs[0]["reason"]
     assert recs[0]["reason"] == "; ".join(violations(recs[0]["summary"], 1.0))
+    # a loop that runs away (fjedr.plant.RunawayError) is a violation, the same from both engines
+    wild = small_study(tmp_path, samples=0, uncertain=[],
+                       case=[{"name": "wild", "set": {"disturbance.kind": "constant", "disturbance.amplitude": 1e4}}])
+    job = [(wild.samples()[1], "fat")]
+    batched, per_run = run_chunk(wild, job, "batch")[0], run_chunk(wild, job, "perrun")[0]
+    assert batched["status"] == per_run["status"] == "violation" and "run stopped at t =" in per_run["reason"]
+    assert batched["reason"] == per_run["reason"]
     slow = small_study(tmp_path, run={"stop_time": 20.0, "timeout": 0.05})
     for engine in ("perrun", "batch"):
         rec = run_chunk(slow, [(slow.samples()[0], "fat")], engine)[0]

@@ -113,7 +113,7 @@ def test_interrupted_client_then_the_same_command_completes_each_row_once(cluste
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "run the same command again" in stderr and "Traceback" not in stderr
+    assert "run the same command again" in stderr and "Traceback" not in stderr, stderr
     kept = _count(db)
     assert 3 <= kept < 16
     again = _campaign(study_file, tmp_path / "out", cluster["address"])

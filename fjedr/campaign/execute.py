@@ -187,8 +187,11 @@ def _compute(study, pending, engine, batch_size, store, total, stored_before, sc
             bar.update(records)
         return computed, False
     except KeyboardInterrupt:
-        for fut in futures:
-            fut.cancel()
+        import logging
+
+        # what dask logs while its tasks are cancelled and the client closes is no news: one line says it all
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        client.cancel(list(futures))
         return computed, True
     finally:
         bar.close()

@@ -81,7 +81,11 @@ def _finish(study: Study, rec: dict, summary: dict, t0: float) -> dict:
 
 
 def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
-    status = "timeout" if isinstance(exc, TimeoutError) else "failed"
+    """A run that raised: ``timeout``, ``violation`` for a runaway (the loop diverged), else ``failed``."""
+    from ..plant import RunawayError
+
+    status = ("timeout" if isinstance(exc, TimeoutError) else "violation" if isinstance(exc, RunawayError)
+              else "failed")
     rec.update(status=status, reason=f"{type(exc).__name__}: {exc}", summary=None,
                wall_time_s=time.perf_counter() - t0)
     return rec
