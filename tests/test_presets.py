@@ -9,10 +9,11 @@ to +-20 % (seeded sample) and with a constant disturbance of 10 % of u_max.
 import numpy as np
 import pytest
 
-from fjedr.campaign import BOUNDS, robustness_cases, run_campaign, run_case, violations
+from fjedr.campaign import BOUNDS, run_campaign, run_local, violations
 from fjedr.params import MODELS_DIR, load_plant
 from fjedr.presets import make_controller
 from fjedr.sim import simulate
+from fjedr.study import robustness_study
 
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))
 
@@ -25,9 +26,9 @@ def run(plant, spec):
 
 def assert_meets(records, relax):
     """Every run completed, and met the bounds of fjedr.campaign.BOUNDS times ``relax``."""
-    failed = {r["name"]: r["error"] for r in records if r["status"] != "ok"}
+    failed = {r["sample_name"]: r["reason"] for r in records if r["summary"] is None}
     assert not failed, failed
-    bad = {r["name"]: violations(r["summary"], relax) for r in records}
+    bad = {r["sample_name"]: violations(r["summary"], relax) for r in records}
     assert not any(bad.values()), {k: v for k, v in bad.items() if v}
 
 
@@ -46,16 +47,18 @@ def test_tuned_preset_meets_the_tracking_bounds(model):
 @pytest.mark.parametrize("model", TUNED)
 def test_tuned_preset_is_robust_bounded_sample(model):
     """CI-sized sample, in this process: 4 perturbed plants and the disturbed nominal plant."""
-    cases = robustness_cases(load_plant(model), "fat", count=4)[1:]
-    assert_meets([run_case(c) for c in cases], relax=2.0)
+    records = run_local(robustness_study(model, "fat", samples=4))
+    assert [r["sample_name"] for r in records][2:] == ["mc_1", "mc_2", "mc_3", "mc_4"]
+    assert_meets(records[1:], relax=2.0)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("model", TUNED)
-def test_tuned_preset_is_robust_full_sample(model):
+def test_tuned_preset_is_robust_full_sample(model, tmp_path):
     """The acceptance sample, as a dask campaign: 20 seeded perturbed plants and the disturbed nominal plant."""
-    cases = robustness_cases(load_plant(model), "fat", count=20)[1:]
-    assert_meets(run_campaign(cases, progress=False), relax=2.0)
+    outcome = run_campaign(robustness_study(model, "fat", samples=20), tmp_path, progress=False)
+    assert outcome.computed == 22
+    assert_meets([r for r in outcome.rows if r["sample_name"] != "nominal"], relax=2.0)
 
 
 def test_paper_preset_on_the_rig_is_reported_as_it_is():

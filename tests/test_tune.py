@@ -131,13 +131,14 @@ def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path):
 def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     """`fjedr tune` from the shipped rig preset: the preset it writes meets the controller issue's bounds
     nominally and, relaxed 2x, on acceptance plants the search never saw (seeds 1-4) and the disturbance."""
-    from fjedr.campaign import robustness_cases, run_case, violations
+    from fjedr.campaign import run_local, violations
+    from fjedr.study import robustness_study
 
     out = tmp_path / "rig.fat.toml"
     assert run_tune("--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",
                     "--analyze-points", "0", "--out", str(out)) == 0
-    cases = robustness_cases(load_plant("single_link_rig"), str(out), count=4)
-    records = [run_case(c) for c in cases]
-    assert all(r["status"] == "ok" for r in records), [r.get("error") for r in records]
-    assert violations(records[0]["summary"]) == []
-    assert {r["name"]: violations(r["summary"], 2.0) for r in records[1:]} == {r["name"]: [] for r in records[1:]}
+    records = run_local(robustness_study("single_link_rig", str(out), samples=4, relax=2.0))
+    assert all(r["status"] == "ok" for r in records), [r["reason"] for r in records]
+    assert records[0]["sample_name"] == "nominal" and violations(records[0]["summary"]) == []
+    assert {r["sample_name"]: violations(r["summary"], 2.0) for r in records[1:]} == \
+        {r["sample_name"]: [] for r in records[1:]}

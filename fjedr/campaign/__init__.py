@@ -13,8 +13,8 @@ Command line: ``fjedr campaign STUDY.toml`` or the robustness study of the flags
 """
 from .bounds import BOUNDS, WEIGHT_BOUND, disturbed_plant, violations
 from .cli import add_arguments, cmd_campaign
-from .execute import CampaignOutcome, run_campaign
+from .execute import CampaignOutcome, run_campaign, run_local
 from .summary import write_outputs
 
-__all__ = ["BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "run_campaign", "CampaignOutcome",
+__all__ = ["BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "run_campaign", "run_local", "CampaignOutcome",
            "write_outputs", "add_arguments", "cmd_campaign"]

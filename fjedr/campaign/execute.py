@@ -23,7 +23,7 @@ from ..study import Study
 from .runs import run_chunk
 from .store import ResultStore
 
-__all__ = ["run_campaign", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
+__all__ = ["run_campaign", "run_local", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
 
 STORE_NAME = "results.sqlite"
 
@@ -112,6 +112,16 @@ def _lost(job, exc: BaseException) -> dict:
     sample, label = job
     return {"sample": sample.id, "sample_name": sample.name, "controller": label, "sampled": sample.values,
             "status": "lost", "reason": f"task lost: {type(exc).__name__}: {exc}", "engine": None}
+
+
+def run_local(study: Study, engine: str | None = None) -> list[dict]:
+    """Every run of ``study`` in this process, no dask and no store: one record per sample x controller.
+
+    For small studies and tests; the records are those a campaign stores (same engines).
+    """
+    engine = resolve_engine(study, engine)
+    jobs = [(s, label) for s in study.samples() for label, _ in study.controllers]
+    return run_chunk(study, jobs, engine)
 
 
 def run_campaign(study: Study, out: str | Path, *, scheduler: str | None = None, workers: int = 2,
