@@ -157,6 +157,7 @@ def test_chunks_engines_and_progress_line(tmp_path):
     (["--seed", "-1"], "--seed = -1: must be an integer >= 0"),
     (["robustness", "--samples", "3"], "give either a study file or the robustness flags"),
     (["no_such_study"], "no such study file"),
+    (["--engine", "fmu", "--samples", "1"], "the fmu engine needs plant.fmu"),
 ])
 def test_bad_campaign_input_is_one_line_and_exit_2(argv, text, tmp_path, capsys):
     assert main(["campaign", *argv, "--out", str(tmp_path / "o")]) == 2

@@ -27,21 +27,29 @@ def _integer(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
 
 
+class _Given(argparse.Action):
+    """Store the value and remember that the flag was given (a study file excludes the robustness flags)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.given = [*getattr(namespace, "given", []), self.dest]
+
+
 def add_arguments(ap) -> None:
     """The ``fjedr campaign`` options."""
     ap.add_argument("study", nargs="?", help="study TOML file or shipped study name (models/studies/); "
                     "without it, the robustness study of the flags below")
     g = ap.add_argument_group("robustness study without a study file")
-    g.add_argument("--plant", help="plant TOML file or model name (default: single_link_rig)")
-    g.add_argument("--controller", help="baseline | fat | paper | TOML file (default: fat)")
-    g.add_argument("--samples", type=int_at_least(0), help="number of perturbed plants (default: 20)")
-    g.add_argument("--rel", type=_number, help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
-    g.add_argument("--disturbance", type=_number,
+    g.add_argument("--plant", action=_Given, default=LEGACY_DEFAULTS["plant"], help="plant TOML file or model name (default: single_link_rig)")
+    g.add_argument("--controller", action=_Given, default=LEGACY_DEFAULTS["controller"], help="baseline | fat | paper | TOML file (default: fat)")
+    g.add_argument("--samples", type=int_at_least(0), action=_Given, default=LEGACY_DEFAULTS["samples"], help="number of perturbed plants (default: 20)")
+    g.add_argument("--rel", type=_number, action=_Given, default=LEGACY_DEFAULTS["rel"], help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
+    g.add_argument("--disturbance", type=_number, action=_Given, default=LEGACY_DEFAULTS["disturbance"],
                    help="constant disturbance as a share of u_max, >= 0, 0 = none (default: 0.1)")
-    g.add_argument("--seed", type=_integer, help="first perturbation seed, >= 0 (default: 1)")
-    g.add_argument("--stop-time", type=positive_float, help="run length in s (default: 20)")
-    g.add_argument("--ts", type=positive_float, help="controller sample time in s (default: 0.01)")
-    g.add_argument("--relax", type=positive_float, help="factor on the tracking bounds (default: 2)")
+    g.add_argument("--seed", type=_integer, action=_Given, default=LEGACY_DEFAULTS["seed"], help="first perturbation seed, >= 0 (default: 1)")
+    g.add_argument("--stop-time", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["stop_time"], help="run length in s (default: 20)")
+    g.add_argument("--ts", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["ts"], help="controller sample time in s (default: 0.01)")
+    g.add_argument("--relax", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["relax"], help="factor on the tracking bounds (default: 2)")
     ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu"),
                     help="auto: batched where it applies (default: the study's run.engine, auto)")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="LocalCluster worker processes (default: 2)")
@@ -57,15 +65,15 @@ def _study(args):
     from ..params import ParamError
     from ..study import load_study, robustness_study
 
-    given = {k: getattr(args, k) for k in LEGACY_DEFAULTS if getattr(args, k) is not None}
+    given = getattr(args, "given", [])
     if args.study:
         if given:
-            flag = "--" + next(iter(given)).replace("_", "-")
-            raise ParamError(flag, flag, next(iter(given.values())),
+            flag = "--" + given[0].replace("_", "-")
+            raise ParamError(flag, flag, getattr(args, given[0]),
                              "the study file sets plant, controllers, samples and run settings; give either a "
                              "study file or the robustness flags")
         return load_study(args.study)
-    settings = {**LEGACY_DEFAULTS, **given}
+    settings = {k: getattr(args, k) for k in LEGACY_DEFAULTS}
     return robustness_study(settings.pop("plant"), **settings)
 
 

@@ -41,8 +41,14 @@ class CampaignOutcome:
 
 
 def resolve_engine(study: Study, engine: str | None = None) -> str:
-    """``auto`` -> ``batch`` for the models the batched engine handles (single link), else ``perrun``."""
+    """``auto`` -> ``batch`` for the models the batched engine handles (single link), else ``perrun``;
+    ``fmu`` needs the study's FMUs (else a ParamError)."""
     engine = engine or study.engine
+    if engine == "fmu" and not (study.plant_fmu and study.controller_fmu):
+        from ..params import ParamError
+
+        raise ParamError(study.source, "plant.fmu", study.plant_fmu, "the fmu engine needs plant.fmu and "
+                         "plant.controller_fmu in the study (FMUs built by fjedr build-fmu)")
     if engine == "auto":
         return "batch" if study.plant_table["rigid"]["kind"] == "single_link" else "perrun"
     return engine
@@ -145,9 +151,9 @@ def run_campaign(study: Study, out: str | Path, *, scheduler: str | None = None,
     client : dask.distributed.Client, optional
         Use this client (and its cluster) as it is.
     """
+    engine = resolve_engine(study, engine)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    engine = resolve_engine(study, engine)
     store = ResultStore(out / STORE_NAME, study.fingerprint(), study.name)
     try:
         labels = [label for label, _ in study.controllers]
@@ -170,6 +176,37 @@ def run_campaign(study: Study, out: str | Path, *, scheduler: str | None = None,
         store.close()
 
 
+class _Interrupt:
+    """SIGINT sets a flag that the collecting loop polls (in the main thread only).
+
+    A KeyboardInterrupt can be raised anywhere, also inside a finaliser, where Python
+    swallows it (dask's ``Future.__del__``): the campaign would then go on as if no
+    Ctrl-C had come.  The flag cannot be lost.
+    """
+
+    def __init__(self):
+        self.set = False
+        self._previous = None
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.set = True
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 def _compute(study, pending, engine, batch_size, store, total, stored_before, scheduler, workers, out, progress,
              client):
     from dask.distributed import as_completed
@@ -184,18 +221,27 @@ def _compute(study, pending, engine, batch_size, store, total, stored_before, sc
     futures = {}
     computed = 0
     try:
-        chunks = plan_chunks(pending, engine, batch_size)
-        futures = {client.submit(run_chunk, study, chunk, engine, pure=False): chunk for chunk in chunks}
-        for fut in as_completed(list(futures)):
-            chunk = futures.pop(fut)
-            try:
-                records = fut.result()
-            except Exception as exc:     # the task itself was lost (its worker died too often, cancelled)
-                records = [_lost(job, exc) for job in chunk]
-            for r in records:
-                computed += store.add(r) and r["status"] != "lost"
-            bar.update(records)
-        return computed, False
+        with _Interrupt() as interrupt:
+            chunks = plan_chunks(pending, engine, batch_size)
+            futures = {client.submit(run_chunk, study, chunk, engine, pure=False): chunk for chunk in chunks}
+            ac = as_completed(list(futures))
+            while not ac.is_empty():
+                if interrupt.set:
+                    raise KeyboardInterrupt
+                ready = ac.next_batch(block=False)
+                if not ready:
+                    time.sleep(0.05)
+                    continue
+                for fut in ready:
+                    chunk = futures.pop(fut)
+                    try:
+                        records = fut.result()
+                    except Exception as exc:     # the task itself was lost (its worker died too often, cancelled)
+                        records = [_lost(job, exc) for job in chunk]
+                    for r in records:
+                        computed += store.add(r) and r["status"] != "lost"
+                    bar.update(records)
+            return computed, False
     except KeyboardInterrupt:
         import logging
 
