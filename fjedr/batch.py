@@ -34,7 +34,8 @@ import time
 
 import numpy as np
 
-from .controller import FatController, estimates, fictitious_control, voltage_control, weight_rates
+from .controller import (FatController, estimates, fictitious_control, regressor_signals, voltage_control,
+                         weight_rates)
 from .differentiator import filtered_derivative
 from .integrate import Integrator
 from .params import PlantParams
@@ -61,7 +62,7 @@ def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0, integra
         p = controller.params
         if p.velocity == "measured":   # simulate() does not pass dtheta: the per-run loop reports that
             return None
-        ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference)
+        ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference, p.regressor, bool(p.hold_saturated))
     elif type(controller).__name__ == "BaselineController":
         p = controller.params
         ctrl = ("baseline", p.tau_v, p.reference)
@@ -74,7 +75,8 @@ class FatBatch:
     """B FAT controllers stepped together: :meth:`FatController.step` with a leading batch axis.
 
     Built from B configured :class:`FatController` objects (same n, beta, omega,
-    velocity source and reference); their gains and initial weights are stacked.
+    velocity source, reference, regressor and hold_saturated); their gains and
+    initial weights are stacked.
     """
 
     def __init__(self, ctrls: list[FatController]):
@@ -92,6 +94,7 @@ class FatBatch:
         self._ts_1 = np.array([float(c0.ts)])
         self._measured = c0.params.velocity == "measured"
         self._ref = c0._ref
+        self._regressor, self._hold = c0.params.regressor, bool(c0.params.hold_saturated)
         self.W = np.stack([c._W0 for c in ctrls])
         B, n = len(ctrls), self.n
         self._k = 0
@@ -115,13 +118,16 @@ class FatBatch:
         z[0] = 1.0
         D_hat, C_hat, g_hat, eta_hat = estimates(self.W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat,
-                                                   self.K_D, self.Lambda, self.r_inv)
+                                                   self.K_D, self.Lambda, self.r_inv, self._regressor)
         dtheta_md = np.zeros_like(theta) if first else filtered_derivative(
             theta_md, self._theta_md_prev, self._dtheta_md, self._tau_md, self._ts_1)
         u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, self.Kb_hat, self.alpha)
         u = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)
-        rates = weight_rates(z, S, v, dv, e_theta, self.W, self.inv_q, self.sigma, out=self._rates)
+        a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, self._regressor)
+        rates = weight_rates(z, S, w, a, e_theta, self.W, self.inv_q, self.sigma, out=self._rates)
         rates *= self._ts_1
+        if self._hold:
+            rates[u != u_unsat] = 0.0  # rows (member, joint) of the clipped joints
         self.W += rates
         self._k += 1
         self._theta_prev = theta.copy()

@@ -26,6 +26,11 @@ not cancel the cross terms.  Per joint j and entry k (q, sigma per joint)::
     dW_g[j,:]    = -(1/q_g[j])   (z       S[j]  + sigma_g[j]   W_g[j,:])
     dW_eta[j,:]  = -(1/q_eta[j]) (z e_theta[j]  + sigma_eta[j] W_eta[j,:])
 
+Two options change the D/C learning (``docs/derivation.md`` section 8; defaults are the
+paper's form above, bit-identical): ``regressor = "desired"`` puts ddtheta_d, dtheta_d
+in place of dv, v, both in theta_md (13) and in the D/C laws; ``hold_saturated = true``
+sets every rate of joint j to zero at a sample where u_j is clipped.
+
 Discrete time (sample time Ts, one call of :meth:`FatController.step` per sample
 t_k): u_k is computed from W_k, then W_{k+1} = W_k + Ts * dW(t_k) (explicit Euler).
 Derivatives of measured/computed signals use the backward-Euler discretisation of
@@ -65,11 +70,17 @@ __all__ = [
     "unpack_weights",
     "estimates",
     "fictitious_control",
+    "regressor_signals",
     "voltage_control",
     "weight_rates",
     "update_rates",
     "lyapunov",
+    "filtered_derivative_response",
 ]
+
+
+REGRESSORS = ("measured", "desired")
+"""Choices of :attr:`FatParams.regressor`."""
 
 
 # --------------------------------------------------------------------------- parameters
@@ -120,6 +131,12 @@ class FatParams:
                          rule="nonnegative", default=0.0)
     tau_md: float = param("s", "time constant of the filter on dtheta_md (0 = none)", rule="nonnegative",
                           default=0.0)
+    regressor: str = param("-", "signals multiplying D_hat and C_hat in eq. (13) and in their update laws: "
+                           "'measured' = dv, v of eq. (7) (the paper), 'desired' = ddtheta_d, dtheta_d "
+                           "(no differentiated angles; docs/derivation.md section 8)",
+                           rule="text", default="measured", choices=REGRESSORS)
+    hold_saturated: bool = param("-", "hold the weights of joint j while its command is clipped to +-u_max "
+                                 "(docs/derivation.md section 8)", rule="bool", default=False)
     D_hat0: tuple = param("s^2", "initial constant-term weight of the diagonal entry D_hat[j, j]",
                           vector="broadcast", default=0.0)
     C_hat0: tuple = param("s", "initial constant-term weight of the diagonal entry C_hat[j, j]",
@@ -276,13 +293,28 @@ def estimates(W: np.ndarray, z: np.ndarray):
     return est[..., :n], est[..., n:2 * n], est[..., 2 * n], est[..., 2 * n + 1]
 
 
-def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv):
+def regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor: str = "measured"):
+    """The signals (a, w) that multiply D_hat and C_hat, in eq. (13) and in their update laws.
+
+    ``"measured"`` (the paper): a = dv (rad/s^2), w = v (rad/s) of eq. (7), which
+    contain the estimated link velocity.  ``"desired"``: a = ddtheta_d, w = dtheta_d,
+    the reference alone (docs/derivation.md section 8).
+    """
+    if regressor == "desired":
+        return ddtheta_d, dtheta_d
+    return dv, v
+
+
+def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv,
+                       regressor: str = "measured"):
     """Desired motor angle theta_md of eq. (13) and the error signals of eq. (7).
 
-    theta_md = D_hat dv + C_hat v + g_hat + r^-1 theta - K_D S, with
+    theta_md = D_hat a + C_hat w + g_hat + r^-1 theta - K_D S, with
     e = theta - theta_d, v = dtheta_d - Lambda e, dv = ddtheta_d - Lambda (dtheta - dtheta_d),
-    S = dtheta - v.  (Eq. (9) prints ``D_hat v``; substituting it into (8) does not
-    give the error equation (10), ``D_hat dv`` of (13) does.)
+    S = dtheta - v, and (a, w) = (dv, v) as in (13) or the reference's (ddtheta_d,
+    dtheta_d), see :func:`regressor_signals`.  (Eq. (9) prints ``D_hat v``;
+    substituting it into (8) does not give the error equation (10), ``D_hat dv`` of
+    (13) does.)
 
     Returns
     -------
@@ -292,10 +324,11 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     v = dtheta_d - Lambda * e
     dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
     S = dtheta - v
+    a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor)
     if D_hat.ndim == 2:
-        theta_md = np.dot(D_hat, dv) + np.dot(C_hat, v) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+        theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
     else:  # a leading batch axis (fjedr.batch): (B, n, n) times (B, n) per member
-        theta_md = (np.matmul(D_hat, dv[..., None])[..., 0] + np.matmul(C_hat, v[..., None])[..., 0] + g_hat
+        theta_md = (np.matmul(D_hat, a[..., None])[..., 0] + np.matmul(C_hat, w[..., None])[..., 0] + g_hat
                     + r_inv * theta - K_D * S)
     return theta_md, e, S, v, dv
 
@@ -405,6 +438,19 @@ def lyapunov(S, e_theta, D_i, Kb_hat, W_tilde_D, W_tilde_C, W_tilde_g, W_tilde_e
     return float(V)
 
 
+def filtered_derivative_response(tau: float, ts: float, omega: float) -> complex:
+    """Frequency response of the discrete filtered derivative relative to the exact derivative j omega.
+
+    The controller's y_k = (tau y_{k-1} + x_k - x_{k-1}) / (tau + Ts) is
+    H(z) = (1 - z^-1) / (tau + Ts - tau z^-1); returned is H(e^{j omega Ts}) / (j omega):
+    1 for an exact derivative, about exp(-j omega Ts/2) for tau = 0 (the half-sample
+    lag), about 1 / (1 + j omega tau) for tau >> Ts.  ``abs()`` is the gain, ``-angle``
+    the phase lag (rad) at ``omega`` (rad/s).
+    """
+    zi = np.exp(-1j * omega * ts)
+    return complex((1.0 - zi) / (tau + ts - tau * zi) / (1j * omega))
+
+
 # --------------------------------------------------------------------------- controller
 _INPUTS = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 
@@ -429,6 +475,8 @@ class FatController:
         self._zeros = np.zeros(self.n)
         self._zeros.setflags(write=False)
         self._measured = params.velocity == "measured"
+        self._regressor = params.regressor
+        self._hold = bool(params.hold_saturated)
         # scalars as (1,) arrays: numpy combines arrays faster than an array with a Python float
         self._tau_v, self._tau_md, self._ts_1 = (np.array([float(x)]) for x in (params.tau_v, params.tau_md, ts))
         # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
@@ -570,7 +618,7 @@ class FatController:
         z[0] = 1.0
         D_hat, C_hat, g_hat, eta_hat = estimates(self._W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat,
-                                                   g_hat, g.K_D, g.Lambda, g.r_inv)
+                                                   g_hat, g.K_D, g.Lambda, g.r_inv, self._regressor)
         dtheta_md = self._zeros if first else filtered_derivative(theta_md, self._theta_md_prev, self._dtheta_md,
                                                                    self._tau_md, self._ts_1)
         u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
@@ -580,8 +628,11 @@ class FatController:
                                        dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
         u = np.minimum(np.maximum(u_unsat, self._neg_umax), g.u_max)
 
-        rates = weight_rates(z, S, v, dv, e_theta, self._W, g.inv_q, self._sigma, out=self._rates)
+        a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, self._regressor)
+        rates = weight_rates(z, S, w, a, e_theta, self._W, g.inv_q, self._sigma, out=self._rates)
         rates *= self._ts_1
+        if self._hold:
+            rates[u != u_unsat] = 0.0  # rows of the clipped joints
         self._W += rates
 
         self._k += 1

@@ -394,7 +394,8 @@ def _controllers(file, base: Path, raw, plant) -> tuple:
             resolved = controller_file(spec, plant)
         except ParamError as exc:
             raise ParamError(file, f"controllers.{label}", spec, exc.rule) from None
-        out.append((label, str(resolved) if spec == "fat" else spec))
+        # a plant's own preset (fat, fat_priors) is resolved to its file once, for every sampled plant
+        out.append((label, str(resolved) if spec in ("fat", "fat_priors") else spec))
     return tuple(out)
 
 
@@ -590,13 +591,14 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
 
 def robustness_study(plant_spec: str = "single_link_rig", controller: str = "fat", samples: int = 20,
                      rel: float = 0.2, disturbance: float = 0.1, seed: int = 1, stop_time: float = 20.0,
-                     ts: float = 0.01, relax: float = 2.0) -> Study:
+                     ts: float = 0.01, relax: float = 2.0, delay: int = 0) -> Study:
     """The robustness study of the command-line flags (``fjedr campaign --plant ... --rel ...``).
 
     Nominal plant, ``samples`` plants with every uncertain parameter scaled by
     U(1 - rel, 1 + rel) (equal to :func:`fjedr.params.perturb_plant` of seeds seed ..
     seed + samples - 1), and the nominal plant with a constant disturbance of
-    ``disturbance`` times u_max (none if 0).  Invalid values raise the flag's ParamError.
+    ``disturbance`` times u_max (none if 0); ``delay`` samples of command delay (0 or 1).
+    Invalid values raise the flag's ParamError.
     """
     for flag, value, rule in (("--rel", rel, "nonnegative"), ("--disturbance", disturbance, "nonnegative")):
         _number(flag, flag, value, rule)
@@ -612,7 +614,7 @@ def robustness_study(plant_spec: str = "single_link_rig", controller: str = "fat
         quantities += [f"rigid.{f.name}" for f in dataclasses.fields(plant.rigid) if f.name != "g0"]
     table: dict = {"name": f"robustness_{plant.name}", "seed": seed, "samples": samples, "sampling": "montecarlo",
                    "plant": {"model": str(path)}, "controllers": [controller],
-                   "run": {"stop_time": stop_time, "ts": ts, "relax": relax}}
+                   "run": {"stop_time": stop_time, "ts": ts, "relax": relax, "delay": delay}}
     if samples:
         table["uncertain"] = [{"quantity": quantities, "rel": rel}]
     if disturbance > 0:

@@ -8,7 +8,7 @@ from ..argtypes import int_at_least, positive_float
 __all__ = ["add_arguments", "cmd_campaign", "LEGACY_DEFAULTS"]
 
 LEGACY_DEFAULTS = {"plant": "single_link_rig", "controller": "fat", "samples": 20, "rel": 0.2, "disturbance": 0.1,
-                   "seed": 1, "stop_time": 20.0, "ts": 0.01, "relax": 2.0}
+                   "seed": 1, "stop_time": 20.0, "ts": 0.01, "relax": 2.0, "delay": 0}
 """The robustness study of the flags (models/studies/robustness.toml is the same study as a file)."""
 
 
@@ -41,7 +41,8 @@ def add_arguments(ap) -> None:
                     "without it, the robustness study of the flags below")
     g = ap.add_argument_group("robustness study without a study file")
     g.add_argument("--plant", action=_Given, default=LEGACY_DEFAULTS["plant"], help="plant TOML file or model name (default: single_link_rig)")
-    g.add_argument("--controller", action=_Given, default=LEGACY_DEFAULTS["controller"], help="baseline | fat | paper | TOML file (default: fat)")
+    g.add_argument("--controller", action=_Given, default=LEGACY_DEFAULTS["controller"],
+                   help="baseline | fat | fat_priors | paper | TOML file (default: fat)")
     g.add_argument("--samples", type=int_at_least(0), action=_Given, default=LEGACY_DEFAULTS["samples"], help="number of perturbed plants (default: 20)")
     g.add_argument("--rel", type=_number, action=_Given, default=LEGACY_DEFAULTS["rel"], help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
     g.add_argument("--disturbance", type=_number, action=_Given, default=LEGACY_DEFAULTS["disturbance"],
@@ -49,6 +50,8 @@ def add_arguments(ap) -> None:
     g.add_argument("--seed", type=_integer, action=_Given, default=LEGACY_DEFAULTS["seed"], help="first perturbation seed, >= 0 (default: 1)")
     g.add_argument("--stop-time", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["stop_time"], help="run length in s (default: 20)")
     g.add_argument("--ts", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["ts"], help="controller sample time in s (default: 0.01)")
+    g.add_argument("--delay", type=int, choices=(0, 1), action=_Given, default=LEGACY_DEFAULTS["delay"],
+                   help="samples between command and application, 0 or 1 (default: 0)")
     g.add_argument("--relax", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["relax"], help="factor on the tracking bounds (default: 2)")
     ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu"),
                     help="auto: batched where it applies (default: the study's run.engine, auto)")
