@@ -363,8 +363,12 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     out : optional array like W to write the result into.
     """
     n = S.shape[-1]
-    one_zero = _ONE_ZERO if S.ndim == 1 else np.broadcast_to(_ONE_ZERO, S.shape[:-1] + (2,))
-    phi = S[..., None] * np.concatenate((dv, v, one_zero), axis=-1)[..., None, :]  # [S dv, S v, S, -]; S*1 exact
+    if S.ndim == 1:
+        regress = np.concatenate((dv, v, _ONE_ZERO))
+    else:  # a leading batch axis (fjedr.batch); dv, v may be the reference's, shared by the members
+        regress = np.concatenate((np.broadcast_to(dv, S.shape), np.broadcast_to(v, S.shape),
+                                  np.broadcast_to(_ONE_ZERO, S.shape[:-1] + (2,))), axis=-1)
+    phi = S[..., None] * regress[..., None, :]  # [S dv, S v, S, -]; S * 1 is exact
     phi[..., 2 * n + 1] = e_theta
     out = np.multiply(phi[..., None], z, out=out)
     if sigma is not None:

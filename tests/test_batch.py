@@ -69,3 +69,20 @@ def test_batch_key_and_deadline():
     assert batch_key(two, make_controller("baseline", two, 0.01)[0], 0.01) is None
     with pytest.raises(BatchTimeout, match="deadline"):
         simulate_batch([RIG], [c], stop_time=1.0, deadline=0.0)
+
+
+def test_batch_follows_the_fat_options(tmp_path):
+    """regressor = "desired" and hold_saturated: the batch steps the same laws as FatController."""
+    preset = tmp_path / "opts.toml"
+    preset.write_text(open(PRESET).read().replace('velocity = "estimated"',
+                                                  'velocity = "estimated"\nregressor = "desired"\n'
+                                                  'hold_saturated = true\nQ_D = 50.0\nQ_C = 50.0')
+                      .replace("Q_D = 1000000.0\n", "").replace("Q_C = 1000000.0\n", ""))
+    plants, x0s = members()
+    plants = [p for p in plants if batch_key(p, make_controller(str(preset), p, 0.01)[0], 0.01)
+              == batch_key(plants[0], make_controller(str(preset), plants[0], 0.01)[0], 0.01)]
+    out = simulate_batch(plants, [make_controller(str(preset), p, 0.01)[0] for p in plants], stop_time=2.0)
+    for p, res in zip(plants, out):
+        ref = simulate(p, make_controller(str(preset), p, 0.01)[0], stop_time=2.0)
+        assert np.max(np.abs(res.columns["theta[1]"] - ref.columns["theta[1]"])) <= 1e-12
+        assert res.summary["max_weight_norm"] == pytest.approx(ref.summary["max_weight_norm"], rel=1e-12)
