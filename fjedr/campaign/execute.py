@@ -12,6 +12,7 @@ and says how to resume.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import shutil
 import sys
@@ -109,8 +110,11 @@ def _client(scheduler: str | None, workers: int, scratch_parent: Path):
         return Client(address, timeout="30s"), None, None
     scratch = Path(tempfile.mkdtemp(prefix=".dask-scratch-", dir=scratch_parent))
     # no dashboard; the scheduler's HTTP endpoint on a free port rather than a shared fixed one
+    # a run's failure is stored with its reason; what the workers log (e.g. a heartbeat lost while the
+    # cluster shuts down) is kept to critical messages
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch))
+                           scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch),
+                           silence_logs=logging.CRITICAL)
     return Client(cluster), cluster, scratch
 
 
@@ -243,8 +247,6 @@ def _compute(study, pending, engine, batch_size, store, total, stored_before, sc
                     bar.update(records)
             return computed, False
     except KeyboardInterrupt:
-        import logging
-
         # what dask logs while its tasks are cancelled and the client closes is no news: one line says it all
         logging.getLogger("distributed").setLevel(logging.CRITICAL)
         client.cancel(list(futures))
