@@ -134,16 +134,28 @@ def tune(plant=DEFAULT_PLANT, start=None, **kwargs) -> dict:
 
 def run_campaign(plant=DEFAULT_PLANT, controller=DEFAULT_CONTROLLER, samples: int = 20, rel: float = 0.2,
                  disturbance: float = 0.1, seed: int = 1, stop_time: float = 20.0, ts: float = 0.01,
-                 workers: int = 2, client=None, progress: bool = False) -> list[dict]:
-    """The robustness campaign on dask (:func:`fjedr.campaign.run_campaign`): one record per run.
+                 workers: int = 2, client=None, progress: bool = False, study=None, out=None,
+                 scheduler: str | None = None) -> list[dict]:
+    """A campaign on dask (:func:`fjedr.campaign.run_campaign`): one row per sample x controller.
 
-    Nominal, ``samples`` perturbed plants (+-``rel``, seeds ``seed``...) and the nominal
-    plant with a constant disturbance of ``disturbance`` x u_max.  Needs ``fjedr[campaign]``.
+    ``study``: a study file, the name of a shipped study (``models/studies/``) or a
+    :class:`fjedr.study.Study`; without it, the robustness study of the other arguments
+    (nominal, ``samples`` perturbed plants, +-``rel``, seeds ``seed``..., and the nominal
+    plant with a constant disturbance of ``disturbance`` x u_max).  ``out``: the output
+    folder holding the results store (the same folder resumes); default: a new temporary
+    folder.  Needs ``fjedr[campaign]``.
     """
+    import tempfile
+
     from .extras import require
 
     require("distributed")
-    from .campaign import robustness_cases, run_campaign as _run
+    from .campaign import run_campaign as _run
+    from .study import Study, load_study, robustness_study
 
-    cases = robustness_cases(load_plant(plant), str(controller), samples, rel, disturbance, seed, stop_time, ts)
-    return _run(cases, client=client, workers=workers, progress=progress)
+    if study is None:
+        s = robustness_study(str(plant), str(controller), samples, rel, disturbance, seed, stop_time, ts)
+    else:
+        s = study if isinstance(study, Study) else load_study(study)
+    out = tempfile.mkdtemp(prefix="fjedr-campaign-") if out is None else out
+    return _run(s, out, client=client, workers=workers, scheduler=scheduler, progress=progress).rows

@@ -82,8 +82,8 @@ def test_tune_and_run_campaign_bounded():
     out = fjedr.tune("single_link_rig", robust=1, max_evals=2, stop_time=2.0, analyze_points=2, log=lambda m: None)
     assert {"table", "result", "start_result"} <= set(out)
     records = fjedr.run_campaign("single_link_rig", samples=1, stop_time=1.0, workers=1)
-    assert [r["name"] for r in records] == ["nominal", "perturbed_1", "disturbance_1.2V"]
-    assert all(r["status"] == "ok" for r in records)
+    assert [r["sample_name"] for r in records] == ["nominal", "disturbance_1.2V", "mc_1"]
+    assert all(r["status"] in ("ok", "violation") and r["summary"]["finite"] for r in records)   # every run finished
 
 
 def test_import_fjedr_is_light():
