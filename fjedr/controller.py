@@ -277,8 +277,8 @@ def pack_weights(W_D, W_C, W_g, W_eta) -> np.ndarray:
 
 def unpack_weights(W: np.ndarray):
     """Views (W_D, W_C, W_g, W_eta) into a packed weight array (see :func:`pack_weights`)."""
-    n = W.shape[0]
-    return W[:, :n], W[:, n:2 * n], W[:, 2 * n], W[:, 2 * n + 1]
+    n = W.shape[-3]  # a leading batch axis (B, n, 2n+2, beta) is kept
+    return W[..., :n, :], W[..., n:2 * n, :], W[..., 2 * n, :], W[..., 2 * n + 1, :]
 
 
 def estimates(W: np.ndarray, z: np.ndarray):
@@ -286,10 +286,11 @@ def estimates(W: np.ndarray, z: np.ndarray):
 
     D_hat[j, k] = W_D[j, k, :] @ z (s^2), C_hat[j, k] = W_C[j, k, :] @ z (s),
     g_hat[j] = W_g[j, :] @ z (rad), eta_hat[j] = W_eta[j, :] @ z (V).
+    A leading batch axis of W (B, n, 2n+2, beta) gives estimates with that axis first.
     """
     est = W @ z
-    n = W.shape[0]
-    return est[:, :n], est[:, n:2 * n], est[:, 2 * n], est[:, 2 * n + 1]
+    n = W.shape[-3]
+    return est[..., :n], est[..., n:2 * n], est[..., 2 * n], est[..., 2 * n + 1]
 
 
 def regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor: str = "measured"):
@@ -324,7 +325,11 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
     S = dtheta - v
     a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor)
-    theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+    if D_hat.ndim == 2:
+        theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
+    else:  # a leading batch axis (fjedr.batch): (B, n, n) times (B, n) per member
+        theta_md = (np.matmul(D_hat, a[..., None])[..., 0] + np.matmul(C_hat, w[..., None])[..., 0] + g_hat
+                    + r_inv * theta - K_D * S)
     return theta_md, e, S, v, dv
 
 
@@ -340,7 +345,8 @@ def voltage_control(theta_m, theta_md, dtheta_md, eta_hat, Kb_hat, alpha):
 def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     """Rates dW/dt of the packed weights: the update laws derived from V of (21).
 
-    Row j of every block is driven by joint j's error (S[j] for D, C, g;
+    S, v, dv, e_theta (B, n), W (B, n, 2n+2, beta) and inv_q, sigma (B, n, 2n+2, 1) step B
+    controllers at once (:mod:`fjedr.batch`).  Row j of every block is driven by joint j's error (S[j] for D, C, g;
     e_theta[j] for eta)::
 
         dW[j, c, :] = -inv_q[j, c] * (phi[j, c] * z + sigma[j, c] * W[j, c, :])
@@ -356,10 +362,15 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     ``sigma=None`` means no leakage (as zeros, up to the sign of zero entries of the result).
     out : optional array like W to write the result into.
     """
-    n = S.shape[0]
-    phi = S[:, None] * np.concatenate((dv, v, _ONE_ZERO))  # [S dv, S v, S, -]; S * 1 is exact
-    phi[:, 2 * n + 1] = e_theta
-    out = np.multiply(phi[:, :, None], z, out=out)
+    n = S.shape[-1]
+    if S.ndim == 1:
+        regress = np.concatenate((dv, v, _ONE_ZERO))
+    else:  # a leading batch axis (fjedr.batch); dv, v may be the reference's, shared by the members
+        regress = np.concatenate((np.broadcast_to(dv, S.shape), np.broadcast_to(v, S.shape),
+                                  np.broadcast_to(_ONE_ZERO, S.shape[:-1] + (2,))), axis=-1)
+    phi = S[..., None] * regress[..., None, :]  # [S dv, S v, S, -]; S * 1 is exact
+    phi[..., 2 * n + 1] = e_theta
+    out = np.multiply(phi[..., None], z, out=out)
     if sigma is not None:
         out += sigma * W
     out *= inv_q

@@ -544,17 +544,16 @@ def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel:
                      stop_time: float = 20.0, step: float = 0.01, workers: int = 2, client=None) -> list[dict]:
     """A robustness campaign on a plant FMU: :func:`perturbed_maps` run by cosim on a dask cluster.
 
-    Records in case order, as :func:`fjedr.campaign.run_case` makes them (plus the
-    perturbed ``parameters``), so :func:`fjedr.campaign.write_campaign` writes them.
+    Records in case order: ``name``, ``status``, the run's ``summary`` (or its
+    ``error``) and the perturbed ``parameters``; :func:`write_foreign_campaign` writes them.
     """
-    from dask.distributed import Client, LocalCluster
+    from .campaign.execute import _client
 
     pm = as_port_map(port_map)
     cases = perturbed_maps(pm, samples, rel, seed)
     own = client is None
-    if own:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
+    if own:  # a LocalCluster with dask's scratch space in a private folder
+        client, cluster, scratch = _client(None, workers, Path(tempfile.gettempdir()))
     try:
         futures = [client.submit(_run_fmu_case, name, str(controller_fmu), str(plant_fmu), m, values, stop_time,
                                  step, pure=False) for name, m, values in cases]
@@ -569,7 +568,10 @@ def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel:
     finally:
         if own:
             client.close()
-            cluster.close()
+            if cluster is not None:
+                cluster.close()
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- command line
@@ -617,9 +619,38 @@ def cmd_analyze_foreign(args) -> int:
     return 0
 
 
+def write_foreign_campaign(records: list[dict], out_dir, relax: float = 1.0) -> Path:
+    """``campaign.csv`` (one row per run, worst joint) and ``campaign.json`` (the full records), atomically."""
+    import csv
+    import io
+
+    from .atomic import strict_json, write_json, write_text
+    from .campaign import BOUNDS, violations
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["name", "status", *BOUNDS, "max_abs_u", "violations", "error"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, restval="")
+    w.writeheader()
+    for r in records:
+        row = {"name": r["name"], "status": r["status"], "error": r.get("error", "")}
+        s = r.get("summary")
+        if s:
+            row.update({k: max(s[k]) for k in BOUNDS}, max_abs_u=max(s["max_abs_u"]),
+                       violations="; ".join(violations(s, relax)))
+            if row["violations"]:
+                row["status"] = "violation"
+        w.writerow(row)
+    write_text(out / "campaign.csv", buf.getvalue())
+    data, _ = strict_json({"relax": relax, "bounds": BOUNDS, "records": records})
+    write_json(out / "campaign.json", data)
+    return out
+
+
 def cmd_campaign_foreign(args) -> int:
     """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
-    from .campaign import violations, write_campaign
+    from .campaign import violations
     from .cosim import default_fmus
 
     if args.map is None:
@@ -633,7 +664,7 @@ def cmd_campaign_foreign(args) -> int:
           f"of {pm.source}) on {args.workers} dask workers", flush=True)
     records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
                                args.ts, args.workers)
-    out = write_campaign(records, args.out, args.relax)
+    out = write_foreign_campaign(records, args.out, args.relax)
     ok = [r for r in records if r["status"] == "ok"]
     bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
     bad = {k: v for k, v in bad.items() if v}

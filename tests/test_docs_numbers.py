@@ -126,13 +126,13 @@ def _nominal(plant: str, controller: str = "fat") -> dict:
 def _robustness(plant: str, count: int = 20) -> dict:
     """``fjedr campaign --plant P --delay 0|1``: the worst of the nominal plant, ``count`` seeded +-20 % plants
     and the nominal plant with a constant phi = 10 % u_max (fields d0_..., d1_...)."""
-    from fjedr.campaign import robustness_cases, run_case
-    from fjedr.params import load_plant
+    from fjedr.campaign import run_local
+    from fjedr.study import robustness_study
 
     out = {}
     for delay in (0, 1):
-        recs = [run_case(c) for c in robustness_cases(load_plant(plant), "fat", count=count, rel=0.2, delay=delay)]
-        assert all(r["status"] == "ok" for r in recs), [r.get("error") for r in recs]
+        recs = run_local(robustness_study(plant, "fat", samples=count, rel=0.2, delay=delay))
+        assert all(r["summary"] is not None for r in recs), [r.get("reason") for r in recs]
         out.update(_metrics([r["summary"] for r in recs], f"d{delay}_"))
     out["sat"] = max(out["d0_all_sat"], out["d1_all_sat"])
     return out
