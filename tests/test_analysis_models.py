@@ -172,3 +172,21 @@ def test_continuous_controller_reproduces_the_discrete_command_at_the_point():
             xc, params = an.controller_op(ctrl, r["state"], r["diag"], r["theta"], weights)
             u = sys.output(r["t"], xc, np.concatenate((r["theta"], r["theta_m"])), params=params)
             np.testing.assert_allclose(u, r["diag"]["u_unsat"], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("regressor", ["measured", "desired"])
+def test_continuous_fat_model_follows_the_regressor_option(regressor):
+    """With D/C learnt, the continuous controller's command at a point equals the discrete one for either regressor."""
+    p = load_plant("single_link_rig")
+    from fjedr.controller import FatController, load_controller
+
+    table = {"tau_v": 0.02, "tau_md": 0.01, "K_D": 2.0, "alpha": 5.0, "Q_D": 0.3, "Q_C": 0.3, "regressor": regressor}
+    fat = FatController(load_controller(table, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
+    rec = an.linearize._Recorder(fat, [150])
+    simulate(p, rec, stop_time=2.0, ts=0.01)
+    r = rec.records[150]
+    assert np.abs(np.asarray(r["diag"]["D_hat"])).max() > 1e-6  # D is being learnt: the regressor matters
+    sys = an.controller_nlsys(fat, weights="adaptive")
+    xc, params = an.controller_op(fat, r["state"], r["diag"], r["theta"], "adaptive")
+    u = sys.output(r["t"], xc, np.concatenate((r["theta"], r["theta_m"])), params=params)
+    np.testing.assert_allclose(u, r["diag"]["u_unsat"], rtol=1e-9, atol=1e-9)

@@ -250,7 +250,7 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     """FAT controller, eqs. (7), (13), (15), (19) (see :func:`controller_nlsys`)."""
     import control as ct
 
-    from ..controller import estimates, fictitious_control, voltage_control, weight_rates
+    from ..controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
     n, ts = ctrl.n, ctrl.ts
     theta_n, thetam_n, u_n = signal_names("theta", n), signal_names("theta_m", n), signal_names("u", n)
@@ -259,6 +259,7 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     g = ctrl.gains
     beta = g.beta
     measured = ctrl.params.velocity == "measured"
+    regressor = ctrl.params.regressor  # "measured" (the paper's v, dv) or "desired" (dtheta_d, ddtheta_d)
     tv, tm = tau_equivalent(ctrl.params.tau_v, ts), tau_equivalent(ctrl.params.tau_md, ts)
     nf = (0 if measured else n) + n
     wshape = (n, 2 * n + 2, beta)
@@ -278,17 +279,18 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
         th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,))
                                for a in _reference_at(ref, t, u, reference_input))
         theta_md, e, S, v, dv = fictitious_control(th, dth, th_d, dth_d, ddth_d, D_hat, C_hat, g_hat,
-                                                   g.K_D, g.Lambda, g.r_inv)
+                                                   g.K_D, g.Lambda, g.r_inv, regressor)
+        a, w = regressor_signals(v, dv, dth_d, ddth_d, regressor)  # what multiplies D_hat, C_hat in the laws
         dtheta_md = (theta_md - w_md) / tm
         u_unsat, e_theta = voltage_control(thm, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
-        return dict(z=z, W=W, dth=dth, S=S, v=v, dv=dv, e_theta=e_theta, dtheta_md=dtheta_md, u=u_unsat)
+        return dict(z=z, W=W, dth=dth, S=S, w=w, a=a, e_theta=e_theta, dtheta_md=dtheta_md, u=u_unsat)
 
     def updfcn(t, x, u, params):
         s = _law(t, x, u, params)
         parts = [] if measured else [s["dth"]]
         parts.append(s["dtheta_md"])
         if nw:
-            parts.append(weight_rates(s["z"], s["S"], s["v"], s["dv"], s["e_theta"], s["W"],
+            parts.append(weight_rates(s["z"], s["S"], s["w"], s["a"], s["e_theta"], s["W"],
                                       g.inv_q, g.sigma).ravel())
         return np.concatenate(parts)
 
