@@ -547,14 +547,12 @@ def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel:
     Records in case order: ``name``, ``status``, the run's ``summary`` (or its
     ``error``) and the perturbed ``parameters``; :func:`write_foreign_campaign` writes them.
     """
-    from .campaign.execute import _client
+    from .campaign.execute import cluster_client
 
     pm = as_port_map(port_map)
     cases = perturbed_maps(pm, samples, rel, seed)
-    own = client is None
-    if own:  # a LocalCluster with dask's scratch space in a private folder
-        client, cluster, scratch = _client(None, workers, Path(tempfile.gettempdir()))
-    try:
+    # without a client: a LocalCluster with dask's scratch space in a private folder
+    with cluster_client(None, workers, Path(tempfile.gettempdir()), client) as client:
         futures = [client.submit(_run_fmu_case, name, str(controller_fmu), str(plant_fmu), m, values, stop_time,
                                  step, pure=False) for name, m, values in cases]
         records = []
@@ -565,13 +563,6 @@ def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel:
                 records.append({"name": name, "status": "failed", "parameters": values,
                                 "error": f"{type(exc).__name__}: {exc} (task lost)"})
         return records
-    finally:
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-            if scratch is not None:
-                shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- command line

@@ -11,6 +11,7 @@ and says how to resume.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -118,6 +119,23 @@ def _client(scheduler: str | None, workers: int, scratch_parent: Path):
     return Client(cluster), cluster, scratch
 
 
+@contextlib.contextmanager
+def cluster_client(scheduler: str | None, workers: int, scratch_parent: Path, client=None):
+    """A dask client for the duration of the block: ``client`` as given, or one of :func:`_client` torn down after."""
+    if client is not None:
+        yield client
+        return
+    client, cluster, scratch = _client(scheduler, workers, scratch_parent)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
 def _lost(job, exc: BaseException) -> dict:
     sample, label = job
     return {"sample": sample.id, "sample_name": sample.name, "controller": label, "sampled": sample.values,
@@ -215,47 +233,43 @@ def _compute(study, pending, engine, batch_size, store, total, stored_before, sc
              client):
     from dask.distributed import as_completed
 
-    own_cluster = scratch = None
-    if client is None:
-        client, own_cluster, scratch = _client(scheduler, workers, out)
-        own_client = True
-    else:
-        own_client = False
     bar = _Progress(total, stored_before, progress)
     futures = {}
     computed = 0
     try:
-        with _Interrupt() as interrupt:
-            chunks = plan_chunks(pending, engine, batch_size)
-            futures = {client.submit(run_chunk, study, chunk, engine, pure=False): chunk for chunk in chunks}
-            ac = as_completed(list(futures))
-            while not ac.is_empty():
-                if interrupt.set:
-                    raise KeyboardInterrupt
-                ready = ac.next_batch(block=False)
-                if not ready:
-                    time.sleep(0.05)
-                    continue
-                for fut in ready:
-                    chunk = futures.pop(fut)
-                    try:
-                        records = fut.result()
-                    except Exception as exc:     # the task itself was lost (its worker died too often, cancelled)
-                        records = [_lost(job, exc) for job in chunk]
-                    for r in records:
-                        computed += store.add(r) and r["status"] != "lost"
-                    bar.update(records)
-            return computed, False
-    except KeyboardInterrupt:
-        # what dask logs while its tasks are cancelled and the client closes is no news: one line says it all
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
-        client.cancel(list(futures))
+        with cluster_client(scheduler, workers, out, client) as client, _Interrupt() as interrupt:
+            try:
+                chunks = plan_chunks(pending, engine, batch_size)
+                futures = {client.submit(run_chunk, study, chunk, engine, pure=False): chunk for chunk in chunks}
+                ac = as_completed(list(futures))
+                while not ac.is_empty():
+                    if interrupt.set:
+                        raise KeyboardInterrupt
+                    ready = ac.next_batch(block=False)
+                    if not ready:
+                        time.sleep(0.05)
+                        continue
+                    for fut in ready:
+                        chunk = futures.pop(fut)
+                        try:
+                            records = fut.result()
+                        except Exception as exc:  # the task itself was lost (its worker died too often, cancelled)
+                            records = [_lost(job, exc) for job in chunk]
+                        for r in records:
+                            computed += store.add(r) and r["status"] != "lost"
+                        bar.update(records)
+                return computed, False
+            except KeyboardInterrupt:
+                _quiet_dask()
+                client.cancel(list(futures))  # a cluster that is not ours keeps no orphaned work
+                return computed, True
+    except KeyboardInterrupt:  # while the cluster started or closed
+        _quiet_dask()
         return computed, True
     finally:
         bar.close()
-        if own_client:
-            client.close()
-            if own_cluster is not None:
-                own_cluster.close()
-        if scratch is not None:
-            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _quiet_dask() -> None:
+    """What dask logs while its tasks are cancelled and the client closes is no news: one line says it all."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
