@@ -178,12 +178,15 @@ def error_axes(ax_lin, ax_log, t, e, *, label: str, color="C0") -> None:
 
 
 # ------------------------------------------------------------------------------------------------ figures
-def _save(fig, out: Path, stem: str, formats) -> list[Path]:
+def _finish(fig, out: Path, stem: str, formats) -> list[Path]:
+    """Lay out ``fig``, write it as ``out/stem.<fmt>`` for every format, close it; the paths written."""
+    fig.tight_layout()
     paths = []
     for fmt in formats:
         path = out / f"{stem}.{fmt}"
         fig.savefig(path, dpi=110)
         paths.append(path)
+    pyplot().close(fig)
     return paths
 
 
@@ -223,9 +226,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         ax.legend(fontsize=7, loc="best")
     axs[0].set_title("Link angle theta (true) and reference theta_d")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    written += _save(fig, out, "tracking", formats)
-    plt.close(fig)
+    written += _finish(fig, out, "tracking", formats)
 
     # tracking error
     fig, axs = plt.subplots(2 * n, 1, figsize=(8, 2.2 * 2 * n + 0.8), sharex=True, squeeze=False)
@@ -240,9 +241,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         axs[2 * j].set_title(f"Tracking error, joint {j + 1} (at the controller's samples)", fontsize=9)
         axs[2 * j].legend(fontsize=7, loc="best")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    written += _save(fig, out, "error", formats)
-    plt.close(fig)
+    written += _finish(fig, out, "error", formats)
 
     # voltage: one panel per run and joint (shading is per run)
     fig, axs = joint_figure(len(runs) * n, 2.3)
@@ -257,9 +256,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
             ax.legend(fontsize=7, loc="upper left")
     axs[0].set_title("Command u to the amplifier")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    written += _save(fig, out, "voltage", formats)
-    plt.close(fig)
+    written += _finish(fig, out, "voltage", formats)
 
     # motor angle
     fig, axs = joint_figure(n, 2.4)
@@ -279,9 +276,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         ax.legend(fontsize=7, loc="best")
     axs[0].set_title("Motor angle theta_m (true, motor side) and its desired value theta_md, eq. (13)")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    written += _save(fig, out, "motor", formats)
-    plt.close(fig)
+    written += _finish(fig, out, "motor", formats)
 
     # weight norms
     names = ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta")
@@ -298,9 +293,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         for ax in axs[1]:
             ax.set_xlabel("time [s]")
         fig.suptitle("Frobenius norms of the weights (after each sample's update)", fontsize=10)
-        fig.tight_layout()
-        written += _save(fig, out, "weights", formats)
-        plt.close(fig)
+        written += _finish(fig, out, "weights", formats)
     return written
 
 
