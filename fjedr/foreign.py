@@ -12,8 +12,8 @@ linearised along the run::
 and the Eigensystem Realisation Algorithm (ERA: SVD of the block Hankel matrix of the
 h_j) turns them into a state-space model (Phi, Gamma, C) of the order the data supports.
 That model is closed with the discrete controller's step map linearised by
-:func:`fjedr.linear.discrete_controller_jacobian` -- the same closed-loop matrix and
-loop margins as the sampled check of :func:`fjedr.linear.analyze`.
+:func:`fjedr.analysis.discrete_controller_jacobian` -- the same closed-loop matrix and
+loop margins as the sampled check of :func:`fjedr.analysis.analyze`.
 
 How the run is restarted at sample k:
 
@@ -24,7 +24,7 @@ How the run is restarted at sample k:
 
 The identified model is that of the plant *along* the run over the pulse window (2m+2
 samples), not at a frozen point: where the linearisation changes along that window the
-result differs from :func:`fjedr.linear.analyze` (which linearises the known equations at
+result differs from :func:`fjedr.analysis.analyze` (which linearises the known equations at
 the sample's state) by that change.  :class:`InProcessPlant` runs the same procedure on
 fjedr's own plant model, so the two can be compared method for method.
 """
@@ -249,7 +249,7 @@ def era(h: np.ndarray, rows: int = ERA_ROWS, rtol: float = ERA_RTOL, order: int 
 
 def _loop(Phi, Gamma, C, jac, ts):
     """Closed-loop matrix, its spectral radius and the sampled loop margins (broken at the plant input)."""
-    from .linear import loop_margins
+    from .analysis import loop_margins
 
     Fc, Fy, Hc, Hy = jac["F_c"], jac["F_y"], jac["H_c"], jac["H_y"]
     n = Gamma.shape[1]
@@ -375,7 +375,7 @@ def linear_check_foreign(plant: ForeignPlant, ctrl, ts: float = 0.01, stop_time:
     w = a["worst"]
     worst_t = max((p for p in a["points"] if not p["saturated"]), key=lambda p: p["spectral_radius"],
                   default={"t": math.nan})["t"]
-    return {"frozen": {  # weights frozen, as fjedr.linear.analyze's "frozen" entry; no "adaptive" entry
+    return {"frozen": {  # weights frozen, as fjedr.analysis.analyze's "frozen" entry; no "adaptive" entry
         "spectral_radius": float(w["spectral_radius"]), "t_max_spectral_radius": float(worst_t),
         "gm_db_sampled": float(w["gm_db"]), "pm_sampled": float(w["pm"]), "dm_sampled": float(w["dm"]),
         "verdict": a["verdict"], "plant_linearisation": a["plant_linearisation"]}}
@@ -414,7 +414,8 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
     spectral_radius, gm_db, pm, dm, Ms, order, saturated), ``worst``, ``verdict``,
     ``run`` (tracking summary of the analysed run), ``timing_s``.
     """
-    from .linear import _Recorder, discrete_controller_jacobian
+    from .analysis import discrete_controller_jacobian
+    from .analysis.linearize import _Recorder
 
     say = progress or (lambda msg: None)
     t0 = _time.perf_counter()
@@ -597,7 +598,7 @@ def cmd_analyze_foreign(args) -> int:
     a["controller"] = source
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from .linear import to_jsonable
+    from .analysis import to_jsonable
 
     (out / "analysis.json").write_text(json.dumps(to_jsonable(a), indent=1) + "\n")
     w, r = a["worst"], a["run"]

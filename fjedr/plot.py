@@ -229,8 +229,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
     written += _finish(fig, out, "tracking", formats)
 
     # tracking error
-    fig, axs = plt.subplots(2 * n, 1, figsize=(8, 2.2 * 2 * n + 0.8), sharex=True, squeeze=False)
-    axs = axs[:, 0]
+    fig, axs = joint_figure(2 * n, 2.2)
     for j in range(n):
         for c, (label, r) in enumerate(runs):
             m = _controller_mask(r)

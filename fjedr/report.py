@@ -1,4 +1,4 @@
-"""Figures and the HTML report of a linearised analysis (:func:`fjedr.linear.analyze`).
+"""Figures and the HTML report of a linearised analysis (:func:`fjedr.analysis.analyze`).
 
 :func:`write_report` writes into ``out_dir``:
 
@@ -308,7 +308,7 @@ def write_report(analysis: dict, run_result, out_dir) -> Path:
     Parameters
     ----------
     analysis : dict
-        From :func:`fjedr.linear.analyze`.
+        From :func:`fjedr.analysis.analyze`.
     run_result : fjedr.sim.Result or None
         The analysed run (``analyze(..., return_result=True)``); adds the run figure.
     out_dir : str or Path

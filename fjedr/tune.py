@@ -25,7 +25,7 @@ u_max the same bounds relaxed 2x.  This module searches for such gains:
 * :func:`round_table` -- the written values are rounded (3 significant digits)
   and measured again after rounding; if rounding made the cost exceed the
   start's, 4 and then 6 digits are tried, and failing that the start is written;
-* :func:`linear_check` -- :func:`fjedr.linear.analyze` of the written gains on the
+* :func:`linear_check` -- :func:`fjedr.analysis.analyze` of the written gains on the
   nominal plant: worst spectral radius of the sampled loop with the weights
   frozen and with the weight dynamics, worst sampled margins;
 * :func:`prior_weights` -- optional: the constant-term initial weights g_hat0 and
@@ -337,8 +337,8 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
 # --------------------------------------------------------------------------- linear check
 def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: float = 20.0,
                  points: int = 20) -> dict:
-    """:func:`fjedr.linear.analyze` on the nominal plant, weights frozen and adaptive: worst numbers."""
-    from .linear import analyze
+    """:func:`fjedr.analysis.analyze` on the nominal plant, weights frozen and adaptive: worst numbers."""
+    from .analysis import analyze
 
     if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.foreign
         from .foreign import linear_check_foreign
@@ -379,7 +379,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
     linearised at its equilibrium (:meth:`fjedr.plant.Plant.equilibrium`) and
     discretised with a zero-order hold; the controller's own step map is
     linearised with the weights as states and a constant reference there
-    (:func:`fjedr.linear.sampled_loop`, decoupled weight modes removed).  The
+    (:func:`fjedr.analysis.sampled_loop`, decoupled weight modes removed).  The
     result is the smallest -Re(s), s = ln(lambda)/Ts, over the modes with
     |s| >= ``fast`` (the learning modes along z(t) are slower and are counted
     only if they grow faster than 1e-3 1/s).  Negative: unstable.  This is the margin the search
@@ -387,7 +387,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
     motor-on-spring mode, and a preset at an edge of stability fails on
     perturbed plants.
     """
-    from .linear import sampled_loop
+    from .analysis import sampled_loop
     from .plant import Plant
 
     n = plant.n
@@ -583,7 +583,7 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
     lin = out["linear"]
     if lin:
         for k, L in lin.items():
-            how = "fjedr.foreign (black-box FMU analysis)" if "plant_linearisation" in L else "fjedr.linear.analyze"
+            how = "fjedr.foreign (black-box FMU analysis)" if "plant_linearisation" in L else "fjedr.analysis.analyze"
             h.append(f"{how}, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
                      f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
                      f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")

@@ -167,7 +167,7 @@ def test_normalised_full_scale_below_the_controller_limit_is_refused(plants, fmu
 
 # --------------------------------------------------------------------------------------------- analysis
 def _frozen_reference():
-    from fjedr.linear import analyze
+    from fjedr.analysis import analyze
 
     return analyze(rig(), FatController(loop_controller_params("single_link_rig"), 1, TS), points=10, bode_points=0)
 
@@ -180,7 +180,7 @@ def frozen():
 @pytest.mark.parametrize("kind, npts", [("c", 5), ("modelica", 2)])
 def test_analysis_agrees_with_the_in_process_analysis(plants, frozen, kind, npts):
     """Same method on fjedr's plant: <= 1e-6 (finite differences of two integrators that agree to 1e-9);
-    fjedr.linear.analyze (frozen point of the known equations): <= 1e-3 on the spectral radius, the
+    fjedr.analysis.analyze (frozen point of the known equations): <= 1e-3 on the spectral radius, the
     change of the linearisation over the 13-sample pulse window (measured <= 1.7e-4 on this run)."""
     ks = [p["k"] for p in frozen["points"] if p["k"] <= 1987][:npts]
     with FmuPlant(plants[kind], MAPS[kind]) as fp:

@@ -11,7 +11,7 @@ import pytest
 
 from fmu_fixtures import fmu_dir  # noqa: F401
 
-from fjedr.linear import analyze
+from fjedr.analysis import analyze
 from fjedr.report import figures, write_report
 
 
