@@ -18,9 +18,10 @@ import math
 import sqlite3
 from pathlib import Path
 
+from ..atomic import strict_json
 from ..params import ParamError
 
-__all__ = ["ResultStore", "STATUSES", "DONE_STATUSES", "json_safe"]
+__all__ = ["ResultStore", "STATUSES", "DONE_STATUSES"]
 
 STATUSES = ("ok", "violation", "failed", "timeout", "lost")
 DONE_STATUSES = ("ok", "violation", "failed", "timeout")
@@ -44,17 +45,6 @@ CREATE TABLE IF NOT EXISTS runs (
 
 METRIC_COLUMNS = ("rms_error", "max_abs_error", "saturation_fraction_after_2s", "max_abs_u")
 """Per-run metrics stored as columns: the worst joint of the run's summary (rad, rad, share, V)."""
-
-
-def json_safe(x):
-    """``x`` with every non-finite float replaced by None (JSON has no NaN/Infinity)."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    return x
 
 
 class ResultStore:
@@ -89,8 +79,8 @@ class ResultStore:
         worst = {k: (v if v is None or math.isfinite(v) else None) for k, v in worst.items()}
         row = (record["sample"], record["sample_name"], record["controller"], record["status"],
                record.get("reason", ""), *(worst[k] for k in METRIC_COLUMNS),
-               json.dumps(json_safe(record.get("sampled", {})), sort_keys=True),
-               json.dumps(json_safe(summary)) if summary else None, record.get("engine"),
+               json.dumps(strict_json(record.get("sampled", {}))[0], sort_keys=True),
+               json.dumps(strict_json(summary)[0]) if summary else None, record.get("engine"),
                record.get("wall_time_s"))
         with self._db:
             cur = self._db.execute("SELECT status FROM runs WHERE sample = ? AND controller = ?",

@@ -12,13 +12,13 @@ from __future__ import annotations
 import csv
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import strict_json, write_text
 from .bounds import BOUNDS
-from .store import METRIC_COLUMNS, json_safe
+from .store import METRIC_COLUMNS
 
 __all__ = ["controller_statistics", "influence", "write_outputs"]
 
@@ -114,12 +114,6 @@ def _scatter_figure(rows, labels, dim, path, bound):
     _save(fig, ax, path)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _csv_text(rows, dims) -> str:
     import io
 
@@ -152,8 +146,8 @@ def write_outputs(study, rows: list[dict], out: str | Path, figures: bool = True
         "per_controller": stats,
         "influence_spearman_abs_rho_vs_rms_error": [[d, s] for d, s in ranked],
     }
-    _atomic_write(out / "summary.json", json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n")
-    _atomic_write(out / "campaign.csv", _csv_text(rows, dims))
+    write_text(out / "summary.json", json.dumps(strict_json(summary)[0], indent=1, allow_nan=False) + "\n")
+    write_text(out / "campaign.csv", _csv_text(rows, dims))
     figs = []
     if figures and _finished(rows):
         fdir = out / "figures"
@@ -167,7 +161,7 @@ def write_outputs(study, rows: list[dict], out: str | Path, figures: bool = True
             name = "error_vs_" + "".join(c if c.isalnum() else "_" for c in d) + ".png"
             _scatter_figure(rows, labels, d, fdir / name, study.relax * BOUNDS["rms_error"])
             figs.append(f"figures/{name}")
-    _atomic_write(out / "index.html", _html(summary, figs))
+    write_text(out / "index.html", _html(summary, figs))
     return summary
 
 

@@ -30,6 +30,7 @@ import zipfile
 from pathlib import Path
 
 from .. import __version__
+from ..atomic import atomic_open
 from . import SOURCE_DIR
 from .toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo, zig_available
 
@@ -280,13 +281,11 @@ def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
             (src / "fjv_vars.h").write_text(vars_header(root, n, beta, guid))
             binaries = {p: _compile_platform(p, src, work / "bin", name) for p in platforms}
             fmu = out_dir / f"{name}.fmu"
-            tmp_fmu = fmu.with_name(fmu.name + ".tmp")
-            with zipfile.ZipFile(tmp_fmu, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", xml)
                 for f in sorted(src.iterdir()):
                     z.write(f, f"sources/{f.name}")
                 for platform, path in binaries.items():
                     z.write(path, f"binaries/{platform}/{path.name}")
-            tmp_fmu.replace(fmu)
         paths.append(fmu)
     return paths
