@@ -63,7 +63,7 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
 
 def _finite(obj: Any, where: str, bad: list[str]) -> Any:
     if isinstance(obj, dict):
-        return {k: _finite(v, f"{where}.{k}" if where else str(k), bad) for k, v in obj.items()}
+        return {str(k): _finite(v, f"{where}.{k}" if where else str(k), bad) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_finite(v, f"{where}[{i}]", bad) for i, v in enumerate(obj)]
     if isinstance(obj, np.ndarray):
@@ -83,7 +83,7 @@ def _finite(obj: Any, where: str, bad: list[str]) -> Any:
 def strict_json(obj: Any) -> tuple[Any, list[str]]:
     """``obj`` with every non-finite float replaced by None, and the paths of those values.
 
-    Paths are written ``key.sub[0]``; numpy scalars and arrays become Python values.
+    Paths are written ``key.sub[0]``; numpy scalars and arrays become Python values, keys strings.
     """
     bad: list[str] = []
     return _finite(obj, "", bad), bad

@@ -31,7 +31,6 @@ fjedr's own plant model, so the two can be compared method for method.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import shutil
 import tempfile
@@ -599,8 +598,9 @@ def cmd_analyze_foreign(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from .analysis import to_jsonable
+    from .atomic import write_json
 
-    (out / "analysis.json").write_text(json.dumps(to_jsonable(a), indent=1) + "\n")
+    write_json(out / "analysis.json", to_jsonable(a))
     w, r = a["worst"], a["run"]
     print(a["verdict"])
     print(f"worst over the points: gm {w['gm_db']:.2f} dB, pm {w['pm']:.1f} deg, delay margin {w['dm'] * 1e3:.1f} ms, "

@@ -9,6 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..atomic import strict_json
 from ..params import PlantParams, load_plant
 from ..plant import make_disturbance
 from .conditions import paper_conditions
@@ -263,17 +264,4 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
 
 def to_jsonable(obj):
     """Plain JSON data: numpy to lists/floats; non-finite floats to None (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer, int)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    return obj
+    return strict_json(obj)[0]
