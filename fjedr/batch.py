@@ -34,8 +34,8 @@ import time
 
 import numpy as np
 
-from .controller import (FatController, estimates, fictitious_control, regressor_signals, voltage_control,
-                         weight_rates)
+from .controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control, regressor_signals,
+                         voltage_control, weight_rates)
 from .differentiator import filtered_derivative
 from .integrate import Integrator
 from .params import PlantParams
@@ -62,7 +62,8 @@ def batch_key(plant: PlantParams, controller, ts: float, delay: int = 0, integra
         p = controller.params
         if p.velocity == "measured":   # simulate() does not pass dtheta: the per-run loop reports that
             return None
-        ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference, p.regressor, bool(p.hold_saturated))
+        ctrl = ("fat", p.beta, p.omega, p.velocity, p.reference, p.regressor, bool(p.hold_saturated),
+                p.tau_eta > 0.0)
     elif type(controller).__name__ == "BaselineController":
         p = controller.params
         ctrl = ("baseline", p.tau_v, p.reference)
@@ -75,8 +76,8 @@ class FatBatch:
     """B FAT controllers stepped together: :meth:`FatController.step` with a leading batch axis.
 
     Built from B configured :class:`FatController` objects (same n, beta, omega,
-    velocity source, reference, regressor and hold_saturated); their gains and
-    initial weights are stacked.
+    velocity source, reference, regressor, hold_saturated and use of the eta observer);
+    their gains and initial weights are stacked.
     """
 
     def __init__(self, ctrls: list[FatController]):
@@ -91,6 +92,10 @@ class FatBatch:
         self.kw, self.phase = g[0].kw, g[0].phase
         self._tau_v = np.array([[float(c.params.tau_v)] for c in ctrls])
         self._tau_md = np.array([[float(c.params.tau_md)] for c in ctrls])
+        self._observe = c0.params.tau_eta > 0.0
+        self._tau_eta = np.array([[float(c.params.tau_eta)] for c in ctrls])
+        self._tau_m = np.array([[float(c.params.tau_m)] for c in ctrls])
+        self._Tm_hat = np.stack([c._Tm_hat for c in ctrls])
         self._ts_1 = np.array([float(c0.ts)])
         self._measured = c0.params.velocity == "measured"
         self._ref = c0._ref
@@ -102,6 +107,7 @@ class FatBatch:
         self._dtheta_est = np.zeros((B, n))
         self._theta_md_prev = np.zeros((B, n))
         self._dtheta_md = np.zeros((B, n))
+        self._obs = {key: np.zeros((B, n)) for key in OBSERVER_KEYS}
         self._rates = np.empty_like(self.W)
         self.last: dict = {}
 
@@ -121,8 +127,25 @@ class FatBatch:
                                                    self.K_D, self.Lambda, self.r_inv, self._regressor)
         dtheta_md = np.zeros_like(theta) if first else filtered_derivative(
             theta_md, self._theta_md_prev, self._dtheta_md, self._tau_md, self._ts_1)
-        u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, self.Kb_hat, self.alpha)
+        if self._observe:
+            o = self._obs
+            if not first:
+                dthm = filtered_derivative(theta_m, o["theta_m_prev"], o["dtheta_m_est"], self._tau_m, self._ts_1)
+                if self._k > 1:
+                    o["ddtheta_m_f"] = filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta,
+                                                           self._ts_1)
+                o["dtheta_m_est"] = dthm
+                o["eta_obs"], o["lowpass"] = eta_observer(o["u_prev"], dthm, o["ddtheta_m_f"], o["eta_hat_prev"],
+                                                          o["lowpass"], self.Kb_hat, self._Tm_hat, self._tau_eta,
+                                                          self._ts_1)
+            o["theta_m_prev"] = theta_m.copy()
+            u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat + o["eta_obs"], self.Kb_hat,
+                                               self.alpha)
+        else:
+            u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, self.Kb_hat, self.alpha)
         u = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)
+        if self._observe:
+            self._obs["u_prev"], self._obs["eta_hat_prev"] = u, eta_hat
         a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, self._regressor)
         rates = weight_rates(z, S, w, a, e_theta, self.W, self.inv_q, self.sigma, out=self._rates)
         rates *= self._ts_1

@@ -73,6 +73,7 @@ __all__ = [
     "regressor_signals",
     "voltage_control",
     "weight_rates",
+    "eta_observer",
     "update_rates",
     "lyapunov",
     "filtered_derivative_response",
@@ -131,6 +132,14 @@ class FatParams:
                          rule="nonnegative", default=0.0)
     tau_md: float = param("s", "time constant of the filter on dtheta_md (0 = none)", rule="nonnegative",
                           default=0.0)
+    tau_eta: float = param("s", "time constant of the observer of the motor-loop residual eta - eta_hat (eq. 17 "
+                           "measured directly; docs/derivation.md section 9); 0 = no observer (the paper)",
+                           rule="nonnegative", default=0.0)
+    tau_m: float = param("s", "time constant of the filter on the estimated motor velocity used by the observer "
+                         "(0 = backward difference)", rule="nonnegative", default=0.0)
+    Tm_hat: float = param("s", "motor time constant in the observer's nominal motor model u = Kb_hat (dtheta_m + "
+                          "Tm_hat ddtheta_m) (0 = back-EMF only; docs/derivation.md section 9)",
+                          rule="nonnegative", vector="broadcast", default=0.0)
     regressor: str = param("-", "signals multiplying D_hat and C_hat in eq. (13) and in their update laws: "
                            "'measured' = dv, v of eq. (7) (the paper), 'desired' = ddtheta_d, dtheta_d "
                            "(no differentiated angles; docs/derivation.md section 8)",
@@ -342,6 +351,34 @@ def voltage_control(theta_m, theta_md, dtheta_md, eta_hat, Kb_hat, alpha):
     return Kb_hat * (dtheta_md - alpha * e_theta) + eta_hat, e_theta
 
 
+def eta_observer(u_prev, dtheta_m, ddtheta_m_f, eta_hat_prev, lowpass_prev, Kb_hat, Tm_hat, tau_eta, ts):
+    """Observer of the motor-loop residual eta - eta_hat, from eq. (17) measured directly (V).
+
+    The motor subsystem of (17) is u = Kb dtheta_m + eta (eta lumps Ra i_a, La di_a/dt
+    and the disturbance phi of eq. 3), so over the last sample interval the voltage the
+    motor took beyond its back-EMF, ``u_prev - Kb_hat dtheta_m``, *is* eta, up to
+    the back-EMF estimate.  Most of it is the motor's own inertia, Kb Tm ddtheta_m
+    (Tm = J Ra / (Km Kb), the mechanical time constant): with ``Tm_hat`` that part is
+    taken out as a nominal model, and the observer estimates the rest.  What the basis
+    estimate eta_hat_prev = W_eta z did not hold of it is low-passed with the
+    backward-Euler first-order filter Q = 1/(tau_eta s + 1)::
+
+        eps_k      = u_{k-1} - Kb_hat dtheta_m,k - eta_hat_{k-1}
+        lowpass_k  = (tau_eta lowpass_{k-1} + Ts eps_k) / (tau_eta + Ts)        (Q eps)
+        eta_obs_k  = lowpass_k - Kb_hat Tm_hat ddtheta_m_f,k                    (- Kb_hat Tm_hat Q s dtheta_m)
+
+    u_{k-1} is the command the controller applied (clipped to +-u_max: saturation
+    does not wind the observer up), dtheta_m,k the (filtered) backward difference of
+    the measured motor angle, the mean motor velocity over the same interval, and
+    ddtheta_m_f,k its derivative filtered with the same tau_eta (Q s, one
+    :func:`fjedr.differentiator.filtered_derivative`).  Returns (eta_obs_k, lowpass_k).
+    The voltage law (15) then uses eta_hat + eta_obs (docs/derivation.md section 9).
+    """
+    eps = u_prev - Kb_hat * dtheta_m - eta_hat_prev
+    lowpass = (tau_eta * lowpass_prev + ts * eps) / (tau_eta + ts)
+    return lowpass - Kb_hat * Tm_hat * ddtheta_m_f, lowpass
+
+
 def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     """Rates dW/dt of the packed weights: the update laws derived from V of (21).
 
@@ -458,6 +495,9 @@ def filtered_derivative_response(tau: float, ts: float, omega: float) -> complex
 # --------------------------------------------------------------------------- controller
 _INPUTS = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 
+OBSERVER_KEYS = ("theta_m_prev", "dtheta_m_est", "ddtheta_m_f", "lowpass", "eta_obs", "u_prev", "eta_hat_prev")
+"""Memories of the eta observer (:func:`eta_observer`), zero at reset."""
+
 
 class FatController:
     """Discrete-time FAT controller for n joints at sample time ``ts``.
@@ -481,6 +521,9 @@ class FatController:
         self._measured = params.velocity == "measured"
         self._regressor = params.regressor
         self._hold = bool(params.hold_saturated)
+        self._observe = params.tau_eta > 0.0
+        self._tau_eta, self._tau_m = (np.array([float(x)]) for x in (params.tau_eta, params.tau_m))
+        self._Tm_hat = _per_joint(params.Tm_hat, self.n)
         # scalars as (1,) arrays: numpy combines arrays faster than an array with a Python float
         self._tau_v, self._tau_md, self._ts_1 = (np.array([float(x)]) for x in (params.tau_v, params.tau_md, ts))
         # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
@@ -506,6 +549,7 @@ class FatController:
         self._dtheta_est = np.zeros(n)
         self._theta_md_prev = np.zeros(n)
         self._dtheta_md = np.zeros(n)
+        self._observer = {key: np.zeros(n) for key in OBSERVER_KEYS}
         z = np.zeros(n)
         self._last = dict(e=z, S=z, e_theta=z, theta_md=z, dtheta_md=z, theta_d=z, dtheta=z, u_unsat=z, u=z,
                           eta_hat=z, D_hat=np.zeros((n, n)), C_hat=np.zeros((n, n)), g_hat=z)
@@ -520,10 +564,14 @@ class FatController:
         return tuple(np.array(x) for x in unpack_weights(self._W))
 
     def get_state(self) -> dict:
-        """The whole internal state as JSON-safe plain data."""
-        return {
+        """The whole internal state as JSON-safe plain data.
+
+        Version 1 is the paper's controller; a controller with the eta observer
+        (``tau_eta > 0``) writes version 2, which adds the observer's memories.
+        """
+        state = {
             "kind": "fjedr.FatController",
-            "version": 1,
+            "version": 2 if self._observe else 1,
             "n": self.n,
             "beta": self.gains.beta,
             "ts": self.ts,
@@ -535,12 +583,20 @@ class FatController:
             "dtheta_md": self._dtheta_md.tolist(),
             "last": {k: np.asarray(v).tolist() for k, v in self._last.items()},
         }
+        if self._observe:
+            state["observer"] = {key: val.tolist() for key, val in self._observer.items()}
+        return state
 
     def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state` (continuation is bit-identical)."""
+        """Restore a state from :meth:`get_state` (continuation is bit-identical).
+
+        The version must match the controller's: 2 with the eta observer, else 1.
+        """
         try:
-            if state.get("kind") != "fjedr.FatController" or state.get("version") != 1:
-                raise ValueError("not a FatController state (version 1)")
+            version = 2 if self._observe else 1
+            if state.get("kind") != "fjedr.FatController" or state.get("version") != version:
+                raise ValueError(f"not a FatController state (version {version}"
+                                 f"{', with eta observer memories' if self._observe else ''})")
             if state["n"] != self.n or state["beta"] != self.gains.beta or float(state["ts"]) != self.ts:
                 raise ValueError(f"state is for n={state['n']}, beta={state['beta']}, ts={state['ts']}; "
                                  f"controller has n={self.n}, beta={self.gains.beta}, ts={self.ts}")
@@ -550,6 +606,8 @@ class FatController:
             vecs = {key: np.array(state[key], dtype=float).reshape(self._shape)
                     for key in ("theta_prev", "dtheta_est", "theta_md_prev", "dtheta_md")}
             last = {key: np.array(val, dtype=float) for key, val in state["last"].items()}
+            observer = ({key: np.array(state["observer"][key], dtype=float).reshape(self._shape)
+                         for key in OBSERVER_KEYS} if self._observe else self._observer)
             k = int(state["k"])
         except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"invalid FatController state: {exc!r}") from None
@@ -557,6 +615,7 @@ class FatController:
         self._theta_prev, self._dtheta_est = vecs["theta_prev"], vecs["dtheta_est"]
         self._theta_md_prev, self._dtheta_md = vecs["theta_md_prev"], vecs["dtheta_md"]
         self._last = last
+        self._observer = observer
         self._k = k
 
     # ------------------------------------------------------------------ step
@@ -625,7 +684,11 @@ class FatController:
                                                    g_hat, g.K_D, g.Lambda, g.r_inv, self._regressor)
         dtheta_md = self._zeros if first else filtered_derivative(theta_md, self._theta_md_prev, self._dtheta_md,
                                                                    self._tau_md, self._ts_1)
-        u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
+        if self._observe:
+            eta_obs, obs = self._observe_eta(theta_m, first)
+            u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat + eta_obs, g.Kb_hat, g.alpha)
+        else:
+            u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
         check = u_unsat.sum() if (self._measured or dtheta is None) else u_unsat.sum() + np.sum(dtheta)
         if not math.isfinite(check):
             self._raise_nonfinite(dict(t=t, theta=theta, theta_m=theta_m, dtheta=dtheta, theta_d=theta_d,
@@ -647,17 +710,36 @@ class FatController:
         self._last = dict(e=e, S=S, e_theta=e_theta, theta_md=theta_md, dtheta_md=dtheta_md, theta_d=theta_d,
                           dtheta=dth, u_unsat=u_unsat, u=u, eta_hat=eta_hat, D_hat=D_hat, C_hat=C_hat,
                           g_hat=g_hat)
+        if self._observe:
+            obs.update(u_prev=u, eta_hat_prev=eta_hat)
+            self._observer = obs
         return u
+
+    def _observe_eta(self, theta_m, first: bool):
+        """(eta_obs_k, the observer memories after this sample but for u and eta_hat), see :func:`eta_observer`."""
+        o = self._observer
+        if first:
+            return o["eta_obs"], dict(o, theta_m_prev=theta_m.copy())
+        dthm = filtered_derivative(theta_m, o["theta_m_prev"], o["dtheta_m_est"], self._tau_m, self._ts_1)
+        # the first velocity estimate (k = 1) has no predecessor: its derivative starts at 0
+        ddthm = (filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta, self._ts_1)
+                 if self._k > 1 else np.zeros(self.n))
+        eta_obs, lowpass = eta_observer(o["u_prev"], dthm, ddthm, o["eta_hat_prev"], o["lowpass"],
+                                        self.gains.Kb_hat, self._Tm_hat, self._tau_eta, self._ts_1)
+        return eta_obs, dict(o, theta_m_prev=theta_m.copy(), dtheta_m_est=dthm, ddtheta_m_f=ddthm, lowpass=lowpass,
+                             eta_obs=eta_obs)
 
     def diagnostics(self) -> dict:
         """Signals of the last step (zeros before the first), plus Frobenius norms of the current weights.
 
         Keys: e, S, e_theta, theta_md, dtheta_md, theta_d, dtheta (velocity used),
         u_unsat (before clipping), u, eta_hat, D_hat (n,n), C_hat (n,n), g_hat (n,),
+        eta_obs (the observer's part of the eta estimate, zeros without observer),
         norm_W_D, norm_W_C, norm_W_g, norm_W_eta (after this step's update, i.e.
         the weights the next step uses).
         """
         d = {k: np.array(v) for k, v in self._last.items()}
+        d["eta_obs"] = np.array(self._observer["eta_obs"])
         W_D, W_C, W_g, W_eta = unpack_weights(self._W)
         d["norm_W_D"] = _frobenius(W_D)
         d["norm_W_C"] = _frobenius(W_C)

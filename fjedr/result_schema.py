@@ -63,6 +63,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("theta_md", "rad", "joint", "controller", "desired motor angle (fictitious control), eq. (13)"),
     Column("dtheta_md", "rad/s", "joint", "controller", "filtered derivative of theta_md used in eq. (15)"),
     Column("eta_hat", "V", "joint", "controller", "estimate of the residual uncertainty eta, eq. (19)"),
+    Column("eta_obs", "V", "joint", "controller", "observer of eta - eta_hat from eq. (17) measured directly (tau_eta > 0)"),
     Column("g_hat", "rad", "joint", "controller", "estimate g_hat_i of r^-1 K^-1 g(theta), eq. (12)"),
     Column("D_hat", "s^2", "matrix", "controller", "estimate D_hat_i of r^-1 K^-1 D(theta), eq. (12)"),
     Column("C_hat", "s", "matrix", "controller", "estimate C_hat_i of r^-1 K^-1 C(theta, dtheta), eq. (12)"),

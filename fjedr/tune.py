@@ -372,7 +372,8 @@ def _rest_thetas(table: dict, n: int) -> list[np.ndarray]:
     return [np.zeros(n)]
 
 
-def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, fast: float = 2.0) -> float:
+def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, fast: float = 2.0,
+               delay: int = 0) -> float:
     """Worst decay rate (1/s) of the sampled loop linearised at rest, with the weight dynamics.
 
     At each link angle of ``thetas`` (default :func:`_rest_thetas`) the plant is
@@ -385,7 +386,8 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
     only if they grow faster than 1e-3 1/s).  Negative: unstable.  This is the margin the search
     keeps: the feedback through the quantised angles excites the poorly damped
     motor-on-spring mode, and a preset at an edge of stability fails on
-    perturbed plants.
+    perturbed plants.  ``delay = 1``: the loop with one sample of command delay
+    (:func:`fjedr.analysis.sampled_loop`).
     """
     from .analysis import sampled_loop
     from .plant import Plant
@@ -421,7 +423,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
         g = ctrl.gains
         z = np.sin(g.kw * 0.0 + g.phase)
         z[0] = 1.0
-        M = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights="adaptive", z=z)["M"]
+        M = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights="adaptive", z=z, delay=delay)["M"]
         ev = np.linalg.eigvals(M)
         ev = ev[np.abs(ev) > 1e-9]
         s = np.log(ev.astype(complex)) / ts

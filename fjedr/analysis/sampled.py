@@ -10,7 +10,7 @@ from .stepmap import discrete_controller_jacobian, reduce_weight_modes
 
 
 def sampled_loop(ctrl, rec: dict, Ap, Bp, Cy, ts: float, weights: str = "frozen", z=None,
-                 reduce: bool = True) -> dict:
+                 reduce: bool = True, delay: int = 0) -> dict:
     """The sampled-data loop at one sample: ZOH plant closed with the discrete step map.
 
     The plant linearised at the sample, (Ap, Bp, Cy) from voltage to the
@@ -22,6 +22,13 @@ def sampled_loop(ctrl, rec: dict, Ap, Bp, Cy, ts: float, weights: str = "frozen"
         M = [[Phi + Gamma H_y C, Gamma H_c], [F_y C, F_c]]
 
     ``reduce=False`` keeps the decoupled weight modes (adaptive FAT) in M.
+
+    ``delay = 1`` is the loop as a Jacobi master or a Simulink co-simulation runs it:
+    the command computed at t_k is applied over [t_{k+1}, t_{k+2}] (:func:`fjedr.sim.simulate`
+    with ``delay=1``).  The held command w_k = u_{k-1} is then a state of the loop, on
+    [x; w; c]::
+
+        M = [[Phi, Gamma, 0], [H_y C, 0, H_c], [F_y C, 0, F_c]]
 
     Returns a dict with Phi, Gamma, F_c, F_y, H_c, H_y, M, ``u0`` (unclipped command
     of the step map), ``removed`` (eigenvalues of the removed weight modes, see
@@ -38,7 +45,14 @@ def sampled_loop(ctrl, rec: dict, Ap, Bp, Cy, ts: float, weights: str = "frozen"
     removed = np.zeros(0)
     if jac["W_slice"] is not None and reduce:
         Fc, Fy, Hc, _, removed = reduce_weight_modes(Fc, Fy, Hc, jac["W_slice"], z)
-    M = np.block([[Phi + Gam @ Hy @ Cy, Gam @ Hc], [Fy @ Cy, Fc]])
+    if delay not in (0, 1):
+        raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    if delay == 0:
+        M = np.block([[Phi + Gam @ Hy @ Cy, Gam @ Hc], [Fy @ Cy, Fc]])
+    else:
+        nx, nc = Phi.shape[0], Fc.shape[0]
+        M = np.block([[Phi, Gam, np.zeros((nx, nc))], [Hy @ Cy, np.zeros((n, n)), Hc],
+                      [Fy @ Cy, np.zeros((nc, n)), Fc]])
     return {"Phi": Phi, "Gamma": Gam, "F_c": Fc, "F_y": Fy, "H_c": Hc, "H_y": Hy, "M": M, "u0": jac["u0"],
             "removed": removed, "spec": jac["spec"]}
 
