@@ -34,8 +34,8 @@ import time
 
 import numpy as np
 
-from .controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control, regressor_signals,
-                         voltage_control, weight_rates)
+from .controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control, motor_lead,
+                         regressor_signals, voltage_control, weight_rates)
 from .differentiator import filtered_derivative
 from .integrate import Integrator
 from .params import PlantParams
@@ -96,6 +96,7 @@ class FatBatch:
         self._tau_eta = np.array([[float(c.params.tau_eta)] for c in ctrls])
         self._tau_m = np.array([[float(c.params.tau_m)] for c in ctrls])
         self._Tm_hat = np.stack([c._Tm_hat for c in ctrls])
+        self._tau_lead = np.array([[float(c.params.tau_lead)] for c in ctrls])
         self._ts_1 = np.array([float(c0.ts)])
         self._measured = c0.params.velocity == "measured"
         self._ref = c0._ref
@@ -141,6 +142,9 @@ class FatBatch:
             o["theta_m_prev"] = theta_m.copy()
             u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat + o["eta_obs"], self.Kb_hat,
                                                self.alpha)
+            u_unsat, o["v_m_prev"], o["dv_m"] = motor_lead(u_unsat, dtheta_md, e_theta, o["v_m_prev"], o["dv_m"],
+                                                           self.Kb_hat, self.alpha, self._Tm_hat, self._tau_lead,
+                                                           self._ts_1, first)
         else:
             u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, self.Kb_hat, self.alpha)
         u = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)

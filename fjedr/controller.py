@@ -74,6 +74,7 @@ __all__ = [
     "voltage_control",
     "weight_rates",
     "eta_observer",
+    "motor_lead",
     "update_rates",
     "lyapunov",
     "filtered_derivative_response",
@@ -137,9 +138,12 @@ class FatParams:
                            rule="nonnegative", default=0.0)
     tau_m: float = param("s", "time constant of the filter on the estimated motor velocity used by the observer "
                          "(0 = backward difference)", rule="nonnegative", default=0.0)
-    Tm_hat: float = param("s", "motor time constant in the observer's nominal motor model u = Kb_hat (dtheta_m + "
-                          "Tm_hat ddtheta_m) (0 = back-EMF only; docs/derivation.md section 9)",
+    Tm_hat: tuple = param("s", "motor time constant of the nominal motor model u = Kb_hat (dtheta_m + Tm_hat "
+                          "ddtheta_m) used by the observer and by the lead of the voltage law (needs tau_eta > 0; "
+                          "0 = back-EMF only; docs/derivation.md section 9)",
                           rule="nonnegative", vector="broadcast", default=0.0)
+    tau_lead: float = param("s", "time constant of the filter on the derivative of the commanded motor velocity in "
+                            "the lead Kb_hat Tm_hat dv_m/dt of the voltage law", rule="nonnegative", default=0.0)
     regressor: str = param("-", "signals multiplying D_hat and C_hat in eq. (13) and in their update laws: "
                            "'measured' = dv, v of eq. (7) (the paper), 'desired' = ddtheta_d, dtheta_d "
                            "(no differentiated angles; docs/derivation.md section 8)",
@@ -164,6 +168,9 @@ class FatParams:
                 if isinstance(val, tuple) and len(val) not in (1, n):
                     raise ParamError(file, f.name, val, f"must have length n = {n} (one entry per joint)")
         check_condition_28(self.K_D, self.Kb_hat, self.alpha, file=file, n=n)
+        if self.tau_eta == 0.0 and any(x > 0 for x in self.Tm_hat):
+            raise ParamError(file, "Tm_hat", self.Tm_hat, "needs the eta observer (tau_eta > 0): the nominal motor "
+                             "model without the observer's compensation is not a design of docs/derivation.md")
         return self
 
 
@@ -379,6 +386,21 @@ def eta_observer(u_prev, dtheta_m, ddtheta_m_f, eta_hat_prev, lowpass_prev, Kb_h
     return lowpass - Kb_hat * Tm_hat * ddtheta_m_f, lowpass
 
 
+def motor_lead(u, dtheta_md, e_theta, v_m_prev, dv_m_prev, Kb_hat, alpha, Tm_hat, tau_lead, ts, first: bool):
+    """The lead of the voltage law for the nominal motor u = Kb (dtheta_m + Tm ddtheta_m) (V).
+
+    With v_m = dtheta_md - alpha e_theta the motor velocity that (15) commands, the
+    law for a motor with its own time constant Tm is Kb_hat (v_m + Tm_hat dv_m/dt) + eta_hat:
+    (15) plus ``Kb_hat Tm_hat dv_m/dt``, dv_m/dt the filtered backward difference
+    (time constant ``tau_lead``, 0 at the first sample).  Then the motor velocity error
+    s_m = dtheta_m - v_m = de_theta/dt + alpha e_theta obeys Kb Tm ds_m/dt + Kb s_m =
+    eta_hat - eta (docs/derivation.md section 9).  Returns (u + lead, v_m, dv_m).
+    """
+    v_m = dtheta_md - alpha * e_theta
+    dv_m = np.zeros_like(v_m) if first else filtered_derivative(v_m, v_m_prev, dv_m_prev, tau_lead, ts)
+    return u + Kb_hat * Tm_hat * dv_m, v_m, dv_m
+
+
 def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     """Rates dW/dt of the packed weights: the update laws derived from V of (21).
 
@@ -495,7 +517,8 @@ def filtered_derivative_response(tau: float, ts: float, omega: float) -> complex
 # --------------------------------------------------------------------------- controller
 _INPUTS = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 
-OBSERVER_KEYS = ("theta_m_prev", "dtheta_m_est", "ddtheta_m_f", "lowpass", "eta_obs", "u_prev", "eta_hat_prev")
+OBSERVER_KEYS = ("theta_m_prev", "dtheta_m_est", "ddtheta_m_f", "lowpass", "eta_obs", "u_prev", "eta_hat_prev",
+                 "v_m_prev", "dv_m")
 """Memories of the eta observer (:func:`eta_observer`), zero at reset."""
 
 
@@ -524,6 +547,7 @@ class FatController:
         self._observe = params.tau_eta > 0.0
         self._tau_eta, self._tau_m = (np.array([float(x)]) for x in (params.tau_eta, params.tau_m))
         self._Tm_hat = _per_joint(params.Tm_hat, self.n)
+        self._tau_lead = np.array([float(params.tau_lead)])
         # scalars as (1,) arrays: numpy combines arrays faster than an array with a Python float
         self._tau_v, self._tau_md, self._ts_1 = (np.array([float(x)]) for x in (params.tau_v, params.tau_md, ts))
         # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
@@ -687,6 +711,9 @@ class FatController:
         if self._observe:
             eta_obs, obs = self._observe_eta(theta_m, first)
             u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat + eta_obs, g.Kb_hat, g.alpha)
+            u_unsat, obs["v_m_prev"], obs["dv_m"] = motor_lead(u_unsat, dtheta_md, e_theta, obs["v_m_prev"],
+                                                               obs["dv_m"], g.Kb_hat, g.alpha, self._Tm_hat,
+                                                               self._tau_lead, self._ts_1, first)
         else:
             u_unsat, e_theta = voltage_control(theta_m, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
         check = u_unsat.sum() if (self._measured or dtheta is None) else u_unsat.sum() + np.sum(dtheta)
