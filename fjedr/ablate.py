@@ -13,13 +13,20 @@ only g learns                 Q of the other three terms = 1e30 (likewise for et
 no D/C learning               Q_D = Q_C = 1e30, the rest as shipped
 paper regressor               ``regressor = "measured"`` (dv, v of eq. (7)), the rest as shipped
                               (only when the preset uses ``"desired"``)
+no motor model                ``Tm_hat = 0``: the observer's nominal motor is its back-EMF alone and
+                              the voltage law has no lead (only when the preset has the observer)
+no eta observer               ``tau_eta = 0, Tm_hat = 0``: the voltage law (15) as the paper writes it,
+                              the other gains as shipped (only when the preset has the observer)
 with model priors             ``models/<plant>.fat_priors.toml`` (only if it exists)
 paper gains                   ``models/fat_paper.toml`` (eqs. (39)-(40))
 baseline                      the P-PI cascade (``--controller baseline``)
 ============================  ==========================================================
 
 A Q of 1e30 makes the rate of every weight at least 1e28 times smaller than with
-the shipped Q, i.e. that term does not learn within a run.  The table has one row
+the shipped Q, i.e. that term does not learn within a run.  Each variant is run on the
+nominal plant and, beside it, with the time-varying voltage disturbance
+:data:`DISTURBANCE` (phi(t) = 10 % of u_max, sinusoid at 1 Hz, eq. (3)): the
+columns ``rms_error_phi``, ``max_abs_error_phi`` and ``meets_bounds_phi``.  The table has one row
 per variant and delay, with the per-joint numbers and whether the run meets the
 bounds; it is written as CSV, JSON and Markdown (:func:`write_ablation`).
 """
@@ -37,7 +44,7 @@ import numpy as np
 from .campaign import violations
 from .params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 
-__all__ = ["FROZEN_Q", "LEARNING", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
+__all__ = ["FROZEN_Q", "LEARNING", "DISTURBANCE", "disturbed", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
            "add_ablate_arguments", "cmd_ablate"]
 
 FROZEN_Q = 1e30
@@ -45,6 +52,17 @@ FROZEN_Q = 1e30
 LEARNING = {"g": ("Q_g",), "eta": ("Q_eta",), "D/C": ("Q_D", "Q_C")}
 """The learning terms of the FAT controller and their learning-weight keys."""
 PRIOR_KEYS = ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")
+DISTURBANCE = {"kind": "sinusoid", "share": 0.1, "frequency": 1.0}
+"""The disturbed run of every variant: phi(t) = share * min(u_max) * sin(2 pi frequency t) (V, Hz)."""
+
+
+def disturbed(plant: PlantParams) -> PlantParams:
+    """The plant with the disturbance of :data:`DISTURBANCE`."""
+    import dataclasses
+
+    d = dataclasses.replace(plant.disturbance, kind=DISTURBANCE["kind"], frequency=DISTURBANCE["frequency"],
+                            amplitude=DISTURBANCE["share"] * float(np.min(plant.joint.u_max)))
+    return dataclasses.replace(plant, disturbance=d)
 
 
 def _freeze(table: dict, keys: Sequence[str]) -> dict:
@@ -65,6 +83,9 @@ def variants(table: dict, plant: PlantParams) -> list[tuple[str, object]]:
     out.append(("no D/C learning", _freeze(table, LEARNING["D/C"])))
     if table.get("regressor", "measured") == "desired":
         out.append(("paper regressor (dv, v)", {**table, "regressor": "measured"}))
+    if float(table.get("tau_eta", 0.0)) > 0:
+        out.append(("no motor model (Tm_hat = 0)", {**table, "Tm_hat": 0.0}))
+        out.append(("no eta observer (tau_eta = 0)", {**table, "tau_eta": 0.0, "Tm_hat": 0.0}))
     priors = MODELS_DIR / f"{plant.name}.fat_priors.toml"
     if priors.exists():
         out.append(("with model priors", str(priors)))
@@ -93,9 +114,10 @@ def run_variant(plant: PlantParams, controller, delay: int = 0, ts: float = 0.01
             return {"finite": False, "error": str(exc)}
 
 
-def _row(label: str, delay: int, s: dict | None, n: int) -> dict:
+def _row(label: str, delay: int, s: dict | None, n: int, s_phi: dict | None = None) -> dict:
     nan = [math.nan] * n
     ok = bool(s) and s.get("finite", False)
+    ok_phi = bool(s_phi) and s_phi.get("finite", False)
     row = {"variant": label, "delay": delay,
            "rms_error": s["rms_error"] if ok else nan,
            "max_abs_error": s["max_abs_error"] if ok else nan,
@@ -104,6 +126,9 @@ def _row(label: str, delay: int, s: dict | None, n: int) -> dict:
            "finite": ok}
     row["meets_bounds"] = ok and not violations(s)
     row["violations"] = "; ".join(violations(s)) if ok else "diverged"
+    row["rms_error_phi"] = s_phi["rms_error"] if ok_phi else nan
+    row["max_abs_error_phi"] = s_phi["max_abs_error"] if ok_phi else nan
+    row["meets_bounds_phi"] = ok_phi and not violations(s_phi)
     return row
 
 
@@ -112,11 +137,15 @@ def ablate(plant: PlantParams, table: dict, delays: Sequence[int] = (0, 1), ts: 
     """Every variant of :func:`variants` at every delay: one row dict each (see :func:`_row`)."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     rows = []
+    phi_plant = disturbed(plant)
     for label, ctrl in variants(table, plant):
         for d in delays:
             s = run_variant(plant, ctrl, d, ts, stop_time)
-            rows.append(_row(label, d, s, plant.n))
-            log(f"ablate: {label}, delay {d}: {'meets the bounds' if rows[-1]['meets_bounds'] else rows[-1]['violations']}")
+            s_phi = run_variant(phi_plant, ctrl, d, ts, stop_time)
+            rows.append(_row(label, d, s, plant.n, s_phi))
+            r = rows[-1]
+            log(f"ablate: {label}, delay {d}: {'meets the bounds' if r['meets_bounds'] else r['violations']}; "
+                f"with phi(t): {'meets the bounds' if r['meets_bounds_phi'] else 'does not'}")
     return rows
 
 
@@ -127,13 +156,16 @@ def _joints(xs, fmt: str) -> str:
 def markdown_table(rows: Sequence[dict]) -> str:
     """The rows as a Markdown table (per joint values separated by /)."""
     lines = ["| variant | delay | rms \\|e\\| [rad] | max \\|e\\| [rad] | saturated after 2 s | max weight norm | "
-             "meets bounds |", "|---|---|---|---|---|---|---|"]
+             "meets bounds | with phi(t): rms / max \\|e\\| [rad] | meets bounds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         w = r["max_weight_norm"]
         lines.append(f"| {r['variant']} | {r['delay']} | {_joints(r['rms_error'], '{:.4f}')} | "
                      f"{_joints(r['max_abs_error'], '{:.4f}')} | "
                      f"{_joints(r['saturation_fraction_after_2s'], '{:.1%}')} | "
-                     f"{'nan' if not math.isfinite(w) else f'{w:.3g}'} | {'yes' if r['meets_bounds'] else 'no'} |")
+                     f"{'nan' if not math.isfinite(w) else f'{w:.3g}'} | {'yes' if r['meets_bounds'] else 'no'} | "
+                     f"{_joints(r['rms_error_phi'], '{:.4f}')} / {_joints(r['max_abs_error_phi'], '{:.4f}')} | "
+                     f"{'yes' if r['meets_bounds_phi'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -142,9 +174,9 @@ def write_ablation(rows: Sequence[dict], out_dir, meta: dict) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = len(rows[0]["rms_error"]) if rows else 0
-    per_joint = ("rms_error", "max_abs_error", "saturation_fraction_after_2s")
+    per_joint = ("rms_error", "max_abs_error", "saturation_fraction_after_2s", "rms_error_phi", "max_abs_error_phi")
     fields = ["variant", "delay"] + [f"{k}[{j + 1}]" for k in per_joint for j in range(n)] + [
-        "max_weight_norm", "finite", "meets_bounds", "violations"]
+        "max_weight_norm", "finite", "meets_bounds", "violations", "meets_bounds_phi"]
     with open(out / "ablation.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
@@ -194,9 +226,10 @@ def cmd_ablate(args) -> int:
     rows = ablate(plant, table, delays, args.ts, args.stop_time)
     out = write_ablation(rows, args.out or Path("out") / "ablate" / plant.name,
                          {"plant": plant.name, "controller": str(path), "ts": args.ts, "stop_time": args.stop_time,
-                          "delays": list(delays), "frozen_q": FROZEN_Q})
+                          "delays": list(delays), "frozen_q": FROZEN_Q, "disturbance": DISTURBANCE})
     print(f"Ablation of {path} on {plant.name} (Ts = {args.ts * 1e3:g} ms, {args.stop_time:g} s from theta(0) = 0, "
-          f"errors over the second half; bounds rms 0.02, max 0.05 rad, saturated 5 %):\n")
+          f"errors over the second half; bounds rms 0.02, max 0.05 rad, saturated 5 %; phi(t) = "
+          f"{DISTURBANCE['share']:.0%} of u_max at {DISTURBANCE['frequency']:g} Hz):\n")
     print(markdown_table(rows))
     print(f"wrote {out / 'ablation.csv'}, ablation.json, ablation.md")
     return 0

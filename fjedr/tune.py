@@ -199,7 +199,7 @@ def _set(table: dict, key: str, vals: np.ndarray) -> None:
 def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEYS, max_evals: int = 100,
            ts: float = 0.01, stop_time: float = 20.0, step: float = 0.3, progress_every: int = 5,
            log: Callable[[str], None] | None = None, margin_plants: Sequence[PlantParams] = (),
-           min_decay: float = 1.0) -> dict:
+           min_decay: float = 1.0, evaluator: Callable[[dict], dict] | None = None) -> dict:
     """Nelder-Mead over log factors of ``keys``; returns the best table seen (the start included).
 
     Parameters
@@ -212,6 +212,8 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     step : initial simplex size in log space (0.3: +-35 %)
     margin_plants, min_decay : the objective adds :func:`margin_penalty` of the worst
         :func:`loop_decay` over these plants (none: no margin term)
+    evaluator : optional ``table -> dict`` with ``total`` and ``complete`` used instead
+        of :func:`evaluate` over ``cases`` (e.g. :func:`fjedr.tune_study.study_cost`)
 
     Returns
     -------
@@ -253,7 +255,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
         t = table_of(x)
         # a point already twice as bad as the best is not run on every case
         stop = None if state["best"] is None else 2.0 * state["best_total"]
-        r = evaluate(t, cases, ts, stop_time, stop_above=stop)
+        r = evaluator(t) if evaluator else evaluate(t, cases, ts, stop_time, stop_above=stop)
         if margin_plants:
             r["decay"] = min(loop_decay(q, t, ts) for q in margin_plants)
             r["total"] += margin_penalty(r["decay"], min_decay)
@@ -648,6 +650,13 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``fjedr tune``."""
     parser.add_argument("--plant", default="single_link_rig",
                         help="plant TOML file or shipped model name (default: single_link_rig)")
+    parser.add_argument("--study", default=None,
+                        help="tune against a study's distribution instead of --plant's cases (file or shipped name, "
+                             "models/studies/); validated on the study as written (fjedr.tune_study)")
+    parser.add_argument("--train-samples", type=int, default=32,
+                        help="with --study: plants drawn for the search (default: 32)")
+    parser.add_argument("--train-seed", type=int, default=None,
+                        help="with --study: seed of the training sample (default: the study's seed + 1000)")
     parser.add_argument("--start", default=None,
                         help="start preset: fat | paper | TOML file (default: fat if the plant has a tuned "
                              "preset, else paper)")
@@ -685,6 +694,10 @@ def cmd_tune(args) -> int:
     """``fjedr tune``: search gains, write the preset with the measured numbers in its header."""
     from .presets import controller_file
 
+    if getattr(args, "study", None):
+        from .tune_study import cmd_tune_study
+
+        return cmd_tune_study(args)
     plant = load_plant(args.plant)
     for name in ("ts", "stop_time"):
         v = getattr(args, name)

@@ -43,15 +43,15 @@ def add_arguments(ap) -> None:
     g.add_argument("--plant", action=_Given, default=LEGACY_DEFAULTS["plant"], help="plant TOML file or model name (default: single_link_rig)")
     g.add_argument("--controller", action=_Given, default=LEGACY_DEFAULTS["controller"],
                    help="baseline | fat | fat_priors | paper | TOML file (default: fat)")
-    g.add_argument("--samples", type=int_at_least(0), action=_Given, default=LEGACY_DEFAULTS["samples"], help="number of perturbed plants (default: 20)")
+    g.add_argument("--samples", type=int_at_least(0), action=_Given, default=LEGACY_DEFAULTS["samples"], help="number of perturbed plants (default: 20; with a study file: its sample count)")
     g.add_argument("--rel", type=_number, action=_Given, default=LEGACY_DEFAULTS["rel"], help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
     g.add_argument("--disturbance", type=_number, action=_Given, default=LEGACY_DEFAULTS["disturbance"],
                    help="constant disturbance as a share of u_max, >= 0, 0 = none (default: 0.1)")
-    g.add_argument("--seed", type=_integer, action=_Given, default=LEGACY_DEFAULTS["seed"], help="first perturbation seed, >= 0 (default: 1)")
+    g.add_argument("--seed", type=_integer, action=_Given, default=LEGACY_DEFAULTS["seed"], help="first perturbation seed, >= 0 (default: 1; with a study file: its seed, e.g. a second sample)")
     g.add_argument("--stop-time", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["stop_time"], help="run length in s (default: 20)")
     g.add_argument("--ts", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["ts"], help="controller sample time in s (default: 0.01)")
     g.add_argument("--delay", type=int, choices=(0, 1), action=_Given, default=LEGACY_DEFAULTS["delay"],
-                   help="samples between command and application, 0 or 1 (default: 0)")
+                   help="samples between command and application, 0 or 1 (default: 0; with a study file: its run.delay)")
     g.add_argument("--relax", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["relax"], help="factor on the tracking bounds (default: 2)")
     ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu"),
                     help="auto: batched where it applies (default: the study's run.engine, auto)")
@@ -70,18 +70,28 @@ def add_arguments(ap) -> None:
                    help="with --plant-fmu: the controller FMU (default: build/fmu/fjedr_controller_n1.fmu)")
 
 
+STUDY_OVERRIDES = {"seed": "seed", "samples": "samples_count", "delay": "delay"}
+"""Flags that also apply to a study file: a second sample of the same distribution (--seed), a longer
+one (--samples) and the loop as a Jacobi master runs it (--delay 1), without copying the file."""
+
+
 def _study(args):
+    import dataclasses
+
     from ..params import ParamError
     from ..study import load_study, robustness_study
 
     given = getattr(args, "given", [])
     if args.study:
-        if given:
-            flag = "--" + given[0].replace("_", "-")
-            raise ParamError(flag, flag, getattr(args, given[0]),
-                             "the study file sets plant, controllers, samples and run settings; give either a "
-                             "study file or the robustness flags")
-        return load_study(args.study)
+        other = [g for g in given if g not in STUDY_OVERRIDES]
+        if other:
+            flag = "--" + other[0].replace("_", "-")
+            raise ParamError(flag, flag, getattr(args, other[0]),
+                             "the study file sets plant, controllers and run settings; give either a study file "
+                             "or the robustness flags (--seed, --samples and --delay apply to a study file too)")
+        study = load_study(args.study)
+        changes = {STUDY_OVERRIDES[g]: getattr(args, g) for g in given}
+        return dataclasses.replace(study, **changes) if changes else study
     settings = {k: getattr(args, k) for k in LEGACY_DEFAULTS}
     return robustness_study(settings.pop("plant"), **settings)
 

@@ -1,0 +1,232 @@
+"""Robust tuning against a study: ``fjedr tune --study STUDY.toml``.
+
+:mod:`fjedr.tune` tunes on a handful of hand-picked cases.  Here the cases are a
+sample of a study's distribution (:mod:`fjedr.study`): every evaluation runs the
+candidate gains on the *same* training plants (common random numbers, so two
+candidates are compared on equal terms) through the batched engine, at every
+delay asked, and the cost is a smooth stand-in for the pass rate::
+
+    m_i = max(rms_i / RMS, max|e|_i / MAX, sat_i / SAT)      (bounds x relax of the study)
+    J   = mean(min(m_i, 3)) + 0.5 q90(min(m_i, 10)) + 2 share(m_i > 1) + 0.3 T
+
+m_i <= 1 is a run within the bounds; q90 is the 90 % quantile over the runs; T is
+the transient of the nominal plant, max(0, t_0.05 - 3 s) + max(0, t_0.02 - 6 s)
+with t_x the last time |e| exceeds x rad (0 if it never does).  The training sample is drawn
+from the study's distribution with another seed (``train_seed``) than the study's
+own, so the study as written, and any further seed of it, is a validation sample
+the search has not seen: :func:`tune_study` reports the pass rate on it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .campaign import BOUNDS
+from .params import ParamError
+
+__all__ = ["TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
+           "TRANSIENT"]
+
+TRANSIENT = ((0.05, 3.0), (0.02, 6.0))
+"""(|e| threshold in rad, time in s after which |e| must stay below it) of the nominal transient."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingSet:
+    """Plants and initial states of a study sample, with the study's run settings."""
+
+    study: object
+    names: tuple
+    plants: tuple
+    x0s: tuple
+
+
+def training_set(study, seed: int, samples: int) -> TrainingSet:
+    """The study's distribution sampled with ``seed`` (``samples`` points, plus its nominal plant and cases)."""
+    from .study import sample_plant, sample_x0
+
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ParamError(study.source, "train samples", samples, "must be an integer >= 1")
+    st = dataclasses.replace(study, seed=int(seed), samples_count=int(samples))
+    drawn = st.samples()
+    return TrainingSet(st, tuple(s.name for s in drawn), tuple(sample_plant(st, s) for s in drawn),
+                       tuple(sample_x0(st, s) for s in drawn))
+
+
+def _ratio(summary, relax: float) -> float:
+    if not summary or not summary.get("finite", False):
+        return 10.0
+    m = max(max(summary["rms_error"]) / (BOUNDS["rms_error"] * relax),
+            max(summary["max_abs_error"]) / (BOUNDS["max_abs_error"] * relax),
+            max(summary["saturation_fraction_after_2s"]) / (BOUNDS["saturation_fraction_after_2s"] * relax))
+    return float(m) if math.isfinite(m) else 10.0
+
+
+def transient_times(res, thresholds=TRANSIENT) -> list[float]:
+    """For each (x, _) of ``thresholds``: the last time (s) any joint's |theta - theta_d| exceeds x (0: never)."""
+    n = sum(1 for c in res.columns if c.startswith("theta_d["))
+    e = np.abs(np.stack([res.columns[f"theta[{i + 1}]"] - res.columns[f"theta_d[{i + 1}]"] for i in range(n)]))
+    out = []
+    for x, _ in thresholds:
+        bad = np.nonzero(np.max(e, axis=0) > x)[0]
+        out.append(float(res.time[bad[-1]]) if bad.size else 0.0)
+    return out
+
+
+def run_ratios(table: dict, ts: TrainingSet, delay: int = 0):
+    """Run ``table`` on every training plant at ``delay``: (ratios m_i, Result or None per plant).
+
+    Batched where :func:`fjedr.batch.batch_key` allows, else the per-run loop; a run
+    that diverges or raises has m_i = 10.  Gains the controller refuses raise ParamError.
+    """
+    from .batch import batch_key, simulate_batch
+    from .controller import FatController, load_controller
+    from .sim import simulate
+
+    st = ts.study
+    data = {k: v for k, v in table.items() if k != "controller"}
+    ctrls = [FatController(load_controller(data, p.n, r=p.joint.r, u_max=p.joint.u_max), p.n, st.ts)
+             for p in ts.plants]
+    groups: dict = {}
+    for i, (p, c) in enumerate(zip(ts.plants, ctrls)):
+        groups.setdefault(batch_key(p, c, st.ts, delay), []).append(i)
+    results: list = [None] * len(ts.plants)
+    with np.errstate(all="ignore"):
+        for key, idx in groups.items():
+            if key is None:
+                for i in idx:
+                    try:
+                        results[i] = simulate(ts.plants[i], ctrls[i], st.stop_time, st.ts, x0=ts.x0s[i],
+                                              delay=delay)
+                    except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+                        results[i] = None
+                continue
+            out = simulate_batch([ts.plants[i] for i in idx], [ctrls[i] for i in idx], st.stop_time, st.ts,
+                                 x0s=[ts.x0s[i] for i in idx], delay=delay)
+            for i, r in zip(idx, out):
+                results[i] = r
+    ratios = np.array([_ratio(r.summary if r is not None else None, st.relax) for r in results])
+    return ratios, results
+
+
+def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1)) -> dict:
+    """The cost J of the module docstring for ``table`` over the training set at every delay.
+
+    Returns ``total`` (J), ``ratios`` (delays x plants), ``pass_rate`` (share of runs
+    with m_i <= 1), ``transient`` (t_0.05, t_0.02 of the nominal plant at the first
+    delay, s), ``complete`` (True).  Refused gains cost 1e3.
+    """
+    try:
+        runs = [run_ratios(table, ts, d) for d in delays]
+    except ParamError:
+        return {"total": 1e3, "ratios": None, "pass_rate": 0.0, "transient": None, "complete": True}
+    m = np.stack([r[0] for r in runs])
+    nominal = runs[0][1][ts.names.index("nominal")] if "nominal" in ts.names else None
+    times = transient_times(nominal) if nominal is not None else [math.inf, math.inf]
+    T = sum(max(0.0, t - limit) for t, (_, limit) in zip(times, TRANSIENT))
+    J = (float(np.mean(np.minimum(m, 3.0))) + 0.5 * float(np.quantile(np.minimum(m, 10.0), 0.9))
+         + 2.0 * float(np.mean(m > 1.0)) + 0.3 * min(T, 40.0))
+    return {"total": J, "ratios": m, "pass_rate": float(np.mean(m <= 1.0)), "transient": times, "complete": True}
+
+
+def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100, train_seed: int | None = None,
+               train_samples: int = 32, delays: Sequence[int] = (0, 1), step: float = 0.3,
+               validate: bool = True, log: Callable[[str], None] | None = None) -> dict:
+    """Nelder-Mead (:func:`fjedr.tune.search`) over ``keys`` minimising :func:`study_cost` on a training sample.
+
+    ``train_seed`` defaults to the study's seed + 1000.  With ``validate`` the written
+    gains and the start are run on the study as written (its own seed and sample
+    count) at every delay: ``validation`` holds their pass rates per delay.
+    """
+    from .tune import search
+
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    seed = study.seed + 1000 if train_seed is None else int(train_seed)
+    if seed == study.seed:
+        raise ParamError(study.source, "train seed", seed, "must differ from the study's own seed (the validation "
+                         "sample): tuning on the samples it is judged on is not a robustness claim")
+    t0 = time.time()
+    ts = training_set(study, seed, train_samples)
+    log(f"tune: study {study.name}: {len(ts.plants)} training plants (seed {seed}) x delays "
+        f"{','.join(map(str, delays))}, at most {max_evals} evaluations")
+    s = search(start, (), keys, max_evals, study.ts, study.stop_time, step, log=log,
+               evaluator=lambda t: study_cost(t, ts, delays))
+    out = {"search": s, "table": s["table"], "result": s["result"], "start_result": s["start_result"],
+           "train_seed": seed, "train_samples": len(ts.plants), "delays": tuple(delays), "validation": None}
+    if validate:
+        full = training_set(study, study.seed, study.samples_count) if study.samples_count else ts
+        out["validation"] = {
+            label: {d: float(np.mean(run_ratios(t, full, d)[0] <= 1.0)) for d in delays}
+            for label, t in (("start", start), ("written", s["table"]))}
+        out["validation_samples"] = len(full.plants)
+    log(f"tune: done in {time.time() - t0:.0f} s")
+    return out
+
+
+def _header(out: dict, study, command: str, start_spec: str) -> list[str]:
+    s, res = out["search"], out["result"]
+    lines = [f"FAT preset for {study.plant.name}, written by `fjedr tune --study` against the study {study.name}.",
+             "",
+             f"How it was tuned: Nelder-Mead in log-parameter space over {', '.join(s['keys'])} from `{start_spec}`,",
+             f"minimising J of fjedr.tune_study over {out['train_samples']} plants drawn from the study's distribution",
+             f"with seed {out['train_seed']} (the study's own seed {study.seed} is not among them), at delay(s) "
+             f"{', '.join(map(str, out['delays']))}.",
+             f"Reproduce: {command}",
+             "",
+             f"Cost: start {out['start_result']['total']:.4f}, written {res['total']:.4f} ({s['evaluations']} evaluations).",
+             f"Training sample: {res['pass_rate']:.1%} of the runs within the bounds (start "
+             f"{out['start_result']['pass_rate']:.1%}).",
+             f"Nominal transient: |e| <= 0.05 rad from t = {res['transient'][0]:.2f} s, <= 0.02 rad from "
+             f"t = {res['transient'][1]:.2f} s."]
+    if out["validation"]:
+        for label, rates in out["validation"].items():
+            lines.append(f"Validation, the study as written ({out['validation_samples']} plants, seed {study.seed}), "
+                         f"{label}: " + ", ".join(f"delay {d}: {r:.1%}" for d, r in rates.items()) + " within the bounds.")
+    return lines
+
+
+def cmd_tune_study(args) -> int:
+    """``fjedr tune --study``: tune against a study's distribution, validate on the study as written."""
+    import shlex
+    from pathlib import Path
+
+    from .params import load_toml
+    from .presets import controller_file
+    from .study import load_study
+    from .tune import DEFAULT_KEYS, format_preset, parse_delays
+
+    study = load_study(args.study)
+    plant = study.plant
+    spec = args.start or "fat"
+    start = load_toml(controller_file(spec, plant))
+    if start.get("controller", "fat") != "fat":
+        raise ParamError(spec, "controller", start.get("controller"), 'the tuner tunes "fat" presets only')
+    keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
+    delays = parse_delays(args.delay if args.delay != "0" else "0,1")
+    out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
+                     train_samples=args.train_samples, delays=delays)
+    table = dict(out["table"], name=f"{plant.name}_fat",
+                 description=f"FAT preset for {plant.name}, tuned against the study {study.name} (fjedr tune --study)")
+    out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
+    cmd = ["fjedr", "tune", "--study", str(args.study), "--start", spec, "--max-evals", str(args.max_evals),
+           "--train-samples", str(args.train_samples), "--delay", ",".join(map(str, delays))]
+    if args.train_seed is not None:
+        cmd += ["--train-seed", str(args.train_seed)]
+    if args.keys != ",".join(DEFAULT_KEYS):
+        cmd += ["--keys", args.keys]
+    cmd += ["--out", str(out_path)]
+    text = format_preset(table, _header(out, study, shlex.join(cmd), spec))
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        out_path.write_text(text)
+    except OSError as exc:
+        raise ParamError(out_path, "--out", str(out_path), f"cannot write the preset: {exc.strerror}") from None
+    for line in _header(out, study, shlex.join(cmd), spec)[7:]:
+        print(line)
+    print(f"wrote {out_path}")
+    return 0
