@@ -352,7 +352,8 @@ def _html(a: dict, imgs: dict) -> str:
         f"<style>{_CSS}</style></head><body>",
         f"<h1>Linearised checks of the closed loop: {e(a['plant'])} / {e(str(a['controller']))}</h1>",
         f"<p class='small'>n = {a['n']} joint(s), controller kind {e(a['controller_kind'])}, "
-        f"Ts = {a['ts'] * 1e3:g} ms, run of {a['stop_time']:g} s, {len(a['points'])} analysis points.</p>",
+        f"Ts = {a['ts'] * 1e3:g} ms, run of {a['stop_time']:g} s, {len(a['points'])} analysis points, "
+        f"{a.get('delay', 0)} sample(s) of command delay in the run and the sampled loop.</p>",
         f"<div class='verdict {cls}'><b>Verdict:</b> {e(a['verdict'])}</div>",
         *(["<p>Why:</p><ul>"] + [f"<li>{e(x)}</li>" for x in a.get("verdict_reasons") or []] + ["</ul>"]
           if a.get("verdict_reasons") else []),
@@ -502,6 +503,9 @@ def add_analyze_arguments(parser) -> None:
     parser.add_argument("--points", type=int_at_least(2), default=50,
                         help="number of linearisation points along the run (default: 50)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")
+    parser.add_argument("--delay", type=int, choices=(0, 1), default=0,
+                        help="samples between command and application, in the run and the sampled loop: 1 = the "
+                             "loop a Jacobi master or Simulink co-simulation runs (default: 0)")
     parser.add_argument("--fmu-dir", default=None,
                         help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
                              "cross-check the plant linearisation against finite differences of the FMU")
@@ -568,7 +572,8 @@ def cmd_analyze(args) -> int:
 
     plant = load_plant(args.plant)
     analysis, run = analyze(plant, args.controller, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                            return_result=True, fmu_dir=args.fmu_dir, progress=progress)
+                            return_result=True, fmu_dir=args.fmu_dir, progress=progress,
+                            delay=getattr(args, "delay", 0))
     progress("writing the report")
     path = write_report(analysis, run, args.out)
     for line in verdict_lines(analysis):

@@ -17,7 +17,7 @@ def _ss_parts(sys):
 
 
 def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, phi, ts: float,
-                    bode_omega=None) -> dict:
+                    bode_omega=None, delay: int = 0) -> dict:
     """All linear checks at one sample of a run.
 
     Parameters
@@ -27,6 +27,8 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     rec : the recorded sample: ``t``, ``k``, ``state`` (before the step),
         ``diag`` (after it), ``theta``, ``theta_m``, ``dtheta`` (controller inputs)
     x : (5n,) plant state at the sample; u_applied, phi : (n,) V held over the interval
+    delay : samples of command delay in the sampled loop (0 or 1; see :func:`sampled_loop`):
+        the sampled plant then carries the held command as a state, in M and in L
 
     Returns
     -------
@@ -74,13 +76,19 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     D_L = np.zeros((n, n))
     m_ct = loop_margins(A_L, B_L, C_L, D_L)
     # ---- sampled: ZOH plant with the discrete step map
-    sd = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights, z)
+    sd = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights, z, delay=delay)
     Phi, Gam, Fc, Fy, Hc, Hy, M = (sd[k_] for k_ in ("Phi", "Gamma", "F_c", "F_y", "H_c", "H_y", "M"))
+    Cyd = Cy
+    if delay:  # the held command w = u_{k-1} as a plant state: x+ = Phi x + Gamma w, w+ = u
+        nx = Phi.shape[0]
+        Phi = np.block([[Phi, Gam], [np.zeros((n, nx)), np.zeros((n, n))]])
+        Gam = np.vstack([np.zeros((nx, n)), np.eye(n)])
+        Cyd = np.hstack([Cy, np.zeros((Cy.shape[0], n))])
     removed_dt = sd["removed"]
     eig_dt = np.linalg.eigvals(M)
-    A_Ld = np.block([[Phi, np.zeros((Phi.shape[0], Fc.shape[0]))], [Fy @ Cy, Fc]])
+    A_Ld = np.block([[Phi, np.zeros((Phi.shape[0], Fc.shape[0]))], [Fy @ Cyd, Fc]])
     B_Ld = np.vstack([Gam, np.zeros((Fc.shape[0], n))])
-    C_Ld = -np.hstack([Hy @ Cy, Hc])
+    C_Ld = -np.hstack([Hy @ Cyd, Hc])
     m_dt = loop_margins(A_Ld, B_Ld, C_Ld, D_L, dt=ts)
     for m in (m_ct, m_dt):
         if not m["closed_loop_stable"]:  # margins of an unstable loop are not margins

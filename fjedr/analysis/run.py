@@ -35,7 +35,7 @@ def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
 
 def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
             weights: str = "frozen", bode_points: int = 3, ltv: bool = False, return_result: bool = False,
-            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
+            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None, delay: int = 0):
     """Linearised checks of the closed loop along a run, as plain data.
 
     Runs the in-process closed loop (:func:`fjedr.sim.simulate`), keeping the
@@ -82,6 +82,10 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
     progress : callable, optional
         Called with a short message as the analysis proceeds (the command line
         prints them on stderr).
+    delay : {0, 1}
+        Samples between a command and its application, in the run and in the
+        sampled loop (:func:`fjedr.analysis.sampled_loop`): 1 is the loop a Jacobi
+        master or a Simulink co-simulation runs.  The continuous checks ignore it.
 
     Returns
     -------
@@ -96,7 +100,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
     """
     out, res, _ = _analyze(plant_params, controller_spec_or_obj, stop_time=stop_time, ts=ts, points=points,
                            weights=weights, bode_points=bode_points, ltv=ltv, fmu_dir=fmu_dir,
-                           fmu_points=fmu_points, progress=progress)
+                           fmu_points=fmu_points, progress=progress, delay=delay)
     return (out, res) if return_result else out
 
 
@@ -116,7 +120,7 @@ class RunContext:
 
 def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
             weights: str = "frozen", bode_points: int = 3, ltv: bool = False,
-            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
+            fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None, delay: int = 0):
     """:func:`analyze`, also returning the run and its :class:`RunContext`."""
     from ..sim import simulate
 
@@ -133,7 +137,9 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
     rec = _Recorder(ctrl, range(1, steps + 1) if ltv else idx)
     measured = kind == "fat" and ctrl.params.velocity == "measured"
     say(f"running {label} on {plant_params.name} for {stop_time:g} s at Ts = {ts * 1e3:g} ms")
-    res = simulate(plant_params, rec, stop_time=stop_time, ts=ts, velocity_measured=measured)
+    if delay not in (0, 1):
+        raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    res = simulate(plant_params, rec, stop_time=stop_time, ts=ts, velocity_measured=measured, delay=delay)
     t_run = _time.perf_counter() - t_start
     say(f"run done in {t_run:.1f} s; linearising at {idx.size} points")
 
@@ -160,7 +166,7 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
                 f"~{el / i_pt * (idx.size - i_pt):.0f} s left")
         r_ = rec.records[int(k)]
         pt = linearize_point(models, ctrl, r_, X[k], UA[k], phi_f(r_["t"]), ts,
-                             bode_omega=bode_omega if int(k) in bode_at else None)
+                             bode_omega=bode_omega if int(k) in bode_at else None, delay=delay)
         pt["saturated"] = bool(over[k])
         loops.append(pt.pop("_loop"))
         if "_bode" in pt:
@@ -182,7 +188,7 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
     mre = np.array([p["max_real_eig"] for p in rows])
     tt = np.array([p["t"] for p in rows])
     sat_pts = np.array([p["saturated"] for p in rows])
-    verdict, verdict_class, growth = _verdict(tt, rho, sat_pts, ts, sampled=True)
+    verdict, verdict_class, growth = _verdict(tt, rho, sat_pts, ts, sampled=True, delay=delay)
     verdict_ct, verdict_ct_class, _ = _verdict(tt, mre, sat_pts, ts, sampled=False)
 
     def worst(key, fn):
@@ -200,6 +206,7 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
         "controller_kind": kind,
         "ts": ts,
         "stop_time": stop_time,
+        "delay": delay,
         "model": {
             "signal_names": "1-based FMI structured names: theta[1], u[1], ... (as the CSV columns)",
             "saturation": "identity in the linear models; saturated samples flagged",
@@ -212,6 +219,9 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
             "sampled_plant": "ZOH discretisation of the plant linearised at the sample (control.sample_system)",
             "sampled_controller": "central finite differences of the controller's own step (get_state/set_state)",
             "zoh_delay_s": ts / 2,
+            "loop_delay_samples": delay,
+            "loop_delay_note": ("the sampled loop holds the command one more sample (a state w_k = u_{k-1}); "
+                                "the continuous checks do not model it") if delay else "none",
         },
         "points": rows,
         "saturation": {"fraction": float(np.mean(over)), "segments": _segments(res.time, over),

@@ -77,7 +77,7 @@ GROWTH_LIMIT = 2.0
 """Frozen-time growth factor over a segment above which the verdict says "unstable"."""
 
 
-def _verdict(tt, vals, sat_pts, ts: float, sampled: bool):
+def _verdict(tt, vals, sat_pts, ts: float, sampled: bool, delay: int = 0):
     """Verdict text and class ("stable", "marginal", "unstable") from values along the run.
 
     ``vals`` are spectral radii (sampled) or max real parts (1/s, continuous).  Each
@@ -91,7 +91,8 @@ def _verdict(tt, vals, sat_pts, ts: float, sampled: bool):
     bad = vals >= 1.0 if sampled else vals >= 0.0
     rate = np.log(np.maximum(vals, 1e-300)) / ts if sampled else vals
     dur = np.diff(tt, append=tt[-1] + (tt[-1] - tt[-2] if tt.size > 1 else ts))
-    what = f"sampled loop at Ts = {ts * 1e3:g} ms" if sampled else "continuous model"
+    what = (f"sampled loop at Ts = {ts * 1e3:g} ms" + (f" with {delay} sample of command delay" if delay else "")
+            if sampled else "continuous model")
     worst_txt = (f"max spectral radius {vals.max():.4g}" if sampled else f"max Re(eig) {vals.max():.3g} 1/s")
     if not bad.any():
         return f"{what} stable along the trajectory ({worst_txt})", "stable", 1.0
