@@ -49,7 +49,7 @@ from .params import (MODELS_DIR, PERTURBED_JOINT_KEYS, JointParams, ParamError, 
                      resolve_model_file, shipped_plant_models)
 
 __all__ = ["Dimension", "Study", "Sample", "load_study", "study_from_table", "robustness_study",
-           "sample_plant", "sample_controller_overrides", "sample_x0", "SAMPLINGS", "DISTRIBUTIONS",
+           "sample_plant", "sample_controller_overrides", "sample_x0", "controller_quantities", "SAMPLINGS", "DISTRIBUTIONS",
            "ENGINES", "STUDIES_DIR"]
 
 STUDIES_DIR = MODELS_DIR / "studies"
@@ -273,6 +273,9 @@ def sample_controller_overrides(study: Study, sample: Sample, base: Mapping[str,
             continue
         key = quantity.split(".", 1)[1]
         cur = out.get(key, base.get(key))
+        if controller_quantities().get(key) == "scalar":
+            out[key] = float(cur) * value if d is not None and d.relative else float(value)
+            continue
         vec = list(np.broadcast_to(np.asarray(cur, float), (n,)))
         for j in (range(n) if joint is None else (joint,)):
             vec[j] = vec[j] * value if d is not None and d.relative else value
@@ -448,7 +451,9 @@ def _dimensions(file, i: int, entry: Mapping, plant) -> list[Dimension]:
     out = []
     for q in quantities:
         _check_quantity(file, pre + "quantity", q, plant)
-        per_joint = q.startswith(("joint.", "initial.", "controller.")) and plant.n > 1 and joint is None
+        scalar = q.startswith("controller.") and controller_quantities().get(q.split(".", 1)[1]) == "scalar"
+        per_joint = (q.startswith(("joint.", "initial.", "controller.")) and not scalar and plant.n > 1
+                     and joint is None)
         joints = range(plant.n) if per_joint else [None if joint in (None, "all") else joint - 1]
         for j in joints:
             name = q if j is None else f"{q}[{j + 1}]"
@@ -467,14 +472,31 @@ def _check_quantity(file, key, q: str, plant) -> None:
     if section == "rigid" and plant.kind != "urdf" and name in {f.name for f in dataclasses.fields(plant.rigid)}:
         return
     if section == "controller" and name:
-        from .controller import FatParams
-
-        fields = {f.name for f in dataclasses.fields(FatParams) if f.metadata.get("vector") == "broadcast"}
+        fields = controller_quantities()
         if name in fields:
             return
-        raise ParamError(file, key, q, f"controller quantities are the FAT gains: {', '.join(sorted(fields))}")
+        raise ParamError(file, key, q, f"controller quantities are the FAT gains and filter constants: "
+                         f"{', '.join(sorted(fields))}")
     raise ParamError(file, key, q, "unknown quantity (joint.<key>, rigid.<key> of a closed-form model, payload, "
                      "measurement.quantum, measurement.noise_std, disturbance.<key>, initial.theta, controller.<key>)")
+
+
+def controller_quantities() -> dict:
+    """``{FAT key: "joint" | "scalar"}``: the numeric FatParams fields a study may sample (``controller.<key>``).
+
+    Per-joint gains (a vector broadcast from a scalar) and the scalar filter time
+    constants (``tau_v``, ``tau_md``, ``tau_eta``, ...); not the structure (beta, omega)
+    nor the text settings.
+    """
+    from .controller import FatParams
+
+    out = {}
+    for f in dataclasses.fields(FatParams):
+        if f.metadata.get("vector") == "broadcast":
+            out[f.name] = "joint"
+        elif f.type in (float, "float") and f.name.startswith("tau_"):
+            out[f.name] = "scalar"
+    return out
 
 
 def _check_support(file, study: Study, i_of: dict) -> None:

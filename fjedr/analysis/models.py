@@ -261,7 +261,12 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     measured = ctrl.params.velocity == "measured"
     regressor = ctrl.params.regressor  # "measured" (the paper's v, dv) or "desired" (dtheta_d, ddtheta_d)
     tv, tm = tau_equivalent(ctrl.params.tau_v, ts), tau_equivalent(ctrl.params.tau_md, ts)
-    nf = (0 if measured else n) + n
+    observe = ctrl.params.tau_eta > 0.0   # the eta observer and motor lead (docs/derivation.md section 9)
+    t_m, t_a = tau_equivalent(ctrl.params.tau_m, ts), tau_equivalent(ctrl.params.tau_eta, ts)
+    t_lp, t_l = float(ctrl.params.tau_eta), tau_equivalent(ctrl.params.tau_lead, ts)
+    Tm_hat = np.broadcast_to(np.asarray(ctrl.params.Tm_hat, float), (n,))
+    no = 4 * n if observe else 0          # observer/lead filter states: w_m, w_a, y_obs, w_lead
+    nf = (0 if measured else n) + n + no
     wshape = (n, 2 * n + 2, beta)
     nw = int(np.prod(wshape)) if weights == "adaptive" else 0
     W_default = np.array(ctrl.W)
@@ -282,13 +287,30 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
                                                    g.K_D, g.Lambda, g.r_inv, regressor)
         a, w = regressor_signals(v, dv, dth_d, ddth_d, regressor)  # what multiplies D_hat, C_hat in the laws
         dtheta_md = (theta_md - w_md) / tm
-        u_unsat, e_theta = voltage_control(thm, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
-        return dict(z=z, W=W, dth=dth, S=S, w=w, a=a, e_theta=e_theta, dtheta_md=dtheta_md, u=u_unsat)
+        if not observe:
+            u_unsat, e_theta = voltage_control(thm, theta_md, dtheta_md, eta_hat, g.Kb_hat, g.alpha)
+            return dict(z=z, W=W, dth=dth, S=S, w=w, a=a, e_theta=e_theta, dtheta_md=dtheta_md, u=u_unsat)
+        o = nf - no
+        w_m, w_a, y_obs, w_l = (x[o + i * n:o + (i + 1) * n] for i in range(4))
+        dthm = (thm - w_m) / t_m                         # motor velocity estimate
+        ddthm = (dthm - w_a) / t_a                       # Q s dtheta_m
+        eta_obs = y_obs - g.Kb_hat * Tm_hat * ddthm
+        u_obs, e_theta = voltage_control(thm, theta_md, dtheta_md, eta_hat + eta_obs, g.Kb_hat, g.alpha)
+        v_m = dtheta_md - g.alpha * e_theta
+        dv_m = (v_m - w_l) / t_l
+        u_unsat = u_obs + g.Kb_hat * Tm_hat * dv_m
+        # the lowpass of the observer, d/dt y = (u - Kb_hat dtheta_m - eta_hat - y) / tau_eta, with the
+        # controller's own command (the sampled step uses the previous sample's, clipped: exact there)
+        dy = (u_unsat - g.Kb_hat * dthm - eta_hat - y_obs) / t_lp
+        return dict(z=z, W=W, dth=dth, S=S, w=w, a=a, e_theta=e_theta, dtheta_md=dtheta_md, u=u_unsat,
+                    obs=np.concatenate((dthm, ddthm, dy, dv_m)))
 
     def updfcn(t, x, u, params):
         s = _law(t, x, u, params)
         parts = [] if measured else [s["dth"]]
         parts.append(s["dtheta_md"])
+        if observe:
+            parts.append(s["obs"])
         if nw:
             parts.append(weight_rates(s["z"], s["S"], s["w"], s["a"], s["e_theta"], s["W"],
                                       g.inv_q, g.sigma).ravel())
@@ -298,6 +320,8 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
         return _law(t, x, u, params)["u"]
 
     states = ([] if measured else signal_names("w_v", n)) + signal_names("w_md", n)
+    if observe:
+        states += sum((signal_names(b, n) for b in ("w_m", "w_a", "y_obs", "w_lead")), [])
     if nw:
         states += _weight_names(n, beta)
     inputs = theta_n + thetam_n + (signal_names("dtheta", n) if measured else []) \
@@ -305,7 +329,8 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     sys = ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=u_n, states=states,
                    params={"ctrl_W": W_default})
     sys.fjedr_info = {"kind": "fat", "weights": weights, "n_filter": nf, "beta": beta,
-                      "tau_eq": ({} if measured else {"theta": tv}) | {"theta_md": tm}}
+                      "tau_eq": ({} if measured else {"theta": tv}) | {"theta_md": tm}
+                      | ({"theta_m": t_m, "dtheta_m": t_a, "eta_obs_lowpass": t_lp, "v_m": t_l} if observe else {})}
     return sys
 
 
