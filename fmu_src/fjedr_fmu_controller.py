@@ -65,6 +65,8 @@ OUTPUTS = (
     ("dtheta_used", "dtheta", "vec", "rad/s", "link velocity used at this sample (input dtheta or estimate)"),
     ("u_unsat", "u_unsat", "vec", "V", "command of eq. (15) before clipping to +-u_max"),
     ("eta_hat", "eta_hat", "vec", "V", "estimate of the residual uncertainty eta, eq. (19)"),
+    ("eta_obs", "eta_obs", "vec", "V", "observer's part of the eta estimate, from eq. (17) measured directly "
+     "(eta_hat + eta_obs enters eq. (15); 0 without the observer, tau_eta = 0)"),
     ("g_hat", "g_hat", "vec", "rad", "estimate g_hat_i of r^-1 K^-1 g(theta), eq. (12)"),
     ("D_hat", "D_hat", "mat", "s^2", "estimate D_hat_i of r^-1 K^-1 D(theta), eq. (12)"),
     ("C_hat", "C_hat", "mat", "s", "estimate C_hat_i of r^-1 K^-1 C(theta, dtheta), eq. (12)"),

@@ -56,7 +56,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..params import PlantParams, load_plant
+from ..params import ParamError, PlantParams, load_plant
 from ..plant import Plant, sat, unpack
 
 
@@ -187,6 +187,12 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
         ``W_C[j,k,b]``, ``W_g[j,b]``, ``W_eta[j,b]`` if ``weights = "adaptive"``.
         Laws: eqs. (7), (13), (15), (19) via the pure functions of
         :mod:`fjedr.controller`, the differentiators as in :func:`tau_equivalent`.
+
+    Raises
+    ------
+    ParamError
+        For a FAT controller with the eta observer (``tau_eta > 0``): the
+        observer and the motor lead are not modelled in continuous time.
     """
     kind = _kind(ctrl)
     ref = reference or _reference_of(ctrl)
@@ -252,6 +258,11 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
 
     from ..controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
+    if ctrl.params.tau_eta > 0.0:
+        raise ParamError("<controller parameters>", "tau_eta", ctrl.params.tau_eta,
+                         "the continuous-time FAT model has no eta observer or motor lead (docs/derivation.md "
+                         "section 9): analyse this controller with the sampled loop (fjedr.analysis.sampled, "
+                         "which steps the controller itself), or set tau_eta = 0")
     n, ts = ctrl.n, ctrl.ts
     theta_n, thetam_n, u_n = signal_names("theta", n), signal_names("theta_m", n), signal_names("u", n)
     if weights not in ("frozen", "adaptive"):

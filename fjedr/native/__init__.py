@@ -25,23 +25,26 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controller import OBSERVER_KEYS
+
 __all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
-           "source_files", "unpack_diagnostics", "DIAG_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
+           "source_files", "unpack_diagnostics", "state_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
 C_SOURCES = ("fat.c", "fat.h")
 """The controller library's C files (all in :data:`SOURCE_DIR`)."""
 FAT_NMAX = 6
 FAT_BETA_MAX = 16
-FAT_VERSION = 1
 FAT_IO_BAD = 100
 INPUT_NAMES = ("t", "theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 """Argument names of fat_step(), in the order of its ``bad_input`` index."""
 DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("theta_md", "vec"),
              ("dtheta_md", "vec"), ("theta_d", "vec"), ("dtheta", "vec"), ("u_unsat", "vec"),
-             ("eta_hat", "vec"), ("g_hat", "vec"), ("D_hat", "mat"), ("C_hat", "mat"), ("norm_W_D", "scalar"),
+             ("eta_hat", "vec"), ("eta_obs", "vec"), ("g_hat", "vec"), ("D_hat", "mat"), ("C_hat", "mat"), ("norm_W_D", "scalar"),
              ("norm_W_C", "scalar"), ("norm_W_g", "scalar"), ("norm_W_eta", "scalar"))
 """Keys of :meth:`FatController.diagnostics` in the order fat_diagnostics() writes them."""
+LAST_KEYS = tuple(key for key, shape in DIAG_KEYS if shape == "vec" and key != "eta_obs")
+"""The per-joint signals of ``fat_ctrl.last`` (the state's "last" without its matrices), in their order."""
 _SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
 _VELOCITY = {"measured": 1, "estimated": 2}
 _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
@@ -67,7 +70,8 @@ class fat_params(ctypes.Structure):
         [("ref_kind", ctypes.c_int)] + \
         [(k, _V) for k in ("ref_offset", "ref_amplitude", "ref_frequency", "ref_q0", "ref_q1")] + \
         [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double), ("regressor", ctypes.c_int),
-         ("hold_saturated", ctypes.c_int)]
+         ("hold_saturated", ctypes.c_int), ("tau_eta", ctypes.c_double), ("tau_m", ctypes.c_double),
+         ("Tm_hat", _V), ("tau_lead", ctypes.c_double)]
 
 
 def _source_hash() -> str:
@@ -148,11 +152,19 @@ def load_library() -> ctypes.CDLL:
             lib.fat_get_state.argtypes = [vp, vp]
             lib.fat_get_state.restype = None
             lib.fat_set_state.argtypes = [vp, vp, ctypes.c_size_t]
+            if lib.fat_state_size(2, 3) != state_size(2, 3):
+                raise NativeError(f"fat state layout mismatch: C {lib.fat_state_size(2, 3)} doubles for n = 2, "
+                                  f"beta = 3, Python {state_size(2, 3)} (stale library {library_path()})")
             if lib.fat_params_size() != ctypes.sizeof(fat_params):
                 raise NativeError(f"fat_params layout mismatch: C {lib.fat_params_size()} bytes, "
                                   f"Python {ctypes.sizeof(fat_params)} (stale library {library_path()})")
             _LIB = lib
         return _LIB
+
+
+def state_size(n: int, beta: int) -> int:
+    """Number of doubles of fat_get_state() (fat_state_size): header, W, memories, last, observer."""
+    return 5 + n * (2 * n + 2) * beta + 4 * n + len(LAST_KEYS) * n + 2 * n * n + len(OBSERVER_KEYS) * n
 
 
 def params_struct(params, n: int, ts: float) -> fat_params:
@@ -165,9 +177,10 @@ def params_struct(params, n: int, ts: float) -> fat_params:
         return _V(*a)
 
     for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
-                "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0"):
+                "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0", "Tm_hat"):
         setattr(p, key, vec(getattr(params, key)))
-    p.omega, p.tau_v, p.tau_md = float(params.omega), float(params.tau_v), float(params.tau_md)
+    for key in ("omega", "tau_v", "tau_md", "tau_eta", "tau_m", "tau_lead"):
+        setattr(p, key, float(getattr(params, key)))
     p.velocity = _VELOCITY[params.velocity]
     ref = params.reference
     p.ref_kind = _REF_KIND[ref.kind]
@@ -221,13 +234,14 @@ class NativeFatController:
         self._c = ctypes.addressof(self._mem)
         lib.fat_init(self._c, ctypes.byref(self._p))
         self._in = np.zeros(6 * self.n)
-        self._diag = np.zeros(11 * self.n + 2 * self.n * self.n + 4)
+        self._diag = np.zeros(len(LAST_KEYS) * self.n + self.n + 2 * self.n * self.n + 4)  # FAT_NDIAG(n)
         self._u = np.zeros(self.n)
         self._bad = ctypes.c_int(-1)
         self._in_view = None
         self._nstate = lib.fat_state_size(self.n, int(params.beta))
         self._measured = params.velocity == "measured"
         self._external = params.reference.kind == "external"
+        self._version = 2 if params.tau_eta > 0.0 else 1  # FAT_STATE_VERSION: 2 with the eta observer
 
     def reset(self) -> None:
         """Back to the initial weights, empty differentiator memories, step counter 0."""
@@ -302,35 +316,44 @@ class NativeFatController:
         m = 5
         W = buf[m:m + n * (2 * n + 2) * beta].reshape(n, 2 * n + 2, beta)
         m += W.size
-        vecs = {}
+        vecs, last = {}, {}
         for key in ("theta_prev", "dtheta_est", "theta_md_prev", "dtheta_md"):
             vecs[key] = buf[m:m + n].tolist()
             m += n
-        last = unpack_diagnostics(np.concatenate((buf[m:m + 11 * n], buf[m + 11 * n:m + 11 * n + 2 * n * n],
-                                                  np.zeros(4))), n)
-        for key in ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta"):
-            del last[key]
-        return {"kind": "fjedr.FatController", "version": 1, "n": n, "beta": beta, "ts": self.ts,
-                "k": int(buf[4]), "W": W.tolist(), **vecs, "last": {k: np.asarray(v).tolist() for k, v in last.items()}}
+        for key in LAST_KEYS:
+            last[key] = buf[m:m + n].tolist()
+            m += n
+        for key in ("D_hat", "C_hat"):
+            last[key] = buf[m:m + n * n].reshape(n, n).tolist()
+            m += n * n
+        state = {"kind": "fjedr.FatController", "version": self._version, "n": n, "beta": beta, "ts": self.ts,
+                 "k": int(buf[4]), "W": W.tolist(), **vecs, "last": last}
+        if self._version == 2:
+            state["observer"] = {key: buf[m + i * n:m + (i + 1) * n].tolist() for i, key in enumerate(OBSERVER_KEYS)}
+        return state
 
     def set_state(self, state: dict) -> None:
         """Restore a state of :meth:`get_state` or of FatController.get_state (continuation matches)."""
         n, beta = self.n, int(self.params.beta)
         try:
-            if state.get("kind") != "fjedr.FatController" or state.get("version") != 1:
-                raise ValueError("not a FatController state (version 1)")
+            version = self._version
+            if state.get("kind") != "fjedr.FatController" or state.get("version") != version:
+                raise ValueError(f"not a FatController state (version {version}"
+                                 f"{', with eta observer memories' if version == 2 else ''})")
             if state["n"] != n or state["beta"] != beta or float(state["ts"]) != self.ts:
                 raise ValueError(f"state is for n={state['n']}, beta={state['beta']}, ts={state['ts']}; "
                                  f"controller has n={n}, beta={beta}, ts={self.ts}")
             W = np.array(state["W"], dtype=float)
             if W.shape != (n, 2 * n + 2, beta):
                 raise ValueError(f"W has shape {W.shape}, expected {(n, 2 * n + 2, beta)}")
-            parts = [np.array([FAT_VERSION, n, beta, self.ts, int(state["k"])], float), W.ravel()]
+            parts = [np.array([version, n, beta, self.ts, int(state["k"])], float), W.ravel()]
             parts += [np.array(state[k], float).reshape(n) for k in ("theta_prev", "dtheta_est", "theta_md_prev",
                                                                      "dtheta_md")]
             last = state["last"]
-            parts += [np.array(last[k], float).reshape(n) for k, shape in DIAG_KEYS if shape == "vec"]
+            parts += [np.array(last[k], float).reshape(n) for k in LAST_KEYS]
             parts += [np.array(last[k], float).reshape(n * n) for k in ("D_hat", "C_hat")]
+            parts += [np.array(state["observer"][k], float).reshape(n) if version == 2 else np.zeros(n)
+                      for k in OBSERVER_KEYS]
         except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"invalid FatController state: {exc!r}") from None
         buf = np.concatenate(parts)

@@ -117,6 +117,10 @@ int fat_check(const fat_params *p, char *msg, size_t len)
     if (p->hold_saturated != 0 && p->hold_saturated != 1)
         return bad(msg, len, "hold_saturated", -1, p->hold_saturated, "must be true or false");
     CHECK_SCALAR(tau_md, "tau_md", R_NONNEGATIVE)
+    CHECK_SCALAR(tau_eta, "tau_eta", R_NONNEGATIVE)
+    CHECK_SCALAR(tau_m, "tau_m", R_NONNEGATIVE)
+    CHECK_VEC(Tm_hat, "Tm_hat", R_NONNEGATIVE)
+    CHECK_SCALAR(tau_lead, "tau_lead", R_NONNEGATIVE)
     CHECK_VEC(D_hat0, "D_hat0", R_FINITE)
     CHECK_VEC(C_hat0, "C_hat0", R_FINITE)
     CHECK_VEC(g_hat0, "g_hat0", R_FINITE)
@@ -140,6 +144,10 @@ int fat_check(const fat_params *p, char *msg, size_t len)
             return FAT_E_PARAM;
         }
     }
+    for (j = 0; j < p->n; ++j)
+        if (p->tau_eta == 0.0 && p->Tm_hat[j] > 0)
+            return bad(msg, len, "Tm_hat", j, p->Tm_hat[j], "needs the eta observer (tau_eta > 0): the nominal motor "
+                       "model without the observer's compensation is not a design of docs/derivation.md");
     if (p->ref_kind == FAT_REF_QUINTIC && !(p->ref_t1 - p->ref_t0 > 0))
         return bad(msg, len, "reference.t1", -1, p->ref_t1, "must be > reference.t0");
     return FAT_OK;
@@ -197,6 +205,7 @@ void fat_reset(fat_ctrl *c)
     memset(c->last, 0, sizeof c->last);
     memset(c->D_hat, 0, sizeof c->D_hat);
     memset(c->C_hat, 0, sizeof c->C_hat);
+    memset(c->obs, 0, sizeof c->obs);
     for (j = 0; j < n; ++j) {
         c->W[j][j][0] = c->p.D_hat0[j];
         c->W[j][n + j][0] = c->p.C_hat0[j];
@@ -256,10 +265,11 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
 {
     const fat_params *p = &c->p;
     const int n = p->n, beta = p->beta, ncol = 2 * n + 2;
-    const int first = c->k == 0, measured = p->velocity == FAT_VELOCITY_MEASURED;
+    const int first = c->k == 0, measured = p->velocity == FAT_VELOCITY_MEASURED, observe = p->tau_eta > 0.0;
     double thd[FAT_NMAX], dthd[FAT_NMAX], ddthd[FAT_NMAX], dth[FAT_NMAX], z[FAT_BETA_MAX];
     double est[FAT_NMAX][FAT_NCOL], e[FAT_NMAX], v[FAT_NMAX], dv[FAT_NMAX], S[FAT_NMAX];
     double thmd[FAT_NMAX], dthmd[FAT_NMAX], eth[FAT_NMAX], uu[FAT_NMAX], uc[FAT_NMAX], check;
+    double obs[FAT_O_COUNT][FAT_NMAX]; /* the observer memories after this sample (committed on success) */
     const double *ra, *rw; /* regressor signals (a, w) at D_hat, C_hat: (dv, v) or (ddtheta_d, dtheta_d) */
     int j, k, b;
 
@@ -319,12 +329,39 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
             Cv += est[j][n + k] * rw[k];
         thmd[j] = Ddv + Cv + est[j][2 * n] + c->r_inv[j] * theta[j] - p->K_D[j] * S[j];
     }
-    /* voltage law, eq. (15) */
+    /* voltage law, eq. (15); with the observer: eta_hat + eta_obs and the motor lead (eta_observer, motor_lead) */
+    if (observe)
+        memcpy(obs, c->obs, sizeof obs);
     check = 0.0;
     for (j = 0; j < n; ++j) {
         dthmd[j] = first ? 0.0 : filtered_derivative(thmd[j], c->theta_md_prev[j], c->dtheta_md[j], p->tau_md, p->ts);
         eth[j] = theta_m[j] - thmd[j];
-        uu[j] = p->Kb_hat[j] * (dthmd[j] - p->alpha[j] * eth[j]) + est[j][2 * n + 1];
+        if (observe) {
+            double v_m;
+            if (!first) {
+                const double dthm = filtered_derivative(theta_m[j], c->obs[FAT_O_THETA_M_PREV][j],
+                                                        c->obs[FAT_O_DTHETA_M_EST][j], p->tau_m, p->ts);
+                /* the first velocity estimate (k = 1) has no predecessor: its derivative starts at 0 */
+                const double ddthm = c->k > 1 ? filtered_derivative(dthm, c->obs[FAT_O_DTHETA_M_EST][j],
+                                                                    c->obs[FAT_O_DDTHETA_M_F][j], p->tau_eta, p->ts)
+                                              : 0.0;
+                const double eps = c->obs[FAT_O_U_PREV][j] - p->Kb_hat[j] * dthm - c->obs[FAT_O_ETA_HAT_PREV][j];
+                const double lowpass = (p->tau_eta * c->obs[FAT_O_LOWPASS][j] + p->ts * eps) / (p->tau_eta + p->ts);
+                obs[FAT_O_DTHETA_M_EST][j] = dthm;
+                obs[FAT_O_DDTHETA_M_F][j] = ddthm;
+                obs[FAT_O_LOWPASS][j] = lowpass;
+                obs[FAT_O_ETA_OBS][j] = lowpass - p->Kb_hat[j] * p->Tm_hat[j] * ddthm;
+            }
+            obs[FAT_O_THETA_M_PREV][j] = theta_m[j];
+            uu[j] = p->Kb_hat[j] * (dthmd[j] - p->alpha[j] * eth[j]) + (est[j][2 * n + 1] + obs[FAT_O_ETA_OBS][j]);
+            v_m = dthmd[j] - p->alpha[j] * eth[j];
+            obs[FAT_O_DV_M][j] = first ? 0.0 : filtered_derivative(v_m, c->obs[FAT_O_V_M_PREV][j],
+                                                                   c->obs[FAT_O_DV_M][j], p->tau_lead, p->ts);
+            obs[FAT_O_V_M_PREV][j] = v_m;
+            uu[j] = uu[j] + p->Kb_hat[j] * p->Tm_hat[j] * obs[FAT_O_DV_M][j];
+        } else {
+            uu[j] = p->Kb_hat[j] * (dthmd[j] - p->alpha[j] * eth[j]) + est[j][2 * n + 1];
+        }
         check += uu[j];
     }
     if (!measured && dtheta != NULL)
@@ -394,6 +431,13 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
         }
         u[j] = uc[j];
     }
+    if (observe) {
+        for (j = 0; j < n; ++j) {
+            obs[FAT_O_U_PREV][j] = uc[j];
+            obs[FAT_O_ETA_HAT_PREV][j] = est[j][2 * n + 1];
+        }
+        memcpy(c->obs, obs, sizeof obs);
+    }
     return FAT_OK;
 }
 
@@ -412,9 +456,13 @@ static double block_norm(const fat_ctrl *c, int col0, int ncols)
 void fat_diagnostics(const fat_ctrl *c, double *out)
 {
     int n = c->p.n, i, j, k, m = 0;
-    for (i = 0; i < L_COUNT; ++i)
+    for (i = 0; i < L_COUNT; ++i) {
         for (j = 0; j < n; ++j)
             out[m++] = c->last[i][j];
+        if (i == L_ETA)
+            for (j = 0; j < n; ++j)
+                out[m++] = c->obs[FAT_O_ETA_OBS][j];
+    }
     for (j = 0; j < n; ++j)
         for (k = 0; k < n; ++k)
             out[m++] = c->D_hat[j][k];
@@ -429,7 +477,8 @@ void fat_diagnostics(const fat_ctrl *c, double *out)
 
 size_t fat_state_size(int n, int beta)
 {
-    return 5 + (size_t)n * (2 * n + 2) * beta + 4 * (size_t)n + L_COUNT * (size_t)n + 2 * (size_t)n * n;
+    return 5 + (size_t)n * (2 * n + 2) * beta + 4 * (size_t)n + L_COUNT * (size_t)n + 2 * (size_t)n * n +
+           FAT_O_COUNT * (size_t)n;
 }
 
 /* Copy the state to (dir = 0) or from (dir = 1) buf, starting after the 5 header doubles. */
@@ -452,12 +501,21 @@ static void state_io(fat_ctrl *c, double *buf, int dir)
         for (k = 0; k < n; ++k) IO(c->D_hat[j][k]);
     for (j = 0; j < n; ++j)
         for (k = 0; k < n; ++k) IO(c->C_hat[j][k]);
+    /* observer memories: written always (zeros without the observer), read back only by a controller using them */
+    for (i = 0; i < FAT_O_COUNT; ++i)
+        for (j = 0; j < n; ++j) {
+            if (dir == 0)
+                buf[m] = c->obs[i][j];
+            else if (c->p.tau_eta > 0.0)
+                c->obs[i][j] = buf[m];
+            ++m;
+        }
 #undef IO
 }
 
 void fat_get_state(const fat_ctrl *c, double *buf)
 {
-    buf[0] = FAT_VERSION;
+    buf[0] = FAT_STATE_VERSION(&c->p);
     buf[1] = c->p.n;
     buf[2] = c->p.beta;
     buf[3] = c->p.ts;
@@ -467,7 +525,7 @@ void fat_get_state(const fat_ctrl *c, double *buf)
 
 int fat_set_state(fat_ctrl *c, const double *buf, size_t len)
 {
-    if (len != fat_state_size(c->p.n, c->p.beta) || buf[0] != FAT_VERSION || buf[1] != c->p.n ||
+    if (len != fat_state_size(c->p.n, c->p.beta) || buf[0] != FAT_STATE_VERSION(&c->p) || buf[1] != c->p.n ||
         buf[2] != c->p.beta || buf[3] != c->p.ts || !(buf[4] >= 0) || buf[4] != floor(buf[4]))
         return FAT_E_STATE;
     c->k = (long long)buf[4];

@@ -1,7 +1,8 @@
 /* fat.h - the FAT robust adaptive voltage controller of fjedr as a C99 library.
  *
  * The same discrete-time controller as fjedr.controller.FatController (eqs. (7), (13),
- * (15), (19) and the corrected update laws (25) of the paper, see docs/derivation.md):
+ * (15), (19) and the corrected update laws (25) of the paper, see docs/derivation.md;
+ * optionally the observer of eta - eta_hat and the motor lead of its section 9):
  * libm only, no allocation, no global state.  A controller is one fat_ctrl struct (put it
  * where you like: static, stack, heap); fat_init() sets it up from fat_params, fat_step()
  * runs one sample.  Units are SI; motor-side quantities are before the transmission r.
@@ -35,8 +36,11 @@ extern "C" {
 #endif
 #define FAT_NCOL (2 * FAT_NMAX + 2)
 
-/* Version of the library and of the state layout written by fat_get_state(). */
-#define FAT_VERSION 1
+/* Version of the library and of the state layout of fat_get_state() (2: the eta observer). */
+#define FAT_VERSION 2
+/* The "version" of the state of a controller with parameters p, as FatController.get_state() writes it:
+ * 1 = the paper's controller, 2 = with the eta observer (tau_eta > 0), whose memories the state then holds. */
+#define FAT_STATE_VERSION(p) ((p)->tau_eta > 0.0 ? 2 : 1)
 
 /* Codes of the text settings, 1-based as in the FMU (same order as fjedr's FatParams). */
 enum { FAT_VELOCITY_MEASURED = 1, FAT_VELOCITY_ESTIMATED = 2 };
@@ -77,12 +81,20 @@ typedef struct fat_params {
     int regressor;               /* signals at D_hat, C_hat in eq. (13) and their laws: FAT_REGRESSOR_MEASURED
                                     (dv, v of eq. (7), the paper) or FAT_REGRESSOR_DESIRED (ddtheta_d, dtheta_d) */
     int hold_saturated;          /* 1: hold the weights of joint j while its command is clipped */
+    double tau_eta;              /* time constant of the observer of eta - eta_hat, s (0 = no observer, the paper) */
+    double tau_m;                /* filter time constant on the estimated motor velocity of the observer, s */
+    double Tm_hat[FAT_NMAX];     /* nominal motor time constant of the observer and the lead, s (> 0 needs tau_eta > 0) */
+    double tau_lead;             /* filter time constant on dv_m/dt in the lead Kb_hat Tm_hat dv_m/dt, s */
 } fat_params;
 
 /* Diagnostics written by fat_diagnostics(), in this order (the FMU's output order):
- * u, e, S, e_theta, theta_md, dtheta_md, theta_d, dtheta, u_unsat, eta_hat, g_hat (n each),
- * D_hat, C_hat (n*n each, row-major), norm_W_D, norm_W_C, norm_W_g, norm_W_eta. */
-#define FAT_NDIAG(n) (11 * (n) + 2 * (n) * (n) + 4)
+ * u, e, S, e_theta, theta_md, dtheta_md, theta_d, dtheta, u_unsat, eta_hat, eta_obs, g_hat (n each),
+ * D_hat, C_hat (n*n each, row-major), norm_W_D, norm_W_C, norm_W_g, norm_W_eta.
+ * eta_obs is the observer's part of the eta estimate (V), zeros without the observer. */
+#define FAT_NDIAG(n) (12 * (n) + 2 * (n) * (n) + 4)
+/* Memories of the eta observer, in the order of fjedr.controller.OBSERVER_KEYS (zero at reset). */
+enum { FAT_O_THETA_M_PREV, FAT_O_DTHETA_M_EST, FAT_O_DDTHETA_M_F, FAT_O_LOWPASS, FAT_O_ETA_OBS, FAT_O_U_PREV,
+       FAT_O_ETA_HAT_PREV, FAT_O_V_M_PREV, FAT_O_DV_M, FAT_O_COUNT };
 
 /* The controller: parameters, precomputed gains and state.  Treat as opaque. */
 typedef struct fat_ctrl {
@@ -98,6 +110,7 @@ typedef struct fat_ctrl {
     double theta_prev[FAT_NMAX], dtheta_est[FAT_NMAX], theta_md_prev[FAT_NMAX], dtheta_md[FAT_NMAX];
     double last[11][FAT_NMAX];                     /* per-joint diagnostics of the last sample */
     double D_hat[FAT_NMAX][FAT_NMAX], C_hat[FAT_NMAX][FAT_NMAX];
+    double obs[FAT_O_COUNT][FAT_NMAX];             /* eta observer memories (used only if tau_eta > 0) */
 } fat_ctrl;
 
 /* The paper's defaults (FatParams defaults) for n joints; r and u_max are set to 1 and 10 V. */
@@ -126,11 +139,13 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
 /* The FAT_NDIAG(n) diagnostics of the last sample (zeros before the first) into out. */
 void fat_diagnostics(const fat_ctrl *c, double *out);
 
-/* State as doubles: [FAT_VERSION, n, beta, ts, k, W (n*(2n+2)*beta), theta_prev, dtheta_est,
- * theta_md_prev, dtheta_md (n each), last (11n), D_hat, C_hat (n*n each)]. */
+/* State as doubles: [version, n, beta, ts, k, W (n*(2n+2)*beta), theta_prev, dtheta_est,
+ * theta_md_prev, dtheta_md (n each), last (11n), D_hat, C_hat (n*n each), observer (FAT_O_COUNT*n)];
+ * version is FAT_STATE_VERSION(p); a version-1 state carries zeros as observer memories (not read back). */
 size_t fat_state_size(int n, int beta);
 void fat_get_state(const fat_ctrl *c, double *buf);
-/* FAT_OK, or FAT_E_STATE (c unchanged) if buf is not a state of a controller with this n, beta, ts. */
+/* FAT_OK, or FAT_E_STATE (c unchanged) if buf is not a state of a controller with this n, beta, ts
+ * and state version (1 without, 2 with the eta observer). */
 int fat_set_state(fat_ctrl *c, const double *buf, size_t len);
 
 /* One sample with the FMU's buffers: in = [theta, theta_m, dtheta, theta_d, dtheta_d, ddtheta_d]

@@ -435,7 +435,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueRefer
  * Serialized layout (native byte order): "FJDRSTAT" | u32 format version | u32 number of doubles |
  * u64 hash of the GUID | doubles [mode, t_start, valid, warned_multi, rpar, ipar, in, out, fat state] |
  * u64 FNV-1a checksum of everything before it. */
-#define STATE_FORMAT 1
+#define STATE_FORMAT 2 /* 2: the controller state holds the eta observer memories */
 #define STATE_ND (4 + FJV_NRPAR + FJV_NIPAR + FJV_NIN + FJV_NOUT + FJV_FAT_STATE)
 #define STATE_BYTES (8 + 4 + 4 + 8 + 8 * STATE_ND + 8)
 
