@@ -81,7 +81,7 @@ def inprocess_costs(n: int, steps: int, rounds: int) -> dict:
     params, _ = controller_defaults(n)
     x = _inputs(steps, 2 * n, n)
     py, nat = FatController(params, n, TS), NativeFatController(params, n, TS)
-    buf_in, buf_out = np.zeros(6 * n), np.zeros(11 * n + 2 * n * n + 4)
+    buf_in, buf_out = np.zeros(6 * n), np.zeros(12 * n + 2 * n * n + 4)
     fn, c, p_in, p_out, bad = nat.io_call(buf_in, buf_out)
     res = {"python": [], "native": [], "c_call": []}
     for _ in range(rounds):
@@ -162,7 +162,7 @@ def main(argv=None) -> int:
         py_fmus = build_all(out, docs=None, n_values=(1, 3), models=())
         nat_fmus = build_native(out, n_values=(1, 3), platforms=("linux64",))
         for n, py_fmu, nat_fmu in zip((1, 3), py_fmus, nat_fmus):
-            pt_fmu = build_passthrough(6 * n, 11 * n + 2 * n * n + 4, out, f"n{n}")
+            pt_fmu = build_passthrough(6 * n, 12 * n + 2 * n * n + 4, out, f"n{n}")
             cands = {"native FMU": fmu_cost(nat_fmu, n, args.steps, args.rounds),
                      "pythonfmu FMU, C step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 2}),
                      "pythonfmu FMU, numpy step": fmu_cost(py_fmu, n, args.steps, args.rounds, {"step_impl": 1}),

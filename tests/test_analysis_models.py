@@ -190,3 +190,15 @@ def test_continuous_fat_model_follows_the_regressor_option(regressor):
     xc, params = an.controller_op(fat, r["state"], r["diag"], r["theta"], "adaptive")
     u = sys.output(r["t"], xc, np.concatenate((r["theta"], r["theta_m"])), params=params)
     np.testing.assert_allclose(u, r["diag"]["u_unsat"], rtol=1e-9, atol=1e-9)
+
+
+def test_fat_model_refuses_the_eta_observer_naming_tau_eta():
+    """The continuous FAT model has no observer or lead: a controller with tau_eta > 0 is refused, by name."""
+    from fjedr.controller import FatController, load_controller
+    from fjedr.params import ParamError
+
+    p = load_controller({"tau_eta": 0.03, "Tm_hat": 0.08}, 1, r=1.0, u_max=10.0)
+    with pytest.raises(ParamError, match=r"tau_eta = 0\.03: the continuous-time FAT model has no eta observer") as exc:
+        an.controller_nlsys(FatController(p, 1, 0.01))
+    assert exc.value.key == "tau_eta" and "fjedr.analysis.sampled" in str(exc.value)
+    assert an.controller_nlsys(FatController(load_controller({}, 1, r=1.0, u_max=10.0), 1, 0.01)).ninputs == 2

@@ -14,6 +14,7 @@ from fjedr.params import MODELS_DIR, load_plant, load_toml, shipped_plant_models
 from fjedr.presets import make_controller
 from fjedr.result_schema import DIAGNOSTIC_RENAMES, base_name
 from fjedr.sim import simulate
+from observer_preset import observer_params
 
 TOL_U = 1e-12  # V
 
@@ -36,6 +37,10 @@ def variants(n: int):
                                                              regressor="desired",
                                                      C_hat0=(1e-4,) * n,
                                                      reference=dataclasses.replace(base.reference, kind="external"))
+    yield "eta-observer+lead", dataclasses.replace(base, tau_eta=0.03, tau_m=0.005, Tm_hat=(0.08,) * n,
+                                                   tau_lead=0.01)
+    yield "eta-observer+hold+measured", dataclasses.replace(base, tau_eta=0.02, Tm_hat=(0.0,) * n, tau_lead=0.0,
+                                                            velocity="measured", hold_saturated=True, u_max=(2.0,) * n)
 
 
 def run_open_loop(p, n, steps=400, seed=0):
@@ -98,8 +103,22 @@ def test_closed_loop_equals_fatcontroller(model, preset):
     assert max(float(np.max(np.abs(ref.columns[c] - nat.columns[c]))) for c in u_cols) <= TOL_U
     bases = {DIAGNOSTIC_RENAMES.get(k, k) for k, _ in DIAG_KEYS}
     diag = [c for c in ref.columns if base_name(c) in bases]
-    assert len(diag) == 11 * plant.n + 2 * plant.n ** 2 + 4
+    assert len(diag) == 12 * plant.n + 2 * plant.n ** 2 + 4
     for c in diag:
+        assert close(ref.columns[c], nat.columns[c]) <= 1e-12, c
+
+
+def test_closed_loop_with_eta_observer_equals_fatcontroller():
+    """20 s on single_link_rig with the observer and the lead: theta to 1e-12 rad, u to 1e-12 V, eta_obs used."""
+    plant = load_plant("single_link_rig")
+    p = observer_params(plant)
+    ref = simulate(plant, FatController(p, 1, 0.01), 20.0, 0.01)
+    nat = simulate(plant, NativeFatController(p, 1, 0.01), 20.0, 0.01)
+    assert set(ref.columns) == set(nat.columns)
+    assert np.max(np.abs(ref.columns["eta_obs[1]"])) > 0.1  # the observer acts (V)
+    assert np.max(np.abs(ref.columns["theta[1]"] - nat.columns["theta[1]"])) <= 1e-12
+    assert np.max(np.abs(ref.columns["u[1]"] - nat.columns["u[1]"])) <= TOL_U
+    for c in ref.columns:
         assert close(ref.columns[c], nat.columns[c]) <= 1e-12, c
 
 
@@ -120,6 +139,38 @@ def test_state_is_interchangeable_with_fatcontroller():
         NativeFatController(controller_defaults(1)[0], 1, 0.01).set_state(sa)
     with pytest.raises(ValueError, match="not a FatController state"):
         c.set_state({"kind": "other"})
+
+
+def test_observer_state_is_version_2_and_interchangeable():
+    """With tau_eta > 0 both write version 2 with the OBSERVER_KEYS memories; each continues the other's state."""
+    from fjedr.controller import OBSERVER_KEYS
+
+    base, _ = controller_defaults(2)
+    p = dataclasses.replace(base, tau_eta=0.03, tau_m=0.005, Tm_hat=(0.08, 0.05), tau_lead=0.01)
+    _, _, a, b = run_open_loop(p, 2, steps=150)
+    sa, sb = a.get_state(), b.get_state()
+    assert sa.keys() == sb.keys() and sa["version"] == sb["version"] == 2
+    assert list(sb["observer"]) == list(OBSERVER_KEYS)
+    for key in OBSERVER_KEYS:
+        assert close(sa["observer"][key], sb["observer"][key]) <= 1e-12, key
+    assert np.any(np.array(sb["observer"]["eta_obs"]) != 0)
+    c, d = NativeFatController(p, 2, 0.01), FatController(p, 2, 0.01)
+    c.set_state(sa)  # Python -> C
+    d.set_state(sb)  # C -> Python
+    assert c.get_state() == sa  # the round trip keeps every number
+    for k in range(150, 170):
+        th = np.array([0.3 * np.sin(0.1 * k), -0.2])
+        assert np.max(np.abs(c.step(k * 0.01, th, th) - a.step(k * 0.01, th, th))) <= TOL_U
+        assert np.max(np.abs(d.step(k * 0.01, th, th) - b.step(k * 0.01, th, th))) <= TOL_U
+    assert close(c.diagnostics()["eta_obs"], a.diagnostics()["eta_obs"]) <= 1e-12
+    # a version-1 state (no observer memories) is refused by an observing controller, and the other way round
+    v1 = NativeFatController(base, 2, 0.01).get_state()
+    assert v1["version"] == 1 and "observer" not in v1
+    for ctrl in (c, d):
+        with pytest.raises(ValueError, match="version 2, with eta observer memories"):
+            ctrl.set_state(v1)
+    with pytest.raises(ValueError, match=r"not a FatController state \(version 1\)"):
+        NativeFatController(base, 2, 0.01).set_state(sb)
 
 
 def test_reset_restarts_identically():
@@ -172,7 +223,10 @@ def _check(p) -> str:
     ("K_D", -1.0, "K_D[1] = -1: must be > 0"), ("sigma_eta", -0.5, "sigma_eta[1] = -0.5: must be >= 0"),
     ("omega", float("nan"), "omega = nan: must be a finite number"), ("velocity", 7, "velocity = 7: must be one of"),
     ("ref_kind", 0, "reference.kind = 0: must be one of"), ("ts", 0.0, "Ts = 0: must be > 0"),
-    ("Kb_hat", 1e-6, "K_D*Kb_hat*alpha"),
+    ("Kb_hat", 1e-6, "K_D*Kb_hat*alpha"), ("tau_eta", -0.01, "tau_eta = -0.01: must be >= 0"),
+    ("tau_m", float("inf"), "tau_m = inf: must be a finite number"), ("Tm_hat", -0.5, "Tm_hat[1] = -0.5: must be >= 0"),
+    ("tau_lead", -1.0, "tau_lead = -1: must be >= 0"),
+    ("Tm_hat", 0.25, "Tm_hat[1] = 0.25: needs the eta observer (tau_eta > 0)"),
 ])
 def test_fat_check_names_the_parameter(field, value, expect):
     """fat_check (what the native FMU runs at exitInitializationMode) applies the FatParams rules."""
@@ -192,6 +246,26 @@ def test_python_rules_agree_with_fat_check():
     p = params_struct(load_controller({}, 1, r=1.0, u_max=10.0), 1, 0.01)
     p.Kb_hat[0] = 1e-6
     assert "condition (28)" in _check(p)
+
+
+@pytest.mark.parametrize("table,key,rule", [
+    ({"tau_eta": -0.01}, "tau_eta", "must be >= 0"), ({"tau_m": -1.0}, "tau_m", "must be >= 0"),
+    ({"tau_lead": -0.5}, "tau_lead", "must be >= 0"), ({"tau_eta": 0.03, "Tm_hat": -0.1}, "Tm_hat", "must be >= 0"),
+    ({"Tm_hat": 0.08}, "Tm_hat", "needs the eta observer (tau_eta > 0)"),
+])
+def test_observer_parameters_are_refused_by_both_naming_the_key(table, key, rule):
+    """FatParams (Python, the FMU's ParamError) and fat_check (the native FMU) refuse the same values, naming the key."""
+    with pytest.raises(ValueError) as exc:
+        load_controller(table, 1, r=1.0, u_max=10.0, file="obs.toml")
+    assert f"obs.toml: {key} = " in str(exc.value) and rule in str(exc.value), str(exc.value)
+    p = params_struct(load_controller({}, 1, r=1.0, u_max=10.0), 1, 0.01)
+    for k, v in table.items():
+        if k == "Tm_hat":
+            p.Tm_hat[0] = v
+        else:
+            setattr(p, k, v)
+    msg = _check(p)
+    assert msg.startswith(key) and rule in msg, msg
 
 
 def test_diagnostic_order_is_the_fmu_output_order(monkeypatch):
@@ -221,7 +295,7 @@ def test_step_io_checks_every_input_buffer_entry():
     """fat_step_io (the FMUs' path) refuses a NaN even in an unused input, names it, and writes nothing."""
     p, _ = controller_defaults(2)  # estimated velocity: dtheta is not used
     c = NativeFatController(p, 2, 0.01)
-    buf_in, buf_out = np.zeros(12), np.full(11 * 2 + 8 + 4, 7.0)
+    buf_in, buf_out = np.zeros(12), np.full(12 * 2 + 8 + 4, 7.0)
     fn, ctrl, p_in, p_out, bad = c.io_call(buf_in, buf_out)
     assert fn(ctrl, 0.0, p_in, p_out, bad) == 0 and buf_out[0] != 7.0
     before, out_before = c.get_state(), buf_out.copy()

@@ -146,7 +146,7 @@ def _compare(ref, res, n):
     du = max(float(np.max(np.abs(ref.columns[f"u[{i + 1}]"] - res.columns[f"u[{i + 1}]"]))) for i in range(n))
     bases = {DIAGNOSTIC_RENAMES.get(k, k) for k, _ in DIAG_KEYS}
     cols = [c for c in ref.columns if base_name(c) in bases]
-    assert len(cols) == 11 * n + 2 * n * n + 4
+    assert len(cols) == 12 * n + 2 * n * n + 4
     worst = max(float(np.max(np.abs(ref.columns[c] - res.columns[c]))) / max(1.0, float(np.max(np.abs(ref.columns[c]))))
                 for c in cols)
     return du, worst
