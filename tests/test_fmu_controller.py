@@ -231,6 +231,10 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
     ({"reference.kind": 9}, ["reference.kind = 9"]),
     ({"Ts": 0.0}, ["Ts = 0.0"]),
     ({"omega": float("nan")}, ["omega = nan"]),
+    ({"tau_eta": -0.01}, ["tau_eta = -0.01", "must be >= 0"]),
+    ({"tau_lead": -1.0}, ["tau_lead = -1.0", "must be >= 0"]),
+    ({"tau_eta": 0.03, "Tm_hat[1]": -0.5}, ["Tm_hat[1] = -0.5", "must be >= 0"]),
+    ({"Tm_hat[1]": 0.08}, ["Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)"]),
 ])
 def test_invalid_parameter_is_reported_by_name(c1, params, names):
     c1.clear_messages()
@@ -301,3 +305,44 @@ def test_bad_value_references_and_types_do_not_kill_the_instance(c1):
     _run(c1, fmu, 0, 3)
     fmu.terminate()
     fmu.freeInstance()
+
+
+def test_eta_observer_closed_loop_and_state_reproduce_sim(fmu_dir):
+    """Observer and lead on (tau_eta > 0): the documented loop is simulate() bit for bit, eta_obs included;
+    a state taken mid-run (controller state version 2) continues identically."""
+    from fjedr.params import load_plant
+    from fjedr.sim import simulate
+    from fjedr.ssp import fmu_parameter_values
+    from observer_preset import observer_params
+
+    plant = load_plant("single_link_rig")
+    params = observer_params(plant, TS)
+    cl, pl = loaded(fmu_dir, "fjedr_controller_n1"), loaded(fmu_dir, "fjedr_plant_single_link_rig")
+    c, p = cl.instance("obs_c", params={"Ts": TS, **fmu_parameter_values(params)}), pl.instance("obs_p")
+    y_refs, outs = pl.refs("theta") + pl.refs("theta_m"), cl.refs("u") + cl.refs("eta_obs")
+
+    def loop(k0, k1):
+        rows = []
+        for k in range(k0, k1):
+            c.setReal(cl.refs("theta") + cl.refs("theta_m"), p.getReal(y_refs))
+            c.doStep(k * TS, TS)
+            rows.append(c.getReal(outs))
+            p.setReal(pl.refs("u"), rows[-1][:1])
+            p.doStep(k * TS, TS)
+        return rows
+
+    rows = loop(0, 100)
+    cs, ps = c.getFMUstate(), p.getFMUstate()
+    blob = c.serializeFMUstate(cs)
+    assert json.loads(blob.split(b"\n", 1)[1])["controller"]["version"] == 2
+    rows += loop(100, 200)
+    res = simulate(plant, FatController(params, 1, TS), stop_time=200 * TS, ts=TS)
+    assert np.array(rows)[:, 0].tolist() == res.columns["u[1]"][:200].tolist()
+    assert np.array(rows)[:, 1].tolist() == res.columns["eta_obs[1]"][:200].tolist()
+    assert np.max(np.abs(res.columns["eta_obs[1]"])) > 0.1
+    c.setFMUstate(c.deSerializeFMUstate(blob))
+    p.setFMUstate(ps)
+    assert loop(100, 200) == rows[100:]
+    for f in (c, p):
+        f.terminate()
+        f.freeInstance()
