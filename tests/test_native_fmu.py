@@ -13,6 +13,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_fixtures import LoadedFmu, clean_env, fmu_dir, loaded  # noqa: F401
 
+from fjedr.controller import FatController
 from fjedr.cosim import cosim
 from fjedr.native import SOURCE_DIR, library_path
 from fjedr.native.exports import exported_symbols
@@ -22,6 +23,7 @@ from fjedr.params import load_plant, shipped_plant_models
 from fjedr.presets import make_controller
 from fjedr.sim import simulate
 from fjedr.ssp import fmu_parameter_values
+from observer_preset import observer_params
 
 REPO = Path(__file__).resolve().parent.parent
 NS = (1, 2, 3)
@@ -188,6 +190,24 @@ def test_cosim_equals_python_fmu_every_preset(fmu_dir, native_dir, model, preset
         assert du <= 1e-12 and dd <= 1e-12, (du, dd)
 
 
+def test_eta_observer_cosim_equals_the_in_process_loop(fmu_dir, native_dir):
+    """Observer and lead on (single_link_rig, 20 s): native FMU and the pythonfmu FMU's C step = in-process loop."""
+    plant = load_plant("single_link_rig")
+    params = observer_params(plant)
+    ref = simulate(plant, FatController(params, 1, 0.01), 20.0, 0.01)
+    start = {"Ts": 0.01, **fmu_parameter_values(params)}
+    plant_fmu = fmu_dir / "fjedr_plant_single_link_rig.fmu"
+    nat = cosim(native_dir / "fjedr_controller_native_n1.fmu", plant_fmu, 20.0, 0.01,
+                parameters={"controller": start})
+    py_c = cosim(fmu_dir / "fjedr_controller_n1.fmu", plant_fmu, 20.0, 0.01,
+                 parameters={"controller": {**start, "step_impl": 2}})
+    assert np.max(np.abs(ref.columns["eta_obs[1]"])) > 0.1
+    for res in (nat, py_c):
+        du, dd = _compare(ref, res, 1)
+        dtheta = float(np.max(np.abs(ref.columns["theta[1]"] - res.columns["theta[1]"])))
+        assert du <= 1e-12 and dd <= 1e-12 and dtheta <= 1e-12, (du, dd, dtheta)
+
+
 def test_pythonfmu_c_step_equals_its_numpy_step(fmu_dir):
     """The pythonfmu controller FMU's step_impl = 2 (C) and 1 (numpy reference, default) give the same loop."""
     plant = load_plant("single_link_rig")
@@ -231,7 +251,7 @@ def test_c_host_without_python_matches_the_python_loop(native_dir, tmp_path):
 
 def test_c_library_example_matches_fatcontroller(tmp_path):
     """docs/examples/fat_loop.c: the C step as a library in a sampled loop, no FMI, no Python."""
-    from fjedr.controller import FatController, load_controller
+    from fjedr.controller import load_controller
 
     exe = compile_executable([REPO / "docs" / "examples" / "fat_loop.c", SOURCE_DIR / "fat.c"],
                              tmp_path / "fat_loop", include=[SOURCE_DIR], libs=("m",))
@@ -362,6 +382,50 @@ def test_state_get_set_serialize_continue_identically(native_dir):
     fmu.freeFMUstate(state)
     for f in (fmu, other, n2):
         f.freeInstance()
+
+
+def test_eta_observer_state_continues_identically(native_dir):
+    """With tau_eta > 0 the FMU state carries the observer memories: restoring it repeats the run exactly."""
+    lf = native(native_dir, 1)
+    obs = {"tau_eta": 0.03, "Tm_hat[1]": 0.08, "tau_lead": 0.01}
+
+    def run(fmu, k0, k1):
+        out = []
+        for k in range(k0, k1):
+            fmu.setReal(lf.refs("theta") + lf.refs("theta_m"), [0.3 * np.sin(0.1 * k), 0.31 * np.sin(0.1 * k)])
+            fmu.doStep(k * 0.01, 0.01)
+            out.append(fmu.getReal(lf.refs("u_unsat") + lf.refs("eta_obs")))
+        return out
+
+    fmu = lf.instance(params=obs)
+    run(fmu, 0, 50)
+    blob = fmu.serializeFMUstate(fmu.getFMUstate())
+    after = run(fmu, 50, 80)
+    assert all(row[1] != 0.0 for row in after)
+    other = lf.instance("other", params=obs)
+    other.setFMUstate(other.deSerializeFMUstate(blob))
+    assert run(other, 50, 80) == after
+    plain = lf.instance("plain")  # without the observer: another command, eta_obs = 0
+    assert all(a[0] != b[0] and a[1] == 0.0 for a, b in zip(run(plain, 0, 80)[50:], after))
+    for f in (fmu, other, plain):
+        f.freeInstance()
+
+
+@pytest.mark.parametrize("params,expect", [
+    ({"Tm_hat[1]": 0.08}, ("Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)")),
+    ({"tau_eta": -0.01}, ("tau_eta = -0.01", "must be >= 0")),
+    ({"tau_eta": 0.03, "tau_m": -1.0}, ("tau_m = -1", "must be >= 0")),
+])
+def test_invalid_observer_parameter_is_refused_by_both_fmus(native_dir, fmu_dir, params, expect):
+    for lf in (native(native_dir, 1), loaded(fmu_dir, "fjedr_controller_n1")):
+        lf.clear_messages()
+        fmu = lf.instance(init=False)
+        fmu.setReal([lf.vr[k] for k in params], list(params.values()))
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        _status(fmu.exitInitializationMode)
+        assert any(all(x in m for x in expect) for _, m in lf.messages), (lf.path, lf.messages)
+        fmu.freeInstance()
 
 
 def test_reset_reproduces_the_first_run(native_dir):
