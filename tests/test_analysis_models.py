@@ -192,13 +192,26 @@ def test_continuous_fat_model_follows_the_regressor_option(regressor):
     np.testing.assert_allclose(u, r["diag"]["u_unsat"], rtol=1e-9, atol=1e-9)
 
 
-def test_fat_model_refuses_the_eta_observer_naming_tau_eta():
-    """The continuous FAT model has no observer or lead: a controller with tau_eta > 0 is refused, by name."""
-    from fjedr.controller import FatController, load_controller
-    from fjedr.params import ParamError
+def test_continuous_fat_model_with_the_eta_observer_reproduces_the_discrete_command():
+    """docs/derivation.md section 9: the observer and lead filters as continuous states (w = x - tau_eq y);
+    at a recorded sample the model's output is the discrete step's unclipped command."""
+    import dataclasses
 
-    p = load_controller({"tau_eta": 0.03, "Tm_hat": 0.08}, 1, r=1.0, u_max=10.0)
-    with pytest.raises(ParamError, match=r"tau_eta = 0\.03: the continuous-time FAT model has no eta observer") as exc:
-        an.controller_nlsys(FatController(p, 1, 0.01))
-    assert exc.value.key == "tau_eta" and "fjedr.analysis.sampled" in str(exc.value)
-    assert an.controller_nlsys(FatController(load_controller({}, 1, r=1.0, u_max=10.0), 1, 0.01)).ninputs == 2
+    from fjedr.controller import FatController, load_controller
+    from fjedr.sim import simulate
+
+    p = load_plant("single_link_rig")
+    p = dataclasses.replace(p, disturbance=dataclasses.replace(p.disturbance, kind="sinusoid", amplitude=1.0))
+    ctrl = FatController(load_controller({"tau_eta": 0.03, "Tm_hat": 0.07, "tau_lead": 0.006, "alpha": 20.0,
+                                          "K_D": 0.2, "Lambda": 8.0, "tau_v": 0.03, "tau_md": 0.03, "Q_g": 6.0},
+                                         1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
+    rec = an.linearize._Recorder(ctrl, [150])
+    simulate(p, rec, stop_time=2.0, ts=0.01)
+    r = rec.records[150]
+    assert abs(float(r["diag"]["eta_obs"][0])) > 0.1   # the observer is at work
+    for weights in ("frozen", "adaptive"):
+        sys = an.controller_nlsys(ctrl, weights=weights)
+        assert sys.nstates == 2 + 4 + (20 if weights == "adaptive" else 0)
+        xc, params = an.controller_op(ctrl, r["state"], r["diag"], r["theta"], weights)
+        u = sys.output(r["t"], xc, np.concatenate((r["theta"], r["theta_m"])), params=params)
+        np.testing.assert_allclose(u, r["diag"]["u_unsat"], rtol=1e-9, atol=1e-9)

@@ -158,6 +158,9 @@ class _Recorder:
         if rec is not None:
             rec["diag"] = {k_: np.array(v, float) for k_, v in self.ctrl.diagnostics().items()}
             rec["diag"]["_theta_m"] = np.array(theta_m, float)
+            after = self.ctrl.get_state()
+            if "observer" in after:   # the eta observer's memories after the step (analysis.models.controller_op)
+                rec["diag"]["_observer"] = {k_: np.array(v, float) for k_, v in after["observer"].items()}
             self.records[k] = rec
         self.k += 1
         return u

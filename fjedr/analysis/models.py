@@ -56,7 +56,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..params import ParamError, PlantParams, load_plant
+from ..params import PlantParams, load_plant
 from ..plant import Plant, sat, unpack
 
 
@@ -188,11 +188,6 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
         Laws: eqs. (7), (13), (15), (19) via the pure functions of
         :mod:`fjedr.controller`, the differentiators as in :func:`tau_equivalent`.
 
-    Raises
-    ------
-    ParamError
-        For a FAT controller with the eta observer (``tau_eta > 0``): the
-        observer and the motor lead are not modelled in continuous time.
     """
     kind = _kind(ctrl)
     ref = reference or _reference_of(ctrl)
@@ -258,11 +253,6 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
 
     from ..controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
-    if ctrl.params.tau_eta > 0.0:
-        raise ParamError("<controller parameters>", "tau_eta", ctrl.params.tau_eta,
-                         "the continuous-time FAT model has no eta observer or motor lead (docs/derivation.md "
-                         "section 9): analyse this controller with the sampled loop (fjedr.analysis.sampled, "
-                         "which steps the controller itself), or set tau_eta = 0")
     n, ts = ctrl.n, ctrl.ts
     theta_n, thetam_n, u_n = signal_names("theta", n), signal_names("theta_m", n), signal_names("u", n)
     if weights not in ("frozen", "adaptive"):
@@ -430,6 +420,12 @@ def controller_op(ctrl, state: dict, diag: dict, theta, weights: str = "frozen")
     if ctrl.params.velocity != "measured":
         parts.append(np.asarray(theta, float) - tv * np.asarray(diag["dtheta"], float))
     parts.append(np.asarray(diag["theta_md"], float) - tm * np.asarray(diag["dtheta_md"], float))
+    if ctrl.params.tau_eta > 0.0:   # observer and lead filters, from the memories after the step
+        o = {k: np.asarray(v, float) for k, v in diag["_observer"].items()}
+        t_m, t_a = tau_equivalent(ctrl.params.tau_m, ts), tau_equivalent(ctrl.params.tau_eta, ts)
+        t_l = tau_equivalent(ctrl.params.tau_lead, ts)
+        parts += [np.asarray(diag["_theta_m"], float) - t_m * o["dtheta_m_est"],
+                  o["dtheta_m_est"] - t_a * o["ddtheta_m_f"], o["lowpass"], o["v_m_prev"] - t_l * o["dv_m"]]
     if weights == "adaptive":
         parts.append(W.ravel())
     return np.concatenate(parts), {"ctrl_W": W}
