@@ -2,7 +2,7 @@
 
     python build_fmu.py [--out build/fmu] [--docs docs/fmu.md | --no-docs]
 
-The build logic is :func:`fjedr.fmu_build.build_all`.
+The build logic is :func:`fjedr.build.fmu_build.build_all`.
 """
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from fjedr.fmu_build import DEFAULT_DOCS, DEFAULT_OUT, BuildError, build_all  # noqa: E402
-from fjedr.params import ParamError  # noqa: E402
+from fjedr.build.fmu_build import DEFAULT_DOCS, DEFAULT_OUT, BuildError, build_all  # noqa: E402
+from fjedr.core.params import ParamError  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -2,9 +2,9 @@
 
 1. dask LocalCluster with 2 workers vs 1 worker: the same per-run jobs, wall time of the
    compute only (clusters started and warmed up before the clock starts);
-2. the batched engine (fjedr.batch, one task) vs the per-run loop (fjedr.sim.simulate) on the
+2. the batched engine (fjedr.sim.batch, one task) vs the per-run loop (fjedr.sim.loop.simulate) on the
    same ``--samples`` plants, in this process;
-3. the FMU engine (fjedr.cosim through the controller and plant FMUs) vs the in-process loop,
+3. the FMU engine (fjedr.fmi.cosim through the controller and plant FMUs) vs the in-process loop,
    per run (needs ``--fmu-dir`` with fjedr_controller_n1.fmu and fjedr_plant_single_link_rig.fmu).
 
 The machine's load average is printed before and after: the ratios are only as good as the
@@ -22,7 +22,7 @@ from pathlib import Path
 
 
 def study(samples: int, engine: str, fmu_dir: Path | None = None, stop_time: float = 20.0):
-    from fjedr.study import study_from_table
+    from fjedr.campaign.study import study_from_table
 
     plant = {"model": "single_link_rig"}
     if fmu_dir is not None:

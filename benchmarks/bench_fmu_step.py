@@ -74,7 +74,7 @@ def build_passthrough(n_in: int, n_out: int, out_dir: Path, tag: str) -> Path:
     """A PythonFMU FMU with ``n_in`` inputs ``x[j]`` and ``n_out`` outputs ``y[j]`` (unique module name)."""
     from pythonfmu.builder import FmuBuilder
 
-    from fjedr.fmu_build import add_loader
+    from fjedr.build.fmu_build import add_loader
 
     name = f"fjedr_bench_passthrough_{tag}"
     src = out_dir / f"{name}.py"
@@ -96,7 +96,7 @@ class Instance:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        from fjedr.cosim import guard_pythonfmu
+        from fjedr.fmi.cosim import guard_pythonfmu
 
         self.md = read_model_description(str(path), validate=False)
         self.dir = extract(str(path))
@@ -145,8 +145,8 @@ def _inputs(total: int, width: int, n: int) -> np.ndarray:
 
 def library_cost(n: int, steps: int) -> float:
     """Seconds per in-process FatController.step + diagnostics with the FMU's default parameters."""
-    from fjedr.controller import FatController
-    from fjedr.fmu_build import controller_defaults
+    from fjedr.core.controller import FatController
+    from fjedr.build.fmu_build import controller_defaults
 
     params, _ = controller_defaults(n)
     ctrl = FatController(params, n, TS)
@@ -210,13 +210,13 @@ def soak(fmu_dir: Path, steps: int, loop: str = "single_link_rig") -> int:
     """The Gauss-Seidel loop through both FMUs for ``steps`` macro steps: RSS growth and drift.
 
     RSS is read after a warm-up of ``steps // 10`` steps and then at every tenth of the
-    run; afterwards :func:`fjedr.sim.simulate` runs the same loop in-process and the
+    run; afterwards :func:`fjedr.sim.loop.simulate` runs the same loop in-process and the
     link angle and command at those checkpoints are compared (they must be identical).
     """
-    from fjedr.controller import FatController
-    from fjedr.params import load_plant
-    from fjedr.sim import simulate
-    from fjedr.ssp import bindings_for, fmu_parameter_values, loop_controller_params
+    from fjedr.core.controller import FatController
+    from fjedr.core.params import load_plant
+    from fjedr.sim.loop import simulate
+    from fjedr.fmi.ssp import bindings_for, fmu_parameter_values, loop_controller_params
 
     params = loop_controller_params(loop)
     ctrl_path, plant_path = fmu_dir / "fjedr_controller_n1.fmu", fmu_dir / f"fjedr_plant_{loop}.fmu"
@@ -269,7 +269,7 @@ def main(argv=None) -> int:
         work = Path(tmp)
         fmu_dir = Path(args.fmu_dir)
         if not all((fmu_dir / f"fjedr_controller_n{n}.fmu").exists() for n in (1, 3)):
-            from fjedr.fmu_build import build_all
+            from fjedr.build.fmu_build import build_all
 
             fmu_dir = work / "fmu"
             build_all(fmu_dir, docs=None, n_values=(1, 3), models=[])

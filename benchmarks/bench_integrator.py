@@ -17,11 +17,11 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from fjedr.integrate import Integrator
-from fjedr.params import load_plant
-from fjedr.plant import Plant, sat
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.core.integrate import Integrator
+from fjedr.core.params import load_plant
+from fjedr.core.plant import Plant, sat
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 DT = 1e-3
 

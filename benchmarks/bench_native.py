@@ -52,7 +52,7 @@ def _instance_with(path: Path, start: dict) -> Instance:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from fjedr.cosim import guard_pythonfmu, is_pythonfmu
+    from fjedr.fmi.cosim import guard_pythonfmu, is_pythonfmu
 
     inst = Instance.__new__(Instance)
     inst.md = read_model_description(str(path), validate=False)
@@ -74,9 +74,9 @@ def _instance_with(path: Path, start: dict) -> Instance:
 
 def inprocess_costs(n: int, steps: int, rounds: int) -> dict:
     """Medians in s per step: FatController.step + diagnostics, NativeFatController likewise, bare fat_step_io."""
-    from fjedr.controller import FatController
-    from fjedr.fmu_build import controller_defaults
-    from fjedr.native import NativeFatController
+    from fjedr.core.controller import FatController
+    from fjedr.build.fmu_build import controller_defaults
+    from fjedr.build.native import NativeFatController
 
     params, _ = controller_defaults(n)
     x = _inputs(steps, 2 * n, n)
@@ -137,8 +137,8 @@ def c_step_alone(n: int, steps: int, work: Path) -> float:
     """Seconds per fat_step + fat_diagnostics in a C loop (best of 5), compiled with the project's flags."""
     import subprocess
 
-    from fjedr.native import SOURCE_DIR
-    from fjedr.native.toolchain import compile_executable
+    from fjedr.build.native import SOURCE_DIR
+    from fjedr.build.native.toolchain import compile_executable
 
     src = work / "fat_timer.c"
     src.write_text(_C_TIMER)
@@ -152,8 +152,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="steps per timed round (default 2000)")
     ap.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
     args = ap.parse_args(argv)
-    from fjedr.fmu_build import build_all
-    from fjedr.native.fmu import build_native
+    from fjedr.build.fmu_build import build_all
+    from fjedr.build.native_fmu import build_native
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="fjedr_bench_native_") as tmp:

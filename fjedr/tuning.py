@@ -14,7 +14,7 @@ u_max the same bounds relaxed 2x.  This module searches for such gains:
   is not finite or the controller cannot be built);
 * :func:`make_cases` / :func:`evaluate` -- the plants a candidate is run on: the
   nominal plant (r = 1), ``robust`` seeded perturbed plants from
-  :func:`fjedr.params.perturb_plant` and the nominal plant with a constant
+  :func:`fjedr.core.params.perturb_plant` and the nominal plant with a constant
   disturbance (both r = 2).  The total is the worst case plus a tenth of the mean
   (the mean only breaks ties between equally bad worst cases);
 * :func:`search` -- Nelder-Mead (``scipy.optimize.minimize``) in log-parameter
@@ -49,8 +49,17 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .campaign import BOUNDS, WEIGHT_BOUND, disturbed_plant, violations
-from .params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
+from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
+from .core.params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
+from .analysis.foreign import ForeignPlant, add_arguments as add_foreign_arguments, linear_check_foreign, tune_cases
+from .core.controller import FatController, FatParams, load_controller
+from .core.params import MODELS_DIR, from_mapping
+from .core.plant import Plant
+from .core.presets import controller_file
+from .core.reference import ReferenceParams, make_reference
+from .core.rigid import make_rigid
+from .sim.loop import simulate
+from .analysis import analyze, sampled_loop
 
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
@@ -60,7 +69,7 @@ __all__ = [
 ]
 
 RMS, MAX, SAT = BOUNDS["rms_error"], BOUNDS["max_abs_error"], BOUNDS["saturation_fraction_after_2s"]
-"""Acceptance bounds (:data:`fjedr.campaign.BOUNDS`): rms(e), max|e| over the second half (rad), saturated share."""
+"""Acceptance bounds (:data:`fjedr.core.acceptance.BOUNDS`): rms(e), max|e| over the second half (rad), saturated share."""
 FAIL_COST = 1e3
 """Cost of a run that is not finite or of gains the controller rejects."""
 DEFAULT_KEYS = ("K_D", "alpha", "Lambda", "Q_D", "Q_g", "Q_eta", "tau_v", "tau_md")
@@ -69,17 +78,6 @@ SIGMA_KEYS = ("sigma_D", "sigma_C", "sigma_g", "sigma_eta")
 
 
 # --------------------------------------------------------------------------- cases and cost
-@dataclasses.dataclass(frozen=True)
-class Case:
-    """One plant a candidate is run on, and the relaxation of the bounds there."""
-
-    label: str
-    plant: PlantParams
-    relax: float = 1.0
-    delay: int = 0
-    """Samples between command and application, see :func:`fjedr.sim.simulate`."""
-
-
 def parse_delays(text) -> tuple[int, ...]:
     """``"0,1"`` -> (0, 1): the loop delays (samples) every case is run with."""
     try:
@@ -98,7 +96,7 @@ def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float
 
     ``disturbance`` is the constant voltage disturbance as a fraction of the
     smallest u_max (0: no disturbed case).  Every case is run once per entry of
-    ``delays`` (samples of loop delay, see :func:`fjedr.sim.simulate`); labels of
+    ``delays`` (samples of loop delay, see :func:`fjedr.sim.loop.simulate`); labels of
     delayed cases end in ", delay 1".
     """
     delays = parse_delays(",".join(str(d) for d in delays))
@@ -138,8 +136,6 @@ def meets_bounds(summary: dict | None, relax: float = 1.0) -> bool:
 
 
 def _controller(table: dict, plant: PlantParams, ts: float):
-    from .controller import FatController, load_controller
-
     data = {k: v for k, v in table.items() if k != "controller"}
     p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
     return FatController(p, plant.n, ts)
@@ -147,7 +143,6 @@ def _controller(table: dict, plant: PlantParams, ts: float):
 
 def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0) -> tuple[float, dict | None]:
     """Run one case; returns (cost, summary).  Rejected gains or a numeric blow-up cost FAIL_COST."""
-    from .sim import simulate
 
     try:
         ctrl = _controller(table, case.plant, ts)
@@ -183,8 +178,6 @@ def evaluate(table: dict, cases: Sequence[Case], ts: float = 0.01, stop_time: fl
 
 # --------------------------------------------------------------------------- search
 def _values(table: dict, key: str) -> np.ndarray:
-    from .controller import FatParams
-
     if key in table:
         return np.atleast_1d(np.asarray(table[key], float))
     f = {f.name: f for f in dataclasses.fields(FatParams)}[key]
@@ -204,7 +197,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
 
     Parameters
     ----------
-    start : controller table (top-level keys of :class:`fjedr.controller.FatParams`)
+    start : controller table (top-level keys of :class:`fjedr.core.controller.FatParams`)
     cases : plants to run on (:func:`make_cases`)
     keys : keys to scale; keys whose start values are all 0 are left out.  If Q_D
         is searched and Q_C starts equal to it, Q_C follows Q_D.
@@ -222,7 +215,6 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
 
     if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
         raise ParamError("--max-evals", "--max-evals", max_evals, "must be an integer >= 1")
-    from .controller import FatParams
 
     known = {f.name for f in dataclasses.fields(FatParams)}
     for k in keys:
@@ -311,9 +303,6 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
     holds it at rest), per joint, over [0, stop_time].  Zero for a plant without
     gravity.  The reference is the table's ``[reference]`` (default: the paper's).
     """
-    from .reference import ReferenceParams, make_reference
-    from .params import from_mapping
-    from .rigid import make_rigid
 
     ref_p = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=plant.n)
     ref = make_reference(ref_p)
@@ -338,10 +327,8 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
 def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: float = 20.0,
                  points: int = 20) -> dict:
     """:func:`fjedr.analysis.analyze` on the nominal plant, weights frozen and adaptive: worst numbers."""
-    from .analysis import analyze
 
-    if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.foreign
-        from .foreign import linear_check_foreign
+    if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.analysis.foreign
 
         return linear_check_foreign(plant, _controller(table, plant, ts), ts, stop_time, points)
 
@@ -360,8 +347,6 @@ def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: f
 # --------------------------------------------------------------------------- linear margin
 def _rest_thetas(table: dict, n: int) -> list[np.ndarray]:
     """Link angles to linearise at: the extremes and the middle of the table's sinusoid reference."""
-    from .params import from_mapping
-    from .reference import ReferenceParams
 
     ref = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=n)
     if ref.kind == "sinusoid":
@@ -376,7 +361,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
     """Worst decay rate (1/s) of the sampled loop linearised at rest, with the weight dynamics.
 
     At each link angle of ``thetas`` (default :func:`_rest_thetas`) the plant is
-    linearised at its equilibrium (:meth:`fjedr.plant.Plant.equilibrium`) and
+    linearised at its equilibrium (:meth:`fjedr.core.plant.Plant.equilibrium`) and
     discretised with a zero-order hold; the controller's own step map is
     linearised with the weights as states and a constant reference there
     (:func:`fjedr.analysis.sampled_loop`, decoupled weight modes removed).  The
@@ -387,8 +372,6 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
     motor-on-spring mode, and a preset at an edge of stability fails on
     perturbed plants.
     """
-    from .analysis import sampled_loop
-    from .plant import Plant
 
     n = plant.n
     P = Plant(plant)
@@ -476,7 +459,6 @@ def _worst(summaries) -> dict | None:
 
 def format_preset(table: dict, header: Sequence[str]) -> str:
     """TOML text of a controller table, with ``header`` lines as the leading comment."""
-    from .controller import FatParams
 
     lines = [("# " + h).rstrip() for h in header]
     order = [f.name for f in dataclasses.fields(FatParams)]
@@ -500,7 +482,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     The start is checked linearly too (``start_linear``), so that the written
     preset's margins can be shown next to the start's (:func:`compare_lines`).
     ``cases``: the plants to run on instead of :func:`make_cases` (e.g. a plant FMU's,
-    :func:`fjedr.foreign.tune_cases`).
+    :func:`fjedr.analysis.foreign.tune_cases`).
     """
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     start = dict(start)
@@ -564,7 +546,7 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
          "    rms(e)/(0.02 r) + max|e|/(0.05 r) + 10 max(0, sat/(0.05 r) - 1)   (r = 1 nominal, 2 otherwise)",
          "plus a tenth of the mean; errors over 10-20 s of a 20 s run from theta(0) = 0;"
          + (f" plus 2 max(0, 1 - d/{out['margin']['min_decay']:g}) with d the worst decay rate (1/s) of the"
-            f" sampled loop linearised at rest (fjedr.tune.loop_decay) over the nominal plant and"
+            f" sampled loop linearised at rest (fjedr.tuning.loop_decay) over the nominal plant and"
             f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']});"
             if out["margin"] else ""),
          how,
@@ -674,14 +656,12 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--analyze-points", type=int, default=20,
                         help="points of the linear check, 0 = none (default: 20)")
     parser.add_argument("--out", default=None, help="output preset (default: out/<plant>.fat.toml)")
-    from .foreign import add_arguments as add_foreign_arguments
 
     add_foreign_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
 
 
 def cmd_tune(args) -> int:
     """``fjedr tune``: search gains, write the preset with the measured numbers in its header."""
-    from .presets import controller_file
 
     plant = load_plant(args.plant)
     for name in ("ts", "stop_time"):
@@ -693,8 +673,6 @@ def cmd_tune(args) -> int:
         raise ParamError("--analyze-points", "--analyze-points", args.analyze_points, "must be >= 0")
     spec = args.start
     if spec is None:
-        from .params import MODELS_DIR
-
         spec = "fat" if (MODELS_DIR / f"{plant.name}.fat.toml").exists() else "paper"
     path = controller_file(spec, plant)
     start = load_toml(path)
@@ -707,7 +685,6 @@ def cmd_tune(args) -> int:
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
     cases = None
     if getattr(args, "plant_fmu", None):  # on a plant FMU through its port map (docs/foreign_plants.md)
-        from .foreign import ForeignPlant, tune_cases
 
         if args.prior_weights or args.margin:
             raise ParamError("--plant-fmu", "--plant-fmu", args.plant_fmu, "--prior-weights and --margin need the "

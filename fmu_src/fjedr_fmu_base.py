@@ -25,10 +25,10 @@ Facts about pythonfmu 0.7.0 that shape this module (read from its sources):
 * ``fmi2Reset`` creates a fresh Python instance (parameters back to their
   start values);
 * the FMU state is whatever ``_get_fmu_state`` returns; here it is JSON-safe
-  plain data (see :mod:`fjedr.fmu_state`), never a pickle.
+  plain data (see :mod:`fjedr.fmi.fmu_state`), never a pickle.
 
 Variables are registered through :meth:`SlaveBase.add`, which also records the
-unit, min/max and output dependencies that ``fjedr.fmu_build`` writes into
+unit, min/max and output dependencies that ``fjedr.build.fmu_build`` writes into
 modelDescription.xml after pythonfmu has built the FMU.
 """
 from __future__ import annotations
@@ -69,8 +69,8 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status  # noqa: E402
 
 import fjedr  # noqa: E402
-from fjedr import fmu_state  # noqa: E402
-from fjedr.params import ParamError  # noqa: E402
+from fjedr.fmi import fmu_state  # noqa: E402
+from fjedr.core.params import ParamError  # noqa: E402
 
 __all__ = ["SlaveBase", "ParamSpec", "specs_from_dataclass", "Ts_SPEC", "MAX_SAMPLES_PER_STEP", "LOG_QUEUE_MAX"]
 
@@ -139,7 +139,7 @@ _MIN_OF_RULE = {"positive": 0.0, "nonnegative": 0.0}
 
 
 def specs_from_dataclass(cls, prefix: str = "", path: tuple = (), skip: tuple = ()) -> list[ParamSpec]:
-    """Parameter specs of a fjedr parameter dataclass (fields made with :func:`fjedr.params.param`)."""
+    """Parameter specs of a fjedr parameter dataclass (fields made with :func:`fjedr.core.params.param`)."""
     out = []
     for f in dataclasses.fields(cls):
         if f.name in skip:

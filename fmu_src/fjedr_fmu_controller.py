@@ -1,4 +1,4 @@
-"""Thin FMU wrapper of :class:`fjedr.controller.FatController` (one FMU per DOF count n).
+"""Thin FMU wrapper of :class:`fjedr.core.controller.FatController` (one FMU per DOF count n).
 
 Timing contract (see docs/fmu.md, "Timing")
 -------------------------------------------
@@ -8,7 +8,7 @@ inputs set before the call (k from the step count, so t_k is exactly ``k*Ts``),
 and sets the outputs to the result of the last sample.  With dt = Ts, as
 intended, that is one sample: reading ``u`` after ``do_step(t_k, Ts)`` gives the
 command u_k computed from the inputs at t_k, to be applied over [t_k, t_k+1].
-A master that reproduces :func:`fjedr.sim.simulate` exactly therefore does, per
+A master that reproduces :func:`fjedr.sim.loop.simulate` exactly therefore does, per
 macro step k::
 
     y_k = plant outputs at t_k  ->  controller.set(y_k); controller.do_step(t_k, Ts)
@@ -22,12 +22,12 @@ because u_k depends on y_k which only exists after the plant's step ending at t_
 Inputs: theta[i], theta_m[i] (measured angles), dtheta[i] (measured link
 velocity, used when ``velocity`` = 1), theta_d[i], dtheta_d[i], ddtheta_d[i]
 (external reference, used when ``reference.kind`` = 3).  Outputs: u[i] and the
-controller diagnostics.  Every setting of :class:`fjedr.controller.FatParams`
+controller diagnostics.  Every setting of :class:`fjedr.core.controller.FatParams`
 except n and beta (fixed per built FMU) is a parameter.
 
 Parameter ``step_impl`` selects the implementation of the step: 1 = the numpy reference
-:class:`FatController` (default: bit for bit with :func:`fjedr.sim.simulate`), 2 = the C
-step of :mod:`fjedr.native` (bundled prebuilt library, writing u and the diagnostics
+:class:`FatController` (default: bit for bit with :func:`fjedr.sim.loop.simulate`), 2 = the C
+step of :mod:`fjedr.build.native` (bundled prebuilt library, writing u and the diagnostics
 straight into the output buffer; equal to rounding, ~1 ulp, tests/test_native_fmu.py).
 If the C library cannot be loaded the FMU warns and uses the numpy step.
 """
@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from fjedr.controller import FatController, FatParams, load_controller
-from fjedr.params import ParamError
+from fjedr.core.controller import FatController, FatParams, load_controller
+from fjedr.core.params import ParamError
 from fjedr_fmu_base import ParamSpec, SlaveBase, Ts_SPEC, specs_from_dataclass
 
 __all__ = ["ControllerSlave", "INPUTS", "OUTPUTS"]
@@ -76,7 +76,7 @@ OUTPUTS = (
 """Outputs, all sampled (variability discrete, no direct feedthrough)."""
 
 STEP_IMPL_SPEC = ParamSpec("step_impl", ("step_impl",), "Integer", False, None,
-                           "implementation of the controller step (numpy: bit for bit with fjedr.sim; c: the same "
+                           "implementation of the controller step (numpy: bit for bit with fjedr.sim.loop; c: the same "
                            "to rounding, about 4x less per-step cost)", vmin=1, vmax=2, choices=("numpy", "c"))
 _STRUCTURAL = ("beta",)
 _SKIP = ("name", "description") + _STRUCTURAL
@@ -161,7 +161,7 @@ class ControllerSlave(SlaveBase):
         self._ctrl, self._io = FatController(params, self.N, ts), None
         if impl == "c":
             try:
-                from fjedr.native import NativeFatController
+                from fjedr.build.native import NativeFatController
 
                 self._ctrl = NativeFatController(params, self.N, ts)
                 self._io = self._ctrl.io_call(self._in, self._out)

@@ -1,12 +1,12 @@
-"""Thin FMU wrapper of :class:`fjedr.plant.Plant` + :class:`fjedr.integrate.Integrator` (one FMU per model).
+"""Thin FMU wrapper of :class:`fjedr.core.plant.Plant` + :class:`fjedr.core.integrate.Integrator` (one FMU per model).
 
 Timing contract (see docs/fmu.md, "Timing")
 -------------------------------------------
 The outputs at a communication point t are those of the state x(t): after
 initialisation x = x0 at the start time, after ``do_step(t, dt)`` the state at
 t + dt.  The measured outputs ``theta``, ``theta_m`` are the sensor model
-(:func:`fjedr.plant.measure`: noise, quantisation) of that state with sample
-index k = round(t / Ts), as :func:`fjedr.sim.simulate` measures x_k.
+(:func:`fjedr.core.plant.measure`: noise, quantisation) of that state with sample
+index k = round(t / Ts), as :func:`fjedr.sim.loop.simulate` measures x_k.
 ``do_step(t, dt)`` integrates eqs. (1)-(3) over [t, t + dt] with the inputs set
 before the call held constant: the voltage ``u`` is saturated to +-u_max
 (eq. 4) inside the integrator, the disturbance is ``phi`` (input) plus the
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fjedr.integrate import Integrator
-from fjedr.params import (DisturbanceParams, JointParams, MeasurementParams, ParamError, Planar2LinkParams,
+from fjedr.core.integrate import Integrator
+from fjedr.core.params import (DisturbanceParams, JointParams, MeasurementParams, ParamError, Planar2LinkParams,
                           SingleLinkParams, UrdfParams, plant_from_dict)
-from fjedr.plant import Plant, make_disturbance, measure, sat, unpack
+from fjedr.core.plant import Plant, make_disturbance, measure, sat, unpack
 from fjedr_fmu_base import ParamSpec, SlaveBase, specs_from_dataclass, Ts_SPEC
 
 __all__ = ["PlantSlave", "OUTPUTS"]

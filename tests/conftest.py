@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from fjedr.params import shipped_plant_models
+from fjedr.core.params import shipped_plant_models
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 

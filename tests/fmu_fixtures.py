@@ -23,7 +23,7 @@ _cache: dict[str, object] = {}
 
 
 def plant_model_names() -> list[str]:
-    from fjedr.fmu_build import plant_models
+    from fjedr.build.fmu_build import plant_models
 
     return plant_models()
 

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from fjedr import ablate as A
-from fjedr.campaign import violations
-from fjedr.params import MODELS_DIR, ParamError, load_plant, load_toml
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.report import ablate as A
+from fjedr.core.acceptance import violations
+from fjedr.core.params import MODELS_DIR, ParamError, load_plant, load_toml
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 
 def run_ablate(*argv) -> int:

@@ -13,9 +13,9 @@ import pytest
 from fmu_fixtures import fmu_dir, plant_model_names  # noqa: F401
 
 import fjedr.analysis as an
-from fjedr.params import load_plant
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.core.params import load_plant
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 MODELS = plant_model_names()
 TS = 0.01
@@ -93,8 +93,8 @@ def test_fmu_state_is_set_exactly(fmu_dir):
     """The state handed to the FMU through its serialised state is the one it steps from."""
     p = load_plant("two_link_planar")
     x, u = _run_state(p)
-    from fjedr.integrate import Integrator
-    from fjedr.plant import Plant, make_disturbance
+    from fjedr.core.integrate import Integrator
+    from fjedr.core.plant import Plant, make_disturbance
 
     with an.PlantFmu(_fmu(fmu_dir, "two_link_planar")) as fm:
         got = fm.step(x, u, K_RUN * TS, TS)
@@ -103,7 +103,7 @@ def test_fmu_state_is_set_exactly(fmu_dir):
 
 
 def test_analyze_includes_the_fmu_check(fmu_dir, tmp_path):
-    from fjedr.report import write_report
+    from fjedr.report.analysis_report import write_report
 
     a, res = an.analyze("single_link_rig", "baseline", stop_time=3.0, points=6, fmu_dir=fmu_dir, fmu_points=2,
                        return_result=True)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 import fjedr.analysis as an
-from fjedr.baseline import BaselineController, load_baseline
-from fjedr.integrate import Integrator, jacobian
-from fjedr.params import load_plant
-from fjedr.plant import Plant
-from fjedr.sim import simulate
+from fjedr.core.baseline import BaselineController, load_baseline
+from fjedr.core.integrate import Integrator, jacobian
+from fjedr.core.params import load_plant
+from fjedr.core.plant import Plant
+from fjedr.sim.loop import simulate
 
 
 def _gravity_stiffness_and_inertia(p):
@@ -77,7 +77,7 @@ def test_plant_linearisation_at_rest_matches_hand_derived(model_name):
 
 
 def test_nlsys_plant_responds_like_the_integrator(model_name):
-    """input_output_response of the nlsys vs fjedr.integrate, same piecewise-constant voltage."""
+    """input_output_response of the nlsys vs fjedr.core.integrate, same piecewise-constant voltage."""
     p = load_plant(model_name)
     n = p.n
     plant = Plant(p)
@@ -158,13 +158,13 @@ def test_reference_input_enters_like_the_reference():
 
 def test_continuous_controller_reproduces_the_discrete_command_at_the_point():
     p = load_plant("single_link_rig")
-    from fjedr.controller import FatController, load_controller
+    from fjedr.core.controller import FatController, load_controller
 
     fat = FatController(load_controller({"tau_v": 0.02, "tau_md": 0.01, "K_D": 2.0, "alpha": 5.0},
                                         1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
     base = BaselineController(load_baseline({"tau_v": 0.02}, 1), 1, 0.01, p.joint.r, p.joint.u_max)
     for ctrl in (fat, base):
-        rec = an.linearize._Recorder(ctrl, [150])
+        rec = an.linearize.Recorder(ctrl, [150])
         simulate(p, rec, stop_time=2.0, ts=0.01)
         r = rec.records[150]
         for weights in (("frozen", "adaptive") if ctrl is fat else ("frozen",)):
@@ -178,11 +178,11 @@ def test_continuous_controller_reproduces_the_discrete_command_at_the_point():
 def test_continuous_fat_model_follows_the_regressor_option(regressor):
     """With D/C learnt, the continuous controller's command at a point equals the discrete one for either regressor."""
     p = load_plant("single_link_rig")
-    from fjedr.controller import FatController, load_controller
+    from fjedr.core.controller import FatController, load_controller
 
     table = {"tau_v": 0.02, "tau_md": 0.01, "K_D": 2.0, "alpha": 5.0, "Q_D": 0.3, "Q_C": 0.3, "regressor": regressor}
     fat = FatController(load_controller(table, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
-    rec = an.linearize._Recorder(fat, [150])
+    rec = an.linearize.Recorder(fat, [150])
     simulate(p, rec, stop_time=2.0, ts=0.01)
     r = rec.records[150]
     assert np.abs(np.asarray(r["diag"]["D_hat"])).max() > 1e-6  # D is being learnt: the regressor matters

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import fjedr.analysis as an
-from fjedr.params import load_plant
+from fjedr.core.params import load_plant
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,7 @@ def test_analyze_baseline_single_link_rig(baseline_rig_analysis):
 
 def test_analyze_reports_saturation_and_paper_conditions():
     """FAT with the paper's gains (defaults of FatParams): paper block and saturation marking."""
-    from fjedr.controller import FatController, load_controller
+    from fjedr.core.controller import FatController, load_controller
 
     p = load_plant("single_link_rig")
     ctrl = FatController(load_controller({}, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
@@ -96,9 +96,9 @@ def test_verdict_on_the_paper_preset_agrees_with_the_run_and_says_why():
 
 
 def test_the_analysed_run_is_the_in_process_run():
-    """analyze's own run is fjedr.sim.simulate's, column for column (fjedr reproduce uses it as the oracle)."""
-    from fjedr.presets import make_controller
-    from fjedr.sim import simulate
+    """analyze's own run is fjedr.sim.loop.simulate's, column for column (fjedr reproduce uses it as the oracle)."""
+    from fjedr.core.presets import make_controller
+    from fjedr.sim.loop import simulate
 
     plant = load_plant("single_link_rig")
     _, run = an.analyze(plant, "fat", stop_time=1.0, ts=0.01, points=3, return_result=True)

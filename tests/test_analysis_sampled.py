@@ -7,11 +7,11 @@ import control as ct
 import numpy as np
 
 import fjedr.analysis as an
-from fjedr.baseline import BaselineController, load_baseline
-from fjedr.integrate import Integrator
-from fjedr.params import load_plant
-from fjedr.plant import Plant
-from fjedr.sim import simulate
+from fjedr.core.baseline import BaselineController, load_baseline
+from fjedr.core.integrate import Integrator
+from fjedr.core.params import load_plant
+from fjedr.core.plant import Plant
+from fjedr.sim.loop import simulate
 
 
 def _no_quantisation(p):
@@ -23,7 +23,7 @@ def test_sampled_linearisation_predicts_the_nonlinear_loop():
     p = _no_quantisation(load_plant("single_link_rig"))
     n, ts, k0, m = 1, 0.01, 300, 40
     ctrl = BaselineController(load_baseline({}, n), n, ts, p.joint.r, p.joint.u_max)
-    rec = an.linearize._Recorder(ctrl, range(k0, k0 + m))
+    rec = an.linearize.Recorder(ctrl, range(k0, k0 + m))
     res = simulate(p, rec, stop_time=5.0, ts=ts)
     X = np.column_stack([res.joint(b, n) for b in ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")])
     UA = res.joint("u_applied", n)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 import fjedr.analysis as an
-from fjedr.baseline import BaselineController, load_baseline
-from fjedr.params import load_plant
-from fjedr.sim import simulate
+from fjedr.core.baseline import BaselineController, load_baseline
+from fjedr.core.params import load_plant
+from fjedr.sim.loop import simulate
 
 
 def test_discrete_baseline_step_map_matches_its_equations():
-    """Hand-written Jacobian of the P-PI cascade step (module docstring of fjedr.baseline)."""
+    """Hand-written Jacobian of the P-PI cascade step (module docstring of fjedr.core.baseline)."""
     ts, tau, kp, kv, Ti, r = 0.01, 0.02, 4.0, 1.5, 0.2, 0.5
     ctrl = BaselineController(load_baseline({"kp": kp, "kv": kv, "Ti": Ti, "tau_v": tau}, 1), 1, ts, [r], [100.0])
     ctrl.step(0.0, [0.1], [0.2])
@@ -43,14 +43,14 @@ def test_discrete_baseline_step_map_matches_its_equations():
 
 def test_weight_modes_removed_exactly():
     """With sigma > 0 the removed sampled modes sit at 1 - Ts sigma / q; the rest is unchanged."""
-    from fjedr.controller import FatController, load_controller
+    from fjedr.core.controller import FatController, load_controller
 
     p = load_plant("single_link_rig")
     prm = load_controller({"K_D": 2.0, "alpha": 5.0, "sigma_D": 0.5, "sigma_C": 0.5, "sigma_g": 0.2,
                            "sigma_eta": 1.0, "Q_D": 10.0, "Q_C": 10.0, "Q_g": 1.0, "Q_eta": 10.0},
                           1, r=p.joint.r, u_max=p.joint.u_max)
     ctrl = FatController(prm, 1, 0.01)
-    rec = an.linearize._Recorder(ctrl, [120])
+    rec = an.linearize.Recorder(ctrl, [120])
     simulate(p, rec, stop_time=2.0, ts=0.01)
     r = rec.records[120]
     jac = an.discrete_controller_jacobian(ctrl, r["state"], r["t"], r["theta"], r["theta_m"], weights="adaptive")

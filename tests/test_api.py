@@ -50,7 +50,7 @@ def test_analysis_signal_names_and_times(analysis):
 
 
 def test_name_path_and_object_give_the_same_run(tmp_path):
-    from fjedr.params import MODELS_DIR
+    from fjedr.core.params import MODELS_DIR
 
     plant = fjedr.load_plant("single_link_rig")
     assert fjedr.load_plant(MODELS_DIR / "single_link_rig.toml") == plant and fjedr.load_plant(plant) is plant
@@ -72,10 +72,10 @@ def test_cosim_by_name_equals_the_in_process_loop(fmu_dir):  # noqa: F811
 
 def test_build_fmus_tune_and_run_campaign_are_the_modules_functions():
     assert fjedr.build_fmus.__module__ == "fjedr.api" and fjedr.run_campaign.__module__ == "fjedr.api"
-    importlib.import_module("fjedr.cosim")      # importing the submodule keeps the API function callable
+    importlib.import_module("fjedr.fmi.cosim")      # importing the submodule keeps the API function callable
 
-    assert callable(fjedr.cosim) and fjedr.cosim.DEFAULT_FMU_DIR.parts == ("build", "fmu")
-    assert callable(fjedr.tune) and callable(fjedr.tune.evaluate)
+    assert callable(fjedr.fmi.cosim) and fjedr.fmi.cosim.DEFAULT_FMU_DIR.parts == ("build", "fmu")
+    assert callable(fjedr.tuning) and callable(fjedr.tuning.evaluate)
 
 
 def test_tune_and_run_campaign_bounded():

@@ -1,4 +1,4 @@
-"""fjedr.atomic: a file is either the old complete one or the new complete one.
+"""fjedr.core.atomic: a file is either the old complete one or the new complete one.
 
 Regression of issue 11: SIGINT while ``simulate`` rewrote its output left a truncated
 ``result.csv`` next to the previous run's ``summary.json``.
@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from fjedr import sim
-from fjedr.atomic import atomic_open, strict_json, write_json, write_text
+from fjedr.sim import loop as sim
+from fjedr.core.atomic import atomic_open, strict_json, write_json, write_text
 
 
 def test_interrupted_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fjedr.baseline import BaselineController, load_baseline
+from fjedr.core.baseline import BaselineController, load_baseline
 
 TS = 0.01
 

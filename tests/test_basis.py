@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from fjedr.basis import DEFAULT_BETA, DEFAULT_OMEGA, fourier_basis, fourier_basis_dot
+from fjedr.core.basis import DEFAULT_BETA, DEFAULT_OMEGA, fourier_basis, fourier_basis_dot
 
 
 def test_defaults_are_the_paper_values():

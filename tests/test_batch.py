@@ -1,13 +1,13 @@
-"""The batched engine equals the per-run loop (fjedr.sim.simulate) run by run."""
+"""The batched engine equals the per-run loop (fjedr.sim.loop.simulate) run by run."""
 import dataclasses
 
 import numpy as np
 import pytest
 
-from fjedr.batch import BatchTimeout, batch_key, simulate_batch
-from fjedr.params import DisturbanceParams, MeasurementParams, load_plant, perturb_plant
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.sim.batch import BatchTimeout, batch_key, simulate_batch
+from fjedr.core.params import DisturbanceParams, MeasurementParams, load_plant, perturb_plant
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 RIG = load_plant("single_link_rig")
 PRESET = "models/single_link_rig.fat.toml"

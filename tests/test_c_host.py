@@ -4,7 +4,7 @@ Each run is a fresh process with the documented environment for non-Python hosts
 (``PYTHONPATH`` = site-packages only).  The host checks every FMI status and exits 0
 only if all were fmi2OK; an abort at exit (the pythonfmu 0.7.0 double release fixed
 by the FMUs' native loader) would show as exit code -6.  The loop it runs is the
-Gauss-Seidel order of docs/fmu.md, so its CSV must equal :func:`fjedr.sim.simulate`
+Gauss-Seidel order of docs/fmu.md, so its CSV must equal :func:`fjedr.sim.loop.simulate`
 bit for bit.
 """
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pytest
 from chost import EXIT_OK, compile_host, run_host
 from fmu_fixtures import fmu_dir, loaded  # noqa: F401
 
-from fjedr.controller import FatController
-from fjedr.params import load_plant
-from fjedr.sim import simulate
-from fjedr.ssp import LOOPS, bindings_for, fmu_parameter_values, loop_controller_params, loop_fmu_names
+from fjedr.core.controller import FatController
+from fjedr.core.params import load_plant
+from fjedr.sim.loop import simulate
+from fjedr.fmi.ssp import LOOPS, bindings_for, fmu_parameter_values, loop_controller_params, loop_fmu_names
 
 TS = 0.01
 STEPS = 100

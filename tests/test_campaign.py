@@ -4,13 +4,14 @@ import sqlite3
 
 import pytest
 
-from fjedr.campaign import BOUNDS, run_campaign, violations, write_outputs
+from fjedr.campaign import run_campaign, write_outputs
+from fjedr.core.acceptance import BOUNDS, violations
 from fjedr.campaign.execute import _Progress, plan_chunks, resolve_engine
 from fjedr.campaign.runs import run_chunk
 from fjedr.campaign.store import ResultStore
 from fjedr.cli import main
-from fjedr.params import ParamError
-from fjedr.study import study_from_table
+from fjedr.core.params import ParamError
+from fjedr.campaign.study import study_from_table
 
 MEASURED = 'velocity = "measured"\nK_D = 0.459\nKb_hat = 0.26\nalpha = 4.7\nLambda = 10.3\n'
 
@@ -88,7 +89,7 @@ def test_violations_failures_and_timeouts_are_marked(tmp_path):
     recs = run_chunk(study, [(study.samples()[0], "baseline")], "perrun")
     assert recs[0]["status"] == "violation" and "rms_error" in recs[0]["reason"]
     assert recs[0]["reason"] == "; ".join(violations(recs[0]["summary"], 1.0))
-    # a loop that runs away (fjedr.plant.RunawayError) is a violation, the same from both engines
+    # a loop that runs away (fjedr.core.plant.RunawayError) is a violation, the same from both engines
     wild = small_study(tmp_path, samples=0, uncertain=[],
                        case=[{"name": "wild", "set": {"disturbance.kind": "constant", "disturbance.amplitude": 1e4}}])
     job = [(wild.samples()[1], "fat")]

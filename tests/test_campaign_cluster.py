@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from fjedr.campaign import run_campaign
-from fjedr.study import study_from_table
+from fjedr.campaign.study import study_from_table
 
 BIN = Path(sys.executable).parent
 STUDY = """name = "cluster"
@@ -165,6 +165,6 @@ def test_the_same_rows_with_one_worker_and_the_batched_engine(cluster, tmp_path)
 
 
 def _toml(path: Path) -> dict:
-    from fjedr.params import load_toml
+    from fjedr.core.params import load_toml
 
     return load_toml(path)

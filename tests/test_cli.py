@@ -124,7 +124,7 @@ def test_reproduce_prints_the_plants_reference_and_every_joint(tmp_path, capsys)
 
 
 def test_reproduce_engine_fmu_refuses_a_plant_file_with_exit_2(tmp_path, capsys):
-    from fjedr.params import MODELS_DIR
+    from fjedr.core.params import MODELS_DIR
 
     plant = tmp_path / "my_rig.toml"
     plant.write_text((MODELS_DIR / "single_link_rig.toml").read_text().replace('name = "single_link_rig"',

@@ -8,13 +8,13 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from fjedr.basis import fourier_basis
-from fjedr.controller import (FatController, FatGains, FatParams, check_condition_28, estimates,
+from fjedr.core.basis import fourier_basis
+from fjedr.core.controller import (FatController, FatGains, FatParams, check_condition_28, estimates,
                               fictitious_control, load_controller, lyapunov, p_matrix, pack_weights,
                               regressor_signals,
                               unpack_weights, update_rates, voltage_control, weight_rates)
-from fjedr.params import MODELS_DIR, ParamError
-from fjedr.reference import paper_sinusoid
+from fjedr.core.params import MODELS_DIR, ParamError
+from fjedr.core.reference import paper_sinusoid
 
 
 # --------------------------------------------------------------------------- hand-computed steps

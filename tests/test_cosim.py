@@ -1,8 +1,8 @@
-"""The fmpy co-simulation master (fjedr.cosim) and the SSP loop descriptions (fjedr.ssp).
+"""The fmpy co-simulation master (fjedr.fmi.cosim) and the SSP loop descriptions (fjedr.fmi.ssp).
 
 Real FMUs, built once per session by ``build_fmu.py`` (tests/fmu_fixtures.py), are run
-by :func:`fjedr.cosim.cosim` and compared sample by sample with the in-process oracle
-:func:`fjedr.sim.simulate` running the same controller: Gauss-Seidel with
+by :func:`fjedr.fmi.cosim.cosim` and compared sample by sample with the in-process oracle
+:func:`fjedr.sim.loop.simulate` running the same controller: Gauss-Seidel with
 ``delay=0``, Jacobi with ``delay=1``.
 """
 from __future__ import annotations
@@ -19,18 +19,18 @@ import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 
-from fjedr.controller import FatController
-from fjedr.cosim import CosimError, cmd_cosim, cosim
-from fjedr.params import MODELS_DIR, load_plant
-from fjedr.sim import simulate, write_result
-from fjedr.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, default_loop_system, fmu_parameter_values,
+from fjedr.core.controller import FatController
+from fjedr.fmi.cosim import CosimError, cmd_cosim, cosim
+from fjedr.core.params import MODELS_DIR, load_plant
+from fjedr.sim.loop import simulate, write_result
+from fjedr.fmi.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, default_loop_system, fmu_parameter_values,
                        loop_controller_params, loop_fmu_names, read_ssd, shipped_ssd, ssd_text)
 
 TS = 0.01
 TOL = 1e-9  # rad, the acceptance bound; the runs below are in fact bit-identical
 STATE_COLUMNS = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a", "u", "u_applied", "theta_d", "e", "S", "e_theta",
                  "theta_md", "eta_hat", "u_unsat", "dtheta_est", "theta_meas", "theta_m_meas")
-"""Columns that mean the same in cosim and simulate results (fjedr.result_schema)."""
+"""Columns that mean the same in cosim and simulate results (fjedr.core.result_schema)."""
 
 
 def fmus(fmu_dir: Path, loop: str) -> tuple[Path, Path]:
@@ -73,7 +73,7 @@ def test_paper_case_controller_defaults_are_the_oracle_preset(fmu_dir):
     params = loop_controller_params("single_link_rig")
     tuned = MODELS_DIR / "single_link_rig.fat.toml"
     if tuned.exists():
-        from fjedr.presets import make_controller
+        from fjedr.core.presets import make_controller
 
         ctrl, _, kind = make_controller("fat", load_plant("single_link_rig"), TS)
         assert kind == "fat" and ctrl.params == params
@@ -237,7 +237,7 @@ def test_cmd_cosim_reports_errors(fmu_dir, tmp_path, capsys):
 # --------------------------------------------------------------------------------------------- SSP files
 @pytest.mark.parametrize("loop", list(LOOPS))
 def test_shipped_ssd_matches_the_fmus(fmu_dir, loop):
-    """models/ssp/<loop>.ssd is what the built FMUs imply (regenerate: python -m fjedr.ssp --fmu-dir DIR)."""
+    """models/ssp/<loop>.ssd is what the built FMUs imply (regenerate: python -m fjedr.fmi.ssp --fmu-dir DIR)."""
     assert shipped_ssd(loop).read_text() == ssd_text(default_loop_system(loop, fmu_dir))
 
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjedr.controller import filtered_derivative_response
-from fjedr.params import MODELS_DIR, load_plant, load_toml
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.core.controller import filtered_derivative_response
+from fjedr.core.params import MODELS_DIR, load_plant, load_toml
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "derivation.md"
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fjedr.differentiator import filtered_derivative
+from fjedr.core.differentiator import filtered_derivative
 
 TS = 0.01
 

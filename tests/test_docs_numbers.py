@@ -42,7 +42,7 @@ class Quote:
 def _analysis(plant: str, controller: str):
     """``fjedr analyze --plant P --controller C`` (20 s, Ts = 10 ms, 50 points): (analysis, run)."""
     from fjedr.analysis import analyze
-    from fjedr.params import load_plant
+    from fjedr.core.params import load_plant
 
     return analyze(load_plant(plant), controller, stop_time=20.0, ts=0.01, points=50, return_result=True)
 
@@ -69,7 +69,7 @@ def _run_fields(plant: str, controller: str) -> dict:
 
 
 def _verdict_lines(plant: str, controller: str) -> dict:
-    from fjedr.report import verdict_lines
+    from fjedr.report.analysis_report import verdict_lines
 
     return {"lines": "\n".join(verdict_lines(_analysis(plant, controller)[0]))}
 
@@ -83,9 +83,9 @@ def _sup10(x: float, digits: int = 2) -> str:
 
 def _paper_s_loop() -> dict:
     """K_D/D_i of the paper's gains on the rig (D_i = D/(rK), eq. 12) against pi/Ts."""
-    from fjedr.params import load_plant
-    from fjedr.presets import make_controller
-    from fjedr.rigid import make_rigid
+    from fjedr.core.params import load_plant
+    from fjedr.core.presets import make_controller
+    from fjedr.core.rigid import make_rigid
 
     plant = load_plant("single_link_rig")
     D_i = float(make_rigid(plant).D(np.zeros(1))[0, 0]) / (plant.joint.r[0] * plant.joint.K[0])
@@ -109,9 +109,9 @@ def _metrics(summaries: list[dict], prefix: str) -> dict:
 @functools.lru_cache(maxsize=None)
 def _nominal(plant: str, controller: str = "fat") -> dict:
     """``fjedr simulate --plant P --controller C`` at delay 0 (fields d0_...) and delay 1 (d1_...)."""
-    from fjedr.params import load_plant
-    from fjedr.presets import make_controller
-    from fjedr.sim import simulate
+    from fjedr.core.params import load_plant
+    from fjedr.core.presets import make_controller
+    from fjedr.sim.loop import simulate
 
     p = load_plant(plant)
     out = {}
@@ -127,7 +127,7 @@ def _robustness(plant: str, count: int = 20) -> dict:
     """``fjedr campaign --plant P --delay 0|1``: the worst of the nominal plant, ``count`` seeded +-20 % plants
     and the nominal plant with a constant phi = 10 % u_max (fields d0_..., d1_...)."""
     from fjedr.campaign import run_local
-    from fjedr.study import robustness_study
+    from fjedr.campaign.study import robustness_study
 
     out = {}
     for delay in (0, 1):
@@ -238,7 +238,7 @@ def test_cosim_doc_python_example_runs(fmu_dir, tmp_path):
     import subprocess
     import sys
 
-    from fjedr.ssp import build_loop_ssp
+    from fjedr.fmi.ssp import build_loop_ssp
 
     pytest.importorskip("libcosimpy")
     (block,) = _python_blocks("docs/cosim.md")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjedr.cosim import cosim
+from fjedr.fmi.cosim import cosim
 from fmu_fixtures import REPO, fmu_dir  # noqa: F401
 
 EXAMPLE = REPO / "docs" / "examples" / "controller_n1_input.csv"

@@ -1,10 +1,10 @@
 """The counterparts of the paper's Figs. 4-10 (plus e(t)) are written per run; signals a controller lacks are skipped."""
 import numpy as np
 
-from fjedr.figures import FIGURES, paper_figures
-from fjedr.params import load_plant
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.report.figures import FIGURES, paper_figures
+from fjedr.core.params import load_plant
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 
 def _run(spec, stop_time=1.0, plant="single_link_rig"):

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from fmu_fixtures import REPO, all_fmu_names, clean_env, fmu_dir  # noqa: F401
 
-from fjedr.fmu_build import unit_definition
+from fjedr.build.fmu_build import unit_definition
 
 FMU_NAMES = all_fmu_names()
 
@@ -121,8 +121,8 @@ def test_resources_are_self_contained(fmu_dir, name):
         script = z.read(f"resources/{module}.py").decode()
         build = json.loads(z.read("resources/fjedr/_fmu_build.json"))
     assert module == name
-    for f in ("fjedr/__init__.py", "fjedr/params.py", "fjedr/plant.py", "fjedr/integrate.py", "fjedr/controller.py",
-              "fjedr/fmu_state.py", "fjedr_fmu_base.py", "models/single_link_rig.toml", "models/arm3.urdf"):
+    for f in ("fjedr/__init__.py", "fjedr/core/params.py", "fjedr/core/plant.py", "fjedr/core/integrate.py", "fjedr/core/controller.py",
+              "fjedr/fmi/fmu_state.py", "fjedr_fmu_base.py", "models/single_link_rig.toml", "models/arm3.urdf"):
         assert f"resources/{f}" in files, f
     assert f"binaries/linux64/{name}.so" in files
     assert any(r.startswith("numpy") for r in reqs) and any(r.startswith("scipy") for r in reqs)
@@ -201,7 +201,7 @@ def test_build_in_a_process_that_already_runs_an_fmu(fmu_dir, tmp_path):
         from pathlib import Path
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
-        from fjedr.fmu_build import build_all
+        from fjedr.build.fmu_build import build_all
         path = str(Path({str(fmu_dir)!r}) / "fjedr_plant_single_link_rig.fmu")
         md = read_model_description(path)
         f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
@@ -223,7 +223,7 @@ def test_build_in_a_process_that_already_runs_an_fmu(fmu_dir, tmp_path):
 
 # --------------------------------------------------------------------------- GUID: a content hash
 def test_guid_is_a_content_hash_of_description_and_resources():
-    from fjedr.fmu_build import content_guid
+    from fjedr.build.fmu_build import content_guid
 
     root = ET.fromstring('<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{x}" '
                          'generationDateAndTime="2026-01-01T00:00:00Z"><ModelVariables>'
@@ -246,7 +246,7 @@ def test_guid_is_a_content_hash_of_description_and_resources():
 
 
 def test_same_sources_build_the_same_guid_and_every_fmu_its_own(fmu_dir, tmp_path):
-    from fjedr.fmu_build import build_all
+    from fjedr.build.fmu_build import build_all
 
     again = build_all(tmp_path / "again", docs=None, n_values=(1,), models=["single_link_rig"])
     for path in again:

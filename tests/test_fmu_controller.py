@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir, loaded, enter_initialization, refused  # noqa: F401
 
-from fjedr.controller import FatController
-from fjedr.fmu_build import controller_defaults
+from fjedr.core.controller import FatController
+from fjedr.build.fmu_build import controller_defaults
 
 TS = 0.01
 
@@ -262,9 +262,9 @@ def test_parameter_set_after_initialisation_is_ignored(c1):
 
 @pytest.mark.parametrize("n, stem", [(1, "single_link_rig"), (2, "two_link_planar")])
 def test_closed_loop_in_the_documented_order_reproduces_sim(fmu_dir, n, stem):
-    """plant outputs y_k -> controller.doStep(t_k) -> u_k -> plant.doStep(t_k): exactly fjedr.sim.simulate."""
-    from fjedr.params import load_plant
-    from fjedr.sim import simulate
+    """plant outputs y_k -> controller.doStep(t_k) -> u_k -> plant.doStep(t_k): exactly fjedr.sim.loop.simulate."""
+    from fjedr.core.params import load_plant
+    from fjedr.sim.loop import simulate
 
     cl, pl = loaded(fmu_dir, f"fjedr_controller_n{n}"), loaded(fmu_dir, f"fjedr_plant_{stem}")
     c, p = cl.instance("loop_c"), pl.instance("loop_p")

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names, enter_initialization, refused  # noqa: F401
 
-from fjedr.fmu_build import plant_defaults
-from fjedr.params import MODELS_DIR, plant_from_dict
-from fjedr.plant import STATE_NAMES, measure, unpack
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
+from fjedr.build.fmu_build import plant_defaults
+from fjedr.core.params import MODELS_DIR, plant_from_dict
+from fjedr.core.plant import STATE_NAMES, measure, unpack
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
 
 TS = 0.01
 MODELS = plant_model_names()
@@ -55,7 +55,7 @@ def _expected(res, params, n: int, steps: int, k0: int = 0):
 
 @pytest.mark.parametrize("stem", MODELS)
 def test_plant_reproduces_in_process_states(fmu_dir, stem):
-    """Driven by the voltages of fjedr.sim.simulate, the FMU reproduces its states (<= 1e-12)."""
+    """Driven by the voltages of fjedr.sim.loop.simulate, the FMU reproduces its states (<= 1e-12)."""
     lf = loaded(fmu_dir, f"fjedr_plant_{stem}")
     params = _params(stem)
     n, steps = params.n, 150

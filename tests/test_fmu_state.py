@@ -5,7 +5,7 @@ import zlib
 import numpy as np
 import pytest
 
-from fjedr.fmu_state import MAGIC, VERSION, StateError, check_header, from_bytes, from_jsonable, header, jsonable, \
+from fjedr.fmi.fmu_state import MAGIC, VERSION, StateError, check_header, from_bytes, from_jsonable, header, jsonable, \
     to_bytes
 
 MODEL = "fjedr_controller_n1"

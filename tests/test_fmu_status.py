@@ -16,7 +16,7 @@ import pytest
 from chost import EXIT_STATUS, compile_host, run_host
 from fmu_fixtures import enter_initialization, fmu_dir, loaded, refused  # noqa: F401
 
-from fjedr import fmu_state
+from fjedr.fmi import fmu_state
 
 TS = 0.01
 C1, C2, P1 = "fjedr_controller_n1", "fjedr_controller_n2", "fjedr_plant_single_link_rig"

@@ -1,4 +1,4 @@
-"""Plant FMUs fjedr did not generate, end to end through a port map (fjedr.portmap, fjedr.cosim, fjedr.foreign).
+"""Plant FMUs fjedr did not generate, end to end through a port map (fjedr.fmi.portmap, fjedr.fmi.cosim, fjedr.analysis.foreign).
 
 Plants built at test time into tmp (tests/foreign/build.py): a pythonfmu plant with
 Modelica-style names, degrees and a normalised command, without state get/set; a plant
@@ -21,13 +21,13 @@ from fmu_fixtures import fmu_dir  # noqa: F401
 from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from fjedr.cli import main
-from fjedr.controller import FatController
-from fjedr.cosim import CosimError, cosim
-from fjedr.foreign import FmuPlant, InProcessPlant, analyze_foreign, perturbed_maps
-from fjedr.params import MODELS_DIR, load_plant
-from fjedr.portmap import load_port_map
-from fjedr.sim import simulate
-from fjedr.ssp import loop_controller_params
+from fjedr.core.controller import FatController
+from fjedr.fmi.cosim import CosimError, cosim
+from fjedr.analysis.foreign import FmuPlant, InProcessPlant, analyze_foreign, perturbed_maps
+from fjedr.core.params import MODELS_DIR, load_plant
+from fjedr.fmi.portmap import load_port_map
+from fjedr.sim.loop import simulate
+from fjedr.fmi.ssp import loop_controller_params
 
 TS = 0.01
 TOL = 1e-6  # rad, the acceptance bound on the closed loop (measured: 1.5e-10)
@@ -261,9 +261,9 @@ def test_campaign_command_line_on_the_pythonfmu_plant(plants, fmu_dir, tmp_path)
 
 # --------------------------------------------------------------------------------------------- tune
 def test_tune_evaluates_a_candidate_on_the_fmu_as_on_the_model(plants):
-    from fjedr.foreign import ForeignPlant
-    from fjedr.params import load_toml
-    from fjedr.tune import Case, run_case
+    from fjedr.analysis.foreign import ForeignPlant
+    from fjedr.core.params import load_toml
+    from fjedr.tuning import Case, run_case
 
     table = load_toml(MODELS_DIR / "single_link_rig.fat.toml")
     fp = ForeignPlant.load(plants["c"], MAPS["c"], like=rig())
@@ -281,8 +281,8 @@ def test_tune_command_line_on_a_plant_fmu(plants, tmp_path, capsys):
     text = out.read_text()
     assert "FAT preset for c_rig" in text and "--plant-fmu" in text and "black-box FMU analysis" in text
     assert "Start vs written" in text
-    from fjedr.controller import load_controller
-    from fjedr.params import load_toml
+    from fjedr.core.controller import load_controller
+    from fjedr.core.params import load_toml
 
     load_controller(load_toml(out), 1, r=1.0, u_max=12.0, file=out)  # a valid preset
     capsys.readouterr()

@@ -20,9 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cli_run import run_cli
-from fjedr.params import MODELS_DIR, ParamError
-from fjedr.safezip import extract
-from fjedr.ssp import read_ssd
+from fjedr.core.params import MODELS_DIR, ParamError
+from fjedr.core.safezip import extract
+from fjedr.fmi.ssp import read_ssd
 
 settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True,
                           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

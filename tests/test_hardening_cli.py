@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, run_cli
-from fjedr.params import MODELS_DIR
+from fjedr.core.params import MODELS_DIR
 
 SIM = ["simulate", "--stop-time", "0.1"]
 
@@ -148,7 +148,7 @@ def test_runaway_stops_the_run_with_time_state_and_reason(tmp_path, capsys):
 def test_summary_is_strict_json_with_a_flag_for_non_finite_values(tmp_path):
     import numpy as np
 
-    from fjedr.sim import Result, write_result
+    from fjedr.sim.loop import Result, write_result
 
     res = Result(np.array([0.0, 0.01]), {"theta[1]": np.array([0.0, np.inf])},
                  {"rms_error": [float("nan")], "finite": False})

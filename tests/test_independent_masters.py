@@ -3,7 +3,7 @@
 * **libcosim** (libcosimpy 0.0.6) loads the loop's ``.ssp`` archive itself, applies its
   parameter bindings and runs its fixed-step algorithm, which is Jacobi: every FMU
   steps with the values transferred after the previous step.  It must reproduce
-  ``simulate(delay=1)``.  Run in a fresh Python process (:func:`fjedr.cosim.run_libcosim`),
+  ``simulate(delay=1)``.  Run in a fresh Python process (:func:`fjedr.fmi.cosim.run_libcosim`),
   so that no FMU instance made by another test shares its interpreter.
 * **fmucontainer** (fmu-manipulation-toolbox 2.0) assembles controller + plant into one
   container FMU from a JSON description derived from the SSD (links, start values =
@@ -13,7 +13,7 @@
   just computed -> ``simulate(delay=0)``.
 
 Sample k of each master's record is laid out as row k of ``simulate`` (see
-``fjedr.cosim._external_result``); every row must agree to 1e-9 rad.
+``fjedr.fmi.cosim._external_result``); every row must agree to 1e-9 rad.
 """
 from __future__ import annotations
 
@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 
-from fjedr.controller import FatController
-from fjedr.cosim import build_container, run_container
-from fjedr.params import load_plant
-from fjedr.sim import Result, simulate
-from fjedr.ssp import LOOPS, build_loop_ssp, loop_controller_params, loop_fmu_names, pack_ssp, read_ssd, shipped_ssd
+from fjedr.core.controller import FatController
+from fjedr.fmi.cosim import build_container, run_container
+from fjedr.core.params import load_plant
+from fjedr.sim.loop import Result, simulate
+from fjedr.fmi.ssp import LOOPS, build_loop_ssp, loop_controller_params, loop_fmu_names, pack_ssp, read_ssd, shipped_ssd
 
 REPO = Path(__file__).resolve().parent.parent
 TS = 0.01
@@ -68,7 +68,7 @@ def assert_matches(res: Result, ref: Result, n: int, label: str) -> None:
 
 def libcosim(ssp: Path, stop_time: float, out: Path) -> Result:
     """run_libcosim in a fresh Python process; the result comes back as result.csv."""
-    code = ("import sys; from fjedr.cosim import run_libcosim; from fjedr.sim import write_result; "
+    code = ("import sys; from fjedr.fmi.cosim import run_libcosim; from fjedr.sim.loop import write_result; "
             "write_result(run_libcosim(sys.argv[1], float(sys.argv[2]), float(sys.argv[3])), sys.argv[4])")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-c", code, str(ssp), repr(stop_time), repr(TS), str(out)],

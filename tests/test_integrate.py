@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fjedr.integrate import SUBSTEP_PER_PERIOD, Integrator, jacobian
-from fjedr.params import load_plant
-from fjedr.plant import Plant, sat
+from fjedr.core.integrate import SUBSTEP_PER_PERIOD, Integrator, jacobian
+from fjedr.core.params import load_plant
+from fjedr.core.plant import Plant, sat
 
 DT = 1e-3
 """Communication interval (s)."""
@@ -177,7 +177,7 @@ def test_arm3_substep_is_sane():
 # ------------------------------------------------------------------ limits and the error estimate
 def test_substep_limit_refuses_endless_intervals():
     """Regression (issue 11): ``simulate --ts 1e9`` looped over 2e11 substeps; now one clear error."""
-    from fjedr.limits import MAX_SUBSTEPS, LimitError
+    from fjedr.core.limits import MAX_SUBSTEPS, LimitError
 
     integ = Integrator(Plant(load_plant("single_link_rig")))
     with pytest.raises(LimitError, match=f"substeps per interval .* exceeds the limit of {MAX_SUBSTEPS}"):
@@ -191,9 +191,9 @@ def test_error_estimate_is_quiet_on_the_shipped_models(model_name):
     """Two seconds of each shipped loop with its tuned preset: no interval over the tolerance."""
     import warnings
 
-    from fjedr.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
-    from fjedr.presets import make_controller
-    from fjedr.sim import simulate
+    from fjedr.core.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+    from fjedr.core.presets import make_controller
+    from fjedr.sim.loop import simulate
 
     plant = load_plant(model_name)
     ctrl, _, _ = make_controller("fat", plant, 0.01)
@@ -210,7 +210,7 @@ def test_error_estimate_warns_and_bounds_the_true_error_with_extreme_u_max():
     """
     import dataclasses
 
-    from fjedr.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+    from fjedr.core.integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
 
     p = load_plant("single_link_rig")
     plant = Plant(dataclasses.replace(p, joint=dataclasses.replace(p.joint, u_max=(1e3,))))

@@ -1,4 +1,4 @@
-"""The C FAT step (fjedr.native) against the reference FatController.step: same numbers, same state, same errors."""
+"""The C FAT step (fjedr.build.native) against the reference FatController.step: same numbers, same state, same errors."""
 from __future__ import annotations
 
 import ctypes
@@ -7,13 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fjedr.controller import FatController, load_controller
-from fjedr.fmu_build import controller_defaults
-from fjedr.native import DIAG_KEYS, NativeFatController, load_library, params_struct
-from fjedr.params import MODELS_DIR, load_plant, load_toml, shipped_plant_models
-from fjedr.presets import make_controller
-from fjedr.result_schema import DIAGNOSTIC_RENAMES, base_name
-from fjedr.sim import simulate
+from fjedr.core.controller import FatController, load_controller
+from fjedr.build.fmu_build import controller_defaults
+from fjedr.build.native import DIAG_KEYS, NativeFatController, load_library, params_struct
+from fjedr.core.params import MODELS_DIR, load_plant, load_toml, shipped_plant_models
+from fjedr.core.presets import make_controller
+from fjedr.core.result_schema import DIAGNOSTIC_RENAMES, base_name
+from fjedr.sim.loop import simulate
 
 TOL_U = 1e-12  # V
 
@@ -74,7 +74,7 @@ def test_step_equals_fatcontroller_for_every_option(n):
 
 def shipped_presets():
     out = []
-    from fjedr.presets import controller_file
+    from fjedr.core.presets import controller_file
 
     for m in shipped_plant_models():
         for preset in ("fat", "fat_priors", "paper"):
@@ -196,7 +196,7 @@ def test_python_rules_agree_with_fat_check():
 
 def test_diagnostic_order_is_the_fmu_output_order(monkeypatch):
     """fat_diagnostics writes the pythonfmu controller's OUTPUTS in their order (the FMUs share buffers)."""
-    from fjedr.fmu_build import FMU_SRC
+    from fjedr.build.fmu_build import FMU_SRC
 
     monkeypatch.syspath_prepend(str(FMU_SRC))
     from fjedr_fmu_controller import OUTPUTS

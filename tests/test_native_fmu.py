@@ -13,15 +13,15 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_fixtures import LoadedFmu, clean_env, fmu_dir, loaded  # noqa: F401
 
-from fjedr.cosim import cosim
-from fjedr.native import SOURCE_DIR, library_path
-from fjedr.native.exports import exported_symbols
-from fjedr.native.fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS, build_native
-from fjedr.native.toolchain import compile_executable, zig_available
-from fjedr.params import load_plant, shipped_plant_models
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
-from fjedr.ssp import fmu_parameter_values
+from fjedr.fmi.cosim import cosim
+from fjedr.build.native import SOURCE_DIR, library_path
+from fjedr.build.native.exports import exported_symbols
+from fjedr.build.native_fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS, build_native
+from fjedr.build.native.toolchain import compile_executable, zig_available
+from fjedr.core.params import load_plant, shipped_plant_models
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
+from fjedr.fmi.ssp import fmu_parameter_values
 
 REPO = Path(__file__).resolve().parent.parent
 NS = (1, 2, 3)
@@ -108,7 +108,7 @@ def test_every_binary_exports_the_fmi2_functions(native_dir, n):
 
 def test_sources_compile_into_a_working_fmu(native_dir, tmp_path):
     """An importer that compiles <SourceFiles> (one file, with the shipped headers) gets the same FMU."""
-    from fjedr.native.toolchain import compile_shared
+    from fjedr.build.native.toolchain import compile_shared
 
     with zipfile.ZipFile(native_dir / "fjedr_controller_native_n1.fmu") as z:
         z.extractall(tmp_path)
@@ -140,8 +140,8 @@ class Recorder:
 
 def _compare(ref, res, n):
     """max |u - u_ref| in V, and the worst controller-diagnostic difference relative to max(1, its range)."""
-    from fjedr.native import DIAG_KEYS
-    from fjedr.result_schema import DIAGNOSTIC_RENAMES, base_name
+    from fjedr.build.native import DIAG_KEYS
+    from fjedr.core.result_schema import DIAGNOSTIC_RENAMES, base_name
 
     du = max(float(np.max(np.abs(ref.columns[f"u[{i + 1}]"] - res.columns[f"u[{i + 1}]"]))) for i in range(n))
     bases = {DIAGNOSTIC_RENAMES.get(k, k) for k, _ in DIAG_KEYS}
@@ -231,7 +231,7 @@ def test_c_host_without_python_matches_the_python_loop(native_dir, tmp_path):
 
 def test_c_library_example_matches_fatcontroller(tmp_path):
     """docs/examples/fat_loop.c: the C step as a library in a sampled loop, no FMI, no Python."""
-    from fjedr.controller import FatController, load_controller
+    from fjedr.core.controller import FatController, load_controller
 
     exe = compile_executable([REPO / "docs" / "examples" / "fat_loop.c", SOURCE_DIR / "fat.c"],
                              tmp_path / "fat_loop", include=[SOURCE_DIR], libs=("m",))
@@ -251,7 +251,7 @@ def test_c_library_example_matches_fatcontroller(tmp_path):
 # --------------------------------------------------------------------------- FMI behaviour
 @pytest.fixture(autouse=True)
 def _fixture_logger():
-    """fmpy keeps one logger proxy per process and fjedr.cosim installs its own: take it back for the checks."""
+    """fmpy keeps one logger proxy per process and fjedr.fmi.cosim installs its own: take it back for the checks."""
     import fmu_fixtures
     from fmpy.fmi2 import fmi2CallbackLoggerTYPE
     from fmpy.logging import addLoggerProxy
@@ -380,7 +380,7 @@ def test_reset_reproduces_the_first_run(native_dir):
 
 def test_unmapped_parameter_is_refused_unless_at_its_start_value(native_dir, tmp_path):
     """A parameter of the description that the C code does not map is listed, and refused if changed, by name."""
-    from fjedr.native.fmu import python_model_description, vars_header
+    from fjedr.build.native_fmu import python_model_description, vars_header
 
     root, _ = python_model_description(1)
     variables = root.find("ModelVariables")

@@ -1,4 +1,4 @@
-"""Packaging (fjedr.resources, fjedr.extras, pyproject.toml): the wheel ships what a checkout has, and finds it."""
+"""Packaging (fjedr.core.resources, fjedr.core.extras, pyproject.toml): the wheel ships what a checkout has, and finds it."""
 from __future__ import annotations
 
 import os
@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from fjedr import resources
+from fjedr.core import resources
 from fjedr.cli import main
-from fjedr.extras import EXTRAS, MissingExtra, require
+from fjedr.core.extras import EXTRAS, MissingExtra, require
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -66,7 +66,7 @@ def test_installed_wheel_finds_its_files_inside_the_package(wheel, tmp_path):
     zipfile.ZipFile(wheel).extractall(site)
     work = tmp_path / "work"
     work.mkdir()
-    code = ("import fjedr.resources as r, fjedr.fmu_build as b, fjedr.cosim as c, fjedr.params as p\n"
+    code = ("import fjedr.core.resources as r, fjedr.build.fmu_build as b, fjedr.fmi.cosim as c, fjedr.core.params as p\n"
             "print(r.MODELS_DIR); print(b.FMU_SRC); print(c.DEFAULT_FMU_DIR.resolve()); print(r.checkout_dir())\n"
             "print(p.load_plant('single_link_rig').name, sorted(p.shipped_plant_models()))\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONPATH": str(site)}

@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from fjedr.params import ParamError, load_plant
+from fjedr.core.params import ParamError, load_plant
 
 SINGLE = {
     "name": "bad_rig",

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from fjedr.integrate import Integrator
-from fjedr.params import DisturbanceParams, MeasurementParams, load_plant
-from fjedr.plant import Plant, dzn, make_disturbance, measure, sat, unpack
+from fjedr.core.integrate import Integrator
+from fjedr.core.params import DisturbanceParams, MeasurementParams, load_plant
+from fjedr.core.plant import Plant, dzn, make_disturbance, measure, sat, unpack
 
 
 @functools.lru_cache(maxsize=None)
@@ -206,7 +206,7 @@ def test_measurement_quantisation_per_sensor():
 
 
 def test_shipped_models_give_each_sensor_its_resolution(model_name):
-    from fjedr.params import load_plant
+    from fjedr.core.params import load_plant
 
     m = load_plant(model_name).measurement
     assert (m.quantum > 0) == (m.quantum_m > 0), m   # a model with angle sensors states both steps

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from fjedr.cli import main
-from fjedr.params import ParamError, load_plant
-from fjedr.plot import chatter_window, pyplot, read_result, saturated_segments, voltage_axes
-from fjedr.presets import make_controller
-from fjedr.sim import simulate, write_result
+from fjedr.core.params import ParamError, load_plant
+from fjedr.report.plot import chatter_window, pyplot, read_result, saturated_segments, voltage_axes
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate, write_result
 
 
 def test_saturated_segments_are_the_runs_of_samples_over_the_limit():

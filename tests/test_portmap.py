@@ -1,12 +1,12 @@
-"""Port maps (fjedr.portmap): reading, validation errors, conversions, templates."""
+"""Port maps (fjedr.fmi.portmap): reading, validation errors, conversions, templates."""
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from fjedr.params import MODELS_DIR, ParamError
-from fjedr.portmap import (NORMALIZED, Command, Sensor, as_port_map, load_port_map, port_map_from_dict,
+from fjedr.core.params import MODELS_DIR, ParamError
+from fjedr.fmi.portmap import (NORMALIZED, Command, Sensor, as_port_map, load_port_map, port_map_from_dict,
                            template)
 
 MAPS = sorted((MODELS_DIR / "maps").glob("*.toml"))

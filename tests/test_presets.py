@@ -11,12 +11,13 @@ The ``fat`` presets are model-free: every initial weight is zero.
 import numpy as np
 import pytest
 
-from fjedr.campaign import BOUNDS, run_campaign, run_local, violations
-from fjedr.controller import FatController
-from fjedr.params import MODELS_DIR, load_plant
-from fjedr.presets import make_controller
-from fjedr.sim import simulate
-from fjedr.study import robustness_study
+from fjedr.campaign import run_campaign, run_local
+from fjedr.core.acceptance import BOUNDS, violations
+from fjedr.core.controller import FatController
+from fjedr.core.params import MODELS_DIR, load_plant
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import simulate
+from fjedr.campaign.study import robustness_study
 
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))
 
@@ -33,7 +34,7 @@ def run(plant, spec, delay=0):
 
 
 def assert_meets(records, relax):
-    """Every run completed, and met the bounds of fjedr.campaign.BOUNDS times ``relax``."""
+    """Every run completed, and met the bounds of fjedr.core.acceptance.BOUNDS times ``relax``."""
     failed = {r["sample_name"]: r["reason"] for r in records if r["summary"] is None}
     assert not failed, failed
     bad = {r["sample_name"]: violations(r["summary"], relax) for r in records}
@@ -88,7 +89,7 @@ def test_tuned_preset_is_robust_full_sample(model, delay, tmp_path):
 
 def test_priors_presets_are_named_as_such():
     """The comparison presets with model priors are not the default and say so."""
-    from fjedr.params import load_toml
+    from fjedr.core.params import load_toml
 
     priors = sorted(MODELS_DIR.glob("*.fat_priors.toml"))
     assert priors

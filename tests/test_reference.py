@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from fjedr.params import ParamError
-from fjedr.reference import paper_sinusoid, quintic
+from fjedr.core.params import ParamError
+from fjedr.core.reference import paper_sinusoid, quintic
 
 
 def _fd(ref, t, h=1e-6):

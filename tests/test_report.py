@@ -1,4 +1,4 @@
-"""The HTML/JSON report of a linearised analysis (fjedr.report)."""
+"""The HTML/JSON report of a linearised analysis (fjedr.report.analysis_report)."""
 from __future__ import annotations
 
 import base64
@@ -12,7 +12,7 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 
 from fjedr.analysis import analyze
-from fjedr.report import figures, write_report
+from fjedr.report.analysis_report import figures, write_report
 
 
 class _Tags(HTMLParser):
@@ -77,7 +77,7 @@ def test_pole_map_holds_every_points_eigenvalues_coloured_by_time(baseline_repor
 
 
 def test_verdict_lines_say_which_way_the_stability_rule_went():
-    from fjedr.report import run_stability
+    from fjedr.report.analysis_report import run_stability
 
     rule = "finite and max |e| over the second half < 0.25 rad"
     bad = {"finite": True, "stable": False, "max_abs_error": [1.5654], "stable_rule": rule}
@@ -99,8 +99,8 @@ def test_analysis_json_is_strict_and_complete(baseline_report):
 
 
 def test_saturated_segments_are_shaded_on_every_time_plot(tmp_path):
-    from fjedr.controller import FatController, load_controller
-    from fjedr.params import load_plant
+    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.params import load_plant
 
     p = load_plant("single_link_rig")
     ctrl = FatController(load_controller({}, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
@@ -171,7 +171,7 @@ def test_report_renders_in_headless_chromium(baseline_report, tmp_path):
 def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
     import argparse
 
-    from fjedr.report import add_analyze_arguments, cmd_analyze
+    from fjedr.report.analysis_report import add_analyze_arguments, cmd_analyze
 
     ap = argparse.ArgumentParser(prog="fjedr analyze")
     add_analyze_arguments(ap)
@@ -199,7 +199,7 @@ def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
 def test_cmd_analyze_with_fmu_dir(fmu_dir, tmp_path, capsys):
     import argparse
 
-    from fjedr.report import add_analyze_arguments, cmd_analyze
+    from fjedr.report.analysis_report import add_analyze_arguments, cmd_analyze
 
     fmus = fmu_dir                     # the session's FMUs (tests/fmu_fixtures.py), built once by build_fmu.py
     ap = argparse.ArgumentParser()

@@ -1,4 +1,4 @@
-"""One result schema for every engine (fjedr.result_schema).
+"""One result schema for every engine (fjedr.core.result_schema).
 
 The paper case (single_link_rig, its FMU-default preset) runs for 1 s through every
 engine: the in-process loop (delay 0 and 1), fjedr's fmpy master (Gauss-Seidel and
@@ -19,10 +19,10 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 from test_independent_masters import libcosim, oracle, read_result
 
-from fjedr.cosim import build_container, cosim, run_container
-from fjedr.result_schema import COLUMNS, column_spec, markdown_table, ordered, result_column, units_of
-from fjedr.sim import write_result
-from fjedr.ssp import build_loop_ssp, loop_fmu_names, shipped_ssd
+from fjedr.fmi.cosim import build_container, cosim, run_container
+from fjedr.core.result_schema import COLUMNS, column_spec, markdown_table, ordered, result_column, units_of
+from fjedr.sim.loop import write_result
+from fjedr.fmi.ssp import build_loop_ssp, loop_fmu_names, shipped_ssd
 
 REPO = Path(__file__).resolve().parent.parent
 LOOP, STOP, TS = "single_link_rig", 1.0, 0.01

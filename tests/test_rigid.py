@@ -6,9 +6,9 @@ import functools
 import numpy as np
 import pytest
 
-from fjedr.params import UrdfParams, load_plant
-from fjedr.plant import Plant
-from fjedr.rigid import Planar2Link, UrdfArm, make_rigid
+from fjedr.core.params import UrdfParams, load_plant
+from fjedr.core.plant import Plant
+from fjedr.core.rigid import Planar2Link, UrdfArm, make_rigid
 
 
 @functools.lru_cache(maxsize=None)

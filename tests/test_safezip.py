@@ -1,7 +1,7 @@
-"""fjedr.safezip: archives and referenced paths are checked before anything is unpacked or read.
+"""fjedr.core.safezip: archives and referenced paths are checked before anything is unpacked or read.
 
 Regression tests of issue 11: an .ssp member ``../../tmp/x`` handed to
-``fjedr.cosim.run_libcosim`` was written outside the unpack folder with no error; a 4 MB
+``fjedr.fmi.cosim.run_libcosim`` was written outside the unpack folder with no error; a 4 MB
 zip bomb unpacked to 2 GB; a plant file or an SSD binding could point the URDF anywhere.
 """
 from __future__ import annotations
@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from fjedr import safezip
-from fjedr.limits import LimitError
-from fjedr.params import MODELS_DIR, ParamError, load_plant
-from fjedr.safezip import ArchiveError, check_archive, extract, inside, read_member, relative_name
-from fjedr.ssp import read_ssd, shipped_ssd
+from fjedr.core import safezip
+from fjedr.core.limits import LimitError
+from fjedr.core.params import MODELS_DIR, ParamError, load_plant
+from fjedr.core.safezip import ArchiveError, check_archive, extract, inside, read_member, relative_name
+from fjedr.fmi.ssp import read_ssd, shipped_ssd
 
 SSD = shipped_ssd("single_link_rig").read_bytes()
 
@@ -47,7 +47,7 @@ def test_safe_names_are_normalised(name, rel):
 
 
 def test_zip_slip_member_is_refused_before_libcosim_sees_the_archive(tmp_path):
-    from fjedr.cosim import run_libcosim
+    from fjedr.fmi.cosim import run_libcosim
 
     work = tmp_path / "work"
     work.mkdir()
@@ -157,7 +157,7 @@ def test_ssd_component_source_must_stay_inside(tmp_path):
 
 
 def test_ssd_file_size_limit_and_devices(tmp_path, monkeypatch):
-    import fjedr.ssp as ssp
+    import fjedr.fmi.ssp as ssp
 
     monkeypatch.setattr(ssp, "MAX_SSD_BYTES", 100)
     with pytest.raises(ssp.SspError, match="larger than 100 bytes"):

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from fjedr.params import load_plant
-from fjedr.plant import sat
-from fjedr.presets import make_controller
-from fjedr.sim import column_names, simulate
+from fjedr.core.params import load_plant
+from fjedr.core.plant import sat
+from fjedr.core.presets import make_controller
+from fjedr.sim.loop import column_names, simulate
 
 
 @pytest.fixture(scope="module")
@@ -58,9 +58,9 @@ def test_column_names_follow_fmi_structured_naming():
 
 
 def test_fat_run_records_the_tracking_part_of_V():
-    from fjedr.controller import lyapunov
-    from fjedr.plant import Plant
-    from fjedr.presets import make_controller
+    from fjedr.core.controller import lyapunov
+    from fjedr.core.plant import Plant
+    from fjedr.core.presets import make_controller
 
     pp = load_plant("two_link_planar")
     ctrl, _, _ = make_controller("paper", pp, 0.01)

@@ -4,8 +4,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fjedr.params import ParamError, load_plant, perturb_plant
-from fjedr.study import (STUDIES_DIR, Sample, load_study, robustness_study, sample_controller_overrides,
+from fjedr.core.params import ParamError, load_plant, perturb_plant
+from fjedr.campaign.study import (STUDIES_DIR, Sample, load_study, robustness_study, sample_controller_overrides,
                          sample_plant, sample_x0, study_from_table)
 
 

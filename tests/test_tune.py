@@ -6,9 +6,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from fjedr import tune as T
-from fjedr.params import ParamError, load_plant, load_toml
-from fjedr.presets import make_controller
+from fjedr import tuning as T
+from fjedr.core.params import ParamError, load_plant, load_toml
+from fjedr.core.presets import make_controller
 
 
 def _summary(rms=0.01, mx=0.02, sat=0.0, finite=True, w=1.0):
@@ -98,7 +98,7 @@ def test_bad_inputs_raise_param_error(tmp_path):
 def test_search_keeps_the_start_when_nothing_is_better():
     """With one evaluation the search can only return its start."""
     p = load_plant("single_link_rig")
-    start = load_toml(T.__file__.replace("fjedr/tune.py", "models/single_link_rig.fat.toml"))
+    start = load_toml(T.__file__.replace("fjedr/tuning.py", "models/single_link_rig.fat.toml"))
     cases = T.make_cases(p, robust=0, disturbance=0.0)
     s = T.search(start, cases, max_evals=1, stop_time=4.0, log=lambda m: None)
     assert s["evaluations"] == 1
@@ -128,7 +128,7 @@ def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path, cap
     # the written preset costs no more than the start, measured again here on the same cases
     cases = T.make_cases(plant, robust=1, seed=1000)
     written = T.evaluate({k: v for k, v in load_toml(out).items()}, cases)
-    start = T.evaluate(load_toml(T.__file__.replace("fjedr/tune.py", "models/fat_paper.toml")), cases)
+    start = T.evaluate(load_toml(T.__file__.replace("fjedr/tuning.py", "models/fat_paper.toml")), cases)
     assert written["total"] <= start["total"] + 1e-12
     header_nominal = [ln for ln in text.splitlines() if ln.startswith("# Nominal:")][0]
     assert f"rms {written['summaries'][0]['rms_error'][0]:.4f} rad" in header_nominal
@@ -137,8 +137,9 @@ def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path, cap
 def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     """`fjedr tune` from the shipped rig preset: the preset it writes meets the controller issue's bounds
     nominally and, relaxed 2x, on acceptance plants the search never saw (seeds 1-4) and the disturbance."""
-    from fjedr.campaign import run_local, violations
-    from fjedr.study import robustness_study
+    from fjedr.campaign import run_local
+    from fjedr.core.acceptance import violations
+    from fjedr.campaign.study import robustness_study
 
     out = tmp_path / "rig.fat.toml"
     assert run_tune("--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",

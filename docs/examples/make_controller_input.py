@@ -11,7 +11,7 @@ file to the controller FMU alone reproduces the closed loop's commands (one row 
 import argparse
 from pathlib import Path
 
-from fjedr.cosim import cosim, default_fmus
+from fjedr.fmi.cosim import cosim, default_fmus
 
 HERE = Path(__file__).resolve().parent
 

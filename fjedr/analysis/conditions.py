@@ -5,9 +5,10 @@ import math
 
 import numpy as np
 
-from ..params import PlantParams
-from ..plant import Plant, make_disturbance, sat
-from .models import _reference_of
+from ..core.params import PlantParams
+from ..core.plant import Plant, make_disturbance, sat
+from .models import reference_of
+from ..core.controller import p_matrix
 
 
 def _fit_time_basis(Z, F):
@@ -32,7 +33,6 @@ def paper_conditions(plant_params: PlantParams, ctrl, res, ts: float) -> dict:
       the value the run reached (max over its second half, true states);
     * which assumptions the run violates.
     """
-    from ..controller import p_matrix
 
     n = plant_params.n
     plant = Plant(plant_params)
@@ -75,7 +75,7 @@ def paper_conditions(plant_params: PlantParams, ctrl, res, ts: float) -> dict:
     out["delta"] = float(delta)
 
     # signals of the error equations from the true states
-    ref = _reference_of(ctrl)
+    ref = reference_of(ctrl)
     R = [ref(x) for x in t]
     th_d = np.array([np.broadcast_to(r_[0], (n,)) for r_ in R])
     dth_d = np.array([np.broadcast_to(r_[1], (n,)) for r_ in R])

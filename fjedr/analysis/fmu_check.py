@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fmu_state
-from ..params import PlantParams, load_plant
-from ..plant import make_disturbance
+from ..fmi import fmu_state
+from ..core.params import PlantParams, load_plant
+from ..core.plant import make_disturbance
 from .models import plant_nlsys
 
 
@@ -30,14 +30,14 @@ reference, so it is compared against ``FMU_CHECK_FLOOR * max|J|`` instead of
 itself (an absolute error of at most 1e-9 max|J| at the tolerance)."""
 
 _FMU_TRUE_STATE = ("theta_true", "dtheta", "theta_m_true", "dtheta_m", "i_a")
-"""Plant FMU outputs holding the true state, in the order of :data:`fjedr.plant.STATE_NAMES`."""
+"""Plant FMU outputs holding the true state, in the order of :data:`fjedr.core.plant.STATE_NAMES`."""
 
 
 class PlantFmu:
     """A plant FMU loaded with fmpy whose state can be set to any plant state.
 
     The state is set through the FMU's own serialised state (header line + JSON, read
-    and written by :mod:`fjedr.fmu_state`): ``serializeFMUstate`` once after initialisation, then
+    and written by :mod:`fjedr.fmi.fmu_state`): ``serializeFMUstate`` once after initialisation, then
     for each evaluation the keys ``x`` (plant state), ``t``, ``k`` (time and sample
     index) and ``inputs`` (``u``, ``phi``) are replaced, the blob is handed back with
     ``deSerializeFMUstate`` / ``setFMUstate``, and ``doStep`` is called.  The new
@@ -64,7 +64,7 @@ class PlantFmu:
                              instanceName=f"fjedr_linear_check_{id(self)}")
         # A pythonfmu FMU runs its Python in this process: instantiating it puts its resources folder at the
         # front of sys.path and imports what it bundles (pythonfmu) from there.  Undo both, so that later
-        # imports in this process (e.g. fjedr.fmu_build -> pythonfmu.builder) find the installed packages
+        # imports in this process (e.g. fjedr.build.fmu_build -> pythonfmu.builder) find the installed packages
         # and not a copy inside the extracted folder, which close() removes.
         path_before, mods_before = list(sys.path), set(sys.modules)
         self.fmu.instantiate()
@@ -341,7 +341,7 @@ def fmu_linearization_check(plant_params, plant_fmu, x, u, t: float = 0.0, dt: f
             fm.close()
 
 
-def _fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say) -> dict:
+def fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say) -> dict:
     """:func:`fmu_linearization_check` at rest and at a few unsaturated analysis points of the run."""
     path = Path(fmu_dir) / f"fjedr_plant_{plant_params.name}.fmu"
     base = {"fmu": str(path), "criterion": None, "tolerance": FMU_CHECK_RTOL, "floor": FMU_CHECK_FLOOR}

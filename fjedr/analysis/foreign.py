@@ -40,11 +40,24 @@ from typing import Callable
 
 import numpy as np
 
-from .portmap import PortMap, as_port_map, own_names_map
+from ..build.fmu_build import controller_defaults
+from ..core.acceptance import Case
+from ..core.atomic import write_json
+from ..core.controller import FatController, load_controller
+from ..core.integrate import Integrator
+from ..core.plant import Plant, sat
+from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered
+from ..fmi.portmap import PortMap, as_port_map, own_names_map
+from ..fmi.cosim import CosimError, ExposedPlant, Slave, cosim, no_match_message
+from ..sim.loop import Result, column_names, summarize
+from .linearize import Recorder
+from .margins import loop_margins
+from .run import to_jsonable
+from .stepmap import discrete_controller_jacobian
 
 __all__ = ["FmuPlant", "InProcessPlant", "run_loop", "ForeignPlant", "tune_cases", "linear_check_foreign",
            "markov_parameters", "era", "analyze_foreign", "default_controller",
-           "perturbed_maps", "foreign_campaign", "add_arguments", "cmd_analyze_foreign", "cmd_campaign_foreign"]
+           "perturbed_maps", "add_arguments", "cmd_analyze_foreign"]
 
 PULSE = 1e-3
 """Voltage pulse delta (V) of the central differences (times max(1, |u_k|/u_max))."""
@@ -63,19 +76,17 @@ class FmuPlant:
     Parameters
     ----------
     path : path of the plant FMU
-    port_map : map path, :class:`fjedr.portmap.PortMap`, or None (fjedr's own names)
+    port_map : map path, :class:`fjedr.fmi.portmap.PortMap`, or None (fjedr's own names)
     parameters : mapping, optional
         Extra values set before initialisation (after the map's).
     """
 
     def __init__(self, path, port_map=None, parameters=None):
-        from .cosim import CosimError, _Slave, no_match_message
-
         self.path = Path(path)
         self._workdir = Path(tempfile.mkdtemp(prefix="fjedr_foreign_"))
         self._starts = 0
         self._slave = None
-        probe = _Slave("plant", self.path, self._workdir / "probe")
+        probe = Slave("plant", self.path, self._workdir / "probe")
         self.md = probe.md
         pm = as_port_map(port_map) or own_names_map(self.md)
         if pm is None:
@@ -103,11 +114,10 @@ class FmuPlant:
 
     def restart(self) -> None:
         """A fresh instance at t = 0 (for re-simulation)."""
-        from .cosim import _Slave
 
         self._slave.cleanup()
         self._starts += 1
-        self._begin(_Slave("plant", self.path, self._workdir / f"run{self._starts}"))
+        self._begin(Slave("plant", self.path, self._workdir / f"run{self._starts}"))
 
     def read(self) -> dict[str, np.ndarray]:
         """The mapped outputs now, in fjedr's units: ``theta``, ``theta_m``, ``dtheta`` (those mapped)."""
@@ -149,14 +159,11 @@ class FmuPlant:
 
 
 class InProcessPlant:
-    """fjedr's own plant model (:class:`fjedr.plant.Plant`, true states read) behind :class:`FmuPlant`'s interface."""
+    """fjedr's own plant model (:class:`fjedr.core.plant.Plant`, true states read) behind :class:`FmuPlant`'s interface."""
 
     can_get_state = True
 
     def __init__(self, plant_params):
-        from .integrate import Integrator
-        from .plant import Plant
-
         self.params = plant_params
         self.plant = Plant(plant_params)
         self.n = self.plant.n
@@ -172,8 +179,6 @@ class InProcessPlant:
         return {"theta": self.x[:n].copy(), "dtheta": self.x[n:2 * n].copy(), "theta_m": self.x[2 * n:3 * n].copy()}
 
     def step(self, t: float, dt: float, u) -> None:
-        from .plant import sat
-
         self.x = self._integ.step(self.x, dt, sat(np.asarray(u, float), self.plant.u_max), np.zeros(self.n))
 
     def snapshot(self):
@@ -248,8 +253,6 @@ def era(h: np.ndarray, rows: int = ERA_ROWS, rtol: float = ERA_RTOL, order: int 
 
 def _loop(Phi, Gamma, C, jac, ts):
     """Closed-loop matrix, its spectral radius and the sampled loop margins (broken at the plant input)."""
-    from .analysis import loop_margins
-
     Fc, Fy, Hc, Hy = jac["F_c"], jac["F_y"], jac["H_c"], jac["H_y"]
     n = Gamma.shape[1]
     M = np.block([[Phi + Gamma @ Hy @ C, Gamma @ Hc], [Fy @ C, Fc]])
@@ -267,16 +270,13 @@ def _loop(Phi, Gamma, C, jac, ts):
 def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: Callable[[int], None] | None = None):
     """The sampled loop of a fjedr controller (in process) with ``plant`` (FmuPlant or InProcessPlant).
 
-    The timing of :func:`fjedr.sim.simulate` (and of ``cosim``'s Gauss-Seidel order): the
+    The timing of :func:`fjedr.sim.loop.simulate` (and of ``cosim``'s Gauss-Seidel order): the
     outputs at t_k go to ``ctrl.step``, its u_k is held over [t_k, t_k+1].  ``on_sample(k)``
     is called after the controller's step at t_k, before the plant's.  Returns a
-    :class:`fjedr.sim.Result` with ``theta[i]``, ``theta_m[i]`` (and ``dtheta[i]`` where the
+    :class:`fjedr.sim.loop.Result` with ``theta[i]``, ``theta_m[i]`` (and ``dtheta[i]`` where the
     plant gives it), ``u[i]``, ``u_applied[i]`` (V sent) and the controller's diagnostics,
-    summarised by :func:`fjedr.sim.summarize` (u_max: the controller's).
+    summarised by :func:`fjedr.sim.loop.summarize` (u_max: the controller's).
     """
-    from .cosim import ExposedPlant
-    from .result_schema import DIAGNOSTIC_RENAMES, ordered
-    from .sim import Result, column_names, summarize
 
     n = plant.n
     steps = int(round(stop_time / ts))
@@ -319,7 +319,7 @@ def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: 
 class ForeignPlant:
     """A plant FMU with its port map as ``fjedr tune`` runs it: in process, with a candidate FAT controller.
 
-    Looks like a :class:`fjedr.params.PlantParams` to the tuner where it needs one: ``name``,
+    Looks like a :class:`fjedr.core.params.PlantParams` to the tuner where it needs one: ``name``,
     ``n`` and ``joint.r``, ``joint.u_max`` (the controller's transmission ratio and voltage
     limit, from the plant model the start preset belongs to, ``like``).
     """
@@ -360,7 +360,6 @@ def tune_cases(plant: ForeignPlant, robust: int = 3, seed: int = 1000, rel: floa
 
     No disturbance case: a black-box plant has no input for the disturbance phi of eq. (3).
     """
-    from .tune import Case
 
     return [Case("nominal", plant, 1.0)] + [Case(f"perturbed seed {seed + i}", plant.perturbed(rel, seed + i), 2.0)
                                            for i in range(1, robust + 1)]
@@ -383,8 +382,6 @@ def linear_check_foreign(plant: ForeignPlant, ctrl, ts: float = 0.01, stop_time:
 # --------------------------------------------------------------------------- the analysis
 def default_controller(n: int, ts: float, spec: str | None = None):
     """The FAT controller the controller FMU for n joints runs by default, or one from a controller TOML file."""
-    from .controller import FatController, load_controller
-    from .fmu_build import controller_defaults
 
     params, source = controller_defaults(n)
     if spec:
@@ -413,9 +410,6 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
     spectral_radius, gm_db, pm, dm, Ms, order, saturated), ``worst``, ``verdict``,
     ``run`` (tracking summary of the analysed run), ``timing_s``.
     """
-    from .analysis import discrete_controller_jacobian
-    from .analysis.linearize import _Recorder
-
     say = progress or (lambda msg: None)
     t0 = _time.perf_counter()
     n = plant.n
@@ -436,7 +430,7 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         if idx.size == 0 or idx[0] < 0 or idx[-1] > last:
             raise ValueError(f"analysis samples {idx.tolist()}: must lie in 0..{last} (the pulse window needs "
                              f"{count} samples after each)")
-    rec = _Recorder(ctrl, idx)
+    rec = Recorder(ctrl, idx)
     measured = ctrl.params.velocity == "measured"
     tokens = {}
     say(f"nominal run of {plant.label} for {stop_time:g} s")
@@ -518,53 +512,6 @@ def perturbed_maps(pm: PortMap, samples: int, rel: float, seed: int = 1) -> list
     return out
 
 
-def _run_fmu_case(name: str, controller_fmu: str, plant_fmu: str, pm: PortMap, values: dict, stop_time: float,
-                  step: float) -> dict:
-    """One campaign run through :func:`fjedr.cosim.cosim`; an exception becomes a ``failed`` record."""
-    import traceback
-
-    from .cosim import cosim
-
-    t0 = _time.perf_counter()
-    record = {"name": name, "plant": pm.name or Path(plant_fmu).stem, "controller": Path(controller_fmu).name,
-              "parameters": values}
-    try:
-        res = cosim(controller_fmu, plant_fmu, stop_time=stop_time, step=step, port_map=pm)
-    except Exception as exc:  # recorded, not fatal: the campaign goes on
-        record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
-    else:
-        s = dict(res.summary)
-        s.pop("plant_parameters", None)
-        record.update(status="ok", summary=s)
-    record["wall_time_s"] = _time.perf_counter() - t0
-    return record
-
-
-def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel: float = 0.2, seed: int = 1,
-                     stop_time: float = 20.0, step: float = 0.01, workers: int = 2, client=None) -> list[dict]:
-    """A robustness campaign on a plant FMU: :func:`perturbed_maps` run by cosim on a dask cluster.
-
-    Records in case order: ``name``, ``status``, the run's ``summary`` (or its
-    ``error``) and the perturbed ``parameters``; :func:`write_foreign_campaign` writes them.
-    """
-    from .campaign.execute import cluster_client
-
-    pm = as_port_map(port_map)
-    cases = perturbed_maps(pm, samples, rel, seed)
-    # without a client: a LocalCluster with dask's scratch space in a private folder
-    with cluster_client(None, workers, Path(tempfile.gettempdir()), client) as client:
-        futures = [client.submit(_run_fmu_case, name, str(controller_fmu), str(plant_fmu), m, values, stop_time,
-                                 step, pure=False) for name, m, values in cases]
-        records = []
-        for (name, _, values), fut in zip(cases, futures):
-            try:
-                records.append(fut.result())
-            except Exception as exc:  # the worker died with the task
-                records.append({"name": name, "status": "failed", "parameters": values,
-                                "error": f"{type(exc).__name__}: {exc} (task lost)"})
-        return records
-
-
 # --------------------------------------------------------------------------- command line
 def add_arguments(ap) -> None:
     """``--plant-fmu`` and ``--map`` for ``fjedr analyze`` and ``fjedr campaign``."""
@@ -583,8 +530,6 @@ def cmd_analyze_foreign(args) -> int:
     def progress(msg: str) -> None:
         print(f"[{_time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    from .cosim import CosimError
-
     spec = None if args.controller in ("fat", None) else args.controller
     try:
         with FmuPlant(args.plant_fmu, args.map) as plant:
@@ -597,9 +542,6 @@ def cmd_analyze_foreign(args) -> int:
     a["controller"] = source
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from .analysis import to_jsonable
-    from .atomic import write_json
-
     write_json(out / "analysis.json", to_jsonable(a))
     w, r = a["worst"], a["run"]
     print(a["verdict"])
@@ -609,63 +551,3 @@ def cmd_analyze_foreign(args) -> int:
     print(f"plant linearised {a['plant_linearisation']}")
     print(f"wrote {out / 'analysis.json'}")
     return 0
-
-
-def write_foreign_campaign(records: list[dict], out_dir, relax: float = 1.0) -> Path:
-    """``campaign.csv`` (one row per run, worst joint) and ``campaign.json`` (the full records), atomically."""
-    import csv
-    import io
-
-    from .atomic import strict_json, write_json, write_text
-    from .campaign import BOUNDS, violations
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    fields = ["name", "status", *BOUNDS, "max_abs_u", "violations", "error"]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=fields, restval="")
-    w.writeheader()
-    for r in records:
-        row = {"name": r["name"], "status": r["status"], "error": r.get("error", "")}
-        s = r.get("summary")
-        if s:
-            row.update({k: max(s[k]) for k in BOUNDS}, max_abs_u=max(s["max_abs_u"]),
-                       violations="; ".join(violations(s, relax)))
-            if row["violations"]:
-                row["status"] = "violation"
-        w.writerow(row)
-    write_text(out / "campaign.csv", buf.getvalue())
-    data, _ = strict_json({"relax": relax, "bounds": BOUNDS, "records": records})
-    write_json(out / "campaign.json", data)
-    return out
-
-
-def cmd_campaign_foreign(args) -> int:
-    """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
-    from .campaign import violations
-    from .cosim import default_fmus
-
-    if args.map is None:
-        from .params import ParamError
-
-        raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
-    pm = as_port_map(args.map)
-    controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
-    print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "
-          f"(+-{args.rel:.0%} on the {sum(isinstance(v, float) for v in pm.parameters.values())} Real parameters "
-          f"of {pm.source}) on {args.workers} dask workers", flush=True)
-    records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
-                               args.ts, args.workers)
-    out = write_foreign_campaign(records, args.out, args.relax)
-    ok = [r for r in records if r["status"] == "ok"]
-    bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
-    bad = {k: v for k, v in bad.items() if v}
-    failed = [r for r in records if r["status"] != "ok"]
-    for r in ok:
-        s = r["summary"]
-        print(f"  {r['name']}: rms|e| {max(s['rms_error']):.4f} rad, max|e| {max(s['max_abs_error']):.4f} rad"
-              + (f"  VIOLATES {'; '.join(bad[r['name']])}" if r["name"] in bad else ""))
-    for r in failed:
-        print(f"  {r['name']}: failed: {r['error']}")
-    print(f"{len(ok) - len(bad)}/{len(records)} runs meet the bounds x{args.relax:g} -> {out / 'campaign.csv'}")
-    return 0 if not bad and not failed else 1

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from .margins import _freqresp, loop_margins
-from .models import Models, _basis_at, _kind, controller_op
+from .margins import frequency_response, loop_margins
+from .models import Models, basis_at, controller_kind, controller_op
 from .sampled import sampled_loop
 from .stepmap import reduce_weight_modes
 
@@ -36,7 +36,7 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
 
     n = ctrl.n
     t = float(rec["t"])
-    kind = _kind(ctrl)
+    kind = controller_kind(ctrl)
     weights = models.weights if kind == "fat" else "frozen"
     # ---- continuous: plant and controller linearised separately, then the loop
     P = ct.linearize(models.plant_sys, x, np.concatenate((u_applied, phi)), t=t)
@@ -51,7 +51,7 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     w_slice = None
     removed_ct = np.zeros(0)
     if kind == "fat" and weights == "adaptive":
-        z = _basis_at(ctrl, t)
+        z = basis_at(ctrl, t)
         nf = models.ctrl_sys.fjedr_info["n_filter"]
         w_slice = slice(nf, Ak.shape[0])
         Ak, Bk, Ck, _, removed_ct = reduce_weight_modes(Ak, Bk, Ck, w_slice, z)
@@ -111,9 +111,9 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     out["_loop"] = {"continuous": [m.tolist() for m in (A_L, B_L, C_L, D_L)],
                     "sampled": [m.tolist() for m in (A_Ld, B_Ld, C_Ld, D_L)]}
     if bode_omega is not None:
-        Lw = _freqresp(A_L, B_L, C_L, D_L, 1j * bode_omega)
+        Lw = frequency_response(A_L, B_L, C_L, D_L, 1j * bode_omega)
         wd = bode_omega[bode_omega < math.pi / ts]
-        Lwd = _freqresp(A_Ld, B_Ld, C_Ld, D_L, np.exp(1j * wd * ts))
+        Lwd = frequency_response(A_Ld, B_Ld, C_Ld, D_L, np.exp(1j * wd * ts))
         out["_bode"] = {"t": t, "omega": bode_omega.tolist(),
                         "mag": [np.abs(Lw[:, i, i]).tolist() for i in range(n)],
                         "phase_deg": [np.degrees(np.unwrap(np.angle(Lw[:, i, i]))).tolist() for i in range(n)],
@@ -124,7 +124,7 @@ def linearize_point(models: Models, ctrl, rec: dict, x: np.ndarray, u_applied, p
     return out
 
 
-class _Recorder:
+class Recorder:
     """Wraps a controller in a run and keeps its state and inputs at chosen samples."""
 
     def __init__(self, ctrl, indices):
@@ -158,7 +158,7 @@ class _Recorder:
         return self.ctrl.diagnostics()
 
 
-def _segments(time, mask) -> list[list[float]]:
+def saturated_segments(time, mask) -> list[list[float]]:
     """[t_start, t_end] of the runs of True in ``mask`` (end = start of the next sample)."""
     segs = []
     dt = float(time[1] - time[0]) if time.size > 1 else 0.0

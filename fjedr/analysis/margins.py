@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 
-def _freqresp(A, B, C, D, s):
+def frequency_response(A, B, C, D, s):
     """C (sI - A)^-1 B + D at complex points s, shape (len(s), ny, nu)."""
     return _Response(A, B, C, D)(s)
 

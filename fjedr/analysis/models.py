@@ -5,14 +5,14 @@ variables, 1-based as in FMI structured naming (``theta[1]``, ``u[2]``; python-c
 matches ``theta`` to every ``theta[i]`` and ``theta[1:3]`` to a range of them):
 
 * :func:`plant_nlsys` -- eqs. (1)-(3).  States ``theta[i], dtheta[i], theta_m[i],
-  dtheta_m[i], i_a[i]`` (the order of :mod:`fjedr.plant`), inputs ``u[i]`` (V, the
+  dtheta_m[i], i_a[i]`` (the order of :mod:`fjedr.core.plant`), inputs ``u[i]`` (V, the
   voltage at the motor terminals) and ``phi[i]`` (V, disturbance of eq. 3), outputs
   ``theta[i], theta_m[i], dtheta[i]``.  The saturation (4) is identity unless the
   parameter ``plant_saturate`` is true: the linear models are valid only where the
   command is inside +-u_max, and the analysis marks the samples where it is not.
 * :func:`controller_nlsys` -- the continuous-time counterpart of a discrete
-  controller (:class:`~fjedr.controller.FatController` or
-  :class:`~fjedr.baseline.BaselineController`): inputs ``theta[i], theta_m[i]``
+  controller (:class:`~fjedr.core.controller.FatController` or
+  :class:`~fjedr.core.baseline.BaselineController`): inputs ``theta[i], theta_m[i]``
   (and ``dtheta[i]`` for a FAT controller with ``velocity = "measured"``), output
   ``u[i]``, the command before clipping.
 * :func:`closed_loop` -- ``control.interconnect`` of the two by signal name.
@@ -24,7 +24,7 @@ weights, shape (n, 2n+2, beta)) for the FAT controller.
 Continuous approximation of the discrete differentiators
 -------------------------------------------------------
 The controllers differentiate sampled angles with the backward-Euler filter
-``y_k = (tau y_{k-1} + x_k - x_{k-1}) / (tau + Ts)`` (:mod:`fjedr.differentiator`).
+``y_k = (tau y_{k-1} + x_k - x_{k-1}) / (tau + Ts)`` (:mod:`fjedr.core.differentiator`).
 Expanding its transfer function (z - 1) / ((tau + Ts) z - tau) for small s Ts gives
 ``s / (tau_eq s + 1)`` with ``tau_eq = tau + Ts/2`` (:func:`tau_equivalent`): the
 filter lag plus the half-sample lag of the backward difference (tau = 0: tau_eq =
@@ -41,7 +41,7 @@ FAT weights
 the values the run reached at each analysis point; the controller is then linear in
 its states and inputs at frozen time (the basis z(t) and the reference are
 evaluated at the point's time).  ``weights="adaptive"``: the weights are states with
-the update laws of :func:`fjedr.controller.weight_rates`.  At frozen time only the
+the update laws of :func:`fjedr.core.controller.weight_rates`.  At frozen time only the
 component of each weight row along z(t) affects the loop; the beta - 1 orthogonal
 components of every row are decoupled modes at ``-sigma/q`` (continuous) or
 ``1 - Ts sigma/q`` (sampled), i.e. at 0 / 1 with the paper's sigma = 0.  They are
@@ -56,8 +56,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..params import PlantParams, load_plant
-from ..plant import Plant, sat, unpack
+from ..core.params import PlantParams, load_plant
+from ..core.plant import Plant, sat, unpack
+from ..core.controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
 
 def signal_names(base: str, n: int) -> list[str]:
@@ -138,7 +139,7 @@ def plant_nlsys(plant, name: str = "plant"):
     return sys
 
 
-def _kind(ctrl) -> str:
+def controller_kind(ctrl) -> str:
     name = type(ctrl).__name__
     if name == "FatController":
         return "fat"
@@ -147,8 +148,8 @@ def _kind(ctrl) -> str:
     raise TypeError(f"no continuous-time model for a controller of type {name}")
 
 
-def _reference_of(ctrl):
-    ref = getattr(ctrl, "_ref", None) if _kind(ctrl) == "fat" else getattr(ctrl, "reference", None)
+def reference_of(ctrl):
+    ref = getattr(ctrl, "_ref", None) if controller_kind(ctrl) == "fat" else getattr(ctrl, "reference", None)
     return ref
 
 
@@ -186,10 +187,10 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
         ``w_md[i]`` (rad, low-pass of theta_md), then the weights ``W_D[j,k,b]``,
         ``W_C[j,k,b]``, ``W_g[j,b]``, ``W_eta[j,b]`` if ``weights = "adaptive"``.
         Laws: eqs. (7), (13), (15), (19) via the pure functions of
-        :mod:`fjedr.controller`, the differentiators as in :func:`tau_equivalent`.
+        :mod:`fjedr.core.controller`, the differentiators as in :func:`tau_equivalent`.
     """
-    kind = _kind(ctrl)
-    ref = reference or _reference_of(ctrl)
+    kind = controller_kind(ctrl)
+    ref = reference or reference_of(ctrl)
     if ref is None:
         raise ValueError("the controller has an external reference: pass reference=callable")
     if reference_input:
@@ -215,7 +216,7 @@ def _reference_at(ref: Callable, t, u, reference_input: bool):
 
 
 def _baseline_nlsys(ctrl, ref, name, reference_input=False):
-    """P-PI cascade of :class:`~fjedr.baseline.BaselineController` (see :func:`controller_nlsys`)."""
+    """P-PI cascade of :class:`~fjedr.core.baseline.BaselineController` (see :func:`controller_nlsys`)."""
     import control as ct
 
     n, ts = ctrl.n, ctrl.ts
@@ -250,8 +251,6 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     """FAT controller, eqs. (7), (13), (15), (19) (see :func:`controller_nlsys`)."""
     import control as ct
 
-    from ..controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
-
     n, ts = ctrl.n, ctrl.ts
     theta_n, thetam_n, u_n = signal_names("theta", n), signal_names("theta_m", n), signal_names("u", n)
     if weights not in ("frozen", "adaptive"):
@@ -274,7 +273,7 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
             w_v, w_md = x[:n], x[n:2 * n]
             dth = (th - w_v) / tv
         W = x[nf:].reshape(wshape) if nw else np.asarray(params.get("ctrl_W", W_default), float)
-        z = _basis_at(ctrl, t)
+        z = basis_at(ctrl, t)
         D_hat, C_hat, g_hat, eta_hat = estimates(W, z)
         th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,))
                                for a in _reference_at(ref, t, u, reference_input))
@@ -381,7 +380,7 @@ def controller_op(ctrl, state: dict, diag: dict, theta, weights: str = "frozen")
     the discrete controller computed; weights are those the step used.
     Returns ``(x_ctrl, params)``.
     """
-    kind = _kind(ctrl)
+    kind = controller_kind(ctrl)
     n, ts = ctrl.n, ctrl.ts
     if kind == "baseline":
         tq = tau_equivalent(ctrl.params.tau_v, ts)
@@ -399,7 +398,7 @@ def controller_op(ctrl, state: dict, diag: dict, theta, weights: str = "frozen")
     return np.concatenate(parts), {"ctrl_W": W}
 
 
-def _basis_at(ctrl, t) -> np.ndarray:
+def basis_at(ctrl, t) -> np.ndarray:
     """The FAT basis z(t) of the controller's gains (z[0] = 1), shape (beta,)."""
     g = ctrl.gains
     z = np.sin(g.kw * t + g.phase)

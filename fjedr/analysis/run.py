@@ -9,22 +9,22 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..atomic import strict_json
-from ..params import PlantParams, load_plant
-from ..plant import make_disturbance
+from ..core.atomic import strict_json
+from ..core.params import PlantParams, load_plant
+from ..core.plant import make_disturbance
 from .conditions import paper_conditions
-from .fmu_check import _fmu_check_along_run
-from .linearize import _Recorder, _segments, linearize_point
-from .models import Models, _kind, closed_loop, controller_nlsys, plant_nlsys
+from .fmu_check import fmu_check_along_run
+from .linearize import Recorder, saturated_segments, linearize_point
+from .models import Models, controller_kind, closed_loop, controller_nlsys, plant_nlsys
 from .sampled import ltv_growth
-from .verdict import (TRACK_MAX, TRACK_RMS, _closest_to_zero, _ltv_verdict, _run_stable, _run_tracks,
-                      _verdict, _verdict_reasons)
+from .verdict import (TRACK_MAX, TRACK_RMS, closest_to_zero, ltv_verdict, run_stable, run_tracks,
+                      loop_verdict, verdict_reasons)
+from ..core.presets import make_controller
+from ..sim.loop import simulate
 
 
 def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
     if isinstance(spec_or_obj, (str, Path)):
-        from ..presets import make_controller
-
         ctrl, label, kind = make_controller(str(spec_or_obj), plant_params, ts)
         return ctrl, label
     ctrl = spec_or_obj
@@ -38,7 +38,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
             fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
     """Linearised checks of the closed loop along a run, as plain data.
 
-    Runs the in-process closed loop (:func:`fjedr.sim.simulate`), keeping the
+    Runs the in-process closed loop (:func:`fjedr.sim.loop.simulate`), keeping the
     controller's state at ``points`` samples spread over (0, stop_time], and at each:
 
     * linearises plant (at the run's state and held voltage) and the continuous
@@ -57,7 +57,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
     ----------
     plant_params : PlantParams or str
     controller_spec_or_obj : str or controller
-        A :func:`fjedr.presets.make_controller` spec ("baseline", "fat", "paper",
+        A :func:`fjedr.core.presets.make_controller` spec ("baseline", "fat", "paper",
         a TOML path) or a controller object (it is reset).
     stop_time, ts : float
         Run length and controller sample time, s.
@@ -73,7 +73,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
         of the time-varying linearisation, without the frozen-time assumption.
         About 2-5 ms per sample.
     return_result : bool
-        Also return the run's :class:`fjedr.sim.Result`.
+        Also return the run's :class:`fjedr.sim.loop.Result`.
     fmu_dir : path, optional
         Directory with the plant FMU ``fjedr_plant_<plant name>.fmu``: cross-check
         the plant linearisation against finite differences of the FMU
@@ -94,7 +94,7 @@ def analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: f
         whether the verdict agrees); ``model`` (the modelling choices); ``timing_s``;
         ``fmu_check`` (None without ``fmu_dir``).
     """
-    out, res, _ = _analyze(plant_params, controller_spec_or_obj, stop_time=stop_time, ts=ts, points=points,
+    out, res, _ = analyze_with_run(plant_params, controller_spec_or_obj, stop_time=stop_time, ts=ts, points=points,
                            weights=weights, bode_points=bode_points, ltv=ltv, fmu_dir=fmu_dir,
                            fmu_points=fmu_points, progress=progress)
     return (out, res) if return_result else out
@@ -114,11 +114,10 @@ class RunContext:
     ts: float
 
 
-def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
+def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: float = 0.01, points: int = 50,
             weights: str = "frozen", bode_points: int = 3, ltv: bool = False,
             fmu_dir=None, fmu_points: int = 3, progress: Callable[[str], None] | None = None):
     """:func:`analyze`, also returning the run and its :class:`RunContext`."""
-    from ..sim import simulate
 
     say = progress or (lambda msg: None)
     t_start = _time.perf_counter()
@@ -126,11 +125,11 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
         plant_params = load_plant(plant_params)
     ctrl, label = _controller_from(controller_spec_or_obj, plant_params, ts)
     ctrl.reset()
-    kind = _kind(ctrl)
+    kind = controller_kind(ctrl)
     n = plant_params.n
     steps = int(round(stop_time / ts))
     idx = np.unique(np.round(np.linspace(1, steps, points)).astype(int))
-    rec = _Recorder(ctrl, range(1, steps + 1) if ltv else idx)
+    rec = Recorder(ctrl, range(1, steps + 1) if ltv else idx)
     measured = kind == "fat" and ctrl.params.velocity == "measured"
     say(f"running {label} on {plant_params.name} for {stop_time:g} s at Ts = {ts * 1e3:g} ms")
     res = simulate(plant_params, rec, stop_time=stop_time, ts=ts, velocity_measured=measured)
@@ -182,8 +181,8 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
     mre = np.array([p["max_real_eig"] for p in rows])
     tt = np.array([p["t"] for p in rows])
     sat_pts = np.array([p["saturated"] for p in rows])
-    verdict, verdict_class, growth = _verdict(tt, rho, sat_pts, ts, sampled=True)
-    verdict_ct, verdict_ct_class, _ = _verdict(tt, mre, sat_pts, ts, sampled=False)
+    verdict, verdict_class, growth = loop_verdict(tt, rho, sat_pts, ts, sampled=True)
+    verdict_ct, verdict_ct_class, _ = loop_verdict(tt, mre, sat_pts, ts, sampled=False)
 
     def worst(key, fn):
         # no finite value: infinite margins if the loop was stable somewhere, else none at all (NaN)
@@ -191,7 +190,7 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
         stable_flag = "loop_stable_sampled" if key.endswith("_sampled") else "loop_stable"
         return fn(vals) if vals else (math.inf if any(p[stable_flag] for p in rows) else math.nan)
 
-    run_stable = _run_stable(res.summary)
+    run_stable = run_stable(res.summary)
     verdict_stable = verdict_class != "unstable"
     out = {
         "plant": plant_params.name,
@@ -214,16 +213,16 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
             "zoh_delay_s": ts / 2,
         },
         "points": rows,
-        "saturation": {"fraction": float(np.mean(over)), "segments": _segments(res.time, over),
+        "saturation": {"fraction": float(np.mean(over)), "segments": saturated_segments(res.time, over),
                        "points_saturated": int(sat_pts.sum())},
         "worst": {
             "max_real_eig": float(mre.max()),
             "spectral_radius": float(rho.max()),
             "t_max_spectral_radius": float(tt[int(np.argmax(rho))]),
-            "gm_db": worst("gm_db", _closest_to_zero), "pm": worst("pm", min), "dm": worst("dm", min),
+            "gm_db": worst("gm_db", closest_to_zero), "pm": worst("pm", min), "dm": worst("dm", min),
             "Ms": worst("Ms", max),
             "gm_db_sampled": math.nan if not any(p["loop_stable_sampled"] for p in rows) else
-            _closest_to_zero([20 * math.log10(p["gm_sampled"]) for p in rows
+            closest_to_zero([20 * math.log10(p["gm_sampled"]) for p in rows
                                                if np.isfinite(p["gm_sampled"]) and p["gm_sampled"] > 0]),
             "pm_sampled": worst("pm_sampled", min), "dm_sampled": worst("dm_sampled", min),
             "Ms_sampled": worst("Ms_sampled", max),
@@ -236,13 +235,13 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
         "verdict_continuous": verdict_ct,
         "verdict_continuous_class": verdict_ct_class,
         "ltv": ltv_out,
-        "verdict_ltv": (None if ltv_out is None else _ltv_verdict(ltv_out)),
+        "verdict_ltv": (None if ltv_out is None else ltv_verdict(ltv_out)),
         "run": {**{k_: res.summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
                                                   "saturation_fraction")},
                 "stable": run_stable,
                 "agrees_with_verdict": bool(run_stable == verdict_stable),
                 "stable_rule": "finite and max |e| over the second half < 0.25 rad",
-                "tracks": _run_tracks(res.summary),
+                "tracks": run_tracks(res.summary),
                 "tracking_rule": f"rms|e| <= {TRACK_RMS:g} rad and max|e| <= {TRACK_MAX:g} rad over the second half"},
     }
     out["worst"]["delay_margin_vs_zoh"] = (None if not np.isfinite(out["worst"]["dm"])
@@ -251,13 +250,13 @@ def _analyze(plant_params, controller_spec_or_obj, stop_time: float = 20.0, ts: 
     out["worst_loop"] = {"t": float(tt[int(np.argmax(rho))]), "ts": ts, **loops[int(np.argmax(rho))]}
     out["fmu_check"] = None
     if fmu_dir is not None:
-        out["fmu_check"] = _fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)
+        out["fmu_check"] = fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)
     if kind == "fat":
         out["paper_conditions"] = paper_conditions(plant_params, ctrl, res, ts)
     else:
         out["paper_conditions"] = None
         out["paper_conditions_note"] = "the paper's conditions (27)-(38) concern the FAT controller only"
-    out["verdict_reasons"] = _verdict_reasons(out, ctrl, kind, ts)
+    out["verdict_reasons"] = verdict_reasons(out, ctrl, kind, ts)
     out["timing_s"] = {"run": t_run, "total": _time.perf_counter() - t_start, "points": len(rows)}
     return out, res, RunContext(plant_params, ctrl, models, rec.records, X, UA, phi_f, ts)
 

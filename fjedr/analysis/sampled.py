@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from .models import Models, _basis_at
+from .models import Models, basis_at
 from .stepmap import discrete_controller_jacobian, reduce_weight_modes
 
 
@@ -82,7 +82,7 @@ def ltv_growth(models: Models, ctrl, records: dict, X, UA, ts: float, marks, wei
         Cfull = np.asarray(lin.C, float)
         sd = sampled_loop(ctrl, r, np.asarray(lin.A, float), np.asarray(lin.B, float)[:, :n],
                           Cfull[:models.ctrl_sys.ninputs], ts, weights=weights,
-                          z=_basis_at(ctrl, r["t"]) if weights == "adaptive" else None, reduce=False)
+                          z=basis_at(ctrl, r["t"]) if weights == "adaptive" else None, reduce=False)
         M = sd["M"]
         if Q is None:
             Q, logs = np.eye(M.shape[0]), np.zeros(M.shape[0])

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import _kind
+from .models import controller_kind
 
 
 _NOT_STATE = frozenset({"last", "ts", "kind", "version"})
@@ -97,7 +97,7 @@ def discrete_controller_jacobian(ctrl, state: dict, t: float, theta, theta_m, dt
     dict with F_c, F_y, H_c, H_y (arrays), ``spec`` (state layout), ``c0``,
     ``u0`` (unclipped command at the point) and ``W_slice`` (weights in c, or None).
     """
-    kind = _kind(ctrl)
+    kind = controller_kind(ctrl)
     n = ctrl.n
     exclude = ("W",) if (kind == "fat" and weights == "frozen") else ()
     c0, spec = flatten_state(state, exclude)

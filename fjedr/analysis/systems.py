@@ -23,8 +23,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .models import _basis_at, closed_loop, controller_nlsys, controller_op, open_loop, signal_names
-from .run import RunContext, _analyze
+from .models import basis_at, closed_loop, controller_nlsys, controller_op, open_loop, signal_names
+from .run import RunContext, analyze_with_run
 from .sampled import sampled_loop
 
 __all__ = ["Analysis", "analysis_of"]
@@ -32,7 +32,7 @@ __all__ = ["Analysis", "analysis_of"]
 
 def analysis_of(plant, controller="fat", **kwargs) -> "Analysis":
     """:func:`fjedr.analysis.analyze` with its python-control systems; keyword arguments as there."""
-    data, result, context = _analyze(plant, controller, **kwargs)
+    data, result, context = analyze_with_run(plant, controller, **kwargs)
     return Analysis(data, result, context)
 
 
@@ -43,7 +43,7 @@ class Analysis(Mapping):
     ----------
     data : dict
         What :func:`fjedr.analysis.analyze` returns (``analysis["verdict"]`` is ``analysis.data["verdict"]``).
-    result : fjedr.sim.Result
+    result : fjedr.sim.loop.Result
         The analysed in-process run.
     times : ndarray
         The analysed times, s.
@@ -143,7 +143,7 @@ class Analysis(Mapping):
         P = self.plant(t)
         n = self._c.plant_params.n
         ny = self._c.models.ctrl_sys.ninputs
-        z = _basis_at(self._c.ctrl, rec["t"]) if self._weights() == "adaptive" else None
+        z = basis_at(self._c.ctrl, rec["t"]) if self._weights() == "adaptive" else None
         sd = sampled_loop(self._c.ctrl, rec, np.asarray(P.A, float), np.asarray(P.B, float)[:, :n],
                           np.asarray(P.C, float)[:ny], self.ts, self._weights(), z, reduce=False)
         sd["Cy"], sd["y_names"] = np.asarray(P.C, float)[:ny], list(P.output_labels[:ny])

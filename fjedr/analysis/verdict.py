@@ -5,19 +5,19 @@ import math
 
 import numpy as np
 
-from ..campaign import BOUNDS
+from ..core.acceptance import BOUNDS
 
 
 TRACK_RMS, TRACK_MAX = BOUNDS["rms_error"], BOUNDS["max_abs_error"]
 """Tracking bounds (rad) on rms|e| and max|e| over the run's second half (10-20 s of the paper's run)."""
 
 
-def _run_tracks(summary: dict) -> bool:
+def run_tracks(summary: dict) -> bool:
     return bool(summary.get("finite", False) and max(summary.get("rms_error", [math.inf])) <= TRACK_RMS
                 and max(summary.get("max_abs_error", [math.inf])) <= TRACK_MAX)
 
 
-def _verdict_reasons(out: dict, ctrl, kind: str, ts: float) -> list[str]:
+def verdict_reasons(out: dict, ctrl, kind: str, ts: float) -> list[str]:
     """Why the loop behaves as it does, in numbers: saturation, the S-loop pole, the spectral radius."""
     reasons = []
     frac = out["saturation"]["fraction"]
@@ -49,7 +49,7 @@ def _verdict_reasons(out: dict, ctrl, kind: str, ts: float) -> list[str]:
     return reasons
 
 
-def _run_stable(summary: dict) -> bool:
+def run_stable(summary: dict) -> bool:
     """Heuristic for "the run stayed stable": finite, and |e| over the second half below 0.25 rad."""
     return bool(summary.get("finite", False) and max(summary.get("max_abs_error", [math.inf])) < 0.25)
 
@@ -58,7 +58,7 @@ LTV_RATE_LIMIT = 0.05
 """Finite-time Lyapunov exponent (1/s) over the run's second half above which perturbations are said to grow."""
 
 
-def _ltv_verdict(lt: dict) -> str:
+def ltv_verdict(lt: dict) -> str:
     r = lt["lyapunov_rate_second_half"]
     if r > LTV_RATE_LIMIT:
         return (f"linearised sampled loop along the trajectory: perturbations grow, largest finite-time Lyapunov "
@@ -67,7 +67,7 @@ def _ltv_verdict(lt: dict) -> str:
             f"exponent {r:.3g} 1/s over the second half (limit {LTV_RATE_LIMIT:g} 1/s)")
 
 
-def _closest_to_zero(vals):
+def closest_to_zero(vals):
     """The value of smallest magnitude (worst gain margin in dB, up or down); inf if none."""
     vals = list(vals)
     return min(vals, key=abs) if vals else math.inf
@@ -77,7 +77,7 @@ GROWTH_LIMIT = 2.0
 """Frozen-time growth factor over a segment above which the verdict says "unstable"."""
 
 
-def _verdict(tt, vals, sat_pts, ts: float, sampled: bool):
+def loop_verdict(tt, vals, sat_pts, ts: float, sampled: bool):
     """Verdict text and class ("stable", "marginal", "unstable") from values along the run.
 
     ``vals`` are spectral radii (sampled) or max real parts (1/s, continuous).  Each

@@ -3,7 +3,13 @@ from __future__ import annotations
 
 import argparse
 
-from ..argtypes import int_at_least, positive_float
+from ..core.argtypes import int_at_least, positive_float
+from ..analysis.foreign import add_arguments as add_foreign_arguments
+from .foreign import cmd_campaign_foreign
+from ..core.params import ParamError
+from .execute import run_campaign
+from .study import load_study, robustness_study
+from .summary import write_outputs
 
 __all__ = ["add_arguments", "cmd_campaign", "LEGACY_DEFAULTS"]
 
@@ -62,7 +68,6 @@ def add_arguments(ap) -> None:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-figures", action="store_true", help="summary.json, campaign.csv and index.html only")
     ap.add_argument("--out", default="out/campaign", help="output folder; the same folder resumes (default: out/campaign/)")
-    from ..foreign import add_arguments as add_foreign_arguments
 
     f = ap.add_argument_group("a plant FMU of your own (docs/foreign_plants.md): its map's [parameters] varied by --rel")
     add_foreign_arguments(f)
@@ -71,9 +76,6 @@ def add_arguments(ap) -> None:
 
 
 def _study(args):
-    from ..params import ParamError
-    from ..study import load_study, robustness_study
-
     given = getattr(args, "given", [])
     if args.study:
         if given:
@@ -88,11 +90,8 @@ def _study(args):
 
 def cmd_campaign(args) -> int:
     """Run the study; exit 0 if every run met the bounds, 1 on violations or failures, 130 if interrupted."""
-    from .execute import run_campaign
-    from .summary import write_outputs
 
-    if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.foreign
-        from ..foreign import cmd_campaign_foreign
+    if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.analysis.foreign
 
         return cmd_campaign_foreign(args)
     study = _study(args)

@@ -21,9 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..study import Study
+from .study import Study
 from .runs import run_chunk
 from .store import ResultStore
+from ..core.params import ParamError
 
 __all__ = ["run_campaign", "run_local", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
 
@@ -47,8 +48,6 @@ def resolve_engine(study: Study, engine: str | None = None) -> str:
     ``fmu`` needs the study's FMUs (else a ParamError)."""
     engine = engine or study.engine
     if engine == "fmu" and not (study.plant_fmu and study.controller_fmu):
-        from ..params import ParamError
-
         raise ParamError(study.source, "plant.fmu", study.plant_fmu, "the fmu engine needs plant.fmu and "
                          "plant.controller_fmu in the study (FMUs built by fjedr build-fmu)")
     if engine == "auto":

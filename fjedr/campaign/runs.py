@@ -2,12 +2,12 @@
 
 Engines:
 
-* ``perrun``: :func:`fjedr.sim.simulate` per job;
-* ``batch``: the jobs of the chunk that share a :func:`fjedr.batch.batch_key` are
-  integrated together by :func:`fjedr.batch.simulate_batch` (the rest, and any
+* ``perrun``: :func:`fjedr.sim.loop.simulate` per job;
+* ``batch``: the jobs of the chunk that share a :func:`fjedr.sim.batch.batch_key` are
+  integrated together by :func:`fjedr.sim.batch.simulate_batch` (the rest, and any
   member that diverged, run per job so that their records are the per-run ones);
 * ``auto``: ``batch`` (the same rows, faster where it applies);
-* ``fmu``: :func:`fjedr.cosim.cosim` of the study's controller and plant FMUs per
+* ``fmu``: :func:`fjedr.fmi.cosim.cosim` of the study's controller and plant FMUs per
   job, the sampled plant and controller parameters set as FMU start values.
 
 A record: sample id and name, controller label, the sampled values, status
@@ -20,9 +20,17 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..params import ParamError, load_toml
-from ..study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
-from .bounds import violations
+from ..core.params import ParamError, load_toml
+from .study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
+from ..core.acceptance import violations
+from ..core.controller import FatController, FatParams, load_controller
+from ..core.integrate import Integrator
+from ..core.plant import Plant, RunawayError
+from ..core.presets import controller_file, make_controller
+from ..fmi.cosim import cosim
+from ..fmi.ssp import fmu_parameter_values
+from ..sim.batch import BatchTimeout, batch_key, simulate_batch
+from ..sim.loop import simulate
 
 __all__ = ["run_chunk", "build_controller", "RunTimeout"]
 
@@ -48,13 +56,11 @@ class _Deadline:
 
 def build_controller(study: Study, label: str, plant, sample: Sample):
     """The controller ``label`` of the study for one sample's plant, with the sample's gain overrides."""
-    from ..presets import controller_file, make_controller
 
     spec = dict(study.controllers)[label]
     if not any(d.quantity.startswith("controller.") for d in study.dims) and not any(
             q.startswith("controller.") for _, vals in study.cases for q in vals):
         return make_controller(spec, plant, study.ts)[0]
-    from ..controller import FatController, FatParams, load_controller
 
     path = controller_file(spec, plant)
     data = load_toml(path) if path else {}
@@ -82,7 +88,6 @@ def _finish(study: Study, rec: dict, summary: dict, t0: float) -> dict:
 
 def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
     """A run that raised: ``timeout``, ``violation`` for a runaway (the loop diverged), else ``failed``."""
-    from ..plant import RunawayError
 
     status = ("timeout" if isinstance(exc, TimeoutError) else "violation" if isinstance(exc, RunawayError)
               else "failed")
@@ -92,8 +97,6 @@ def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
 
 
 def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun") -> dict:
-    from ..sim import simulate
-
     t0 = time.perf_counter()
     rec = _record(study, sample, label, engine)
     try:
@@ -114,8 +117,6 @@ _FMU_CHECKED: set = set()
 
 def _cosim(study: Study, plant, ctrl, x0):
     """One run through the study's FMUs (``plant.fmu``, ``plant.controller_fmu``), parameters as start values."""
-    from ..cosim import cosim
-    from ..ssp import fmu_parameter_values
 
     if not study.plant_fmu or not study.controller_fmu:
         raise ParamError(study.source, "plant.fmu", study.plant_fmu,
@@ -142,10 +143,6 @@ def _cosim(study: Study, plant, ctrl, x0):
 
 
 def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
-    from ..batch import BatchTimeout, batch_key, simulate_batch
-    from ..integrate import Integrator
-    from ..plant import Plant
-
     records: dict[int, dict] = {}
     groups: dict = {}
     for i, (sample, label) in enumerate(jobs):

@@ -18,8 +18,8 @@ import math
 import sqlite3
 from pathlib import Path
 
-from ..atomic import strict_json
-from ..params import ParamError
+from ..core.atomic import strict_json
+from ..core.params import ParamError
 
 __all__ = ["ResultStore", "STATUSES", "DONE_STATUSES"]
 

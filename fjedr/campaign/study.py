@@ -2,7 +2,7 @@
 
 A study names a plant, the controllers to compare, the run settings and the
 uncertain quantities with their distributions; :func:`load_study` reads and
-validates one (every problem is one :class:`~fjedr.params.ParamError`: file, key,
+validates one (every problem is one :class:`~fjedr.core.params.ParamError`: file, key,
 value, rule), :meth:`Study.samples` draws the sample table (deterministic for the
 seed), :func:`sample_plant` / :func:`sample_controller_overrides` /
 :func:`sample_x0` turn one sample into the objects a run needs.  The format is
@@ -14,8 +14,8 @@ Sampling (``sampling``):
   ``numpy.random.default_rng(seed + i - 1)``, one uniform number per dimension in
   the order of the ``[[uncertain]]`` entries (per joint within an entry).  So a
   sample does not depend on how many are drawn (a campaign can be extended), and
-  a relative-uniform study over :data:`fjedr.params.PERTURBED_JOINT_KEYS` and the
-  rigid parameters reproduces :func:`fjedr.params.perturb_plant` of seed
+  a relative-uniform study over :data:`fjedr.core.params.PERTURBED_JOINT_KEYS` and the
+  rigid parameters reproduces :func:`fjedr.core.params.perturb_plant` of seed
   ``seed + i - 1`` exactly (the robustness study of the command-line flags).
 * ``lhs``: Latin hypercube of ``samples`` points from ``default_rng(seed)``: per
   dimension, one point in each of ``samples`` equal strata of the unit interval,
@@ -45,8 +45,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .params import (MODELS_DIR, PERTURBED_JOINT_KEYS, JointParams, ParamError, load_toml, plant_from_dict,
+from ..core.params import (MODELS_DIR, PERTURBED_JOINT_KEYS, JointParams, ParamError, load_toml, plant_from_dict,
                      resolve_model_file, shipped_plant_models)
+from ..core.controller import FatParams
+from ..core.presets import CONTROLLER_NAMES, controller_file
 
 __all__ = ["Dimension", "Study", "Sample", "load_study", "study_from_table", "robustness_study",
            "sample_plant", "sample_controller_overrides", "sample_x0", "SAMPLINGS", "DISTRIBUTIONS",
@@ -58,7 +60,7 @@ STUDIES_DIR = MODELS_DIR / "studies"
 SAMPLINGS = ("montecarlo", "lhs", "grid")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 ENGINES = ("auto", "batch", "perrun", "fmu")
-"""auto: the batched engine where it applies (:func:`fjedr.batch.batchable`), else perrun."""
+"""auto: the batched engine where it applies (:func:`fjedr.sim.batch.batchable`), else perrun."""
 
 _SCALAR_QUANTITIES = {
     "measurement.quantum": "nonnegative", "measurement.quantum_m": "nonnegative",
@@ -160,7 +162,7 @@ class Study:
 
     @property
     def plant(self):
-        """The nominal plant (:class:`~fjedr.params.PlantParams`)."""
+        """The nominal plant (:class:`~fjedr.core.params.PlantParams`)."""
         return plant_from_dict(self.plant_table, file=self.plant_file)
 
     def samples(self) -> list[Sample]:
@@ -378,8 +380,6 @@ def _plant_source(file, base: Path, plant: Mapping):
 
 
 def _controllers(file, base: Path, raw, plant) -> tuple:
-    from .presets import CONTROLLER_NAMES, controller_file
-
     if isinstance(raw, list):
         raw = {str(s) if s in CONTROLLER_NAMES else Path(str(s)).stem: s for s in raw}
     raw = _table(file, "controllers", raw)
@@ -467,8 +467,6 @@ def _check_quantity(file, key, q: str, plant) -> None:
     if section == "rigid" and plant.kind != "urdf" and name in {f.name for f in dataclasses.fields(plant.rigid)}:
         return
     if section == "controller" and name:
-        from .controller import FatParams
-
         fields = {f.name for f in dataclasses.fields(FatParams) if f.metadata.get("vector") == "broadcast"}
         if name in fields:
             return
@@ -595,7 +593,7 @@ def robustness_study(plant_spec: str = "single_link_rig", controller: str = "fat
     """The robustness study of the command-line flags (``fjedr campaign --plant ... --rel ...``).
 
     Nominal plant, ``samples`` plants with every uncertain parameter scaled by
-    U(1 - rel, 1 + rel) (equal to :func:`fjedr.params.perturb_plant` of seeds seed ..
+    U(1 - rel, 1 + rel) (equal to :func:`fjedr.core.params.perturb_plant` of seeds seed ..
     seed + samples - 1), and the nominal plant with a constant disturbance of
     ``disturbance`` times u_max (none if 0); ``delay`` samples of command delay (0 or 1).
     Invalid values raise the flag's ParamError.

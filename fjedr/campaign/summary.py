@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import strict_json, write_text
-from .bounds import BOUNDS
+from ..core.atomic import strict_json, write_text
+from ..core.acceptance import BOUNDS
 from .store import METRIC_COLUMNS
 
 __all__ = ["controller_statistics", "influence", "write_outputs"]

@@ -6,9 +6,27 @@ import sys
 
 import numpy as np
 
-from . import __version__
-from .argtypes import int_at_least, out_dir, positive_float
+from .._version import __version__
+from ..core.argtypes import int_at_least, out_dir, positive_float
 from .console import detail, info
+from ..build.native_fmu import build_native
+from ..build.fmu_build import build_all, plant_models
+from ..core.extras import missing_extra_message
+from ..core.params import ParamError, load_plant
+from ..core.plant import RunawayError
+from ..core.presets import make_controller
+from ..fmi.cosim import add_arguments as add_cosim_arguments, cmd_cosim as run, cosim
+from ..fmi.portmap import cmd_map_template as run
+from ..fmi.ssp import LOOPS, build_loop_ssp, fmu_parameter_values
+from ..report.ablate import add_ablate_arguments, cmd_ablate as run
+from ..report.analysis_report import add_analyze_arguments, cmd_analyze as run, write_report
+from ..report.figures import paper_figures
+from ..report.plot import add_arguments as add_plot_arguments, cmd_plot as run
+from ..sim.loop import sample_count, simulate, write_result
+from ..analysis import analyze
+from ..campaign import add_arguments as add_campaign_arguments, cmd_campaign as run
+from ..tuning import add_tune_arguments, cmd_tune as run
+from .console import NORMAL, QUIET, quiet_stderr, set_verbosity
 
 __all__ = ["main"]
 
@@ -30,10 +48,6 @@ def _print_summary(label: str, s: dict) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from .params import load_plant
-    from .presets import make_controller
-    from .sim import simulate, write_result
-
     plant = load_plant(args.plant)
     ctrl, label, kind = make_controller(args.controller, plant, args.ts)
     res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
@@ -49,8 +63,6 @@ REPRODUCE_PRESETS = (("fat", "tuned"), ("paper", "paper"))
 
 def _check_fmu_plant(plant) -> None:
     """The FMU engine of ``reproduce`` needs a shipped model (its plant FMU); else one line, exit 2."""
-    from .fmu_build import plant_models
-    from .params import ParamError
 
     if plant.name not in plant_models():
         raise ParamError("--plant", "--plant", plant.name, "the FMU engine needs a shipped model "
@@ -59,7 +71,6 @@ def _check_fmu_plant(plant) -> None:
 
 def _reproduce_fmus(plant, out):
     """Build the controller FMU for plant.n joints and the plant FMU into ``out`` (fresh every time)."""
-    from .fmu_build import build_all
 
     _check_fmu_plant(plant)
     info(f"building the FMUs into {out} ...")
@@ -72,17 +83,11 @@ def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
 
     Returns the run's summary and the analysis verdict (None without analysis).
     """
-    from .figures import paper_figures
-    from .presets import make_controller
-    from .sim import simulate, write_result
 
     ctrl, _, kind = make_controller(preset, plant, args.ts)
     extra = {"controller": label, "controller_kind": kind, "engine": args.engine}
     verdict = None
     if args.points > 0:
-        from .analysis import analyze
-        from .report import write_report
-
         info(f"  linearising the loop at {args.points} points ...")
         # analyze runs the in-process loop itself; that run is the oracle of the FMU check too
         analysis, oracle = analyze(plant, preset, stop_time=args.stop_time, ts=args.ts, points=args.points,
@@ -95,9 +100,6 @@ def _reproduce_run(plant, preset: str, label: str, args, fmus, out):
         oracle = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
     res = oracle
     if fmus:
-        from .cosim import cosim
-        from .ssp import fmu_parameter_values
-
         start = {"Ts": args.ts, **fmu_parameter_values(ctrl.params)}
         res = cosim(fmus[0], fmus[1], stop_time=args.stop_time, step=args.ts, order="gauss-seidel",
                     parameters={"controller": start})
@@ -120,9 +122,6 @@ def cmd_reproduce(args) -> int:
     """Section 5 of the paper: single_link_rig, theta(0) = 0, 20 s, Ts = 10 ms, tuned and paper presets."""
     from pathlib import Path
 
-    from .params import load_plant
-    from .presets import make_controller
-
     plant = load_plant(args.plant)
     out = Path(args.out)
     if args.engine == "fmu":
@@ -142,7 +141,7 @@ def cmd_reproduce(args) -> int:
 
 
 def _reference_text(ref, n: int) -> str:
-    """theta_d(t) of a :class:`fjedr.reference.ReferenceParams`, as ``reproduce`` prints it (per joint if they differ)."""
+    """theta_d(t) of a :class:`fjedr.core.reference.ReferenceParams`, as ``reproduce`` prints it (per joint if they differ)."""
     if ref.kind == "sinusoid":
         c, a, f = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.offset, ref.amplitude, ref.frequency))
         parts = [f"{c[i]:g} - {a[i]:g} sin(2 pi {f[i]:g} t)" for i in range(n)]
@@ -158,12 +157,8 @@ def _reference_text(ref, n: int) -> str:
 
 def cmd_build_fmu(args) -> int:
     """Every FMU, and one SSP archive per default loop (the shipped .ssd with its two FMUs)."""
-    from .fmu_build import build_all
-    from .ssp import LOOPS, build_loop_ssp
 
     if args.native:
-        from .native.fmu import build_native
-
         paths = build_native(args.out)
     else:
         paths = build_all(args.out, docs=None)
@@ -174,44 +169,30 @@ def cmd_build_fmu(args) -> int:
 
 
 def cmd_cosim(args) -> int:
-    from .cosim import cmd_cosim as run
-
     return run(args)
 
 
 def cmd_map_template(args) -> int:
-    from .portmap import cmd_map_template as run
-
     return run(args)
 
 
 def cmd_analyze(args) -> int:
-    from .report import cmd_analyze as run
-
     return run(args)
 
 
 def cmd_tune(args) -> int:
-    from .tune import cmd_tune as run
-
     return run(args)
 
 
 def cmd_ablate(args) -> int:
-    from .ablate import cmd_ablate as run
-
     return run(args)
 
 
 def cmd_campaign(args) -> int:
-    from .campaign import cmd_campaign as run
-
     return run(args)
 
 
 def cmd_plot(args) -> int:
-    from .plot import cmd_plot as run
-
     return run(args)
 
 
@@ -244,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     rp.add_argument("--engine", choices=("fmu", "inprocess"), default="fmu",
                     help="fmu: build the FMUs into OUT/fmu and co-simulate them with fjedr's fmpy master "
-                         "(checked against the in-process loop); inprocess: fjedr.sim only (default: fmu)")
+                         "(checked against the in-process loop); inprocess: fjedr.sim.loop only (default: fmu)")
     rp.add_argument("--points", type=int_at_least(0), default=50,
                     help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
     rp.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
@@ -258,8 +239,6 @@ def build_parser() -> argparse.ArgumentParser:
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
     bp.set_defaults(func=cmd_build_fmu)
 
-    from .cosim import add_arguments as add_cosim_arguments
-
     cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
     add_cosim_arguments(cp)
     cp.set_defaults(func=cmd_cosim)
@@ -269,35 +248,25 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("fmu", help="the plant FMU")
     mp.set_defaults(func=cmd_map_template)
 
-    from .report import add_analyze_arguments
-
     ap_ = sub.add_parser("analyze", help="linearised checks of the loop along the run; report.html + analysis.json")
     add_analyze_arguments(ap_)
     ap_.set_defaults(func=cmd_analyze)
-
-    from .tune import add_tune_arguments
 
     tp = sub.add_parser("tune", help="gain assistant: robust search of the FAT gains, checked by the linear "
                         "analysis; writes a preset")
     add_tune_arguments(tp)
     tp.set_defaults(func=cmd_tune)
 
-    from .ablate import add_ablate_arguments
-
     bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
                         "learning term alone, paper gains, baseline, at delay 0 and 1")
     add_ablate_arguments(bl)
     bl.set_defaults(func=cmd_ablate)
-
-    from .campaign import add_arguments as add_campaign_arguments
 
     kp = sub.add_parser("campaign", help="run a study (models/studies/*.toml) or the robustness study of the flags "
                         "on dask workers; resumable; exit 0 all within bounds, 1 violations/failures, 2 bad input, "
                         "130 interrupted")
     add_campaign_arguments(kp)
     kp.set_defaults(func=cmd_campaign)
-
-    from .plot import add_arguments as add_plot_arguments
 
     pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
     add_plot_arguments(pp)
@@ -319,7 +288,6 @@ def _add_global_flags(ap: argparse.ArgumentParser, sub) -> None:
 
 def _check_combinations(args) -> None:
     """Options that are valid alone but not together, refused before any work: one ParamError."""
-    from .sim import sample_count
 
     ts = getattr(args, "ts", None) or getattr(args, "step", None)
     stop_time = getattr(args, "stop_time", None)
@@ -342,9 +310,6 @@ def main(argv=None) -> int:
 
     A traceback is left only for what is a bug in fjedr itself.
     """
-    from .console import NORMAL, QUIET, quiet_stderr, set_verbosity
-    from .params import ParamError
-    from .plant import RunawayError
 
     try:
         ap = build_parser()
@@ -363,7 +328,6 @@ def main(argv=None) -> int:
     except (ParamError, RunawayError) as exc:
         return _error(str(exc))
     except ModuleNotFoundError as exc:  # an optional extra (fjedr[urdf], fjedr[campaign]) is not installed
-        from .extras import missing_extra_message
 
         msg = missing_extra_message(exc)
         if msg is None:

@@ -1,13 +1,13 @@
-"""The tracking bounds a campaign run is checked against, and the disturbed plant of the robustness study."""
+"""Acceptance: the tracking bounds a run is checked against, the disturbed plant of the robustness study, a tuning case."""
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
 
-from ..params import DisturbanceParams, PlantParams
+from .params import DisturbanceParams, PlantParams
 
-__all__ = ["BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant"]
+__all__ = ["BOUNDS", "WEIGHT_BOUND", "violations", "disturbed_plant", "Case"]
 
 BOUNDS = {"rms_error": 0.02, "max_abs_error": 0.05, "saturation_fraction_after_2s": 0.05}
 """Tracking bounds of the controller issue (rad, rad, share of samples), per joint, errors over 10-20 s."""
@@ -34,3 +34,14 @@ def disturbed_plant(plant: PlantParams, share: float) -> PlantParams:
     """``plant`` with a constant disturbance phi of ``share`` times its smallest u_max (V)."""
     amp = float(share * np.min(plant.joint.u_max))
     return dataclasses.replace(plant, disturbance=DisturbanceParams(kind="constant", amplitude=amp))
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One plant a candidate is run on, and the relaxation of the bounds there."""
+
+    label: str
+    plant: PlantParams
+    relax: float = 1.0
+    delay: int = 0
+    """Samples between command and application, see :func:`fjedr.sim.loop.simulate`."""

@@ -45,7 +45,7 @@ def load_baseline(data, n: int, file=None) -> BaselineParams:
 
 
 class BaselineController:
-    """Discrete P-PI cascade; same interface as :class:`fjedr.controller.FatController`."""
+    """Discrete P-PI cascade; same interface as :class:`fjedr.core.controller.FatController`."""
 
     def __init__(self, params: BaselineParams, n: int, ts: float, r, u_max):
         self.params, self.n, self.ts = params, n, float(ts)

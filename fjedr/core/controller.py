@@ -12,7 +12,7 @@ S            rad/s       filtered error dtheta - v, eq. (7)
 theta_md     rad         desired motor angle (fictitious control), eq. (13)
 e_theta      rad         motor error theta_m - theta_md
 u            V           voltage command, eq. (15), clipped to +-u_max
-z            -           Fourier basis z(t), :mod:`fjedr.basis`
+z            -           Fourier basis z(t), :mod:`fjedr.core.basis`
 W_D, W_C     (n, n, beta) D_hat[j, k] = W_D[j, k, :] @ z, same for C_hat
 W_g, W_eta   (n, beta)    g_hat[j] = W_g[j, :] @ z, eta_hat[j] = W_eta[j, :] @ z
 ===========  ==========  =====================================================
@@ -189,7 +189,7 @@ def load_controller(path_or_table, n: int, *, r, u_max, file=None) -> FatParams:
     path_or_table : str, Path or mapping
         A TOML file path, the name of a shipped preset in ``models/``, or an
         already-read table (top-level keys of :class:`FatParams`, plus an
-        optional ``[reference]`` table of :class:`fjedr.reference.ReferenceParams`).
+        optional ``[reference]`` table of :class:`fjedr.core.reference.ReferenceParams`).
     n : int
         Number of joints.
     r, u_max : float or sequence
@@ -327,7 +327,7 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor)
     if D_hat.ndim == 2:
         theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
-    else:  # a leading batch axis (fjedr.batch): (B, n, n) times (B, n) per member
+    else:  # a leading batch axis (fjedr.sim.batch): (B, n, n) times (B, n) per member
         theta_md = (np.matmul(D_hat, a[..., None])[..., 0] + np.matmul(C_hat, w[..., None])[..., 0] + g_hat
                     + r_inv * theta - K_D * S)
     return theta_md, e, S, v, dv
@@ -346,7 +346,7 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     """Rates dW/dt of the packed weights: the update laws derived from V of (21).
 
     S, v, dv, e_theta (B, n), W (B, n, 2n+2, beta) and inv_q, sigma (B, n, 2n+2, 1) step B
-    controllers at once (:mod:`fjedr.batch`).  Row j of every block is driven by joint j's error (S[j] for D, C, g;
+    controllers at once (:mod:`fjedr.sim.batch`).  Row j of every block is driven by joint j's error (S[j] for D, C, g;
     e_theta[j] for eta)::
 
         dW[j, c, :] = -inv_q[j, c] * (phi[j, c] * z + sigma[j, c] * W[j, c, :])
@@ -365,7 +365,7 @@ def weight_rates(z, S, v, dv, e_theta, W, inv_q, sigma, out=None) -> np.ndarray:
     n = S.shape[-1]
     if S.ndim == 1:
         regress = np.concatenate((dv, v, _ONE_ZERO))
-    else:  # a leading batch axis (fjedr.batch); dv, v may be the reference's, shared by the members
+    else:  # a leading batch axis (fjedr.sim.batch); dv, v may be the reference's, shared by the members
         regress = np.concatenate((np.broadcast_to(dv, S.shape), np.broadcast_to(v, S.shape),
                                   np.broadcast_to(_ONE_ZERO, S.shape[:-1] + (2,))), axis=-1)
     phi = S[..., None] * regress[..., None, :]  # [S dv, S v, S, -]; S * 1 is exact

@@ -135,7 +135,7 @@ def _phi_functions(hA):
 
 
 class Integrator:
-    """ETDRK4 integrator of a :class:`~fjedr.plant.Plant` over communication intervals.
+    """ETDRK4 integrator of a :class:`~fjedr.core.plant.Plant` over communication intervals.
 
     :meth:`step` works in buffers owned by the integrator: one instance must not be
     stepped from two threads at once.
@@ -183,7 +183,7 @@ class Integrator:
     def substeps(self, dt: float) -> int:
         """Number of equal substeps used for an interval of length dt (s).
 
-        Raises :class:`~fjedr.limits.LimitError` beyond :data:`~fjedr.limits.MAX_SUBSTEPS`
+        Raises :class:`~fjedr.core.limits.LimitError` beyond :data:`~fjedr.core.limits.MAX_SUBSTEPS`
         (or for a non-finite dt) instead of looping for hours.
         """
         if not math.isfinite(dt):

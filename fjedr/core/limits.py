@@ -3,7 +3,7 @@
 Nothing a user or a file sends may hang the process or exhaust its memory: every
 loop whose length comes from an input, and every allocation whose size does, is
 bounded here.  A request beyond a limit raises :class:`LimitError` (a
-:class:`fjedr.params.ParamError`: one line naming the input, the value, the limit
+:class:`fjedr.core.params.ParamError`: one line naming the input, the value, the limit
 and why; exit code 2 on the command line) before any work is done.
 
 The same numbers are listed in the README ("Limits and exit codes").
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .params import ParamError
+from ..errors import ParamError
 
 __all__ = [
     "LimitError", "check_at_most",
@@ -26,7 +26,7 @@ in memory as a result row (about 40 values of 8 bytes for one joint, 110 for thr
 this bounds a run's result to a few hundred MB: 2e6 samples are 5.5 h at Ts = 10 ms."""
 
 MAX_SUBSTEPS = 10_000
-"""Integrator substeps in one communication interval (:mod:`fjedr.integrate`).  The
+"""Integrator substeps in one communication interval (:mod:`fjedr.core.integrate`).  The
 substep is 1/40 of the fastest flexible-mode period (2.2 ms to 4.5 ms on the shipped
 models), so one interval may last up to 20-45 s; a longer one (``--ts 1e9``) or a plant
 whose flexible mode is absurdly fast (``K = [1e308]``) would loop for hours."""
@@ -37,7 +37,7 @@ costs O(n^2 beta) operations; beta = 1e8 asked for 2.98 GiB.  The paper's beta i
 
 FIELD_MAX: dict[str, int | float] = {"FatParams.beta": MAX_BETA}
 """Upper limits on parameter fields (``<dataclass>.<field>``), applied by
-:func:`fjedr.params.from_mapping` with the other validation rules."""
+:func:`fjedr.core.params.from_mapping` with the other validation rules."""
 
 MAX_PARAM_FILE_BYTES = 4 * 2**20
 """Size of a TOML parameter file (the shipped ones are < 10 kB); refuses ``/dev/zero``

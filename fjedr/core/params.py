@@ -22,7 +22,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..errors import ParamError
 from .resources import MODELS_DIR  # shipped plants and presets; re-exported
+from .limits import FIELD_MAX, LimitError, MAX_PARAM_FILE_BYTES
+from .safezip import inside
 
 __all__ = [
     "ParamError",
@@ -42,22 +45,6 @@ __all__ = [
     "shipped_plant_models",
     "MODELS_DIR",
 ]
-
-
-class ParamError(ValueError):
-    """One invalid parameter: names the file, the key, the value and the rule."""
-
-    def __init__(self, file: str | Path | None, key: str, value: Any, rule: str):
-        self.file, self.key, self.value, self.rule = str(file or "<params>"), key, value, rule
-        super().__init__(f"{self.file}: {key} = {_show(value)}: {rule}")
-
-
-def _show(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if isinstance(value, tuple):
-        value = list(value)
-    return repr(value)
 
 
 # --------------------------------------------------------------------------- fields
@@ -154,7 +141,6 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
     bad = _violation(raw, rule)
     if bad:
         raise ParamError(file, key, raw, bad + what)
-    from .limits import FIELD_MAX, LimitError
 
     limit = FIELD_MAX.get(f"{cls_name}.{f.name}")
     if limit is not None and raw > limit:
@@ -194,10 +180,9 @@ def load_toml(path: str | Path) -> dict:
     """Read a TOML file; any problem with the file becomes a :class:`ParamError`.
 
     Refused: a missing file, a directory or device (``/dev/zero``), a file over
-    :data:`fjedr.limits.MAX_PARAM_FILE_BYTES`, invalid UTF-8, invalid TOML and nesting
+    :data:`fjedr.core.limits.MAX_PARAM_FILE_BYTES`, invalid UTF-8, invalid TOML and nesting
     too deep for the parser (a 20000-deep array).
     """
-    from .limits import MAX_PARAM_FILE_BYTES
 
     path = Path(path)
     try:
@@ -326,7 +311,7 @@ class DisturbanceParams:
     seed: int = param("", "noise seed", rule="int>=1", default=1)
 
 
-_RIGID_KINDS = {"single_link": SingleLinkParams, "planar_2link": Planar2LinkParams, "urdf": UrdfParams}
+RIGID_KINDS = {"single_link": SingleLinkParams, "planar_2link": Planar2LinkParams, "urdf": UrdfParams}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,20 +352,17 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
     if not isinstance(rigid_tab, Mapping):
         raise ParamError(file, "rigid", rigid_tab, "must be a table")
     kind = rigid_tab.get("kind")
-    if not isinstance(kind, str) or kind not in _RIGID_KINDS:
-        raise ParamError(file, "rigid.kind", kind, f"must be one of {list(_RIGID_KINDS)}")
+    if not isinstance(kind, str) or kind not in RIGID_KINDS:
+        raise ParamError(file, "rigid.kind", kind, f"must be one of {list(RIGID_KINDS)}")
     expected_n = {"single_link": 1, "planar_2link": 2}.get(kind)
     if expected_n is not None and n != expected_n:
         raise ParamError(file, "n", n, f"rigid.kind = {kind!r} has {expected_n} joint(s)")
-    rigid = from_mapping(_RIGID_KINDS[kind], {k: v for k, v in rigid_tab.items() if k != "kind"},
+    rigid = from_mapping(RIGID_KINDS[kind], {k: v for k, v in rigid_tab.items() if k != "kind"},
                          file=file, prefix="rigid.")
     if kind == "single_link" and not 0 < _inertia_about_axis(rigid) < math.inf:
         raise ParamError(file, "rigid.I", rigid.I, "the link inertia about the axis I + m lc^2 must be > 0 and "
                          f"finite (here m = {rigid.m!r} kg, lc = {rigid.lc!r} m)")
     if kind == "urdf":
-        from .limits import MAX_PARAM_FILE_BYTES
-        from .safezip import inside
-
         base = Path(file).parent if file else Path.cwd()
         urdf_path = inside(base, rigid.urdf, str(file or "<params>"), "rigid.urdf")  # no absolute path, no '..'
         if not urdf_path.exists():
@@ -400,7 +382,7 @@ def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:
 
 
 def _inertia_about_axis(p: SingleLinkParams) -> float:
-    """I + m lc^2 in kg*m^2, computed as :class:`fjedr.rigid.SingleLink` does (inf where that overflows)."""
+    """I + m lc^2 in kg*m^2, computed as :class:`fjedr.core.rigid.SingleLink` does (inf where that overflows)."""
     try:
         return p.I + p.m * p.lc ** 2
     except OverflowError:

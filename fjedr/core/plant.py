@@ -242,7 +242,7 @@ def measure(theta, theta_m, p: MeasurementParams, k: int):
     """
     th, thm = np.asarray(theta, float), np.asarray(theta_m, float)
     if p.noise_std > 0.0:
-        # per joint (last axis): plants stacked on a leading axis (fjedr.batch) get the same noise
+        # per joint (last axis): plants stacked on a leading axis (fjedr.sim.batch) get the same noise
         w = np.random.default_rng((p.seed, k)).standard_normal((2, th.shape[-1])) * p.noise_std
         th, thm = th + w[0], thm + w[1]
     if p.quantum > 0.0:

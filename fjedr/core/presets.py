@@ -15,6 +15,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .params import MODELS_DIR, ParamError, PlantParams, load_toml
+from .baseline import BaselineController, load_baseline
+from .controller import FatController, load_controller
 
 __all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
 
@@ -50,13 +52,9 @@ def make_controller(spec: str, plant: PlantParams, ts: float):
     kind = data.pop("controller", "baseline" if spec == "baseline" else "fat")
     label = spec if spec in CONTROLLER_NAMES else Path(spec).stem
     if kind == "baseline":
-        from .baseline import BaselineController, load_baseline
-
         p = load_baseline(data, plant.n, file=path)
         return BaselineController(p, plant.n, ts, plant.joint.r, plant.joint.u_max), label, kind
     if kind == "fat":
-        from .controller import FatController, load_controller
-
         p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
         return FatController(p, plant.n, ts), label, kind
     raise ParamError(path, "controller", kind, 'must be "fat" or "baseline"')

@@ -19,7 +19,7 @@ from pathlib import Path
 
 __all__ = ["shipped_dir", "PACKAGE_DIR", "MODELS_DIR", "checkout_dir"]
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """The directory of the imported ``fjedr`` package."""
 
 
@@ -30,7 +30,7 @@ def shipped_dir(name: str) -> Path:
     next to the package (checkout, editable install, FMU resources).  Raises
     ``FileNotFoundError`` naming both places when neither exists.
     """
-    inside = resources.files(__package__) / name
+    inside = resources.files("fjedr") / name
     if inside.is_dir():
         return Path(str(inside))
     beside = PACKAGE_DIR.parent / name

@@ -2,9 +2,9 @@
 
 One table, :data:`COLUMNS`, names every column a result may hold (``time`` first,
 then per-joint columns ``name[i]``, matrix columns ``name[i,j]`` and scalars), with
-its unit and meaning.  :func:`fjedr.sim.simulate`, the fmpy master
-:func:`fjedr.cosim.cosim`, libcosim (:func:`fjedr.cosim.run_libcosim`) and the
-container FMU (:func:`fjedr.cosim.run_container`) all write these names;
+its unit and meaning.  :func:`fjedr.sim.loop.simulate`, the fmpy master
+:func:`fjedr.fmi.cosim.cosim`, libcosim (:func:`fjedr.fmi.cosim.run_libcosim`) and the
+container FMU (:func:`fjedr.fmi.cosim.run_container`) all write these names;
 ``summary.json`` carries the units (:func:`units_of`), and docs/cosim.md lists
 the table (``tests/test_result_schema.py`` checks that the docs and the table agree).
 
@@ -117,7 +117,7 @@ def column_spec(column: str) -> Column:
     try:
         return _BY_NAME[base_name(column)]
     except KeyError:
-        raise KeyError(f"result column {column!r} is not in fjedr.result_schema.COLUMNS") from None
+        raise KeyError(f"result column {column!r} is not in fjedr.core.result_schema.COLUMNS") from None
 
 
 def units_of(columns) -> dict[str, str]:

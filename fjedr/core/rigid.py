@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .params import Planar2LinkParams, PlantParams, SingleLinkParams, UrdfParams
+from .extras import require
 
 __all__ = ["SingleLink", "Planar2Link", "UrdfArm", "make_rigid"]
 
@@ -23,7 +24,7 @@ class SingleLink:
     """D = I + m lc^2, C = 0, g = m g0 lc sin(theta).
 
     Also offers the closed-form :meth:`link_acceleration`, which
-    :class:`fjedr.plant.Plant` uses instead of assembling and solving eq. (1), and
+    :class:`fjedr.core.plant.Plant` uses instead of assembling and solving eq. (1), and
     its part that is nonlinear at rest, :meth:`nonlinear_acceleration`.
     """
 
@@ -100,8 +101,6 @@ class UrdfArm:
     """A serial arm of revolute joints from URDF; D by CRBA, C and g by Pinocchio."""
 
     def __init__(self, p: UrdfParams):
-        from .extras import require
-
         pin = require("pinocchio")  # optional heavy dependency (fjedr[urdf]), only for URDF arms
 
         self.p = p

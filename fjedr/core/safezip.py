@@ -7,8 +7,8 @@ it:
 * every member name is a relative path that stays inside the archive's folder: no
   absolute name (``/x``, ``C:x``, ``\\\\host``), no ``..`` leaving the root, no NUL,
   no symbolic-link member, no two members of the same name (zip-slip);
-* at most :data:`~fjedr.limits.MAX_ARCHIVE_MEMBERS` members and
-  :data:`~fjedr.limits.MAX_UNPACKED_BYTES` unpacked in total (zip bomb); the sizes
+* at most :data:`~fjedr.core.limits.MAX_ARCHIVE_MEMBERS` members and
+  :data:`~fjedr.core.limits.MAX_UNPACKED_BYTES` unpacked in total (zip bomb); the sizes
   are checked from the directory before unpacking and counted again while
   unpacking (a member longer than it claims fails its CRC check in ``zipfile``).
 
@@ -25,7 +25,7 @@ import zipfile
 from pathlib import Path, PurePosixPath
 
 from .limits import MAX_ARCHIVE_MEMBERS, MAX_UNPACKED_BYTES, LimitError
-from .params import ParamError
+from ..errors import ParamError
 
 __all__ = ["ArchiveError", "relative_name", "inside", "check_archive", "read_member", "extract"]
 
@@ -85,7 +85,7 @@ def check_archive(path: str | Path) -> list[zipfile.ZipInfo]:
     """Check every member of the zip archive ``path``; return its members (directories included).
 
     Raises :class:`ArchiveError` (not a zip file, unsafe member names, symbolic links,
-    duplicates) or :class:`~fjedr.limits.LimitError` (member count, unpacked size).
+    duplicates) or :class:`~fjedr.core.limits.LimitError` (member count, unpacked size).
     """
     path = Path(path)
     where = str(path)
@@ -147,7 +147,7 @@ def extract(path: str | Path, dest: str | Path) -> Path:
     """Unpack the archive ``path`` into the folder ``dest`` (created) after :func:`check_archive`.
 
     Members are written one by one, each below ``dest``; the bytes written are
-    counted against :data:`~fjedr.limits.MAX_UNPACKED_BYTES`.  Returns ``dest``.
+    counted against :data:`~fjedr.core.limits.MAX_UNPACKED_BYTES`.  Returns ``dest``.
     On any error the partly unpacked ``dest`` is removed (if this call created it).
     """
     infos = check_archive(path)

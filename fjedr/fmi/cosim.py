@@ -1,6 +1,6 @@
 """Fixed-step co-simulation master for a controller FMU and a plant FMU (fmpy ``FMU2Slave``).
 
-The loop's wiring comes from an SSP ``SystemStructure.ssd`` (:mod:`fjedr.ssp`):
+The loop's wiring comes from an SSP ``SystemStructure.ssd`` (:mod:`fjedr.fmi.ssp`):
 by default the shipped ``models/ssp/<plant model>.ssd``; its parameter bindings are
 applied before initialisation, then the ``parameters`` argument on top.
 
@@ -17,7 +17,7 @@ step count, never a running sum), k = 0 .. N.  Every FMU is stepped with
     u_k                               -> set on the plant
     plant.doStep(t_k)                 (x_k -> x_k+1 with u_k held)
 
-u_k is applied over [t_k, t_k+1]: this is :func:`fjedr.sim.simulate` with
+u_k is applied over [t_k, t_k+1]: this is :func:`fjedr.sim.loop.simulate` with
 ``delay=0``, bit for bit when the FMUs run the same fjedr code.
 
 ``order="jacobi"`` (parallel)::
@@ -39,9 +39,9 @@ Result rows and columns
 Row k holds the plant's outputs at t_k (read after its inputs for step k are set,
 so ``u_applied`` = sat of the voltage it holds over [t_k, t_k+1]) and the
 controller's outputs after its step at t_k.  Columns are those of
-:mod:`fjedr.result_schema`, the same as ``simulate``'s: FMU variables are renamed
+:mod:`fjedr.core.result_schema`, the same as ``simulate``'s: FMU variables are renamed
 where the FMU uses another name for the same quantity
-(:data:`fjedr.result_schema.FMU_RENAMES`): the plant's true ``theta_true[i]``,
+(:data:`fjedr.core.result_schema.FMU_RENAMES`): the plant's true ``theta_true[i]``,
 ``theta_m_true[i]`` become ``theta[i]``, ``theta_m[i]``; its measured ``theta[i]``,
 ``theta_m[i]`` become ``theta_meas[i]``, ``theta_m_meas[i]``; the controller's
 ``theta_d_used[i]``, ``dtheta_used[i]`` become ``theta_d[i]``, ``dtheta_est[i]``.
@@ -61,12 +61,16 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .params import ParamError, PlantParams, load_plant
+from ..core.params import ParamError, PlantParams, load_plant
 from .portmap import as_port_map, own_names_map
-from .result_schema import FMU_RENAMES, column_spec, ordered, result_column
-from .safezip import check_archive, extract, read_member
-from .sim import Result, add_tracking_lyapunov, sample_count, summarize, write_result
+from ..core.result_schema import FMU_RENAMES, column_spec, ordered, result_column
+from ..core.safezip import check_archive, extract, read_member
+from ..sim.loop import Result, add_tracking_lyapunov, sample_count, summarize, write_result
 from .ssp import CONTROLLER, PLANT, Connection, SystemStructure, loop_system, read_ssd, shipped_ssd, LOOPS
+from ..build.fmu_build import build_all
+from ..core.argtypes import out_dir, positive_float
+from .portmap import describe_ports, template
+from .ssp import container_description, model_variables
 
 __all__ = ["cosim", "CosimError", "guard_pythonfmu", "is_pythonfmu", "run_libcosim", "build_container",
            "run_container", "ORDERS", "COLUMN_RENAMES", "DEFAULT_FMU_DIR", "default_fmus",
@@ -79,7 +83,7 @@ DEFAULT_FMU_DIR = Path("build") / "fmu"
 """Where ``fjedr build-fmu`` and ``build_fmu.py`` put the FMUs by default: ``build/fmu/`` of the working directory."""
 
 COLUMN_RENAMES = FMU_RENAMES
-"""(component, FMU variable base name) -> result column base name: :data:`fjedr.result_schema.FMU_RENAMES`."""
+"""(component, FMU variable base name) -> result column base name: :data:`fjedr.core.result_schema.FMU_RENAMES`."""
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -127,7 +131,7 @@ def _callbacks():
     return _CALLBACKS[0][0]
 
 
-class _Slave:
+class Slave:
     """One FMU instance under fmpy, with a logger that keeps the FMU's messages."""
 
     def __init__(self, role: str, path: Path, workdir: Path):
@@ -232,11 +236,11 @@ class _Link:
     """The Real connections from one component to another, as value-reference lists.
 
     ``scale``: per connection (gain, offset), the destination gets ``gain * (source -
-    offset)`` (a port map's unit, sign and zero; :mod:`fjedr.portmap`); ``None``: values
+    offset)`` (a port map's unit, sign and zero; :mod:`fjedr.fmi.portmap`); ``None``: values
     are passed unchanged.
     """
 
-    def __init__(self, src: _Slave, dst: _Slave, conns: list[Connection],
+    def __init__(self, src: Slave, dst: Slave, conns: list[Connection],
                  scale: Sequence[tuple[float, float]] | None = None):
         self.src, self.dst = src, dst
         for c in conns:
@@ -379,11 +383,11 @@ def _in_schema(name: str) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class ExposedPlant:
-    """What a plant FMU without a fjedr parameter file tells the summary (:func:`fjedr.sim.summarize`).
+    """What a plant FMU without a fjedr parameter file tells the summary (:func:`fjedr.sim.loop.summarize`).
 
     ``name``, ``n`` and the voltage limit ``u_max`` (V per joint, the controller's
     clipping limit); ``joint`` is this object itself, so that ``joint.u_max`` reads
-    as it does on a :class:`fjedr.params.PlantParams`.
+    as it does on a :class:`fjedr.core.params.PlantParams`.
     """
 
     name: str
@@ -397,14 +401,13 @@ class ExposedPlant:
 
 def no_match_message(md, path) -> str:
     """The error for a plant FMU whose ports fjedr cannot match: its ports with units and a map to fill in."""
-    from .portmap import describe_ports, template
 
     return (f"plant FMU {Path(path).name} ({md.modelName}) has no inputs u[i] / outputs theta[i] that fjedr can "
             f"connect; pass a port map (--map FILE; write one with `fjedr map-template {Path(path).name} > map.toml`)."
             f"\nIts ports:\n{describe_ports(md)}\nA map to fill in:\n{template(md)}")
 
 
-def _mapped_connections(pm, ct: _Slave) -> tuple[list[Connection], list, list[Connection], list]:
+def _mapped_connections(pm, ct: Slave) -> tuple[list[Connection], list, list[Connection], list]:
     """Connections and (gain, offset) per connection of a port map: plant -> controller, controller -> plant."""
     p2c, p2c_scale, c2p, c2p_scale = [], [], [], []
     for i, j in enumerate(pm.joints, start=1):
@@ -418,7 +421,7 @@ def _mapped_connections(pm, ct: _Slave) -> tuple[list[Connection], list, list[Co
     return p2c, p2c_scale, c2p, c2p_scale
 
 
-def _controller_u_max(ct: _Slave, n: int) -> tuple | None:
+def _controller_u_max(ct: Slave, n: int) -> tuple | None:
     names = [f"u_max[{i + 1}]" for i in range(n)]
     if not all(x in ct.vars for x in names):
         return None
@@ -435,7 +438,7 @@ def _check_full_scale(pm, u_max) -> None:
                              f"controller's u_max or the full scale)")
 
 
-def _plant_parameter_values(pl: _Slave) -> dict:
+def _plant_parameter_values(pl: Slave) -> dict:
     """The plant FMU's Real, Integer and Boolean parameters as set (what the plant exposes)."""
     out = {}
     for v in pl.md.modelVariables:
@@ -446,7 +449,7 @@ def _plant_parameter_values(pl: _Slave) -> dict:
     return out
 
 
-def _plant_params_from_fmu(pl: _Slave, plant_params: PlantParams | None) -> PlantParams | None:
+def _plant_params_from_fmu(pl: Slave, plant_params: PlantParams | None) -> PlantParams | None:
     """The plant's parameters for the summary, with u_max as actually set in the FMU.
 
     None when none are given and the FMU is not one of fjedr's plants with a shipped model.
@@ -517,7 +520,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         Start values set before initialisation, after the SSD's parameter bindings:
         ``{"controller": {"K_D[1]": 2.0}, "plant": {...}}`` or
         ``{"controller.K_D[1]": 2.0}``.
-    connections : path of a .ssd / .ssp, :class:`fjedr.ssp.SystemStructure`, or list of
+    connections : path of a .ssd / .ssp, :class:`fjedr.fmi.ssp.SystemStructure`, or list of
         ``(start_element, start_connector, end_element, end_connector)``, optional
         Default: the shipped ``models/ssp/<plant model>.ssd`` if it names this
         controller FMU, else the standard loop derived from the model descriptions.
@@ -526,8 +529,8 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         For the summary (default: loaded from the plant FMU's model name, u_max read
         back from the FMU; for a plant without a fjedr parameter file, what the FMUs
         expose: n, the controller's u_max and the plant's parameter values).
-    port_map : path of a map TOML, :class:`fjedr.portmap.PortMap` or its table, optional
-        How a plant FMU with its own names meets the controller (:mod:`fjedr.portmap`):
+    port_map : path of a map TOML, :class:`fjedr.fmi.portmap.PortMap` or its table, optional
+        How a plant FMU with its own names meets the controller (:mod:`fjedr.fmi.portmap`):
         the connections with their unit conversions, and values set on the plant
         before initialisation.  Without a map, fjedr's own names are connected; a plant
         without them raises a CosimError listing its ports and a map to fill in.
@@ -538,9 +541,9 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
 
     Returns
     -------
-    fjedr.sim.Result
+    fjedr.sim.loop.Result
         Rows k = 0..N at t_k = k*step; columns as described in the module docstring;
-        ``summary`` = :func:`fjedr.sim.summarize` plus the master's settings and the
+        ``summary`` = :func:`fjedr.sim.loop.summarize` plus the master's settings and the
         FMUs' warnings.
 
     Raises
@@ -562,13 +565,13 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
     controller_fmu, plant_fmu = Path(controller_fmu), Path(plant_fmu)
 
     workdir = Path(tempfile.mkdtemp(prefix="fjedr_cosim_"))
-    slaves: list[_Slave] = []
+    slaves: list[Slave] = []
     wall0 = _time.perf_counter()
     interrupted = _SigintDeferred()
     try:
-        ct = _Slave(CONTROLLER, controller_fmu, workdir)
+        ct = Slave(CONTROLLER, controller_fmu, workdir)
         slaves.append(ct)
-        pl = _Slave(PLANT, plant_fmu, workdir)
+        pl = Slave(PLANT, plant_fmu, workdir)
         slaves.append(pl)
         pm = as_port_map(port_map)
         if pm is not None:
@@ -610,7 +613,7 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         rows = {CONTROLLER: [], PLANT: []}
         sent = []  # per row, the command values set on the plant's inputs (FMU units)
 
-        def record(s: _Slave, t: float) -> None:
+        def record(s: Slave, t: float) -> None:
             reals, ints = rec[s.role]
             row = s.call("getReal of its outputs", t, s.fmu.getReal, [v.valueReference for v in reals]) if reals else []
             if ints:
@@ -747,7 +750,7 @@ def _external_result(samples: Mapping[tuple[str, str], np.ndarray], mds: Mapping
 
 
 def _steps(stop_time: float, step: float) -> int:
-    """Macro steps N of a co-simulation (:func:`fjedr.sim.sample_count`: whole, at most MAX_SAMPLES)."""
+    """Macro steps N of a co-simulation (:func:`fjedr.sim.loop.sample_count`: whole, at most MAX_SAMPLES)."""
     return sample_count(stop_time, step, "cosim")
 
 
@@ -774,7 +777,7 @@ def run_libcosim(ssp: str | Path, stop_time: float = 20.0, step: float = 0.01,
     got after the previous step, then transfers the connected outputs: a Jacobi
     scheme, so the plant holds u_k-1 over [t_k, t_k+1] (``simulate(delay=1)``).
     The loop is run to t_N+1 so that row N has the controller's u_N.  Returns a
-    :class:`fjedr.sim.Result` laid out as :func:`cosim`'s.
+    :class:`fjedr.sim.loop.Result` laid out as :func:`cosim`'s.
     """
     from fmpy import read_model_description
     from libcosimpy.CosimEnums import CosimVariableType
@@ -834,7 +837,7 @@ def build_container(ssd: str | Path, fmu_dir: str | Path, out: str | Path, *, or
                     step: float = 0.01, fmucontainer: str | Path | None = None) -> Path:
     """Assemble the loop of ``ssd`` into one container FMU with ``fmucontainer`` (a subprocess).
 
-    The description handed to fmucontainer is JSON (:func:`fjedr.ssp.container_description`):
+    The description handed to fmucontainer is JSON (:func:`fjedr.fmi.ssp.container_description`):
     the SSD's connections as links, its parameter bindings as start values, every
     output of both FMUs exposed as ``plant.<name>`` / ``controller.<name>``.
     ``order="gauss-seidel"`` builds a *sequential* container (controller, then plant:
@@ -843,8 +846,6 @@ def build_container(ssd: str | Path, fmu_dir: str | Path, out: str | Path, *, or
     import json
     import subprocess
     import sys
-
-    from .ssp import container_description, model_variables
 
     if order not in ORDERS:
         raise ValueError(f"order = {order!r}: must be one of {', '.join(ORDERS)}")
@@ -943,8 +944,6 @@ def default_fmus(fmu_dir: str | Path | None = None, build: bool = False) -> tupl
     d = Path(fmu_dir) if fmu_dir else DEFAULT_FMU_DIR
     c, p = d / "fjedr_controller_n1.fmu", d / "fjedr_plant_single_link_rig.fmu"
     if build and not (c.exists() and p.exists()):
-        from .fmu_build import build_all
-
         print(f"building the FMUs into {d} ...")
         build_all(d)
     return c, p
@@ -952,7 +951,6 @@ def default_fmus(fmu_dir: str | Path | None = None, build: bool = False) -> tupl
 
 def add_arguments(ap) -> None:
     """Add the ``fjedr cosim`` options to an argparse parser."""
-    from .argtypes import out_dir, positive_float
 
     ap.add_argument("--controller", default=None,
                     help=f"controller FMU (default: {DEFAULT_FMU_DIR}/fjedr_controller_n1.fmu, built if missing)")
@@ -978,8 +976,6 @@ def cmd_cosim(args) -> int:
         c_def, p_def = default_fmus(build=True)
         controller, plant = controller or c_def, plant or p_def
     import sys
-
-    from .params import ParamError
 
     try:
         res = cosim(controller, plant, stop_time=args.stop_time, step=args.step, order=args.order,

@@ -32,7 +32,7 @@ import re
 from pathlib import Path
 from typing import Any, Mapping
 
-from .params import ParamError, load_toml
+from ..core.params import ParamError, load_toml
 
 __all__ = ["Sensor", "Command", "JointMap", "PortMap", "load_port_map", "port_map_from_dict", "as_port_map",
            "own_names_map", "template", "describe_ports", "ANGLE_UNITS", "RATE_UNITS", "VOLTAGE_UNITS",

@@ -10,7 +10,7 @@ into ``build/fmu/fjedr_loop_<loop>.ssp``, the archive libcosim (and other SSP
 tools) load directly.
 
 The shipped files are generated, not hand-edited: :func:`loop_system` derives them
-from the FMUs' modelDescription.xml, and ``python -m fjedr.ssp`` rewrites them
+from the FMUs' modelDescription.xml, and ``python -m fjedr.fmi.ssp`` rewrites them
 (the tests check that the shipped files equal what the FMUs imply).
 
 Default loops (:data:`LOOPS`): the controller FMU with one joint per plant joint,
@@ -19,7 +19,7 @@ Connections, per joint i: plant ``theta[i]`` -> controller ``theta[i]``, plant
 ``theta_m[i]`` -> controller ``theta_m[i]`` (the measured angles), controller
 ``u[i]`` -> plant ``u[i]`` (the command).  The controller estimates the link rate
 itself (its optional ``dtheta[i]`` input stays unconnected, as in
-``fjedr.sim.simulate(velocity_measured=False)``).
+``fjedr.sim.loop.simulate(velocity_measured=False)``).
 """
 from __future__ import annotations
 
@@ -31,10 +31,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
 
-from .atomic import atomic_open, write_text
-from .limits import MAX_SSD_BYTES
-from .params import MODELS_DIR, ParamError
-from .safezip import read_member, relative_name
+from ..core.atomic import atomic_open, write_text
+from ..core.limits import MAX_SSD_BYTES
+from ..core.params import MODELS_DIR, ParamError
+from ..core.safezip import read_member, relative_name
+from ..build.fmu_build import controller_defaults
+from ..core.controller import load_controller
+from ..core.params import RIGID_KINDS, load_plant
 
 __all__ = [
     "SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS",
@@ -165,10 +168,9 @@ def _ssd_bytes(path: Path) -> tuple[bytes, str]:
 
 
 def _path_parameters() -> frozenset[str]:
-    """FMU parameter names that are file paths (the plant's ``rigid.urdf``): rule "path" in fjedr.params."""
-    from .params import _RIGID_KINDS
+    """FMU parameter names that are file paths (the plant's ``rigid.urdf``): rule "path" in fjedr.core.params."""
 
-    return frozenset(f"rigid.{f.name}" for cls in _RIGID_KINDS.values() for f in dataclasses.fields(cls)
+    return frozenset(f"rigid.{f.name}" for cls in RIGID_KINDS.values() for f in dataclasses.fields(cls)
                      if f.metadata.get("rule") == "path")
 
 
@@ -539,12 +541,9 @@ def loop_controller_params(loop: str, ts: float = 0.01):
     """The FAT parameters the controller of a default loop runs with (and the in-process oracle uses).
 
     ``models/<loop>.fat.toml`` if it exists; otherwise the defaults of the controller
-    FMU with n joints (:func:`fjedr.fmu_build.controller_defaults`) with the plant's
+    FMU with n joints (:func:`fjedr.build.fmu_build.controller_defaults`) with the plant's
     transmission r and voltage limit u_max.
     """
-    from .controller import load_controller
-    from .fmu_build import controller_defaults
-    from .params import load_plant
 
     loop_fmu_names(loop)
     plant = load_plant(loop)
@@ -610,7 +609,7 @@ def container_description(s: SystemStructure, *, sequential: bool, step_size: fl
 def _main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m fjedr.ssp",
+    ap = argparse.ArgumentParser(prog="python -m fjedr.fmi.ssp",
                                  description="regenerate models/ssp/<loop>.ssd from built FMUs, or pack .ssp files")
     ap.add_argument("--fmu-dir", default="build/fmu", help="directory of the built FMUs (default: build/fmu)")
     ap.add_argument("--pack", action="store_true", help="pack <fmu-dir>/fjedr_loop_<loop>.ssp instead")

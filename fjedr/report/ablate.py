@@ -2,8 +2,8 @@
 
 Which part of the controller does the work?  The preset is run, at Ts = 10 ms from
 theta(0) = 0 for 20 s (errors over 10-20 s, as in the acceptance bounds of
-:data:`fjedr.campaign.BOUNDS`), in each of these variants, each with every loop
-delay asked for (:func:`fjedr.sim.simulate`'s ``delay``):
+:data:`fjedr.core.acceptance.BOUNDS`), in each of these variants, each with every loop
+delay asked for (:func:`fjedr.sim.loop.simulate`'s ``delay``):
 
 ============================  ==========================================================
 as shipped                    the preset file itself
@@ -34,8 +34,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .campaign import violations
-from .params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
+from ..core.acceptance import violations
+from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
+from ..core.controller import FatController, load_controller
+from ..core.presets import controller_file, make_controller
+from ..sim.loop import simulate
+from ..tuning import parse_delays
 
 __all__ = ["FROZEN_Q", "LEARNING", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
            "add_ablate_arguments", "cmd_ablate"]
@@ -75,10 +79,7 @@ def variants(table: dict, plant: PlantParams) -> list[tuple[str, object]]:
 
 def run_variant(plant: PlantParams, controller, delay: int = 0, ts: float = 0.01,
                 stop_time: float = 20.0) -> dict | None:
-    """Summary (:func:`fjedr.sim.summarize`) of one run, None if the controller rejects the gains."""
-    from .controller import FatController, load_controller
-    from .presets import make_controller
-    from .sim import simulate
+    """Summary (:func:`fjedr.sim.loop.summarize`) of one run, None if the controller rejects the gains."""
 
     if isinstance(controller, dict):
         data = {k: v for k, v in controller.items() if k != "controller"}
@@ -170,8 +171,6 @@ def add_ablate_arguments(parser) -> None:
 
 def cmd_ablate(args) -> int:
     """``fjedr ablate``: run the variants, print the Markdown table, write CSV/JSON/Markdown."""
-    from .presets import controller_file
-    from .tune import parse_delays
 
     plant = load_plant(args.plant)
     delays = parse_delays(args.delay)

@@ -22,10 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .argtypes import int_at_least, positive_float
-from .analysis import to_jsonable
-from .atomic import write_bytes, write_text
+from ..core.argtypes import int_at_least, positive_float
+from ..analysis import to_jsonable
+from ..core.atomic import write_bytes, write_text
 from .plot import pyplot as _plt, shade_saturation
+from ..analysis.foreign import add_arguments as add_foreign_arguments, cmd_analyze_foreign
+from ..analysis.frequency import worst_point_responses
+from ..core.params import load_plant
+from ..analysis import analyze
 
 __all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines", "run_stability"]
 
@@ -209,7 +213,6 @@ def _pole_figures(plt, analysis: dict) -> dict:
 
 def _frequency_figures(plt, analysis: dict) -> dict:
     """``nyquist`` and ``sensitivity`` (|S|, |T|) of L at the point of the largest spectral radius."""
-    from .analysis.frequency import worst_point_responses
 
     r = worst_point_responses(analysis)
     if r is None:
@@ -309,7 +312,7 @@ def write_report(analysis: dict, run_result, out_dir) -> Path:
     ----------
     analysis : dict
         From :func:`fjedr.analysis.analyze`.
-    run_result : fjedr.sim.Result or None
+    run_result : fjedr.sim.loop.Result or None
         The analysed run (``analyze(..., return_result=True)``); adds the run figure.
     out_dir : str or Path
         Created if missing.
@@ -505,7 +508,6 @@ def add_analyze_arguments(parser) -> None:
     parser.add_argument("--fmu-dir", default=None,
                         help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
                              "cross-check the plant linearisation against finite differences of the FMU")
-    from .foreign import add_arguments as add_foreign_arguments
 
     add_foreign_arguments(parser)
 
@@ -554,11 +556,7 @@ def cmd_analyze(args) -> int:
     import sys
     import time
 
-    from .analysis import analyze
-    from .params import load_plant
-
     if getattr(args, "plant_fmu", None):  # a plant FMU with its own names: black-box sampled analysis
-        from .foreign import cmd_analyze_foreign
 
         return cmd_analyze_foreign(args)
     t0 = time.perf_counter()

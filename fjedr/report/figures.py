@@ -3,7 +3,7 @@
 The voltage figure shades the saturated samples and zooms into the command where
 it chatters between the limits; ``error`` shows e(t) = theta - theta_d at the
 controller's samples (mrad, and |e| on a log scale), which the angle plot of Fig. 4
-cannot resolve.  The helpers are those of ``fjedr plot`` (:mod:`fjedr.plot`).
+cannot resolve.  The helpers are those of ``fjedr plot`` (:mod:`fjedr.report.plot`).
 """
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_open
+from ..core.atomic import atomic_open
 from .plot import error_axes, pyplot, voltage_axes
-from .sim import Result, controller_rows
+from ..sim.loop import Result, controller_rows
 
 __all__ = ["paper_figures", "FIGURES"]
 

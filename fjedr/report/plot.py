@@ -1,7 +1,7 @@
 """Time plots of one or more runs, overlaid: ``fjedr plot RESULT... [--out DIR] [--format ...]``.
 
 A RESULT is a run directory (``result.csv`` + ``summary.json``, as every engine
-writes them, :mod:`fjedr.result_schema`) or the ``result.csv`` itself.  Figures:
+writes them, :mod:`fjedr.core.result_schema`) or the ``result.csv`` itself.  Figures:
 
 * ``tracking``: theta[i] (true link angle) and theta_d[i] per joint;
 * ``error``: e(t) = theta - theta_d at the controller's samples, in mrad, linear and
@@ -13,7 +13,7 @@ writes them, :mod:`fjedr.result_schema`) or the ``result.csv`` itself.  Figures:
 
 The drawing helpers (:func:`saturated_segments`, :func:`shade_saturation`,
 :func:`chatter_window`, :func:`voltage_axes`, :func:`error_axes`) are also used by the
-paper figures of ``fjedr reproduce`` (:mod:`fjedr.figures`).
+paper figures of ``fjedr reproduce`` (:mod:`fjedr.report.figures`).
 """
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import ParamError
-from .sim import Result, controller_rows
+from ..core.params import ParamError
+from ..sim.loop import Result, controller_rows
 
 __all__ = ["read_result", "saturated_segments", "shade_saturation", "chatter_window", "voltage_axes",
            "error_axes", "plot_runs", "pyplot", "joints", "FORMATS", "add_arguments", "cmd_plot"]
@@ -46,10 +46,10 @@ def pyplot():
 
 # ------------------------------------------------------------------------------------------------ reading
 def read_result(path: str | Path) -> Result:
-    """A run written by :func:`fjedr.sim.write_result`: a directory or its ``result.csv``.
+    """A run written by :func:`fjedr.sim.loop.write_result`: a directory or its ``result.csv``.
 
     ``summary`` is the directory's ``summary.json`` when there is one (u_max, ts, labels).
-    Raises :class:`fjedr.params.ParamError` (file, what, rule) for a missing or malformed file.
+    Raises :class:`fjedr.core.params.ParamError` (file, what, rule) for a missing or malformed file.
     """
     p = Path(path)
     csv_path = p / "result.csv" if p.is_dir() else p

@@ -2,22 +2,22 @@
 
 :func:`simulate_batch` runs B plants (same model kind, any parameter values) with
 B controllers (all FAT or all baseline, same structure) through the timing of
-:func:`fjedr.sim.simulate`, with every array carrying a leading batch axis:
+:func:`fjedr.sim.loop.simulate`, with every array carrying a leading batch axis:
 
-* the plants: the ETDRK4 substep of :class:`fjedr.integrate.Integrator`, whose
+* the plants: the ETDRK4 substep of :class:`fjedr.core.integrate.Integrator`, whose
   stage and update matrices (one set per member, from each member's own
   Integrator) are stacked and applied with one batched product per stage;
-* the FAT controllers: the pure laws of :mod:`fjedr.controller` (``estimates``,
+* the FAT controllers: the pure laws of :mod:`fjedr.core.controller` (``estimates``,
   ``fictitious_control``, ``voltage_control``, ``weight_rates``), which accept a
   leading batch axis, with the gains stacked (:class:`FatBatch`);
-* the baseline controllers: :class:`fjedr.baseline.BaselineController` itself,
+* the baseline controllers: :class:`fjedr.core.baseline.BaselineController` itself,
   whose step is elementwise, with its gains replaced by stacked arrays.
 
-Each member's summary is :func:`fjedr.sim.summarize` of its own columns, so the
+Each member's summary is :func:`fjedr.sim.loop.summarize` of its own columns, so the
 metrics are those of the per-run loop; the trajectories agree with it to
 rounding (tested: <= 1e-12 rad).  A member whose state leaves the plant's
-plausible bound (:meth:`fjedr.plant.Plant.check_state`: non-finite or beyond
-:attr:`~fjedr.plant.Plant.state_bound`) or whose command is not finite is reported
+plausible bound (:meth:`fjedr.core.plant.Plant.check_state`: non-finite or beyond
+:attr:`~fjedr.core.plant.Plant.state_bound`) or whose command is not finite is reported
 as diverged (None): its per-run record, with the run's exception, is the caller's
 to compute.
 
@@ -34,13 +34,13 @@ import time
 
 import numpy as np
 
-from .controller import (FatController, estimates, fictitious_control, regressor_signals, voltage_control,
+from ..core.controller import (FatController, estimates, fictitious_control, regressor_signals, voltage_control,
                          weight_rates)
-from .differentiator import filtered_derivative
-from .integrate import Integrator
-from .params import PlantParams
-from .plant import Plant, make_disturbance, measure, sat
-from .sim import Result, summarize
+from ..core.differentiator import filtered_derivative
+from ..core.integrate import Integrator
+from ..core.params import PlantParams
+from ..core.plant import Plant, make_disturbance, measure, sat
+from .loop import Result, summarize
 
 __all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
 
@@ -173,7 +173,7 @@ class _PlantBatch:
         self.Y_new = np.stack([p[2] for p in plans])
         self.widths = [G.shape[2] for G in self.stages]
         self.u_max = np.stack([m.u_max for m in models])
-        self.state_bound = np.stack([m.state_bound for m in models])   # fjedr.plant.Plant.check_state
+        self.state_bound = np.stack([m.state_bound for m in models])   # fjedr.core.plant.Plant.check_state
         self.La = np.stack([m.La for m in models])
         # the single link's N (rigid.SingleLink.nonlinear_acceleration) with its coefficient stacked (B, 1)
         self.rigid = copy.copy(models[0].rigid)
@@ -196,7 +196,7 @@ class _PlantBatch:
 
 
 def _disturbance_batch(dists: list, n: int):
-    """phi(t) of B members (B, n): :func:`fjedr.plant.make_disturbance` once per shape, times each amplitude.
+    """phi(t) of B members (B, n): :func:`fjedr.core.plant.make_disturbance` once per shape, times each amplitude.
 
     Members whose disturbances differ only in amplitude share one unit-amplitude shape, so
     phi_b(t) = amplitude_b * unit(t) (to rounding of the per-run product; exact for constant,
@@ -223,7 +223,7 @@ def _disturbance_batch(dists: list, n: int):
 def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,
                    x0s=None, delay: int = 0, deadline: float | None = None,
                    integrators: list[Integrator] | None = None) -> list[Result | None]:
-    """Run B closed loops together; one :class:`fjedr.sim.Result` per member (None: it ran away or diverged).
+    """Run B closed loops together; one :class:`fjedr.sim.loop.Result` per member (None: it ran away or diverged).
 
     Parameters
     ----------
@@ -235,7 +235,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     x0s : list of (5n,) arrays or None, optional
         Initial states (None: at rest, theta = 0).
     delay : {0, 1}
-        As in :func:`fjedr.sim.simulate`.
+        As in :func:`fjedr.sim.loop.simulate`.
     deadline : float, optional
         ``time.perf_counter()`` value after which :class:`BatchTimeout` is raised.
     integrators : list of Integrator, optional
@@ -254,7 +254,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     x0s = [None] * B if x0s is None else x0s
     x = np.stack([np.zeros(5 * n) if x0 is None else np.asarray(x0, float) for x0 in x0s])
     phi_of = _disturbance_batch([p.disturbance for p in plants], n)
-    # members with the same sensor model are measured together (fjedr.plant.measure per group)
+    # members with the same sensor model are measured together (fjedr.core.plant.measure per group)
     by_meas: dict = {}
     for b, p in enumerate(plants):
         by_meas.setdefault(p.measurement, []).append(b)

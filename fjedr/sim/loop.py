@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_open, strict_json, write_json
-from .integrate import Integrator
-from .limits import MAX_SAMPLES, check_at_most
-from .params import ParamError, PlantParams
-from .plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
-from .result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
+from ..core.atomic import atomic_open, strict_json, write_json
+from ..core.integrate import Integrator
+from ..core.limits import MAX_SAMPLES, check_at_most
+from ..core.params import ParamError, PlantParams
+from ..core.plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
+from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
 
 __all__ = ["Result", "simulate", "sample_count", "summarize", "write_result", "column_names",
            "add_tracking_lyapunov", "controller_rows"]
@@ -75,9 +75,9 @@ def _check_controller_inputs(controller, velocity_measured: bool) -> None:
 def sample_count(stop_time: float, ts: float, what: str = "simulate") -> int:
     """Number of intervals N = stop_time / ts of a run, checked.
 
-    Raises :class:`~fjedr.params.ParamError` if stop_time is not a whole positive number
-    of samples, or :class:`~fjedr.limits.LimitError` if the run would have more than
-    :data:`~fjedr.limits.MAX_SAMPLES` samples.
+    Raises :class:`~fjedr.core.params.ParamError` if stop_time is not a whole positive number
+    of samples, or :class:`~fjedr.core.limits.LimitError` if the run would have more than
+    :data:`~fjedr.core.limits.MAX_SAMPLES` samples.
     """
     if not (ts > 0 and math.isfinite(ts)):
         raise ParamError(what, "ts", ts, "must be a positive finite number of seconds")
@@ -169,7 +169,7 @@ def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat) -> Non
     """Add column ``V_tracking`` (J) to a FAT run: the S/e_theta part of V of eq. (21), true D(theta).
 
     V_tracking = 1/2 S^T D(theta) S + 1/2 e_theta^T (rK) Kb_hat e_theta, i.e.
-    :func:`fjedr.controller.lyapunov` with the row weighting M = rK (M D_i = D) and the
+    :func:`fjedr.core.controller.lyapunov` with the row weighting M = rK (M D_i = D) and the
     weight errors W~ set to zero: the true weights W of the Fourier approximation are
     not defined on a real plant (only on the ideal plant of the tests, where the full
     V is checked).  ``Kb_hat``: the controller's per-joint Kb_hat (V*s/rad).  Needs the

@@ -1,6 +1,6 @@
 """The FAT controller step in C (``fat.c``, ``fat.h``), called from Python through ctypes.
 
-:class:`NativeFatController` has the interface of :class:`fjedr.controller.FatController`
+:class:`NativeFatController` has the interface of :class:`fjedr.core.controller.FatController`
 (``step``, ``diagnostics``, ``reset``, ``get_state`` / ``set_state`` with the same state
 format) and computes the same numbers to rounding: :class:`FatController` stays the
 reference implementation, this one is the fast option (about 50-100x less time per step).
@@ -9,7 +9,7 @@ The shared library is looked for, in order, at ``$FJEDR_NATIVE_LIB``, next to th
 (``libfjedr_fat.so`` / ``.dll`` / ``.dylib``: what an FMU bundles), and in the build cache
 (``$FJEDR_NATIVE_CACHE``, default ``build/native/`` of a source checkout, else
 ``~/.cache/fjedr/native``), where it is compiled on first use with the host C compiler
-(:mod:`fjedr.native.toolchain`).  The cached file name carries a hash of the C sources, so
+(:mod:`fjedr.build.native.toolchain`).  The cached file name carries a hash of the C sources, so
 a changed source is recompiled.
 """
 from __future__ import annotations
@@ -24,6 +24,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+from .toolchain import compile_shared, zig_available
 
 __all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
            "source_files", "unpack_diagnostics", "DIAG_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
@@ -82,7 +83,7 @@ def _cache_dir() -> Path:
     env = os.environ.get("FJEDR_NATIVE_CACHE")
     if env:
         return Path(env)
-    checkout = SOURCE_DIR.parent.parent
+    checkout = SOURCE_DIR.parents[2]  # fjedr/build/native -> the checkout
     for cand in ([checkout / "build" / "native"] if (checkout / "pyproject.toml").exists() else []) + \
             [Path.home() / ".cache" / "fjedr" / "native"]:
         try:
@@ -113,8 +114,6 @@ def library_path(build: bool = True, target: str | None = None) -> Path:
     tag = "" if target is None else f"-{target}"
     path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
     if not path.exists() and build:
-        from .toolchain import compile_shared
-
         compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path
 
@@ -156,7 +155,7 @@ def load_library() -> ctypes.CDLL:
 
 
 def params_struct(params, n: int, ts: float) -> fat_params:
-    """The fat_params of validated :class:`fjedr.controller.FatParams` for ``n`` joints."""
+    """The fat_params of validated :class:`fjedr.core.controller.FatParams` for ``n`` joints."""
     p = fat_params()
     p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
 
@@ -184,12 +183,12 @@ def _ptr(a: np.ndarray) -> int:
 
 
 class NativeFatController:
-    """The C FAT controller with the interface of :class:`fjedr.controller.FatController`.
+    """The C FAT controller with the interface of :class:`fjedr.core.controller.FatController`.
 
     Parameters
     ----------
     params : FatParams
-        Validated parameters (:func:`fjedr.controller.load_controller`).
+        Validated parameters (:func:`fjedr.core.controller.load_controller`).
     n : int
         Number of joints (1..6 in the default build).
     ts : float
@@ -241,7 +240,7 @@ class NativeFatController:
         return _ptr(self._in) + 8 * slot * self.n
 
     def step(self, t, theta, theta_m, dtheta=None, theta_d=None, dtheta_d=None, ddtheta_d=None) -> np.ndarray:
-        """One sample, as :meth:`fjedr.controller.FatController.step` (same arguments, result, errors)."""
+        """One sample, as :meth:`fjedr.core.controller.FatController.step` (same arguments, result, errors)."""
         if theta_d is None and self._external:
             raise ValueError("step: reference kind is 'external' but no theta_d was given")
         if self._measured and dtheta is None:
@@ -290,12 +289,12 @@ class NativeFatController:
                          "check gains and inputs)")
 
     def diagnostics(self) -> dict:
-        """As :meth:`fjedr.controller.FatController.diagnostics` (same keys, shapes and values)."""
+        """As :meth:`fjedr.core.controller.FatController.diagnostics` (same keys, shapes and values)."""
         self._lib.fat_diagnostics(self._c, _ptr(self._diag))
         return unpack_diagnostics(self._diag, self.n)
 
     def get_state(self) -> dict:
-        """The state in the format of :meth:`fjedr.controller.FatController.get_state` (interchangeable)."""
+        """The state in the format of :meth:`fjedr.core.controller.FatController.get_state` (interchangeable)."""
         buf = np.zeros(self._nstate)
         self._lib.fat_get_state(self._c, _ptr(buf))
         n, beta = self.n, int(self.params.beta)
@@ -350,15 +349,13 @@ def unpack_diagnostics(out: np.ndarray, n: int) -> dict:
 
 
 def bundle(dest) -> Path:
-    """Copy this package into ``dest`` (a ``fjedr/native`` folder of an FMU's resources) with prebuilt libraries.
+    """Copy this package into ``dest`` (a ``fjedr/build/native`` folder of an FMU's resources) with prebuilt libraries.
 
     The library for this machine is compiled with the host compiler; with ``ziglang``
     installed a Windows x86_64 DLL is added (pythonfmu FMUs carry a win64 binary too).
     The FMU's copy then loads the bundled library without a compiler.
     """
     import shutil
-
-    from .toolchain import zig_available
 
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)

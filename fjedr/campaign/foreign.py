@@ -1,0 +1,116 @@
+"""Robustness campaigns on a plant FMU fjedr did not generate: its port map's parameters perturbed, run by cosim on dask.
+
+The black-box analysis and the FMU adapters are in :mod:`fjedr.analysis.foreign`; this module
+runs :func:`fjedr.analysis.foreign.perturbed_maps` through :func:`fjedr.fmi.cosim.cosim` on a
+dask cluster (:func:`fjedr.campaign.execute.cluster_client`) and writes the records.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import tempfile
+import time as _time
+import traceback
+from pathlib import Path
+
+from ..analysis.foreign import perturbed_maps
+from ..core.acceptance import BOUNDS, violations
+from ..core.atomic import strict_json, write_json, write_text
+from ..errors import ParamError
+from ..fmi.cosim import cosim, default_fmus
+from ..fmi.portmap import PortMap, as_port_map
+from .execute import cluster_client
+
+__all__ = ["foreign_campaign", "write_foreign_campaign", "cmd_campaign_foreign"]
+
+
+def _run_fmu_case(name: str, controller_fmu: str, plant_fmu: str, pm: PortMap, values: dict, stop_time: float,
+                  step: float) -> dict:
+    """One campaign run through :func:`fjedr.fmi.cosim.cosim`; an exception becomes a ``failed`` record."""
+    t0 = _time.perf_counter()
+    record = {"name": name, "plant": pm.name or Path(plant_fmu).stem, "controller": Path(controller_fmu).name,
+              "parameters": values}
+    try:
+        res = cosim(controller_fmu, plant_fmu, stop_time=stop_time, step=step, port_map=pm)
+    except Exception as exc:  # recorded, not fatal: the campaign goes on
+        record.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
+    else:
+        s = dict(res.summary)
+        s.pop("plant_parameters", None)
+        record.update(status="ok", summary=s)
+    record["wall_time_s"] = _time.perf_counter() - t0
+    return record
+
+
+def foreign_campaign(controller_fmu, plant_fmu, port_map, samples: int = 4, rel: float = 0.2, seed: int = 1,
+                     stop_time: float = 20.0, step: float = 0.01, workers: int = 2, client=None) -> list[dict]:
+    """A robustness campaign on a plant FMU: :func:`perturbed_maps` run by cosim on a dask cluster.
+
+    Records in case order: ``name``, ``status``, the run's ``summary`` (or its
+    ``error``) and the perturbed ``parameters``; :func:`write_foreign_campaign` writes them.
+    """
+
+    pm = as_port_map(port_map)
+    cases = perturbed_maps(pm, samples, rel, seed)
+    # without a client: a LocalCluster with dask's scratch space in a private folder
+    with cluster_client(None, workers, Path(tempfile.gettempdir()), client) as client:
+        futures = [client.submit(_run_fmu_case, name, str(controller_fmu), str(plant_fmu), m, values, stop_time,
+                                 step, pure=False) for name, m, values in cases]
+        records = []
+        for (name, _, values), fut in zip(cases, futures):
+            try:
+                records.append(fut.result())
+            except Exception as exc:  # the worker died with the task
+                records.append({"name": name, "status": "failed", "parameters": values,
+                                "error": f"{type(exc).__name__}: {exc} (task lost)"})
+        return records
+
+
+def write_foreign_campaign(records: list[dict], out_dir, relax: float = 1.0) -> Path:
+    """``campaign.csv`` (one row per run, worst joint) and ``campaign.json`` (the full records), atomically."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["name", "status", *BOUNDS, "max_abs_u", "violations", "error"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, restval="")
+    w.writeheader()
+    for r in records:
+        row = {"name": r["name"], "status": r["status"], "error": r.get("error", "")}
+        s = r.get("summary")
+        if s:
+            row.update({k: max(s[k]) for k in BOUNDS}, max_abs_u=max(s["max_abs_u"]),
+                       violations="; ".join(violations(s, relax)))
+            if row["violations"]:
+                row["status"] = "violation"
+        w.writerow(row)
+    write_text(out / "campaign.csv", buf.getvalue())
+    data, _ = strict_json({"relax": relax, "bounds": BOUNDS, "records": records})
+    write_json(out / "campaign.json", data)
+    return out
+
+
+def cmd_campaign_foreign(args) -> int:
+    """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
+
+    if args.map is None:
+        raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
+    pm = as_port_map(args.map)
+    controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
+    print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "
+          f"(+-{args.rel:.0%} on the {sum(isinstance(v, float) for v in pm.parameters.values())} Real parameters "
+          f"of {pm.source}) on {args.workers} dask workers", flush=True)
+    records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
+                               args.ts, args.workers)
+    out = write_foreign_campaign(records, args.out, args.relax)
+    ok = [r for r in records if r["status"] == "ok"]
+    bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
+    bad = {k: v for k, v in bad.items() if v}
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in ok:
+        s = r["summary"]
+        print(f"  {r['name']}: rms|e| {max(s['rms_error']):.4f} rad, max|e| {max(s['max_abs_error']):.4f} rad"
+              + (f"  VIOLATES {'; '.join(bad[r['name']])}" if r["name"] in bad else ""))
+    for r in failed:
+        print(f"  {r['name']}: failed: {r['error']}")
+    print(f"{len(ok) - len(bad)}/{len(records)} runs meet the bounds x{args.relax:g} -> {out / 'campaign.csv'}")
+    return 0 if not bad and not failed else 1
