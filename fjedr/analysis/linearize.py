@@ -158,7 +158,7 @@ class Recorder:
         return self.ctrl.diagnostics()
 
 
-def saturated_segments(time, mask) -> list[list[float]]:
+def segments_of(time, mask) -> list[list[float]]:
     """[t_start, t_end] of the runs of True in ``mask`` (end = start of the next sample)."""
     segs = []
     dt = float(time[1] - time[0]) if time.size > 1 else 0.0

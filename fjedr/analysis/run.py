@@ -14,10 +14,10 @@ from ..core.params import PlantParams, load_plant
 from ..core.plant import make_disturbance
 from .conditions import paper_conditions
 from .fmu_check import fmu_check_along_run
-from .linearize import Recorder, saturated_segments, linearize_point
+from .linearize import Recorder, segments_of, linearize_point
 from .models import Models, controller_kind, closed_loop, controller_nlsys, plant_nlsys
 from .sampled import ltv_growth
-from .verdict import (TRACK_MAX, TRACK_RMS, closest_to_zero, ltv_verdict, run_stable, run_tracks,
+from .verdict import (TRACK_MAX, TRACK_RMS, closest_to_zero, ltv_verdict, run_tracks, stayed_stable,
                       loop_verdict, verdict_reasons)
 from ..core.presets import make_controller
 from ..sim.loop import simulate
@@ -190,7 +190,7 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
         stable_flag = "loop_stable_sampled" if key.endswith("_sampled") else "loop_stable"
         return fn(vals) if vals else (math.inf if any(p[stable_flag] for p in rows) else math.nan)
 
-    run_stable = run_stable(res.summary)
+    run_stable = stayed_stable(res.summary)
     verdict_stable = verdict_class != "unstable"
     out = {
         "plant": plant_params.name,
@@ -213,7 +213,7 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
             "zoh_delay_s": ts / 2,
         },
         "points": rows,
-        "saturation": {"fraction": float(np.mean(over)), "segments": saturated_segments(res.time, over),
+        "saturation": {"fraction": float(np.mean(over)), "segments": segments_of(res.time, over),
                        "points_saturated": int(sat_pts.sum())},
         "worst": {
             "max_real_eig": float(mre.max()),

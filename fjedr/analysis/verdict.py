@@ -49,7 +49,7 @@ def verdict_reasons(out: dict, ctrl, kind: str, ts: float) -> list[str]:
     return reasons
 
 
-def run_stable(summary: dict) -> bool:
+def stayed_stable(summary: dict) -> bool:
     """Heuristic for "the run stayed stable": finite, and |e| over the second half below 0.25 rad."""
     return bool(summary.get("finite", False) and max(summary.get("max_abs_error", [math.inf])) < 0.25)
 

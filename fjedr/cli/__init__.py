@@ -1,4 +1,4 @@
-"""The ``fjedr`` command line.  Heavy imports happen inside each subcommand."""
+"""The ``fjedr`` command line: the parser, one function per command, exit codes."""
 from __future__ import annotations
 
 import argparse
@@ -7,26 +7,25 @@ import sys
 import numpy as np
 
 from .._version import __version__
-from ..core.argtypes import int_at_least, out_dir, positive_float
-from .console import detail, info
-from ..build.native_fmu import build_native
+from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
+from ..build.native_fmu import build_native
+from ..campaign import add_arguments as add_campaign_arguments, cmd_campaign
+from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.extras import missing_extra_message
 from ..core.params import ParamError, load_plant
 from ..core.plant import RunawayError
 from ..core.presets import make_controller
-from ..fmi.cosim import add_arguments as add_cosim_arguments, cmd_cosim as run, cosim
-from ..fmi.portmap import cmd_map_template as run
+from ..fmi.cosim import add_arguments as add_cosim_arguments, cmd_cosim, cosim
+from ..fmi.portmap import cmd_map_template
 from ..fmi.ssp import LOOPS, build_loop_ssp, fmu_parameter_values
-from ..report.ablate import add_ablate_arguments, cmd_ablate as run
-from ..report.analysis_report import add_analyze_arguments, cmd_analyze as run, write_report
+from ..report.ablate import add_ablate_arguments, cmd_ablate
+from ..report.analysis_report import add_analyze_arguments, cmd_analyze, write_report
 from ..report.figures import paper_figures
-from ..report.plot import add_arguments as add_plot_arguments, cmd_plot as run
+from ..report.plot import add_arguments as add_plot_arguments, cmd_plot
 from ..sim.loop import sample_count, simulate, write_result
-from ..analysis import analyze
-from ..campaign import add_arguments as add_campaign_arguments, cmd_campaign as run
-from ..tuning import add_tune_arguments, cmd_tune as run
-from .console import NORMAL, QUIET, quiet_stderr, set_verbosity
+from ..tuning import add_tune_arguments, cmd_tune
+from .console import NORMAL, QUIET, detail, info, quiet_stderr, set_verbosity
 
 __all__ = ["main"]
 
@@ -166,34 +165,6 @@ def cmd_build_fmu(args) -> int:
     for p in paths:
         print(p)
     return 0
-
-
-def cmd_cosim(args) -> int:
-    return run(args)
-
-
-def cmd_map_template(args) -> int:
-    return run(args)
-
-
-def cmd_analyze(args) -> int:
-    return run(args)
-
-
-def cmd_tune(args) -> int:
-    return run(args)
-
-
-def cmd_ablate(args) -> int:
-    return run(args)
-
-
-def cmd_campaign(args) -> int:
-    return run(args)
-
-
-def cmd_plot(args) -> int:
-    return run(args)
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -343,7 +314,3 @@ def main(argv=None) -> int:
     except OSError as exc:  # --out an existing file, an unwritable folder, a full disk ...
         where = f"{exc.filename}: " if exc.filename else ""
         return _error(f"{where}{exc.strerror or exc}")
-
-
-if __name__ == "__main__":
-    sys.exit(main())
