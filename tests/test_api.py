@@ -72,10 +72,11 @@ def test_cosim_by_name_equals_the_in_process_loop(fmu_dir):  # noqa: F811
 
 def test_build_fmus_tune_and_run_campaign_are_the_modules_functions():
     assert fjedr.build_fmus.__module__ == "fjedr.api" and fjedr.run_campaign.__module__ == "fjedr.api"
-    importlib.import_module("fjedr.fmi.cosim")      # importing the submodule keeps the API function callable
+    importlib.import_module("fjedr.fmi.cosim")      # the modules live in their layers, under other names:
+    importlib.import_module("fjedr.tuning")         # importing them leaves the API functions in place
 
-    assert callable(fjedr.fmi.cosim) and fjedr.fmi.cosim.DEFAULT_FMU_DIR.parts == ("build", "fmu")
-    assert callable(fjedr.tuning) and callable(fjedr.tuning.evaluate)
+    assert fjedr.cosim.__module__ == "fjedr.api" and fjedr.tune.__module__ == "fjedr.api"
+    assert fjedr.fmi.cosim.DEFAULT_FMU_DIR.parts == ("build", "fmu") and callable(fjedr.tuning.evaluate)
 
 
 def test_tune_and_run_campaign_bounded():
