@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from fjedr.presets import make_controller
+from fjedr.core.presets import make_controller
 
 OBSERVER = dict(tau_eta=0.03, Tm_hat=(0.08,), tau_lead=0.01, alpha=(25.0,), K_D=(0.22,), Lambda=(4.0,), Q_g=(4.0,),
                 tau_v=0.03, tau_md=0.03)

@@ -9,10 +9,10 @@ unstable must not be one that tracks.  Checked on samples of the rig's compare s
 import numpy as np
 import pytest
 
-from fjedr.params import MODELS_DIR, load_toml
-from fjedr.study import load_study
-from fjedr.tune import loop_decay
-from fjedr.tune_study import run_ratios, training_set
+from fjedr.core.params import MODELS_DIR, load_toml
+from fjedr.campaign.study import load_study
+from fjedr.tuning import loop_decay
+from fjedr.campaign.tuning import run_ratios, training_set
 
 MARGIN = 0.3
 """Decay rate (1/s) above which the analysis calls the loop stable with margin."""

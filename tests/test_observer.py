@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from fjedr.batch import simulate_batch
-from fjedr.controller import FatController, eta_observer, load_controller, motor_lead
-from fjedr.params import MODELS_DIR, ParamError, load_plant, load_toml, perturb_plant
-from fjedr.sim import simulate
-from fjedr.tune import loop_decay
+from fjedr.sim.batch import simulate_batch
+from fjedr.core.controller import FatController, eta_observer, load_controller, motor_lead
+from fjedr.core.params import MODELS_DIR, ParamError, load_plant, load_toml, perturb_plant
+from fjedr.sim.loop import simulate
+from fjedr.tuning import loop_decay
 
 RIG = load_plant("single_link_rig")
 OBSERVER = {"tau_eta": 0.027, "Tm_hat": 0.064, "tau_lead": 0.0065, "alpha": 21.0, "K_D": 0.21, "Lambda": 8.0,
@@ -58,7 +58,7 @@ def test_motor_lead_is_zero_without_Tm_hat_and_first_sample():
 
 
 def test_defaults_are_the_paper_controller():
-    c = _ctrl(load_toml(MODELS_DIR / "single_link_rig.fat.toml"))
+    c = _ctrl(load_toml(MODELS_DIR / "single_link_rig.fat_priors.toml"))
     assert c.get_state()["version"] == 1 and "observer" not in c.get_state()
     c.step(0.0, [0.0], [0.0])
     np.testing.assert_array_equal(c.diagnostics()["eta_obs"], [0.0])
