@@ -111,3 +111,55 @@ def test_paper_preset_on_the_rig_is_reported_as_it_is():
     assert np.all(np.abs(res.joint("u_applied", 1)) <= 12.0 + 1e-12)
     assert s["saturation_fraction_after_2s"][0] > 0.5
     assert s["rms_error"][0] > BOUNDS["rms_error"]
+
+
+# --------------------------------------------------------------------------- time-varying disturbances
+OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
+"""Presets with the eta observer (docs/derivation.md section 9): the ones the compare-study claims are made for."""
+COMPARE_PASS = 0.95
+"""Share of a compare study's samples the model-free preset must keep within the bounds, at delay 0 and 1."""
+
+
+def test_observer_presets_are_the_ones_with_tau_eta():
+    from fjedr.core.params import load_toml
+
+    have = {m for m in TUNED if float(load_toml(MODELS_DIR / f"{m}.fat.toml").get("tau_eta", 0.0)) > 0}
+    assert have == set(OBSERVER_PRESETS)
+
+
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("freq", [0.3, 1.0, 2.2, 3.0])
+@pytest.mark.parametrize("model", OBSERVER_PRESETS)
+def test_observer_preset_rejects_a_sinusoidal_disturbance(model, freq, delay):
+    """phi(t) = 5 % of u_max at 0.3-3 Hz (the compare studies' band, the flexible mode near 2.2 Hz included),
+    with the bounds as stated (not relaxed)."""
+    import dataclasses
+
+    plant = load_plant(model)
+    d = dataclasses.replace(plant.disturbance, kind="sinusoid", frequency=freq,
+                            amplitude=0.05 * float(min(plant.joint.u_max)))
+    res = run(dataclasses.replace(plant, disturbance=d), "fat", delay)
+    assert violations(res.summary) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("model", OBSERVER_PRESETS)
+def test_observer_preset_passes_the_compare_study(model, delay, seed):
+    """>= 95 % of the compare study within the bounds (seed 1: the study as shipped; seed 2: a second sample)."""
+    import dataclasses
+
+    from fjedr.campaign.study import load_study
+    from fjedr.campaign.tuning import run_ratios, training_set
+
+    study = load_study(f"{model}_compare")
+    ts = training_set(dataclasses.replace(study, controllers=(("fat", "fat"),)), seed, study.samples_count)
+    ratios, _ = run_ratios(load_toml_preset(model), ts, delay)
+    assert np.mean(ratios <= 1.0) >= COMPARE_PASS, f"{np.mean(ratios <= 1.0):.1%}"
+
+
+def load_toml_preset(model):
+    from fjedr.core.params import load_toml
+
+    return load_toml(MODELS_DIR / f"{model}.fat.toml")
