@@ -192,7 +192,8 @@ def _set(table: dict, key: str, vals: np.ndarray) -> None:
 def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEYS, max_evals: int = 100,
            ts: float = 0.01, stop_time: float = 20.0, step: float = 0.3, progress_every: int = 5,
            log: Callable[[str], None] | None = None, margin_plants: Sequence[PlantParams] = (),
-           min_decay: float = 1.0, evaluator: Callable[[dict], dict] | None = None) -> dict:
+           min_decay: float = 1.0, evaluator: Callable[[dict], dict] | None = None,
+           margin_delays: Sequence[int] = (0,)) -> dict:
     """Nelder-Mead over log factors of ``keys``; returns the best table seen (the start included).
 
     Parameters
@@ -204,7 +205,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     max_evals : evaluations of the objective, the start included
     step : initial simplex size in log space (0.3: +-35 %)
     margin_plants, min_decay : the objective adds :func:`margin_penalty` of the worst
-        :func:`loop_decay` over these plants (none: no margin term)
+        :func:`loop_decay` over these plants (none: no margin term), at every delay of ``margin_delays``
     evaluator : optional ``table -> dict`` with ``total`` and ``complete`` used instead
         of :func:`evaluate` over ``cases`` (e.g. :func:`fjedr.campaign.tuning.study_cost`)
 
@@ -249,7 +250,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
         stop = None if state["best"] is None else 2.0 * state["best_total"]
         r = evaluator(t) if evaluator else evaluate(t, cases, ts, stop_time, stop_above=stop)
         if margin_plants:
-            r["decay"] = min(loop_decay(q, t, ts) for q in margin_plants)
+            r["decay"] = min(loop_decay(q, t, ts, delay=d) for q in margin_plants for d in margin_delays)
             r["total"] += margin_penalty(r["decay"], min_decay)
         state["n"] += 1
         state["history"].append(r["total"])
@@ -506,11 +507,12 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
 
     def total(t, r):
         if mplants:
-            r["decay"] = min(loop_decay(q, t, ts) for q in mplants)
+            r["decay"] = min(loop_decay(q, t, ts, delay=d) for q in mplants for d in delays)
             r["total"] += margin_penalty(r["decay"], min_decay)
         return r
 
-    s = search(start, cases, keys, max_evals, ts, stop_time, step, progress_every, log, mplants, min_decay)
+    s = search(start, cases, keys, max_evals, ts, stop_time, step, progress_every, log, mplants, min_decay,
+               margin_delays=delays)
     searched = list(s["keys"]) + (["Q_C"] if s["tie_Q_C"] else [])
     start_total = s["start_result"]["total"]
     chosen, chosen_res, digits = None, None, None
@@ -551,7 +553,8 @@ def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> lis
          "plus a tenth of the mean; errors over 10-20 s of a 20 s run from theta(0) = 0;"
          + (f" plus 2 max(0, 1 - d/{out['margin']['min_decay']:g}) with d the worst decay rate (1/s) of the"
             f" sampled loop linearised at rest (fjedr.tuning.loop_decay) over the nominal plant and"
-            f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']});"
+            f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']}), at the loop delays"
+            f" of the cases;"
             if out["margin"] else ""),
          how,
          f"Reproduce: {command}",
