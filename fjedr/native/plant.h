@@ -1,0 +1,151 @@
+/* plant.h - the FJEDR plant of fjedr (eqs. (1)-(4) of the paper) as a C99 library.
+ *
+ * The same model and integrator as fjedr.plant.Plant + fjedr.integrate.Integrator for the
+ * closed-form rigid models (single_link, planar_2link): libm only, no allocation, no global
+ * state.  A plant is one plant_model struct (static, stack or heap: it is large, about
+ * 300 kB with PLANT_NMAX 3, because it holds the stage matrices and their workspace);
+ * plant_init() sets it up from plant_params (linear part A, eigenvalues, substep, the
+ * disturbance's random terms), plant_step() integrates one communication interval with
+ * ETDRK4.  Units are SI; motor-side quantities are before the transmission r.
+ *
+ * State x (5n doubles): [theta (rad), dtheta (rad/s), theta_m (rad), dtheta_m (rad/s), i_a (A)].
+ *
+ * Random numbers (documented, seedable, and the same streams as numpy's):
+ *   - the disturbance "noise" draws its 64 n frequencies and phases from
+ *     numpy.random.default_rng(seed).uniform (SeedSequence -> PCG64 -> 53-bit doubles), as
+ *     fjedr.plant.make_disturbance does;
+ *   - the sensor noise of sample k is numpy.random.default_rng((seed, k)).standard_normal((2, n))
+ *     (numpy's 256-layer ziggurat, tables computed by plant_init), as fjedr.plant.measure does.
+ *
+ *     plant_params p;  plant_model m;  char msg[256];
+ *     plant_default_params(&p, PLANT_SINGLE_LINK);    // then set the values
+ *     if (plant_init(&m, &p, msg, sizeof msg)) { puts(msg); return 1; }
+ *     plant_step(&m, x, 0.01, u, phi);                // x <- x(t + 0.01 s)
+ */
+#ifndef FJEDR_PLANT_H
+#define FJEDR_PLANT_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#ifndef PLANT_NMAX
+#define PLANT_NMAX 2
+#endif
+#define PLANT_NX (5 * PLANT_NMAX)
+#define PLANT_NAUG (4 * PLANT_NX)        /* the augmented matrix of the phi-functions */
+#define PLANT_NOISE_TERMS 64             /* sinusoids of the band-limited disturbance noise */
+#define PLANT_MAX_SUBSTEPS 10000         /* fjedr.limits.MAX_SUBSTEPS */
+#define PLANT_ERROR_TOLERANCE 1e-5       /* fjedr.integrate.ERROR_TOLERANCE, rad */
+#define PLANT_VERSION 1
+
+enum { PLANT_SINGLE_LINK = 1, PLANT_PLANAR_2LINK = 2 };
+/* disturbance kinds, 1-based as the FMU's disturbance.kind codes */
+enum { PLANT_DIST_NONE = 1, PLANT_DIST_CONSTANT = 2, PLANT_DIST_SINUSOID = 3, PLANT_DIST_STEP = 4,
+       PLANT_DIST_NOISE = 5 };
+enum {
+    PLANT_OK = 0,
+    PLANT_E_INPUT = 1,    /* an input (u, phi, dt) is not finite; state unchanged */
+    PLANT_E_STATE = 2,    /* the state after the step is not finite; state unchanged */
+    PLANT_E_PARAM = 3,    /* a parameter violates its rule */
+    PLANT_E_LIMIT = 4     /* an interval would need more than PLANT_MAX_SUBSTEPS substeps */
+};
+
+/* Parameters: the fields of fjedr.params.PlantParams (rigid, joint, measurement, disturbance). */
+typedef struct plant_params {
+    int kind;                        /* PLANT_SINGLE_LINK or PLANT_PLANAR_2LINK */
+    int n;                           /* joints: 1 or 2 (fixed by kind) */
+    double m, lc, I;                 /* single link: kg, m, kg*m^2 about the centre of mass */
+    double m1, m2, l1, lc1, lc2, I1, I2;   /* planar 2-link: kg, kg, m, m, m, kg*m^2, kg*m^2 */
+    double g0;                       /* gravitational acceleration, m/s^2 */
+    double K[PLANT_NMAX], J[PLANT_NMAX], B[PLANT_NMAX], r[PLANT_NMAX], Km[PLANT_NMAX], Kb[PLANT_NMAX],
+        La[PLANT_NMAX], Ra[PLANT_NMAX], u_max[PLANT_NMAX];   /* joint table, SI (see fjedr.params) */
+    double noise_std, quantum, quantum_m;   /* sensors: rad, rad (link side), rad (motor side) */
+    long long meas_seed;             /* sensor noise seed, >= 1 */
+    int dist_kind;                   /* PLANT_DIST_* */
+    double dist_amplitude, dist_frequency, dist_t0;   /* V, Hz, s */
+    long long dist_seed;             /* disturbance noise seed, >= 1 */
+    double substep_per_period;       /* substep / shortest flexible period (fjedr: 1/40) */
+} plant_params;
+
+/* The plant: parameters, linear part, plan of the last interval length, workspace.  Opaque. */
+typedef struct plant_model {
+    plant_params p;
+    int n, nx, ns;                   /* joints, 5n, rows of the stage selector S */
+    double A[PLANT_NX][PLANT_NX];    /* linear part (fjedr.integrate.linear_part) */
+    double S[4 * PLANT_NMAX][PLANT_NX];
+    double omega_max, h_max;         /* rad/s, s */
+    double mgl_D;                    /* single link: m g0 lc / (I + m lc^2) */
+    double D0, mgl;                  /* single link: I + m lc^2, m g0 lc */
+    double a2, b2, d2, g1, g2;       /* planar 2-link: the constants of fjedr.rigid.Planar2Link */
+    double state_bound[PLANT_NX];
+    double dist_w[PLANT_NMAX][PLANT_NOISE_TERMS], dist_phase[PLANT_NMAX][PLANT_NOISE_TERMS], dist_amp;
+    double zig_w[256], zig_f[256];   /* ziggurat tables of the sensor noise */
+    unsigned long long zig_k[256];
+    /* plan for the interval length plan_dt */
+    double plan_dt;
+    int plan_m;
+    double G[4][4 * PLANT_NMAX][9 * PLANT_NMAX];   /* stage matrices on the leading part of z */
+    double Y_new[PLANT_NX][10 * PLANT_NMAX];
+    double Y_err[PLANT_NMAX][10 * PLANT_NMAX];
+    /* integrator diagnostics */
+    double last_error, error_estimate_max;   /* rad in theta */
+    long long intervals_over_tolerance;
+    /* workspace of the matrix exponential */
+    double aug[PLANT_NAUG * PLANT_NAUG];
+    double work[8][PLANT_NAUG * PLANT_NAUG];
+    int piv[PLANT_NAUG];
+} plant_model;
+
+/* Defaults of fjedr.params for kind (every joint value 1, u_max 10 V, g0 9.81, no sensor model,
+ * no disturbance, substep 1/40 of the period). */
+void plant_default_params(plant_params *p, int kind);
+
+/* PLANT_OK, or PLANT_E_PARAM with "key = value: rule" in msg (may be NULL). */
+int plant_check(const plant_params *p, char *msg, size_t len);
+
+/* Check p, then set m up: PLANT_OK or PLANT_E_PARAM with the message in msg. */
+int plant_init(plant_model *m, const plant_params *p, char *msg, size_t len);
+
+/* Substeps of an interval of dt seconds (0 if dt is not finite or needs more than PLANT_MAX_SUBSTEPS). */
+int plant_substeps(const plant_model *m, double dt);
+
+/* x (5n) <- the state dt seconds later with u (n, V) saturated to +-u_max (eq. 4) and the
+ * disturbance phi (n, V; NULL = 0) held.  PLANT_OK, PLANT_E_INPUT, PLANT_E_LIMIT or
+ * PLANT_E_STATE (x unchanged on error).  dt <= 0 leaves x as it is. */
+int plant_step(plant_model *m, double *x, double dt, const double *u, const double *phi);
+
+/* The built-in disturbance phi(t) (n, V) at time t (s). */
+void plant_disturbance(const plant_model *m, double t, double *phi);
+
+/* Measured angles of sample k: noise, then quantisation (fjedr.plant.measure). */
+void plant_measure(const plant_model *m, const double *x, long long k, double *theta, double *theta_m);
+
+/* Spring torque K (r theta_m - theta) (n, N*m) and stored energy (J) of the state x. */
+void plant_spring_torque(const plant_model *m, const double *x, double *tau_s);
+double plant_energy(const plant_model *m, const double *x);
+
+/* -1 if every |x_i| <= state_bound_i (fjedr.plant.plausible_state_bound), else the first bad index. */
+int plant_check_state(const plant_model *m, const double *x);
+
+/* The linear part A (5n x 5n, row-major), omega_max (rad/s), the substep bound h_max (s), and the
+ * integrator's largest error estimate so far (rad) with the count of intervals over the tolerance. */
+void plant_info(const plant_model *m, double *A, double *omega_max, double *h_max, double *error_estimate_max,
+                long long *intervals_over_tolerance);
+
+/* sizeof of the two structs of this build (for bindings). */
+size_t plant_params_size(void);
+size_t plant_model_size(void);
+
+/* Raw generator (documented for tests): the first `count` 64-bit outputs of
+ * numpy.random.default_rng(entropy) with entropy = the `nent` integers given. */
+void plant_rng_raw(const long long *entropy, int nent, unsigned long long *out, int count);
+/* count standard normal variates of numpy.random.default_rng(entropy).standard_normal. */
+void plant_rng_normal(const plant_model *m, const long long *entropy, int nent, double *out, int count);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
