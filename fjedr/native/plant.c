@@ -15,6 +15,7 @@
 #define NM PLANT_NMAX
 #define NX PLANT_NX
 #define NA PLANT_NAUG
+typedef plant_xreal xreal;
 static const double TWO_PI = 6.283185307179586;   /* 2 * math.pi */
 
 size_t plant_params_size(void) { return sizeof(plant_params); }
@@ -150,12 +151,12 @@ static void accel_for_jacobian(const plant_model *m, const double *y, double *ou
 
 /* ------------------------------------------------------------------ small dense linear algebra */
 /* C (r x c) = A (r x k) B (k x c), all row-major with leading dimensions lda, ldb, ldc. */
-static void matmul(const double *A, int lda, const double *B, int ldb, double *C, int ldc, int r, int k, int c)
+static void matmul(const xreal *A, int lda, const xreal *B, int ldb, xreal *C, int ldc, int r, int k, int c)
 {
     int i, j, q;
     for (i = 0; i < r; ++i)
         for (j = 0; j < c; ++j) {
-            double s = 0.0;
+            xreal s = 0.0;
             for (q = 0; q < k; ++q)
                 s += A[i * lda + q] * B[q * ldb + j];
             C[i * ldc + j] = s;
@@ -163,15 +164,15 @@ static void matmul(const double *A, int lda, const double *B, int ldb, double *C
 }
 
 /* LU with partial pivoting of the N x N matrix a, then solve a X = b (N x N) in place of b.  0 if singular. */
-static int lu_solve(double *a, double *b, int N, int *piv)
+static int lu_solve(xreal *a, xreal *b, int N, int *piv)
 {
     int i, j, k;
     for (k = 0; k < N; ++k) {
         int p = k;
-        double mx = fabs(a[k * N + k]);
+        xreal mx = fabsl(a[k * N + k]);
         for (i = k + 1; i < N; ++i)
-            if (fabs(a[i * N + k]) > mx) {
-                mx = fabs(a[i * N + k]);
+            if (fabsl(a[i * N + k]) > mx) {
+                mx = fabsl(a[i * N + k]);
                 p = i;
             }
         if (mx == 0.0)
@@ -179,11 +180,11 @@ static int lu_solve(double *a, double *b, int N, int *piv)
         piv[k] = p;
         if (p != k)
             for (j = 0; j < N; ++j) {
-                double t = a[k * N + j]; a[k * N + j] = a[p * N + j]; a[p * N + j] = t;
+                xreal t = a[k * N + j]; a[k * N + j] = a[p * N + j]; a[p * N + j] = t;
                 t = b[k * N + j]; b[k * N + j] = b[p * N + j]; b[p * N + j] = t;
             }
         for (i = k + 1; i < N; ++i) {
-            double l = a[i * N + k] / a[k * N + k];
+            xreal l = a[i * N + k] / a[k * N + k];
             a[i * N + k] = l;
             for (j = k + 1; j < N; ++j)
                 a[i * N + j] -= l * a[k * N + j];
@@ -193,7 +194,7 @@ static int lu_solve(double *a, double *b, int N, int *piv)
     }
     for (k = N - 1; k >= 0; --k)
         for (j = 0; j < N; ++j) {
-            double s = b[k * N + j];
+            xreal s = b[k * N + j];
             for (i = k + 1; i < N; ++i)
                 s -= a[k * N + i] * b[i * N + j];
             b[k * N + j] = s / a[k * N + k];
@@ -202,14 +203,14 @@ static int lu_solve(double *a, double *b, int N, int *piv)
 }
 
 /* 1-norm (largest column sum of |entries|) of the N x N matrix a. */
-static double norm1(const double *a, int N)
+static double norm1(const xreal *a, int N)
 {
     double best = 0.0;
     int i, j;
     for (j = 0; j < N; ++j) {
         double c = 0.0;
         for (i = 0; i < N; ++i)
-            c += fabs(a[i * N + j]);
+            c += fabs((double)a[i * N + j]);
         if (c > best)
             best = c;
     }
@@ -217,10 +218,11 @@ static double norm1(const double *a, int N)
 }
 
 /* Extra squarings ell(A, m) of Al-Mohy and Higham (2009): from the exact 1-norm of |A|^(2m+1). */
-static int ell(plant_model *m, const double *A, int N, int order)
+static int ell(plant_model *m, const xreal *A, int N, int order)
 {
     const double u = 1.1102230246251565e-16;   /* 2^-53 */
-    double c, *v = m->work[6], *w = m->work[7], nrm = 0.0, alpha, an;
+    double c, nrm = 0.0, alpha, an;
+    xreal *v = m->work[6], *w = m->work[7];
     int i, j, k;
     switch (order) {
     case 3: c = 100800.0; break;
@@ -233,16 +235,16 @@ static int ell(plant_model *m, const double *A, int N, int order)
         v[j] = 1.0;
     for (k = 0; k < 2 * order + 1; ++k) {   /* v <- v |A| */
         for (j = 0; j < N; ++j) {
-            double s = 0.0;
+            xreal s = 0.0;
             for (i = 0; i < N; ++i)
-                s += v[i] * fabs(A[i * N + j]);
+                s += v[i] * fabsl(A[i * N + j]);
             w[j] = s;
         }
-        memcpy(v, w, sizeof(double) * N);
+        memcpy(v, w, sizeof(xreal) * N);
     }
     for (j = 0; j < N; ++j)
-        if (v[j] > nrm)
-            nrm = v[j];
+        if ((double)v[j] > nrm)
+            nrm = (double)v[j];
     if (nrm == 0.0)
         return 0;
     an = norm1(A, N);
@@ -255,7 +257,7 @@ static int ell(plant_model *m, const double *A, int N, int order)
  * order (3, 5, 7, 9, 13) and scaling are chosen from the 1-norms of powers of M as in Al-Mohy and
  * Higham (2009), the algorithm scipy.linalg.expm uses: the same order and scaling give the same
  * result to rounding. */
-static int expm(plant_model *m, double *M, int N)
+static int expm(plant_model *m, xreal *M, int N)
 {
     static const double b3[] = {120.0, 60.0, 12.0, 1.0};
     static const double b5[] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
@@ -267,7 +269,7 @@ static int expm(plant_model *m, double *M, int N)
                                  33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
     static const double theta[5] = {1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
                                     2.097847961257068e0, 5.371920351148152e0};
-    double *A2 = m->work[0], *A4 = m->work[1], *A6 = m->work[2], *A8 = m->work[3], *U = m->work[4],
+    xreal *A2 = m->work[0], *A4 = m->work[1], *A6 = m->work[2], *A8 = m->work[3], *U = m->work[4],
            *V = m->work[5], *T = m->work[6], *P = m->work[7];
     double d4, d6, d8, d10, eta1, eta3, eta4, eta5;
     int i, j, s = 0, order = 13, NN = N * N;
@@ -301,17 +303,17 @@ static int expm(plant_model *m, double *M, int N)
             if (s < 0)
                 s = 0;
             for (i = 0; i < NN; ++i)
-                M[i] *= ldexp(1.0, -s);
+                M[i] *= (xreal)ldexp(1.0, -s);
             j = ell(m, M, N, 13);
             if (j) {
                 for (i = 0; i < NN; ++i)
-                    M[i] *= ldexp(1.0, -j);
+                    M[i] *= (xreal)ldexp(1.0, -j);
                 s += j;
             }
             for (i = 0; i < NN; ++i) {
-                A2[i] *= ldexp(1.0, -2 * s);
-                A4[i] *= ldexp(1.0, -4 * s);
-                A6[i] *= ldexp(1.0, -6 * s);
+                A2[i] *= (xreal)ldexp(1.0, -2 * s);
+                A4[i] *= (xreal)ldexp(1.0, -4 * s);
+                A6[i] *= (xreal)ldexp(1.0, -6 * s);
             }
         }
     }
@@ -333,11 +335,11 @@ static int expm(plant_model *m, double *M, int N)
         for (i = 0; i < N; ++i)
             V[i * N + i] += b[0];
     } else {
-        const double *pw[5];
+        const xreal *pw[5];
         int k;
         pw[0] = NULL; pw[1] = A2; pw[2] = A4; pw[3] = A6; pw[4] = A8;
         for (i = 0; i < NN; ++i) {
-            double odd = 0.0, even = 0.0;
+            xreal odd = 0.0, even = 0.0;
             for (k = (order - 1) / 2; k >= 1; --k) {
                 odd += b[2 * k + 1] * pw[k][i];
                 even += b[2 * k] * pw[k][i];
@@ -359,9 +361,9 @@ static int expm(plant_model *m, double *M, int N)
         return 0;
     for (i = 0; i < s; ++i) {
         matmul(T, N, T, N, U, N, N, N, N);
-        memcpy(T, U, sizeof(double) * NN);
+        memcpy(T, U, sizeof(xreal) * NN);
     }
-    memcpy(M, T, sizeof(double) * NN);
+    memcpy(M, T, sizeof(xreal) * NN);
     return 1;
 }
 
@@ -838,11 +840,11 @@ int plant_substeps(const plant_model *m, double dt)
 static int phi_functions(plant_model *m, double h, double *E, double *p1, double *p2, double *p3)
 {
     int nx = m->nx, N = 4 * nx, i, j;
-    double *Mbuf = m->aug;
-    memset(Mbuf, 0, sizeof(double) * N * N);
+    xreal *Mbuf = m->aug;
+    memset(Mbuf, 0, sizeof(xreal) * N * N);
     for (i = 0; i < nx; ++i) {
         for (j = 0; j < nx; ++j)
-            Mbuf[i * N + j] = h * m->A[i][j];
+            Mbuf[i * N + j] = (xreal)(h * m->A[i][j]);
         Mbuf[i * N + nx + i] = 1.0;
         Mbuf[(nx + i) * N + 2 * nx + i] = 1.0;
         Mbuf[(2 * nx + i) * N + 3 * nx + i] = 1.0;
@@ -851,10 +853,10 @@ static int phi_functions(plant_model *m, double h, double *E, double *p1, double
         return 0;
     for (i = 0; i < nx; ++i)
         for (j = 0; j < nx; ++j) {
-            E[i * nx + j] = Mbuf[i * N + j];
-            p1[i * nx + j] = Mbuf[i * N + nx + j];
-            p2[i * nx + j] = Mbuf[i * N + 2 * nx + j];
-            p3[i * nx + j] = Mbuf[i * N + 3 * nx + j];
+            E[i * nx + j] = (double)Mbuf[i * N + j];
+            p1[i * nx + j] = (double)Mbuf[i * N + nx + j];
+            p2[i * nx + j] = (double)Mbuf[i * N + 2 * nx + j];
+            p3[i * nx + j] = (double)Mbuf[i * N + 3 * nx + j];
         }
     return 1;
 }
@@ -1132,4 +1134,26 @@ void plant_info(const plant_model *m, double *A, double *omega_max, double *h_ma
     if (h_max) *h_max = m->h_max;
     if (error_estimate_max) *error_estimate_max = m->error_estimate_max;
     if (intervals_over_tolerance) *intervals_over_tolerance = m->intervals_over_tolerance;
+}
+
+int plant_set_plan(plant_model *m, double dt, int substeps, const double *G, const double *Y_new,
+                   const double *Y_err)
+{
+    int n = m->n, nx = m->nx, ns = m->ns, s, i, j, off = 0;
+    const int width[4] = {5 * n, 7 * n, 8 * n, 9 * n};
+    if (!(isfinite(dt) && dt > 0) || substeps < 1 || substeps > PLANT_MAX_SUBSTEPS)
+        return PLANT_E_INPUT;
+    for (s = 0; s < 4; ++s)
+        for (i = 0; i < ns; ++i)
+            for (j = 0; j < width[s]; ++j)
+                m->G[s][i][j] = G[off++];
+    for (i = 0; i < nx; ++i)
+        for (j = 0; j < 10 * n; ++j)
+            m->Y_new[i][j] = Y_new[i * 10 * n + j];
+    for (i = 0; i < n; ++i)
+        for (j = 0; j < 10 * n; ++j)
+            m->Y_err[i][j] = Y_err[i * 10 * n + j];
+    m->plan_dt = dt;
+    m->plan_m = substeps;
+    return PLANT_OK;
 }

@@ -41,6 +41,10 @@ extern "C" {
 #define PLANT_ERROR_TOLERANCE 1e-5       /* fjedr.integrate.ERROR_TOLERANCE, rad */
 #define PLANT_VERSION 1
 
+/* Precision of the matrix exponential at initialisation: long double (80-bit extended on x86-64,
+ * the same as double on arm64 macOS), so that its rounding is far below that of the reference. */
+typedef long double plant_xreal;
+
 enum { PLANT_SINGLE_LINK = 1, PLANT_PLANAR_2LINK = 2 };
 /* disturbance kinds, 1-based as the FMU's disturbance.kind codes */
 enum { PLANT_DIST_NONE = 1, PLANT_DIST_CONSTANT = 2, PLANT_DIST_SINUSOID = 3, PLANT_DIST_STEP = 4,
@@ -94,8 +98,8 @@ typedef struct plant_model {
     double last_error, error_estimate_max;   /* rad in theta */
     long long intervals_over_tolerance;
     /* workspace of the matrix exponential */
-    double aug[PLANT_NAUG * PLANT_NAUG];
-    double work[8][PLANT_NAUG * PLANT_NAUG];
+    plant_xreal aug[PLANT_NAUG * PLANT_NAUG];
+    plant_xreal work[8][PLANT_NAUG * PLANT_NAUG];
     int piv[PLANT_NAUG];
 } plant_model;
 
@@ -116,6 +120,16 @@ int plant_substeps(const plant_model *m, double dt);
  * disturbance phi (n, V; NULL = 0) held.  PLANT_OK, PLANT_E_INPUT, PLANT_E_LIMIT or
  * PLANT_E_STATE (x unchanged on error).  dt <= 0 leaves x as it is. */
 int plant_step(plant_model *m, double *x, double dt, const double *u, const double *phi);
+
+/* Use the given plan for intervals of dt seconds (until another dt is stepped): the stage matrices
+ * G_0..G_3 (ns x 5n, 7n, 8n, 9n, row-major, one after the other; ns = n for the single link, 4n for
+ * the planar arm), the update Y_new (5n x 10n) and the error rows Y_err (n x 10n) of
+ * fjedr.integrate.Integrator._plan, for `substeps` substeps.  A host that computes the plan with
+ * the same library as the Python plant (scipy.linalg.expm) gets its numbers bit for bit; without
+ * it plant_step computes its own (in extended precision where the platform has it).
+ * PLANT_OK or PLANT_E_INPUT. */
+int plant_set_plan(plant_model *m, double dt, int substeps, const double *G, const double *Y_new,
+                   const double *Y_err);
 
 /* The built-in disturbance phi(t) (n, V) at time t (s). */
 void plant_disturbance(const plant_model *m, double t, double *phi);

@@ -103,6 +103,7 @@ def load_engine() -> ctypes.CDLL:
             lib.plant_energy.restype = d
             lib.plant_check_state.argtypes = [vp, vp]
             lib.plant_info.argtypes = [vp, vp, vp, vp, vp, vp]
+            lib.plant_set_plan.argtypes = [vp, d, i, vp, vp, vp]
             lib.plant_rng_raw.argtypes = [vp, i, vp, i]
             lib.plant_rng_normal.argtypes = [vp, vp, i, vp, i]
             for name in ("plant_disturbance", "plant_measure", "plant_spring_torque", "plant_info",
@@ -165,7 +166,7 @@ class NativePlant:
         If the C library cannot be built or loaded.
     """
 
-    def __init__(self, params, substep_per_period: float | None = None):
+    def __init__(self, params, substep_per_period: float | None = None, python_plan: bool = True):
         from ..params import ParamError
 
         self.params, self.n = params, int(params.n)
@@ -177,11 +178,40 @@ class NativePlant:
         if lib.plant_init(self._m, ctypes.byref(self._p), msg, len(msg)) != 0:
             key, _, rest = msg.value.decode().partition(" = ")
             value, _, rule = rest.partition(": ")
-            raise ParamError(params.source or params.name, key, value, rule)
+            try:
+                shown = float(value)
+            except ValueError:
+                shown = value
+            raise ParamError(params.source or params.name, key, shown, rule)
         n = self.n
         self._x = np.zeros(5 * n)
         self._u, self._phi = np.zeros(n), np.zeros(n)
         self._a, self._b = np.zeros(n), np.zeros(n)
+        self._integrator = None
+        if python_plan:
+            from ..integrate import Integrator
+            from ..plant import Plant
+
+            kw = {} if substep_per_period is None else {"substep_per_period": substep_per_period}
+            self._integrator = Integrator(Plant(params), **kw)
+
+    def use_plan(self, dt: float) -> None:
+        """Give the C plant the stage matrices of :class:`fjedr.integrate.Integrator` for intervals of ``dt`` s.
+
+        They are then the Python plant's own numbers (scipy's matrix exponential): the C steps
+        agree with the Python ones to the rounding of the matrix-vector products.  Without it
+        (``python_plan=False``) the C code computes its own plan, which differs from scipy's by
+        the rounding of the exponential (see docs/native.md).
+        """
+        if self._integrator is None:
+            return
+        m, stages, Y_new, Y_err = self._integrator._plan(float(dt))
+        G = np.ascontiguousarray(np.concatenate([np.asarray(g, float).ravel() for g in stages]))
+        Yn, Ye = np.ascontiguousarray(Y_new, float), np.ascontiguousarray(Y_err, float)
+        rc = self._lib.plant_set_plan(self._m, float(dt), int(m), _ptr(G), _ptr(Yn), _ptr(Ye))
+        if rc != 0:
+            raise ValueError(f"native plant: the plan for dt = {dt!r} s was refused")
+        self._plan_dt = float(dt)
 
     @property
     def handle(self) -> int:
@@ -208,6 +238,9 @@ class NativePlant:
         self._x[:] = x
         self._u[:] = u
         self._phi[:] = phi
+        if self._integrator is not None and dt != getattr(self, "_plan_dt", None) and dt > 0 and \
+                self.substeps(dt) > 0:
+            self.use_plan(dt)
         rc = self._lib.plant_step(self._m, _ptr(self._x), float(dt), _ptr(self._u), _ptr(self._phi))
         if rc != 0:
             raise ValueError(f"native plant step (dt = {dt!r} s, u = {self._u.tolist()!r}): {_E_TEXT.get(rc, rc)}")
