@@ -242,14 +242,14 @@ def _source_hash() -> str:
     return h.hexdigest()
 
 
-def _compile_platform(platform: str, src: Path, work: Path, name: str) -> Path:
+def _compile_platform(platform: str, src: Path, work: Path, name: str, main: str = "fmi2_fat.c") -> Path:
     out = work / platform / f"{name}{SUFFIX[platform]}"
     if platform == "linux64":
-        return compile_shared([src / "fmi2_fat.c"], out, include=[src])
+        return compile_shared([src / main], out, include=[src])
     slices = []
     for target in ZIG_TARGETS[platform]:
         dest = out if len(ZIG_TARGETS[platform]) == 1 else work / target / out.name
-        slices.append(compile_shared([src / "fmi2_fat.c"], dest, target=target, include=[src]))
+        slices.append(compile_shared([src / main], dest, target=target, include=[src]))
     if len(slices) > 1:
         lipo(slices, out)
     return out

@@ -1,0 +1,241 @@
+"""Build the native plant FMUs ``fjedr_plant_native_<model>.fmu`` (FMI 2.0 co-simulation, C only).
+
+One definition of the variables, as for the native controller (:mod:`fjedr.native.fmu`): the
+modelDescription.xml is the one the pythonfmu plant FMU of the same model gets (names, value
+references, units, ranges, start values, output dependencies), with only the FMU identity
+changed.  The C table ``fjp_vars.h`` is generated from that XML, with the mapping of the FMU
+parameters onto ``plant_params`` and the stage matrices of the default parameters at the
+default step Ts, computed by :class:`fjedr.integrate.Integrator` (the Python plant FMU's own
+numbers; other parameters or steps get plant.c's own, see docs/native.md).
+
+Closed-form models only (``single_link``, ``planar_2link``): a URDF arm stays a pythonfmu FMU.
+
+    from fjedr.native.plant_fmu import build_native_plants
+    paths = build_native_plants("build/fmu")
+"""
+from __future__ import annotations
+
+import hashlib
+import shutil
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..atomic import atomic_open
+from . import SOURCE_DIR
+from .fmu import FMI_HEADERS, NATIVE_PLATFORMS, _GROUP, _c_num, _c_str, _compile_platform, _python_slave, \
+    fmi_headers_dir
+from .plant_lib import PLANT_KINDS
+from .toolchain import zig_available
+
+__all__ = ["build_native_plants", "plant_model_description", "plant_vars_header", "native_plant_models",
+           "PLANT_FMU_SOURCES"]
+
+PLANT_FMU_SOURCES = ("fmi2_plant.c", "plant.c", "plant.h")
+_X0 = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")
+_REAL_PARAMS = {
+    # FMU parameter base name -> plant_params field (vector fields get [j])
+    **{f"rigid.{k}": k for k in ("m", "lc", "I", "m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g0")},
+    **{f"joint.{k}": k for k in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max")},
+    "measurement.noise_std": "noise_std", "measurement.quantum": "quantum", "measurement.quantum_m": "quantum_m",
+    "disturbance.amplitude": "dist_amplitude", "disturbance.frequency": "dist_frequency",
+    "disturbance.t0": "dist_t0",
+}
+_INT_PARAMS = {"measurement.seed": "meas_seed", "disturbance.kind": "dist_kind", "disturbance.seed": "dist_seed"}
+_OUT_BLOCKS = ("theta", "theta_m", "theta_true", "dtheta", "theta_m_true", "dtheta_m", "i_a", "tau_s", "u_applied")
+
+
+def native_plant_models() -> list[str]:
+    """The shipped plant models with a closed-form rigid part (the ones a native plant FMU is built for)."""
+    from ..fmu_build import plant_models
+    from ..params import load_plant
+
+    return [m for m in plant_models() if load_plant(m).kind in PLANT_KINDS]
+
+
+def _plant_spec(model: str):
+    from .. import fmu_build
+
+    return next(s for s in fmu_build.fmu_specs(n_values=(), models=[model]) if s.kind == "plant")
+
+
+def plant_model_description(model: str, source_hash: str) -> tuple[bytes, str, ET.Element, object]:
+    """(modelDescription.xml bytes, GUID, root, spec) of the native plant FMU of ``model``."""
+    from .. import fmu_build
+
+    spec = _plant_spec(model)
+    with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
+        staging = Path(tmp)
+        slave = _python_slave(spec, staging)
+        xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
+        fake = staging / "md.fmu"
+        with zipfile.ZipFile(fake, "w") as z:
+            z.writestr("modelDescription.xml", xml)
+        fmu_build.postprocess(fake, slave)
+        with zipfile.ZipFile(fake) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    name = f"fjedr_plant_native_{model}"
+    body = ET.tostring(root.find("ModelVariables"))
+    guid = "{" + str(uuid.UUID(hashlib.sha256(body + source_hash.encode()).hexdigest()[:32])) + "}"
+    root.set("modelName", name)
+    root.set("guid", guid)
+    root.set("description", "native C " + root.get("description", "")[0].lower() + root.get("description", "")[1:])
+    root.set("generationTool", f"fjedr {__version__} (fjedr.native.plant_fmu, C99)")
+    co = root.find("CoSimulation")
+    co.set("modelIdentifier", name)
+    co.set("needsExecutionTool", "false")
+    for el in list(co):
+        co.remove(el)
+    files = ET.SubElement(co, "SourceFiles")
+    ET.SubElement(files, "File", name="fmi2_plant.c")
+    ET.indent(root, space="  ")
+    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    return xml, guid, root, spec
+
+
+def _c_array(name: str, values, ctype: str = "double") -> str:
+    vals = [repr(float(v)) if ctype == "double" else str(int(v)) for v in np.ravel(values)] or ["0"]
+    lines = [", ".join(vals[i:i + 6]) for i in range(0, len(vals), 6)]
+    return f"static const {ctype} {name}[{len(vals)}] = {{\n    " + ",\n    ".join(lines) + "\n};"
+
+
+def _build_plan(model: str, ts: float):
+    """(substeps, G, Y_new, Y_err) of the Python plant at its default parameters for intervals ts."""
+    from ..integrate import Integrator
+    from ..params import load_plant
+    from ..plant import Plant
+
+    m, stages, Y_new, Y_err = Integrator(Plant(load_plant(model)))._plan(float(ts))
+    return m, np.concatenate([np.asarray(g, float).ravel() for g in stages]), np.asarray(Y_new, float), \
+        np.asarray(Y_err, float)
+
+
+def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str, ts: float) -> str:
+    """``fjp_vars.h``: variable table, storage, parameter mapping and the default plan, from a modelDescription."""
+    rows, rpar, ipar = [], {}, {}
+    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0}
+    inputs, outputs = [], []
+    for i, sv in enumerate(root.find("ModelVariables")):
+        if int(sv.get("valueReference")) != i:
+            raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
+        typ = sv[0]
+        kind_c = {"Real": "FJP_REAL", "Integer": "FJP_INT"}.get(typ.tag)
+        if kind_c is None:
+            raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native plant FMU")
+        caus, name = sv.get("causality"), sv.get("name")
+        base = _GROUP.match(name).group("base")
+        if caus == "parameter":
+            store, cls = ("rpar", "FJP_PAR") if typ.tag == "Real" else ("ipar", "FJP_PAR")
+        elif caus == "input":
+            store, cls = "in", "FJP_IN"
+            inputs.append(base)
+        elif caus == "output":
+            store, cls = ("out", "FJP_OUT") if typ.tag == "Real" else ("ipar", "FJP_OUT")
+            outputs.append(base)
+        else:
+            store, cls = "ipar", "FJP_CONST"
+        idx = counts[store]
+        counts[store] += 1
+        if caus == "parameter":
+            (rpar if store == "rpar" else ipar).setdefault(base, []).append((idx, i))
+        start = float(typ.get("start", "0"))
+        rows.append(f"    {{{_c_str(name)}, {kind_c}, {cls}, {idx}, {_c_num(start)}}},")
+    if inputs != ["u"] * n + ["phi"] * n:
+        raise ValueError(f"inputs of the plant FMU changed ({inputs}); fmi2_plant.c expects u[1..n], phi[1..n]")
+    expected_out = [b for b in _OUT_BLOCKS for _ in range(n)] + ["energy", "sample"]
+    if outputs != expected_out:
+        raise ValueError(f"outputs of the plant FMU changed ({outputs}); fmi2_plant.c expects {expected_out}")
+    known = set(_REAL_PARAMS) | set(_INT_PARAMS) | {"Ts"} | {f"x0.{b}" for b in _X0}
+    unknown = [b for b in list(rpar) + list(ipar) if b not in known]
+    if unknown:
+        raise ValueError(f"parameters {unknown} of the plant FMU are not mapped by the native plant FMU")
+    fill = []
+    for base, field in _REAL_PARAMS.items():
+        for j, (idx, _) in enumerate(rpar.get(base, [])):
+            fill.append(f"    p->{field}{f'[{j}]' if base.startswith('joint.') else ''} = rpar[{idx}];")
+    for base, field in _INT_PARAMS.items():
+        for idx, _ in ipar.get(base, []):
+            fill.append(f"    p->{field} = ipar[{idx}];")
+    x0 = [f"    x[{b * n + j}] = rpar[{rpar[f'x0.{name}'][j][0]}];" for b, name in enumerate(_X0) for j in range(n)]
+    x0_names = ", ".join(_c_str(f"x0.{name}[{j + 1}]") for name in _X0 for j in range(n))
+    plan_par = [(idx, vr) for base in rpar if base.startswith(("rigid.", "joint.")) for idx, vr in rpar[base]]
+    m, G, Y_new, Y_err = _build_plan(model, ts)
+    ts_idx = rpar["Ts"][0][0]
+    lines = [
+        "/* fjp_vars.h - generated by fjedr.native.plant_fmu from the plant FMU's modelDescription.xml;",
+        " * do not edit (rebuild with `fjedr build-fmu --native`). */",
+        "#ifndef FJP_VARS_H", "#define FJP_VARS_H", "",
+        f"#define PLANT_NMAX {n}", '#include "plant.h"', "",
+        f"#define FJP_MODEL_NAME {_c_str(root.get('modelName'))}", f"#define FJP_GUID {_c_str(guid)}",
+        f"#define FJP_N {n}", f"#define FJP_KIND {PLANT_KINDS[kind]}",
+        f"#define FJP_NVARS {len(rows)}", f"#define FJP_NRPAR {max(counts['rpar'], 1)}",
+        f"#define FJP_NIPAR {max(counts['ipar'], 1)}", f"#define FJP_NIN {counts['in']}",
+        f"#define FJP_NOUT {counts['out']}", f"#define FJP_OUT_UAPPLIED {8 * n}", f"#define FJP_OUT_ENERGY {9 * n}",
+        f"#define FJP_UMAX_INDEX {rpar['joint.u_max'][0][0]}", f"#define FJP_TS(rpar) ((rpar)[{ts_idx}])", "",
+        "enum { FJP_REAL, FJP_INT };", "enum { FJP_PAR, FJP_IN, FJP_OUT, FJP_CONST };",
+        "typedef struct { const char *name; int type; int kind; int index; double start; } fjp_var;", "",
+        "/* indexed by value reference */", "static const fjp_var FJP_VARS[FJP_NVARS] = {", *rows, "};", "",
+        "static void fjp_params(const double *rpar, const int *ipar, plant_params *p)", "{",
+        f"    plant_default_params(p, FJP_KIND);", *fill, "    (void)ipar;", "}", "",
+        "static void fjp_x0(const double *rpar, double *x)", "{", *x0, "}", "",
+        f"static const char *const FJP_X0_NAMES[{5 * n}] = {{{x0_names}}};", "#define FJP_X0_NAME(i) (FJP_X0_NAMES[(i)])",
+        "",
+        "/* the stage matrices of the default parameters for intervals of the default Ts (fjedr.integrate) */",
+        "#define FJP_HAS_PLAN 1", f"#define FJP_PLAN_DT {float(ts)!r}", f"#define FJP_PLAN_M {int(m)}",
+        f"#define FJP_NPLANPAR {len(plan_par)}",
+        _c_array("FJP_PLANPAR", [i for i, _ in plan_par], "int"),
+        _c_array("FJP_PLANPAR_VR", [v for _, v in plan_par], "int"),
+        _c_array("FJP_PLAN_G", G), _c_array("FJP_PLAN_YNEW", Y_new), _c_array("FJP_PLAN_YERR", Y_err), "",
+        "#endif", ""]
+    return "\n".join(lines)
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for name in PLANT_FMU_SOURCES:
+        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
+    return h.hexdigest()
+
+
+def build_native_plants(out_dir, models=None, platforms=None) -> list[Path]:
+    """Build ``fjedr_plant_native_<model>.fmu`` for each closed-form model (default: every shipped one).
+
+    ``platforms``: the FMI binaries folders to build (default: linux64, and win64, darwin64
+    when ``ziglang`` is installed).
+    """
+    from ..params import load_plant
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if platforms is None:
+        platforms = NATIVE_PLATFORMS if zig_available() else ("linux64",)
+    paths = []
+    for model in (native_plant_models() if models is None else models):
+        params = load_plant(model)
+        xml, guid, root, spec = plant_model_description(model, _source_hash())
+        name = root.get("modelName")
+        with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
+            work = Path(tmp)
+            src = work / "sources"
+            src.mkdir()
+            for f in PLANT_FMU_SOURCES:
+                shutil.copy2(SOURCE_DIR / f, src / f)
+            for f in FMI_HEADERS:
+                shutil.copy2(fmi_headers_dir() / f, src / f)
+            (src / "fjp_vars.h").write_text(plant_vars_header(root, model, params.n, params.kind, guid,
+                                                              float(spec.attrs["TS"])))
+            binaries = {p: _compile_platform(p, src, work / "bin", name, main="fmi2_plant.c") for p in platforms}
+            fmu = out_dir / f"{name}.fmu"
+            with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", xml)
+                for f in sorted(src.iterdir()):
+                    z.write(f, f"sources/{f.name}")
+                for platform, path in binaries.items():
+                    z.write(path, f"binaries/{platform}/{path.name}")
+        paths.append(fmu)
+    return paths
