@@ -80,8 +80,11 @@ class HostRun:
 def run_host(exe: Path, controller_dir: Path, plant_dir: Path | None = None, *, steps: int = 100, h: float = 0.01,
              out: Path | None = None, controller_params: dict | None = None, plant_params: dict | None = None,
              runs: int = 1, reload: bool = False, logging: bool = True, scenario: str | None = None,
-             timeout: float = 300) -> HostRun:
-    """Run the C host on extracted FMUs (``plant_dir`` None: the controller alone)."""
+             timeout: float = 300, env: dict | None = None) -> HostRun:
+    """Run the C host on extracted FMUs (``plant_dir`` None: the controller alone).
+
+    ``env``: the environment of the host process (default :func:`host_env`; ``{}`` for native FMUs).
+    """
     cmd = [str(exe), "-n", str(steps), "-h", repr(float(h)), "-r", str(runs)]
     for prefix, params in (("c", controller_params), ("p", plant_params)):
         for name, value in (params or {}).items():
@@ -99,5 +102,6 @@ def run_host(exe: Path, controller_dir: Path, plant_dir: Path | None = None, *, 
         cmd += ["-1", str(controller_dir)]
     else:
         cmd += [str(controller_dir), str(plant_dir)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=host_env(), timeout=timeout)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=host_env() if env is None else env,
+                          timeout=timeout)
     return HostRun(proc.returncode, proc.stdout, proc.stderr, out if out is not None and out.exists() else None)

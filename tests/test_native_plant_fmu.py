@@ -1,0 +1,238 @@
+"""The native plant FMUs (fjedr build-fmu --native): description, binaries, equivalence, FMI behaviour, C host."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from chost import EXIT_OK, compile_host, run_host
+from fmpy.fmi1 import FMICallException
+from fmu_fixtures import LoadedFmu, fmu_dir, loaded  # noqa: F401
+
+from fjedr.cosim import cosim
+from fjedr.native.exports import exported_symbols
+from fjedr.native.fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS
+from fjedr.native.plant_fmu import native_plant_models
+from fjedr.native.toolchain import zig_available
+from fjedr.params import load_plant
+from fjedr.presets import make_controller
+from fjedr.sim import simulate
+from fjedr.ssp import bindings_for, fmu_parameter_values
+
+REPO = Path(__file__).resolve().parent.parent
+MODELS = native_plant_models()
+TOL_THETA = 1e-12
+_cache: dict = {}
+
+
+@pytest.fixture(scope="module")
+def native_dir(tmp_path_factory) -> Path:
+    """Every native FMU (controllers and plants), built through the CLI."""
+    if "dir" not in _cache:
+        out = tmp_path_factory.mktemp("native_plant_fmu")
+        proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
+                              capture_output=True, text=True, cwd=str(REPO))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        _cache["dir"] = out
+    return _cache["dir"]
+
+
+def _md(path: Path) -> ET.Element:
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def test_closed_form_models_get_a_native_plant():
+    assert set(MODELS) == {"single_link_rig", "quanser_rotflex", "two_link_planar"}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_validators_report_nothing(native_dir, model):
+    from fmpy.validation import validate_fmu
+
+    path = native_dir / f"fjedr_plant_native_{model}.fmu"
+    assert validate_fmu(str(path)) == []
+    proc = subprocess.run([str(Path(sys.executable).with_name("fmutool")), "-input", str(path), "-check"],
+                          capture_output=True, text=True)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "ERROR" not in out and "No semantic error" in out, out
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_variables_are_the_python_fmus(native_dir, fmu_dir, model):
+    """Every ScalarVariable (name, vr, causality, unit, min, max, start), the units and the structure are the same."""
+    nat, py = _md(native_dir / f"fjedr_plant_native_{model}.fmu"), _md(fmu_dir / f"fjedr_plant_{model}.fmu")
+
+    def variables(el):
+        return [ET.tostring(sv).strip() for sv in el]
+
+    assert variables(nat.find("ModelVariables")) == variables(py.find("ModelVariables"))
+    assert ET.tostring(nat.find("UnitDefinitions")) == ET.tostring(py.find("UnitDefinitions"))
+    assert ET.tostring(nat.find("ModelStructure")) == ET.tostring(py.find("ModelStructure"))
+    assert ET.tostring(nat.find("DefaultExperiment")) == ET.tostring(py.find("DefaultExperiment"))
+    co = nat.find("CoSimulation")
+    assert co.get("modelIdentifier") == f"fjedr_plant_native_{model}" and co.get("needsExecutionTool") == "false"
+    assert [f.get("name") for f in co.find("SourceFiles")] == ["fmi2_plant.c"]
+    assert co.get("canGetAndSetFMUstate") == co.get("canSerializeFMUstate") == "true"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_binary_exports_the_fmi2_functions(native_dir, model, tmp_path):
+    with zipfile.ZipFile(native_dir / f"fjedr_plant_native_{model}.fmu") as z:
+        bins = [name for name in z.namelist() if name.startswith("binaries/")]
+        assert {name.split("/")[1] for name in bins} == (set(NATIVE_PLATFORMS) if zig_available() else {"linux64"})
+        assert {name for name in z.namelist() if name.startswith("sources/")} >= {
+            "sources/fmi2_plant.c", "sources/plant.c", "sources/plant.h", "sources/fjp_vars.h",
+            "sources/fmi2Functions.h"}
+        for name in bins:
+            tmp = tmp_path / Path(name).name
+            tmp.write_bytes(z.read(name))
+            arches = exported_symbols(tmp)
+            assert set(arches) == ({"arm64", "x86_64"} if "darwin64" in name else {"x86_64"}), name
+            for arch, names in arches.items():
+                assert set(FMI_FUNCTIONS) <= names, (name, arch, set(FMI_FUNCTIONS) - names)
+
+
+# --------------------------------------------------------------------------- equivalence
+@pytest.mark.parametrize("model", MODELS)
+def test_cosim_equals_the_python_plant_fmu_over_20s(native_dir, fmu_dir, model):
+    """Native controller with the native plant vs with the pythonfmu plant, and vs fjedr simulate: 20 s."""
+    plant = load_plant(model)
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    par = {"controller": {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}}
+    c = native_dir / f"fjedr_controller_native_n{plant.n}.fmu"
+    nat = cosim(c, native_dir / f"fjedr_plant_native_{model}.fmu", 20.0, 0.01, parameters=par)
+    py = cosim(c, fmu_dir / f"fjedr_plant_{model}.fmu", 20.0, 0.01, parameters=par)
+    ref = simulate(plant, ctrl, 20.0, 0.01)
+    for other in (py, ref):
+        assert np.max(np.abs(nat.joint("theta", plant.n) - other.joint("theta", plant.n))) <= TOL_THETA
+        assert np.max(np.abs(nat.joint("u", plant.n) - other.joint("u", plant.n))) <= 1e-10
+    assert not nat.summary.get("fmu_warnings")
+
+
+def _drive(lf: LoadedFmu, fmu, steps: int, n: int, t0: int = 0) -> list[list[float]]:
+    """Open loop: u[i] = 9 sin(0.7 k / (i + 1)) (beyond u_max in places), phi[1] = 0.3; every Real output per step."""
+    outs = [v.valueReference for v in lf.md.modelVariables if v.causality == "output" and v.type == "Real"]
+    rows = []
+    for k in range(t0, t0 + steps):
+        fmu.setReal(lf.refs("u") + [lf.vr["phi[1]"]], [9.0 * np.sin(0.7 * k / (i + 1)) for i in range(n)] + [0.3])
+        fmu.doStep(k * 0.01, 0.01)
+        rows.append(fmu.getReal(outs) + [float(fmu.getInteger([lf.vr["sample"]])[0])])
+    return rows
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("params,tol", [({}, 1e-12),
+                                        ({"x0.theta[1]": 0.4, "measurement.noise_std": 1e-3,
+                                          "disturbance.kind": 5, "disturbance.amplitude": 0.5,
+                                          "disturbance.frequency": 2.0}, 1e-12),
+                                        ({"joint.K[1]": 3.1}, 1e-10)])
+def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, params, tol):
+    """fmpy drives both FMUs open loop for 10 s; every output at every step (relative to max(1, |value|)).
+
+    With a changed rigid/joint parameter the C code computes the stage matrices itself: the
+    tolerance is then the documented 1e-10 (scipy's rounding of the exponential).
+    """
+    n = load_plant(model).n
+    res = []
+    for lf in (LoadedFmu(native_dir / f"fjedr_plant_native_{model}.fmu"), loaded(fmu_dir, f"fjedr_plant_{model}")):
+        fmu = lf.instance(params=params)
+        res.append(np.array(_drive(lf, fmu, 1000, n)))
+        fmu.terminate()
+        fmu.freeInstance()
+    nat, py = res
+    assert np.all(np.abs(nat - py) <= tol * np.maximum(1.0, np.abs(py)))
+    assert np.max(np.abs(py[:, 0])) > 0.05  # the plant moves
+
+
+def test_state_get_set_serialize_continue_identically(native_dir):
+    lf = LoadedFmu(native_dir / "fjedr_plant_native_two_link_planar.fmu")
+    fmu = lf.instance()
+    _drive(lf, fmu, 50, 2)
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+    after = _drive(lf, fmu, 30, 2, 50)
+    fmu.setFMUstate(state)
+    assert _drive(lf, fmu, 30, 2, 50) == after
+    other = lf.instance("other")
+    other.setFMUstate(other.deSerializeFMUstate(blob))
+    assert _drive(lf, other, 30, 2, 50) == after
+    bad = bytearray(blob)
+    bad[40] ^= 0xFF
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(bytes(bad))
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(blob[:-3])
+    assert any("checksum" in m for _, m in lf.messages)
+    fmu.freeFMUstate(state)
+    for f in (fmu, other):
+        f.freeInstance()
+
+
+def test_invalid_input_parameter_and_step_give_fmi2error_naming_them(native_dir):
+    lf = LoadedFmu(native_dir / "fjedr_plant_native_single_link_rig.fmu")
+    fmu = lf.instance(init=False)
+    fmu.setReal([lf.vr["joint.La[1]"]], [-2.5e-3])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        fmu.exitInitializationMode()
+    with pytest.raises(FMICallException):
+        fmu.doStep(0.0, 0.01)
+    assert any("joint.La[1] = -0.0025" in m and "must be > 0" in m for _, m in lf.messages), lf.messages
+    fmu.freeInstance()
+    fmu = lf.instance()
+    fmu.setReal([lf.vr["u[1]"]], [float("nan")])
+    with pytest.raises(FMICallException):
+        fmu.doStep(0.0, 0.01)
+    assert any("input u[1] = nan is not finite" in m for _, m in lf.messages)
+    fmu.setReal([lf.vr["u[1]"]], [1.0])
+    for bad in ((0.0, -0.01), (0.0, 1e9)):
+        with pytest.raises(FMICallException):
+            fmu.doStep(*bad)
+    with pytest.raises(FMICallException):
+        fmu.setReal([lf.vr["theta[1]"]], [1.0])  # an output
+    with pytest.raises(FMICallException):
+        fmu.setReal([lf.vr["joint.K[1]"]], [1.0])  # fixed after initialisation
+    fmu.doStep(0.0, 0.01)  # still runs
+    assert fmu.getReal([lf.vr["u_applied[1]"]]) == [1.0]
+    fmu.setReal([lf.vr["u[1]"]], [99.0])
+    assert fmu.getReal([lf.vr["u_applied[1]"]]) == [12.0]  # sat(u), eq. (4), directly from the input
+    fmu.freeInstance()
+
+
+# --------------------------------------------------------------------------- a C host, no Python anywhere
+@pytest.fixture(scope="module")
+def host(tmp_path_factory):
+    return compile_host(tmp_path_factory.mktemp("chost_native"))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(native_dir, host, tmp_path, model):
+    """The C host, env = {} (no PYTHONPATH, no library path), 20 runs in one process, 20 s each: exit 0 and the
+    loop of fjedr simulate (the measured theta within 1e-12 rad, dtheta within 1e-10 of its range, u 1e-10 V)."""
+    plant = load_plant(model)
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    dirs = []
+    for name in (f"fjedr_controller_native_n{plant.n}", f"fjedr_plant_native_{model}"):
+        with zipfile.ZipFile(native_dir / f"{name}.fmu") as z:
+            z.extractall(tmp_path / name)
+        dirs.append(tmp_path / name)
+        ldd = subprocess.run(["ldd", str(tmp_path / name / "binaries" / "linux64" / f"{name}.so")],
+                             capture_output=True, text=True).stdout
+        assert "python" not in ldd.lower(), ldd
+    bound = bindings_for(native_dir / f"fjedr_controller_native_n{plant.n}.fmu", fmu_parameter_values(ctrl.params))
+    out = tmp_path / "host.csv"
+    run = run_host(host, dirs[0], dirs[1], steps=2000, h=0.01, out=out, controller_params=bound, runs=20,
+                   logging=False, env={})
+    assert run.returncode == EXIT_OK, run.stderr[-3000:]
+    assert "20 run(s)" in run.stdout and "all calls returned fmi2OK" in run.stdout
+    ref = simulate(plant, ctrl, 20.0, 0.01)
+    assert np.max(np.abs(run.joint("theta") - ref.joint("theta_meas", plant.n)[:2000])) <= TOL_THETA
+    dth = ref.joint("dtheta", plant.n)[:2000]
+    assert np.max(np.abs(run.joint("dtheta") - dth)) <= 1e-10 * max(1.0, float(np.max(np.abs(dth))))
+    assert np.max(np.abs(run.joint("u") - ref.joint("u", plant.n)[:2000])) <= 1e-10
