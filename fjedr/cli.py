@@ -36,8 +36,13 @@ def cmd_simulate(args) -> int:
 
     plant = load_plant(args.plant)
     ctrl, label, kind = make_controller(args.controller, plant, args.ts)
-    res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
-    out = write_result(res, args.out, {"controller": label, "controller_kind": kind})
+    if args.engine == "native":
+        from .native.engine import simulate_native
+
+        res = simulate_native(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+    else:
+        res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+    out = write_result(res, args.out, {"controller": label, "controller_kind": kind, "engine": args.engine})
     _print_summary(f"{plant.name} / {label}", res.summary)
     print(f"wrote {out / 'result.csv'} and {out / 'summary.json'}")
     return 0
@@ -236,6 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
+    sp.add_argument("--engine", choices=("inprocess", "native"), default="inprocess",
+                    help="inprocess: fjedr.sim (numpy, the reference); native: the C controller and C plant in one "
+                         "call (FAT on single_link / planar_2link plants; same rows to 1e-12) (default: inprocess)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "

@@ -33,7 +33,7 @@ from .params import ParamError, PlantParams
 from .plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
 from .result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
 
-__all__ = ["Result", "simulate", "sample_count", "summarize", "write_result", "column_names",
+__all__ = ["Result", "simulate", "assemble_result", "sample_count", "summarize", "write_result", "column_names",
            "add_tracking_lyapunov", "controller_rows"]
 
 
@@ -138,34 +138,48 @@ def simulate(plant_params: PlantParams, controller, stop_time: float = 20.0, ts:
             plant.check_state(time[k + 1], x)
         u_held = u
     X = np.array(rows_x)
-    meas = np.array(rows_meas)
+    tau_s = np.array([plant.spring_torque(x) for x in X])
+    energy = np.array([plant.energy(x) for x in X])
+    stacked = {name: (diags[0][name], np.array([d[name] for d in diags]).reshape(len(diags), -1))
+               for name in diags[0]}
+    return assemble_result(plant_params, time, X, np.array(rows_meas), np.array(rows_u), np.array(rows_ua), tau_s,
+                           energy, stacked, getattr(controller, "params", None), ts, stop_time)
+
+
+def assemble_result(plant_params: PlantParams, time, X, meas, U, UA, tau_s, energy, diagnostics: dict, fat_params,
+                    ts: float, stop_time: float, inertia=None) -> Result:
+    """The :class:`Result` of a loop from its rows (the in-process loop's, or the native engine's).
+
+    ``X`` (rows, 5n) the states, ``meas`` (rows, 2, n) the measured (theta, theta_m), ``U``/``UA``
+    (rows, n) the commands and applied voltages (V), ``tau_s`` (rows, n) N*m, ``energy`` (rows,) J,
+    ``diagnostics``: name -> (one row's value, for the column names; the rows stacked as (rows, m)),
+    ``fat_params``: the controller's parameters (a FAT controller's give ``V_tracking``), ``inertia``:
+    D(theta) of every row (rows, n, n) if the caller has it (else computed here).
+    """
+    n = plant_params.n
     cols: dict[str, np.ndarray] = {}
     for b, name in enumerate(STATE_NAMES):
         for i in range(n):
             cols[f"{name}[{i + 1}]"] = X[:, b * n + i]
-    tau_s = np.array([plant.spring_torque(x) for x in X])
-    cols["energy"] = np.array([plant.energy(x) for x in X])
-    U, UA = np.array(rows_u), np.array(rows_ua)
+    cols["energy"] = energy
     for i in range(n):
         cols[f"tau_s[{i + 1}]"] = tau_s[:, i]
         cols[f"theta_meas[{i + 1}]"] = meas[:, 0, i]
         cols[f"theta_m_meas[{i + 1}]"] = meas[:, 1, i]
         cols[f"u[{i + 1}]"] = U[:, i]
         cols[f"u_applied[{i + 1}]"] = UA[:, i]
-    for name in diags[0]:
-        stacked = np.array([d[name] for d in diags]).reshape(len(diags), -1)
-        for j, cname in enumerate(column_names(DIAGNOSTIC_RENAMES.get(name, name), diags[0][name])):
+    for name, (first, stacked) in diagnostics.items():
+        for j, cname in enumerate(column_names(DIAGNOSTIC_RENAMES.get(name, name), first)):
             cols.setdefault(cname, stacked[:, j])
     res = Result(time, cols)
-    fat = getattr(controller, "params", None)
-    if hasattr(fat, "Kb_hat"):
-        add_tracking_lyapunov(res, plant_params, fat.Kb_hat)
+    if hasattr(fat_params, "Kb_hat"):
+        add_tracking_lyapunov(res, plant_params, fat_params.Kb_hat, inertia)
     res.columns = ordered(res.columns)
     res.summary = summarize(res, plant_params, ts, stop_time)
     return res
 
 
-def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat) -> None:
+def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat, inertia=None) -> None:
     """Add column ``V_tracking`` (J) to a FAT run: the S/e_theta part of V of eq. (21), true D(theta).
 
     V_tracking = 1/2 S^T D(theta) S + 1/2 e_theta^T (rK) Kb_hat e_theta, i.e.
@@ -174,15 +188,17 @@ def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat) -> Non
     not defined on a real plant (only on the ideal plant of the tests, where the full
     V is checked).  ``Kb_hat``: the controller's per-joint Kb_hat (V*s/rad).  Needs the
     true ``theta[i]`` and the controller's ``S[i]``, ``e_theta[i]``; a result without
-    them is left unchanged.
+    them is left unchanged.  ``inertia``: D(theta) of every row (rows, n, n), if the caller has it.
     """
     n = plant_params.n
     if "S[1]" not in res.columns or "e_theta[1]" not in res.columns:
         return
-    plant = Plant(plant_params)
-    th, S, e_theta = res.joint("theta", n), res.joint("S", n), res.joint("e_theta", n)
-    weight = plant.r * plant.K * np.broadcast_to(np.asarray(Kb_hat, float), (n,))
-    DS = np.einsum("kij,kj->ki", np.array([plant.rigid.D(x) for x in th]), S)
+    S, e_theta = res.joint("S", n), res.joint("e_theta", n)
+    weight = plant_params.vec("r") * plant_params.vec("K") * np.broadcast_to(np.asarray(Kb_hat, float), (n,))
+    if inertia is None:
+        rigid = Plant(plant_params).rigid
+        inertia = np.array([rigid.D(x) for x in res.joint("theta", n)])
+    DS = np.einsum("kij,kj->ki", inertia, S)
     res.columns["V_tracking"] = 0.5 * np.einsum("ki,ki->k", S, DS) + 0.5 * (e_theta ** 2) @ weight
 
 

@@ -57,8 +57,9 @@ STUDIES_DIR = MODELS_DIR / "studies"
 
 SAMPLINGS = ("montecarlo", "lhs", "grid")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
-ENGINES = ("auto", "batch", "perrun", "fmu")
-"""auto: the batched engine where it applies (:func:`fjedr.batch.batchable`), else perrun."""
+ENGINES = ("auto", "batch", "perrun", "fmu", "native")
+"""auto: the batched engine where it applies (:func:`fjedr.batch.batchable`), else perrun; native: the C loop
+(:mod:`fjedr.native.engine`) where it applies (FAT on a closed-form plant), else perrun."""
 
 _SCALAR_QUANTITIES = {
     "measurement.quantum": "nonnegative", "measurement.quantum_m": "nonnegative",

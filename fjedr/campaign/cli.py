@@ -53,8 +53,9 @@ def add_arguments(ap) -> None:
     g.add_argument("--delay", type=int, choices=(0, 1), action=_Given, default=LEGACY_DEFAULTS["delay"],
                    help="samples between command and application, 0 or 1 (default: 0)")
     g.add_argument("--relax", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["relax"], help="factor on the tracking bounds (default: 2)")
-    ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu"),
-                    help="auto: batched where it applies (default: the study's run.engine, auto)")
+    ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu", "native"),
+                    help="auto: batched where it applies; native: the C loop (FAT on closed-form plants, else "
+                    "perrun) (default: the study's run.engine, auto)")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="LocalCluster worker processes (default: 2)")
     ap.add_argument("--scheduler", help="address of a running dask scheduler (default: dask's configuration "
                     "'scheduler-address', else a LocalCluster)")

@@ -92,6 +92,7 @@ def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
 
 
 def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun") -> dict:
+    from ..native.engine import native_supported, simulate_native
     from ..sim import simulate
 
     t0 = time.perf_counter()
@@ -101,7 +102,12 @@ def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun"
         ctrl = _Deadline(build_controller(study, label, plant, sample), t0 + study.timeout, study.timeout)
         if engine == "fmu":
             res = _cosim(study, plant, ctrl, sample_x0(study, sample))
+        elif engine == "native" and native_supported(plant, ctrl) is None:
+            # one C call per run: the per-run timeout cannot interrupt it (a 20 s run takes milliseconds)
+            res = simulate_native(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
+                                  delay=study.delay)
         else:
+            rec["engine"] = "perrun"
             res = simulate(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
                            delay=study.delay)
     except Exception as exc:  # recorded, not fatal: the campaign goes on

@@ -1157,3 +1157,20 @@ int plant_set_plan(plant_model *m, double dt, int substeps, const double *G, con
     m->plan_m = substeps;
     return PLANT_OK;
 }
+
+void plant_inertia_rows(const plant_model *m, const double *X, long long rows, double *D)
+{
+    const int n = m->n;
+    long long k;
+    for (k = 0; k < rows; ++k) {
+        double *d = D + k * n * n;
+        if (m->p.kind == PLANT_SINGLE_LINK) {
+            d[0] = m->D0;
+        } else {
+            double c2 = m->b2 * cos(X[k * 5 * n + 1]);
+            d[0] = m->a2 + 2 * c2;
+            d[1] = d[2] = m->d2 + c2;
+            d[3] = m->d2;
+        }
+    }
+}

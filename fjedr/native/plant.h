@@ -141,6 +141,9 @@ void plant_measure(const plant_model *m, const double *x, long long k, double *t
 void plant_spring_torque(const plant_model *m, const double *x, double *tau_s);
 double plant_energy(const plant_model *m, const double *x);
 
+/* D(theta) (n x n, row-major) of each of `rows` states X (rows x 5n) into D (rows x n x n). */
+void plant_inertia_rows(const plant_model *m, const double *X, long long rows, double *D);
+
 /* -1 if every |x_i| <= state_bound_i (fjedr.plant.plausible_state_bound), else the first bad index. */
 int plant_check_state(const plant_model *m, const double *x);
 

@@ -1,0 +1,145 @@
+"""The native loop engine: :func:`fjedr.sim.simulate` with the C controller and the C plant in one call.
+
+``loop.c`` runs the whole sampled loop (measure, FAT step, ETDRK4 interval) for every sample
+and fills row buffers; :func:`simulate_native` turns them into the same :class:`~fjedr.sim.Result`
+(columns, summary) as the in-process loop, through :func:`fjedr.sim.assemble_result`.  The plant
+integrates with the stage matrices of :class:`fjedr.integrate.Integrator` (handed over once per
+run), so the rows agree with the in-process loop to the rounding of the matrix-vector products
+(tests/test_native_engine.py: <= 1e-12 rad on theta and 1e-12 V on u, every model and preset).
+
+Covered: FAT controllers (every :class:`~fjedr.controller.FatParams` option the C step has, with a
+built-in reference) on the closed-form plants (``single_link``, ``planar_2link``) with every
+sensor and disturbance option.  Anything else (the baseline controller, a URDF arm, an external
+reference) raises :class:`~fjedr.params.ParamError` naming what the native engine lacks.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import warnings
+
+import numpy as np
+
+from . import DIAG_KEYS, FAT_NMAX, load_library, params_struct
+from .plant_lib import NativePlant, load_engine
+
+__all__ = ["simulate_native", "native_supported"]
+
+_ROWS = ("X", "MEAS", "U", "UA", "TAU", "ENERGY", "DIAG")
+
+
+def native_supported(plant_params, controller) -> str | None:
+    """None if the native engine runs this loop, else why not (one line)."""
+    from .plant_lib import PLANT_KINDS
+
+    if plant_params.kind not in PLANT_KINDS:
+        return f"the native engine has no {plant_params.kind!r} plant (closed-form models only)"
+    params = getattr(controller, "params", None)
+    if not hasattr(params, "Kb_hat") or not hasattr(params, "beta"):
+        return f"the native engine runs the FAT controller only (got {type(controller).__name__})"
+    if params.reference.kind == "external":
+        return "the native engine needs a built-in reference (reference.kind = 'external' has no source here)"
+    if plant_params.n > FAT_NMAX:
+        return f"the native controller has at most {FAT_NMAX} joints"
+    return None
+
+
+def _lib():
+    lib = load_engine()
+    if not hasattr(lib, "_loop_ready"):
+        vp, d, ll, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong, ctypes.c_int
+        lib.loop_run.argtypes = [vp, vp, ll, d, vp, i, i] + [vp] * 7 + [ctypes.POINTER(ll), ctypes.POINTER(i)]
+        lib.fat_ctrl_size.restype = ctypes.c_size_t
+        lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
+        lib.fat_init.argtypes = [vp, vp]
+        lib.fat_init.restype = None
+        lib.plant_inertia_rows.argtypes = [vp, vp, ll, vp]
+        lib.plant_inertia_rows.restype = None
+        lib._loop_ready = True
+    return lib
+
+
+def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float = 0.01, x0=None,
+                    velocity_measured: bool = False, delay: int = 0):
+    """:func:`fjedr.sim.simulate` (same arguments, same :class:`~fjedr.sim.Result`) in C.
+
+    The controller is run from its initial state, with its parameters (``controller.params``).
+
+    Raises
+    ------
+    ParamError
+        If the loop is not one the native engine runs (:func:`native_supported`), or for the
+        input errors :func:`fjedr.sim.simulate` refuses.
+    RunawayError
+        As :func:`fjedr.sim.simulate`, at the same sample and with the same message.
+    """
+    from ..params import ParamError
+    from ..plant import Plant
+    from ..sim import _check_controller_inputs, assemble_result, sample_count
+
+    if delay not in (0, 1):
+        raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    why = native_supported(plant_params, controller)
+    if why:
+        raise ParamError("--engine", "engine", "native", why)
+    steps = sample_count(stop_time, ts)
+    _check_controller_inputs(controller, velocity_measured)
+    n = plant_params.n
+    lib = _lib()
+    load_library()  # the controller library's checks of the fat_params layout
+    plant = NativePlant(plant_params)
+    plant.use_plan(ts)
+    fp = params_struct(controller.params, n, ts)
+    msg = ctypes.create_string_buffer(512)
+    if lib.fat_check(ctypes.byref(fp), msg, len(msg)) != 0:
+        raise ValueError(f"native controller: {msg.value.decode()}")
+    cmem = ctypes.create_string_buffer(lib.fat_ctrl_size())
+    lib.fat_init(ctypes.addressof(cmem), ctypes.byref(fp))
+    x = np.zeros(5 * n) if x0 is None else np.array(x0, float).ravel()
+    if x.size != 5 * n:
+        raise ValueError(f"x0 must have {5 * n} entries, got {x.size}")
+    rows = steps + 1
+    nd = 11 * n + 2 * n * n + 4
+    buf = {"X": np.zeros((rows, 5 * n)), "MEAS": np.zeros((rows, 2, n)), "U": np.zeros((rows, n)),
+           "UA": np.zeros((rows, n)), "TAU": np.zeros((rows, n)), "ENERGY": np.zeros(rows), "DIAG": np.zeros((rows, nd))}
+    where, detail = ctypes.c_longlong(), ctypes.c_int()
+    rc = lib.loop_run(plant.handle, ctypes.addressof(cmem), steps, float(ts), x.ctypes.data, int(delay),
+                      int(bool(velocity_measured)), *(buf[k].ctypes.data for k in _ROWS), ctypes.byref(where),
+                      ctypes.byref(detail))
+    time = np.arange(rows) * ts
+    if rc == 3:  # runaway: the Python plant's check names the sample, the entry and the state
+        k = int(where.value)
+        Plant(plant_params).check_state(time[k] if k < rows else k * ts, buf["X"][min(k, rows - 1)] if k else x)
+        raise AssertionError("native engine: runaway reported but the state is within the bound")  # not reached
+    if rc == 1:
+        raise ValueError(f"native engine: the controller step failed at t = {float(time[where.value])!r} s "
+                         f"(fat_step returned {detail.value})")
+    if rc == 2:
+        raise ValueError(f"native engine: the plant step failed at t = {float(time[where.value - 1])!r} s "
+                         f"(plant_step returned {detail.value})")
+    if rc != 0:
+        raise ValueError(f"native engine: loop_run returned {rc}")
+    info = plant.info()
+    if info["intervals_over_tolerance"]:
+        from ..integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+
+        warnings.warn(IntegrationAccuracyWarning(
+            f"{plant_params.name}: the integrator's error estimate exceeded the tolerance {ERROR_TOLERANCE:g} rad in "
+            f"{info['intervals_over_tolerance']} interval(s) of {ts:.6g} s (largest {info['error_estimate_max']:.3g} "
+            "rad in theta): the voltage or state is so large that the rigid-body nonlinearity changes within a "
+            "substep; use a smaller substep_per_period"), stacklevel=2)
+    sizes = {"vec": n, "mat": n * n, "scalar": 1}
+    diags, m = {}, 0
+    D = buf["DIAG"]
+    for key, shape in DIAG_KEYS:
+        w = sizes[shape]
+        first = D[0, m] if shape == "scalar" else D[0, m:m + w].reshape((n, n) if shape == "mat" else (n,))
+        diags[key] = (first, D[:, m:m + w])
+        m += w
+    inertia = np.zeros((rows, n, n))
+    lib.plant_inertia_rows(plant.handle, buf["X"].ctypes.data, rows, inertia.ctypes.data)
+    res = assemble_result(plant_params, time, buf["X"], buf["MEAS"], buf["U"], buf["UA"], buf["TAU"],
+                          buf["ENERGY"], diags, controller.params, ts, stop_time, inertia)
+    if not math.isfinite(float(np.sum(res.columns[f"u[{n}]"]))):
+        raise ValueError("native engine: non-finite command")  # fat_step refuses those: not reached
+    return res

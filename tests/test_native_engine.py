@@ -1,0 +1,178 @@
+"""The native loop engine (fjedr.native.engine) against the in-process loop: same rows, same summary."""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjedr.campaign.execute import run_local
+from fjedr.native.engine import native_supported, simulate_native
+from fjedr.params import DisturbanceParams, MeasurementParams, ParamError, load_plant, shipped_plant_models
+from fjedr.plant import RunawayError
+from fjedr.presets import make_controller
+from fjedr.sim import simulate
+from fjedr.study import load_study
+
+REPO = Path(__file__).resolve().parent.parent
+CLOSED_FORM = [m for m in shipped_plant_models() if load_plant(m).kind != "urdf"]
+PRESETS = ("fat", "fat_priors", "paper")
+
+
+def _pairs():
+    for model in CLOSED_FORM:
+        for spec in PRESETS:
+            try:
+                make_controller(spec, load_plant(model), 0.01)
+            except ParamError:
+                continue
+            yield model, spec
+
+
+def assert_same(ref, res, n: int, tol: float = 1e-12) -> None:
+    """Same columns in the same order; theta (rad) and u (V) within tol absolutely, every other column within tol
+    of max(1, its range); the same summary (numbers within tol of max(1, |value|))."""
+    assert list(res.columns) == list(ref.columns)
+    assert np.array_equal(res.time, ref.time)
+    for base in ("theta", "u"):
+        assert np.max(np.abs(res.joint(base, n) - ref.joint(base, n))) <= tol, base
+    for c, a in ref.columns.items():
+        assert np.max(np.abs(res.columns[c] - a)) <= tol * max(1.0, float(np.max(np.abs(a)))), c
+    assert res.summary.keys() == ref.summary.keys()
+    for k, v in ref.summary.items():
+        if isinstance(v, dict):
+            assert v.keys() == res.summary[k].keys() and np.allclose(list(res.summary[k].values()), list(v.values()),
+                                                                     rtol=tol, atol=tol), k
+        elif isinstance(v, (int, float, list)) and not isinstance(v, bool):
+            assert np.allclose(res.summary[k], v, rtol=tol, atol=tol), k
+        else:
+            assert res.summary[k] == v, k
+
+
+@pytest.mark.parametrize("model,spec", list(_pairs()))
+def test_every_model_and_preset_equals_the_in_process_loop(model, spec):
+    p = load_plant(model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the paper's gains on two_link_planar warn in both engines
+        ref = simulate(p, make_controller(spec, p, 0.01)[0], 20.0, 0.01)
+        res = simulate_native(p, make_controller(spec, p, 0.01)[0], 20.0, 0.01)
+    assert_same(ref, res, p.n)
+
+
+def _options_case(model, velocity, noise=True):
+    base = load_plant(model)
+    n = base.n
+    p = base if not noise else dataclasses.replace(base, measurement=MeasurementParams(1e-3, 2e-3, 1e-3, 4),
+                                                   disturbance=DisturbanceParams("noise", 0.2, 2.0, seed=3))
+    ctrl = make_controller("fat", p, 0.01)[0]
+    if velocity:
+        ctrl = type(ctrl)(dataclasses.replace(ctrl.params, velocity="measured"), n, 0.01)
+    theta0 = np.array([0.2, -0.1][:n])
+    return p, ctrl, np.concatenate((theta0, np.zeros(n), theta0 / p.vec("r"), np.zeros(2 * n)))
+
+
+@pytest.mark.parametrize("delay,velocity", [(1, False), (0, True), (1, True)])
+def test_delay_measured_velocity_initial_state_noise_and_disturbance(delay, velocity):
+    """Every loop option with sensor noise, quantisation, phi(t) noise and an initial state: within 1e-12."""
+    p, ctrl, x0 = _options_case("single_link_rig", velocity)
+    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=velocity, delay=delay)
+    ctrl.reset()
+    res = simulate_native(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=velocity, delay=delay)
+    assert_same(ref, res, 1)
+
+
+def test_delay_on_the_arm():
+    p, ctrl, x0 = _options_case("two_link_planar", False, noise=False)
+    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, delay=1)
+    ctrl.reset()
+    assert_same(ref, simulate_native(p, ctrl, 10.0, 0.01, x0=x0, delay=1), 2)
+
+
+def test_sensitive_loop_differs_no_more_than_one_ulp_of_a_parameter_moves_it():
+    """The arm with the measured link velocity, noise and phi(t) noise amplifies rounding differences: there the
+    native engine stays within 10x of how far joint.K[1] changed by one unit in the last place moves the
+    in-process loop itself (measured: 5e-10 rad over 10 s; native 1.8e-9 rad)."""
+    p, ctrl, x0 = _options_case("two_link_planar", True)
+    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
+    q = dataclasses.replace(p, joint=dataclasses.replace(p.joint, K=(float(np.nextafter(p.joint.K[0], np.inf)),
+                                                                      p.joint.K[1])))
+    ctrl.reset()
+    ulp = simulate(q, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
+    ctrl.reset()
+    res = simulate_native(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
+    d_ulp = float(np.max(np.abs(ulp.joint("theta", 2) - ref.joint("theta", 2))))
+    d_nat = float(np.max(np.abs(res.joint("theta", 2) - ref.joint("theta", 2))))
+    assert 0 < d_ulp and d_nat <= 10 * d_ulp, (d_nat, d_ulp)
+
+
+@pytest.mark.parametrize("kind", ["constant", "sinusoid", "step"])
+def test_disturbances_and_other_sample_times(kind):
+    p = dataclasses.replace(load_plant("quanser_rotflex"), disturbance=DisturbanceParams(kind, 1.0, 1.5, t0=2.0))
+    for ts in (0.005, 0.02):
+        ref = simulate(p, make_controller("fat", p, ts)[0], 10.0, ts)
+        res = simulate_native(p, make_controller("fat", p, ts)[0], 10.0, ts)
+        assert_same(ref, res, 1)
+
+
+def test_runaway_raises_the_same_error_at_the_same_sample():
+    p = load_plant("single_link_rig")
+    x0 = [0.0, 0.0, 0.0, 0.0, 1e9]  # a current no physical run reaches
+    with pytest.raises(RunawayError) as a:
+        simulate(p, make_controller("fat", p, 0.01)[0], 1.0, 0.01, x0=x0)
+    with pytest.raises(RunawayError) as b:
+        simulate_native(p, make_controller("fat", p, 0.01)[0], 1.0, 0.01, x0=x0)
+    assert str(a.value) == str(b.value) and a.value.t == b.value.t
+
+
+def test_loops_it_does_not_run_are_refused_naming_why():
+    rig = load_plant("single_link_rig")
+    assert "FAT controller only" in native_supported(rig, make_controller("baseline", rig, 0.01)[0])
+    arm = load_plant("arm3")
+    assert "closed-form" in native_supported(arm, make_controller("fat", arm, 0.01)[0])
+    with pytest.raises(ParamError, match="engine = 'native'"):
+        simulate_native(rig, make_controller("baseline", rig, 0.01)[0])
+
+
+def test_cli_simulate_engine_native_writes_the_same_files(tmp_path):
+    for engine in ("inprocess", "native"):
+        proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "simulate", "--plant", "quanser_rotflex",
+                               "--engine", engine, "--out", str(tmp_path / engine)], capture_output=True, text=True,
+                              cwd=str(REPO))
+        assert proc.returncode == 0, proc.stderr
+    def table(engine):
+        with open(tmp_path / engine / "result.csv", newline="") as fh:
+            rows = list(csv.reader(fh))
+        return rows[0], np.array(rows[1:], dtype=float)
+
+    (ha, a), (hb, b) = table("inprocess"), table("native")
+    assert ha == hb and a.shape == b.shape
+    j = ha.index("theta[1]")
+    assert np.max(np.abs(a[:, j] - b[:, j])) <= 1e-12
+    sa, sb = (json.loads((tmp_path / e / "summary.json").read_text()) for e in ("inprocess", "native"))
+    assert sb["engine"] == "native" and sa["engine"] == "inprocess"
+    assert np.allclose(sa["rms_error"], sb["rms_error"], rtol=1e-12, atol=1e-15)
+    bad = subprocess.run([sys.executable, "-m", "fjedr.cli", "simulate", "--plant", "arm3", "--engine", "native",
+                          "--out", str(tmp_path / "arm")], capture_output=True, text=True, cwd=str(REPO))
+    assert bad.returncode == 2 and "closed-form" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_campaign_native_engine_records_equal_the_per_run_ones():
+    """The shipped compare study (payload, supply, sensor resolution, phi(t) noise, initial angle), 6 drawn samples:
+    native records = per-run records; the baseline controller falls back to the per-run loop."""
+    study = dataclasses.replace(load_study(REPO / "models" / "studies" / "single_link_rig_compare.toml"), samples_count=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, nat = run_local(study, "perrun"), run_local(study, "native")
+    assert len(ref) == len(nat) == len(study.samples()) * len(study.controllers)
+    for a, b in zip(ref, nat):
+        assert (a["sample"], a["controller"], a["status"]) == (b["sample"], b["controller"], b["status"])
+        assert b["engine"] == ("perrun" if a["controller"] == "baseline" else "native")
+        if a["summary"] is not None:
+            for k in ("rms_error", "max_abs_error", "max_abs_u", "saturation_fraction"):
+                assert np.allclose(a["summary"][k], b["summary"][k], rtol=1e-12, atol=1e-14), (a["sample"], k)
