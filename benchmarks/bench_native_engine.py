@@ -2,21 +2,27 @@
 
     python benchmarks/bench_native_engine.py [--rounds 5] [--models single_link_rig ...] [--no-fmu]
 
+Times are the best of the alternating rounds (the machine is shared: the best round is the least
+disturbed one, for both sides alike); the load average is printed before and after.
+
 * the 20 s closed loop at Ts = 10 ms with the tuned FAT preset: :func:`fjedr.sim.simulate` (the
   in-process loop) against :func:`fjedr.native.engine.simulate_native` (C controller and C plant in
   one call, result table and summary included), rounds alternating; the ratio and real-time factor
   of the medians;
+* a campaign chunk (``fjedr.campaign.runs.run_chunk``, one process = one core) of ``--campaign-samples``
+  perturbed rigs (the plants of ``benchmarks/bench_campaign.py``): the ``native`` engine against the
+  ``batch`` engine (fjedr.batch, numpy over all plants at once), rounds alternating;
 * under fmpy, the plant step with the loop I/O (``setReal(u) + doStep + getReal(theta, theta_m,
   dtheta)``): ``fjedr_plant_native_<model>.fmu`` against the pythonfmu ``fjedr_plant_<model>.fmu``
   and the empty pass-through pythonfmu FMU with the same I/O (the floor of any pythonfmu FMU).
 
 Aims (issue 18): the native engine >= 50x the in-process loop and >= 4000x real time on the rig;
-the native plant FMU step <= the empty pythonfmu FMU's step.
+a campaign with the native engine >= 5x the batched engine's throughput per core; the native plant FMU
+step <= the empty pythonfmu FMU's step.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
@@ -29,13 +35,15 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
+from bench_campaign import jobs_of, study  # noqa: E402 - the campaign benchmark's plants
 from bench_fmu_step import TS, Instance, build_passthrough  # noqa: E402 - one floor FMU, one timer
+from bench_native import _instance_with  # noqa: E402 - an Instance of a native or a pythonfmu FMU
 
 STOP = 20.0
 
 
 def loop_times(model: str, rounds: int) -> dict:
-    """Median seconds per 20 s run of each engine, and the largest |theta| and |u| differences."""
+    """Best (least loaded) seconds per 20 s run of each engine, and the largest |theta| and |u| differences."""
     from fjedr.native.engine import simulate_native
     from fjedr.params import load_plant
     from fjedr.presets import make_controller
@@ -58,7 +66,29 @@ def loop_times(model: str, rounds: int) -> dict:
     n = plant.n
     d_theta = float(np.max(np.abs(last["native"].joint("theta", n) - last["inprocess"].joint("theta", n))))
     d_u = float(np.max(np.abs(last["native"].joint("u", n) - last["inprocess"].joint("u", n))))
-    return {k: statistics.median(v) for k, v in times.items()} | {"d_theta": d_theta, "d_u": d_u}
+    return {k: min(v) for k, v in times.items()} | {"d_theta": d_theta, "d_u": d_u}
+
+
+def campaign_times(samples: int, rounds: int) -> dict:
+    """Best seconds per run of a chunk of ``samples`` runs: batch vs native engine, and the largest rms difference."""
+    from fjedr.campaign.runs import run_chunk
+
+    s = study(samples, "batch")
+    jobs = jobs_of(s)
+    times = {"batch": [], "native": []}
+    recs = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run_chunk(s, jobs[:2], "native")
+        for _ in range(rounds):
+            for engine in times:
+                t0 = time.perf_counter()
+                recs[engine] = run_chunk(s, jobs, engine)
+                times[engine].append((time.perf_counter() - t0) / len(jobs))
+    assert all(r["engine"] == "native" for r in recs["native"])
+    diff = max(abs(max(a["summary"]["rms_error"]) - max(b["summary"]["rms_error"]))
+               for a, b in zip(recs["batch"], recs["native"]) if a["summary"] and b["summary"])
+    return {k: min(v) for k, v in times.items()} | {"diff": diff}
 
 
 def _plant_io(inst: Instance, n: int):
@@ -71,7 +101,7 @@ def _plant_io(inst: Instance, n: int):
 
 
 def fmu_step_costs(model: str, rounds: int, steps: int, work: Path) -> dict:
-    """Median seconds per plant step of the loop I/O under fmpy: native, pythonfmu, empty pythonfmu."""
+    """Best seconds per plant step of the loop I/O under fmpy: native, pythonfmu, empty pythonfmu."""
     from fjedr.fmu_build import build_all
     from fjedr.native.plant_fmu import build_native_plants
     from fjedr.params import load_plant
@@ -80,8 +110,8 @@ def fmu_step_costs(model: str, rounds: int, steps: int, work: Path) -> dict:
     native = build_native_plants(work, models=[model], platforms=("linux64",))[0]
     _, python = build_all(work, docs=None, n_values=(n,), models=[model])
     floor = build_passthrough(n, 3 * n, work, f"plant{n}")
-    insts = {"native plant FMU": Instance(native), "pythonfmu plant FMU": Instance(python),
-             "empty pythonfmu FMU": Instance(floor)}
+    insts = {"native plant FMU": _instance_with(native, {}), "pythonfmu plant FMU": _instance_with(python, {}),
+             "empty pythonfmu FMU": _instance_with(floor, {})}
     u = 2.0 * np.sin(0.01 * np.arange((rounds + 1) * steps))[:, None] * np.ones((1, n))
     costs = {k: [] for k in insts}
     for k, inst in insts.items():
@@ -92,7 +122,7 @@ def fmu_step_costs(model: str, rounds: int, steps: int, work: Path) -> dict:
             costs[k].append(inst.run(steps, *_plant_io(inst, n), u))
     for inst in insts.values():
         inst.close()
-    return {k: statistics.median(v) for k, v in costs.items()}
+    return {k: min(v) for k, v in costs.items()}
 
 
 def main(argv=None) -> int:
@@ -100,19 +130,29 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000, help="plant FMU steps per round (default 2000)")
     ap.add_argument("--models", nargs="*", default=["single_link_rig", "quanser_rotflex", "two_link_planar"])
+    ap.add_argument("--campaign-samples", type=int, default=64, help="runs of the campaign comparison (0: skip)")
     ap.add_argument("--no-fmu", action="store_true", help="skip the FMU step costs (no FMU builds)")
     args = ap.parse_args(argv)
-    print(f"20 s closed loop, Ts = {TS} s, tuned FAT preset, median of {args.rounds} alternating rounds")
+    import os
+
+    print(f"load average before: {os.getloadavg()[0]:.1f} (1 min) on {os.cpu_count()} cores", flush=True)
+    print(f"20 s closed loop, Ts = {TS} s, tuned FAT preset, best of {args.rounds} alternating rounds")
     print(f"{'model':<18} {'in-process s':>12} {'native s':>10} {'ratio':>8} {'native x real time':>19} "
           f"{'max|dtheta| rad':>16} {'max|du| V':>10}")
     for model in args.models:
         r = loop_times(model, args.rounds)
         print(f"{model:<18} {r['inprocess']:12.4f} {r['native']:10.5f} {r['inprocess'] / r['native']:7.1f}x "
               f"{STOP / r['native']:18.0f}x {r['d_theta']:16.3g} {r['d_u']:10.3g}")
+    if args.campaign_samples:
+        c = campaign_times(args.campaign_samples, max(2, args.rounds // 2))
+        print(f"\ncampaign chunk of {args.campaign_samples} perturbed single_link_rig runs of 20 s, one process: "
+              f"batch {1e3 * c['batch']:.2f} ms/run, native {1e3 * c['native']:.2f} ms/run -> "
+              f"{c['batch'] / c['native']:.1f}x; max |rms difference| {c['diff']:.1e} rad")
     if args.no_fmu:
+        print(f"load average after: {os.getloadavg()[0]:.1f} (1 min)")
         return 0
     print(f"\nfmpy FMU2Slave, plant loop I/O (set u; doStep; get theta, theta_m, dtheta), {args.steps} steps x "
-          f"{args.rounds} alternating rounds")
+          f"{args.rounds} alternating rounds (best)")
     print(f"{'model':<18} {'FMU':<22} {'us/step':>9} {'vs empty pythonfmu':>19}")
     with tempfile.TemporaryDirectory(prefix="fjedr_bench_engine_") as tmp:
         for model in args.models:
@@ -120,6 +160,7 @@ def main(argv=None) -> int:
             c = fmu_step_costs(model, args.rounds, args.steps, Path(tmp) / model)
             for k, v in c.items():
                 print(f"{model:<18} {k:<22} {1e6 * v:9.2f} {v / c['empty pythonfmu FMU']:18.2f}x")
+    print(f"load average after: {os.getloadavg()[0]:.1f} (1 min)")
     return 0
 
 

@@ -161,8 +161,8 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
 
     def vec(x):
-        a = np.broadcast_to(np.asarray(x, float), (n,))
-        return _V(*a)
+        a = np.asarray(x, float).ravel()
+        return _V(*(a if a.size == n else np.broadcast_to(a, (n,))))  # broadcast_to: slow, only for a scalar
 
     for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
                 "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0"):
