@@ -23,6 +23,10 @@
 
 #include "fmi2Functions.h"
 #include "fjp_vars.h" /* defines PLANT_NMAX for this FMU, includes plant.h */
+
+#ifndef FJP_API
+#define FJP_API /* the FMI 3.0 FMU compiles this file with FJP_API static, its fmi2 names renamed */
+#endif
 #include "plant.c"    /* one translation unit: the FMU compiles only this file */
 
 #if !defined(__GNUC__) || defined(__clang__)
@@ -164,7 +168,7 @@ static int build(Comp *c)
 }
 
 /* ------------------------------------------------------------------ life cycle */
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+FJP_API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
@@ -191,9 +195,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     return c;
 }
 
-void fmi2FreeInstance(fmi2Component comp) { free(comp); }
+FJP_API void fmi2FreeInstance(fmi2Component comp) { free(comp); }
 
-fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+FJP_API fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     Comp *c = (Comp *)comp;
@@ -208,7 +212,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
+FJP_API fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
 {
     Comp *c = (Comp *)comp;
     if (!c)
@@ -219,7 +223,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
     return fmi2OK;
 }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
+FJP_API fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
     Comp *c = (Comp *)comp;
     if (!c)
@@ -231,7 +235,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
     return c->valid ? fmi2OK : fmi2Error;
 }
 
-fmi2Status fmi2Terminate(fmi2Component comp)
+FJP_API fmi2Status fmi2Terminate(fmi2Component comp)
 {
     Comp *c = (Comp *)comp;
     if (!c)
@@ -240,7 +244,7 @@ fmi2Status fmi2Terminate(fmi2Component comp)
     return fmi2OK;
 }
 
-fmi2Status fmi2Reset(fmi2Component comp)
+FJP_API fmi2Status fmi2Reset(fmi2Component comp)
 {
     Comp *c = (Comp *)comp;
     if (!c)
@@ -253,10 +257,10 @@ fmi2Status fmi2Reset(fmi2Component comp)
     return fmi2OK;
 }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
+FJP_API const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+FJP_API const char *fmi2GetVersion(void) { return fmi2Version; }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+FJP_API fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[])
 {
     Comp *c = (Comp *)comp;
@@ -282,7 +286,7 @@ static const fjp_var *lookup(Comp *c, fmi2ValueReference vr, int type, const cha
     return &FJP_VARS[vr];
 }
 
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+FJP_API fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
     Comp *c = (Comp *)comp;
     size_t i;
@@ -304,7 +308,7 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+FJP_API fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 {
     Comp *c = (Comp *)comp;
     size_t i;
@@ -319,13 +323,13 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
     return fmi2OK;
 }
 
-fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+FJP_API fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
     (void)value;
     return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetBoolean"), fmi2Error);
 }
 
-fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+FJP_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
     (void)value;
     return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetString"), fmi2Error);
@@ -347,7 +351,7 @@ static int settable(Comp *c, const fjp_var *v, double x)
     return 0;
 }
 
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+FJP_API fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     Comp *c = (Comp *)comp;
     size_t i;
@@ -365,7 +369,7 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+FJP_API fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
 {
     Comp *c = (Comp *)comp;
     size_t i;
@@ -380,20 +384,20 @@ fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
     return fmi2OK;
 }
 
-fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+FJP_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
 {
     (void)value;
     return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetBoolean"), fmi2Error);
 }
 
-fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+FJP_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
 {
     (void)value;
     return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetString"), fmi2Error);
 }
 
 /* ------------------------------------------------------------------ step */
-fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+FJP_API fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     Comp *c = (Comp *)comp;
     double ts, phi[FJP_N], tk, x[5 * FJP_N];
@@ -450,46 +454,46 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean n
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component comp) { return ERR((Comp *)comp, "fmi2CancelStep: steps are synchronous"); }
+FJP_API fmi2Status fmi2CancelStep(fmi2Component comp) { return ERR((Comp *)comp, "fmi2CancelStep: steps are synchronous"); }
 
-fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
+FJP_API fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
 {
     (void)s; (void)value;
     return ERR((Comp *)comp, "fmi2GetStatus is not provided (steps are synchronous)");
 }
-fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
+FJP_API fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
 {
     (void)s; (void)value;
     return ERR((Comp *)comp, "fmi2GetRealStatus is not provided");
 }
-fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
+FJP_API fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
 {
     (void)s; (void)value;
     return ERR((Comp *)comp, "fmi2GetIntegerStatus is not provided");
 }
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
+FJP_API fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
 {
     (void)s; (void)value;
     return ERR((Comp *)comp, "fmi2GetBooleanStatus is not provided");
 }
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
+FJP_API fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
 {
     (void)s; (void)value;
     return ERR((Comp *)comp, "fmi2GetStringStatus is not provided");
 }
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FJP_API fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
     (void)vr; (void)nvr; (void)order; (void)value;
     return ERR((Comp *)comp, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
 }
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FJP_API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[])
 {
     (void)vr; (void)nvr; (void)order; (void)value;
     return ERR((Comp *)comp, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
 }
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vU[], size_t nU,
+FJP_API fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vU[], size_t nU,
                                         const fmi2ValueReference vK[], size_t nK, const fmi2Real dvK[],
                                         fmi2Real dvU[])
 {
@@ -608,7 +612,7 @@ static int load(Comp *c, Comp *tmp, const unsigned char *b, size_t n, const char
     return 1;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state)
+FJP_API fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state)
 {
     Comp *c = (Comp *)comp;
     State *s;
@@ -645,7 +649,7 @@ static fmi2Status restore(Comp *c, const unsigned char *bytes, size_t size, int 
     return fmi2OK;
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
+FJP_API fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
 {
     Comp *c = (Comp *)comp;
     if (!c || !state)
@@ -653,7 +657,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
     return restore(c, ((State *)state)->bytes, STATE_BYTES, 1, "cannot restore the FMU state");
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state)
+FJP_API fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state)
 {
     (void)comp;
     if (state) {
@@ -663,7 +667,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state)
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size)
+FJP_API fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size)
 {
     (void)comp; (void)state;
     if (!size)
@@ -672,7 +676,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, si
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
+FJP_API fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
 {
     Comp *c = (Comp *)comp;
     if (!c || !state || !bytes)
@@ -683,7 +687,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byt
     return fmi2OK;
 }
 
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
+FJP_API fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
 {
     Comp *c = (Comp *)comp;
     State *s;

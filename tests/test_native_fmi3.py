@@ -1,0 +1,188 @@
+"""FMI 3.0 native plant FMUs (fjedr.native.fmi3): validated by fmpy, array ports, the FMI 2.0 FMU's numbers."""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+
+from fjedr.native.exports import exported_symbols
+from fjedr.native.fmi3 import FMI3_PLATFORMS, _function_types, build_native_plants_fmi3
+from fjedr.native.fmu import build_native
+from fjedr.native.plant_fmu import build_native_plants, native_plant_models
+from fjedr.native.toolchain import zig_available
+from fjedr.params import load_plant
+from fjedr.presets import make_controller
+from fjedr.sim import simulate
+from fjedr.ssp import fmu_parameter_values
+
+MODELS = native_plant_models()
+_cache: dict = {}
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> Path:
+    """FMI 3.0 plants (every platform with ziglang), FMI 2.0 plants and controllers (linux64) in one folder."""
+    if "dir" not in _cache:
+        out = tmp_path_factory.mktemp("native_fmi3")
+        build_native_plants_fmi3(out)
+        build_native_plants(out, platforms=("linux64",))
+        build_native(out, n_values=(1, 2), platforms=("linux64",))
+        _cache["dir"] = out
+    return _cache["dir"]
+
+
+class Fmu3:
+    """An initialised FMU3Slave with name -> (value reference, size) of its variables."""
+
+    def __init__(self, path: Path, params: dict | None = None):
+        from fmpy.fmi3 import FMU3Slave
+
+        self.md = read_model_description(str(path))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=path.stem)
+        self.fmu.instantiate()
+        self.fmu.enterInitializationMode(startTime=0.0)
+        for name, value in (params or {}).items():
+            self.fmu.setFloat64([self.vars[name].valueReference], list(np.atleast_1d(value)))
+        self.fmu.exitInitializationMode()
+
+    def size(self, name: str) -> int:
+        v = self.vars[name]
+        return int(v.dimensions[0].start) if v.dimensions else 1
+
+    def get(self, name: str) -> list[float]:
+        return list(self.fmu.getFloat64([self.vars[name].valueReference], self.size(name)))
+
+    def set(self, name: str, values) -> None:
+        self.fmu.setFloat64([self.vars[name].valueReference], [float(x) for x in np.atleast_1d(values)])
+
+
+class Fmu2:
+    def __init__(self, path: Path, params: dict | None = None):
+        from fmpy.fmi2 import FMU2Slave
+
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=path.stem)
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in (params or {}).items():
+            if isinstance(value, int) and not isinstance(value, bool):
+                self.fmu.setInteger([self.vr[name]], [value])
+            elif isinstance(value, bool):
+                self.fmu.setBoolean([self.vr[name]], [value])
+            else:
+                self.fmu.setReal([self.vr[name]], [float(value)])
+        self.fmu.exitInitializationMode()
+
+    def refs(self, base: str) -> list[int]:
+        return [self.vr[n] for n in self.vr if n == base or n.startswith(base + "[")]
+
+
+OUTPUTS = ("theta", "theta_m", "theta_true", "dtheta", "theta_m_true", "dtheta_m", "i_a", "tau_s", "u_applied",
+           "energy")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validates_and_ports_are_arrays(fmus, model):
+    from fmpy.validation import validate_fmu
+
+    path = fmus / f"fjedr_plant_native3_{model}.fmu"
+    assert validate_fmu(str(path)) == []
+    md3, md2 = read_model_description(str(path)), read_model_description(str(fmus / f"fjedr_plant_native_{model}.fmu"))
+    assert md3.fmiVersion == "3.0" and md3.coSimulation.canGetAndSetFMUstate
+    n = load_plant(model).n
+    by3 = {v.name: v for v in md3.modelVariables}
+    for name in ("theta", "u", "phi", "joint.K", "x0.theta", "u_applied"):
+        assert by3[name].dimensions and int(by3[name].dimensions[0].start) == n, name
+    for v in md2.modelVariables:  # every FMI 2.0 scalar is an element of the FMI 3.0 variable of its base name
+        base = v.name.split("[")[0]
+        assert by3[base].unit == v.unit and by3[base].causality == v.causality, v.name
+    assert by3["time"].causality == "independent"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_binary_exports_every_fmi3_function(fmus, model, tmp_path):
+    names = {name for _, name, _ in _function_types()}
+    with zipfile.ZipFile(fmus / f"fjedr_plant_native3_{model}.fmu") as z:
+        bins = [n for n in z.namelist() if n.startswith("binaries/")]
+        assert {b.split("/")[1] for b in bins} == (set(FMI3_PLATFORMS) if zig_available() else {"x86_64-linux"})
+        for b in bins:
+            f = tmp_path / Path(b).name
+            f.write_bytes(z.read(b))
+            for arch, exported in exported_symbols(f).items():
+                assert names <= exported, (b, names - exported)
+                assert not any(e.startswith("fmi2") or e.startswith("fj2_") for e in exported), b
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_outputs_equal_the_fmi2_fmu_bit_for_bit(fmus, model):
+    """Open loop under fmpy for 10 s with an initial angle: every output of the FMI 3.0 FMU is the FMI 2.0 FMU's."""
+    n = load_plant(model).n
+    f3 = Fmu3(fmus / f"fjedr_plant_native3_{model}.fmu", {"x0.theta": [0.3] * n})
+    f2 = Fmu2(fmus / f"fjedr_plant_native_{model}.fmu", {f"x0.theta[{i + 1}]": 0.3 for i in range(n)})
+    for k in range(1000):
+        u = [9.0 * np.sin(0.7 * k / (i + 1)) for i in range(n)]
+        f3.set("u", u)
+        f2.fmu.setReal(f2.refs("u"), u)
+        f3.fmu.doStep(k * 0.01, 0.01)
+        f2.fmu.doStep(k * 0.01, 0.01)
+        for name in OUTPUTS:
+            assert f3.get(name) == list(f2.fmu.getReal(f2.refs(name))), (k, name)
+    assert f3.fmu.getInt32([f3.vars["sample"].valueReference], 1)[0] == 1000
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_loop_with_the_native_controller_equals_the_in_process_loop(fmus, model):
+    """The FMI 2.0 native controller and the FMI 3.0 native plant, Gauss-Seidel at Ts for 20 s: theta within 1e-12."""
+    plant = load_plant(model)
+    n = plant.n
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    ref = simulate(plant, ctrl, 20.0, 0.01)
+    c = Fmu2(fmus / f"fjedr_controller_native_n{n}.fmu", {"Ts": 0.01, **{
+        k: v for k, v in fmu_parameter_values(ctrl.params).items()}})
+    p = Fmu3(fmus / f"fjedr_plant_native3_{model}.fmu")
+    theta = []
+    for k in range(2000):
+        theta.append(p.get("theta_true"))
+        c.fmu.setReal(c.refs("theta") + c.refs("theta_m"), p.get("theta") + p.get("theta_m"))
+        c.fmu.doStep(k * 0.01, 0.01)
+        p.set("u", c.fmu.getReal(c.refs("u")))
+        p.fmu.doStep(k * 0.01, 0.01)
+    assert np.max(np.abs(np.array(theta) - ref.joint("theta", n)[:2000])) <= 1e-12
+
+
+def test_state_serialize_and_errors(fmus):
+    f = Fmu3(fmus / "fjedr_plant_native3_two_link_planar.fmu")
+    for k in range(30):
+        f.set("u", [3.0, -2.0])
+        f.fmu.doStep(k * 0.01, 0.01)
+    blob = f.fmu.serializeFMUState(f.fmu.getFMUState())
+    run = []
+    for k in range(30, 60):
+        f.fmu.doStep(k * 0.01, 0.01)
+        run.append(f.get("theta_true"))
+    f.fmu.setFMUState(f.fmu.deserializeFMUState(blob))
+    again = []
+    for k in range(30, 60):
+        f.fmu.doStep(k * 0.01, 0.01)
+        again.append(f.get("theta_true"))
+    assert again == run
+    with pytest.raises(FMICallException):
+        f.fmu.getFloat64([f.vars["theta"].valueReference], 1)  # theta has 2 values
+    with pytest.raises(FMICallException):
+        f.fmu.getFloat64([f.vars["sample"].valueReference], 1)  # an Int32
+    f.set("u", [float("nan"), 0.0])
+    with pytest.raises(FMICallException):
+        f.fmu.doStep(0.6, 0.01)
+    bad = bytearray(blob)
+    bad[40] ^= 0xFF
+    with pytest.raises(FMICallException):
+        f.fmu.deserializeFMUState(bytes(bad))
