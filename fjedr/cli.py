@@ -167,11 +167,12 @@ def cmd_build_fmu(args) -> int:
     from .ssp import LOOPS, build_loop_ssp
 
     if args.native:
-        from .native.fmi3 import build_native_plants_fmi3
+        from .native.fmi3 import build_native_controllers_fmi3, build_native_plants_fmi3
         from .native.fmu import build_native
         from .native.plant_fmu import build_native_plants
 
-        paths = build_native(args.out) + build_native_plants(args.out) + build_native_plants_fmi3(args.out)
+        paths = build_native(args.out) + build_native_plants(args.out)
+        paths += build_native_controllers_fmi3(args.out) + build_native_plants_fmi3(args.out)
     else:
         paths = build_all(args.out, docs=None)
         paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
@@ -265,8 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.add_argument("--native", action="store_true",
                     help="build the native C FMUs instead: controllers fjedr_controller_native_n<k>.fmu and the "
-                         "closed-form plants fjedr_plant_native_<model>.fmu, and the plants as FMI 3.0 FMUs "
-                         "fjedr_plant_native3_<model>.fmu (sources, "
+                         "closed-form plants fjedr_plant_native_<model>.fmu, and both as FMI 3.0 FMUs "
+                         "fjedr_controller_native3_n<k>.fmu, fjedr_plant_native3_<model>.fmu (sources, "
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
     bp.set_defaults(func=cmd_build_fmu)
 

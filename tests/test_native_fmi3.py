@@ -10,14 +10,14 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 from fjedr.native.exports import exported_symbols
-from fjedr.native.fmi3 import FMI3_PLATFORMS, _function_types, build_native_plants_fmi3
+from fjedr.native.fmi3 import FMI3_PLATFORMS, _function_types, build_native_controllers_fmi3, build_native_plants_fmi3
 from fjedr.native.fmu import build_native
 from fjedr.native.plant_fmu import build_native_plants, native_plant_models
 from fjedr.native.toolchain import zig_available
 from fjedr.params import load_plant
 from fjedr.presets import make_controller
 from fjedr.sim import simulate
-from fjedr.ssp import fmu_parameter_values
+from fjedr.ssp import bindings_for, fmu_parameter_values
 
 MODELS = native_plant_models()
 _cache: dict = {}
@@ -29,6 +29,7 @@ def fmus(tmp_path_factory) -> Path:
     if "dir" not in _cache:
         out = tmp_path_factory.mktemp("native_fmi3")
         build_native_plants_fmi3(out)
+        build_native_controllers_fmi3(out, n_values=(1, 2))
         build_native_plants(out, platforms=("linux64",))
         build_native(out, n_values=(1, 2), platforms=("linux64",))
         _cache["dir"] = out
@@ -38,7 +39,7 @@ def fmus(tmp_path_factory) -> Path:
 class Fmu3:
     """An initialised FMU3Slave with name -> (value reference, size) of its variables."""
 
-    def __init__(self, path: Path, params: dict | None = None):
+    def __init__(self, path: Path, params: dict | None = None, fmi2_named: dict | None = None):
         from fmpy.fmi3 import FMU3Slave
 
         self.md = read_model_description(str(path))
@@ -49,11 +50,26 @@ class Fmu3:
         self.fmu.enterInitializationMode(startTime=0.0)
         for name, value in (params or {}).items():
             self.fmu.setFloat64([self.vars[name].valueReference], list(np.atleast_1d(value)))
+        self.set_fmi2_named(fmi2_named or {})
         self.fmu.exitInitializationMode()
 
     def size(self, name: str) -> int:
         v = self.vars[name]
-        return int(v.dimensions[0].start) if v.dimensions else 1
+        return int(np.prod([int(d.start) for d in v.dimensions])) if v.dimensions else 1
+
+    def set_fmi2_named(self, values: dict) -> None:
+        """Set parameters given by their FMI 2.0 names (``K_D[2]``: element 2 of the array ``K_D``)."""
+        for name, value in values.items():
+            base, _, idx = name.partition("[")
+            v = self.vars[base]
+            if v.type == "Float64":
+                cur = list(self.fmu.getFloat64([v.valueReference], self.size(base)))
+                cur[int(idx.rstrip("]")) - 1 if idx else 0] = float(value)
+                self.fmu.setFloat64([v.valueReference], cur)
+            elif v.type == "Int32":
+                self.fmu.setInt32([v.valueReference], [int(value)])
+            else:
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
 
     def get(self, name: str) -> list[float]:
         return list(self.fmu.getFloat64([self.vars[name].valueReference], self.size(name)))
@@ -108,10 +124,12 @@ def test_fmpy_validates_and_ports_are_arrays(fmus, model):
     assert by3["time"].causality == "independent"
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_every_binary_exports_every_fmi3_function(fmus, model, tmp_path):
+@pytest.mark.parametrize("fmu", [f"fjedr_plant_native3_{m}" for m in MODELS] + ["fjedr_controller_native3_n1",
+                                                                                "fjedr_controller_native3_n2"])
+def test_every_binary_exports_every_fmi3_function(fmus, fmu, tmp_path):
+    """And no FMI 2.0 name: the plant's FMI 2.0 code is static, the controller's renamed to names of this FMU."""
     names = {name for _, name, _ in _function_types()}
-    with zipfile.ZipFile(fmus / f"fjedr_plant_native3_{model}.fmu") as z:
+    with zipfile.ZipFile(fmus / f"{fmu}.fmu") as z:
         bins = [n for n in z.namelist() if n.startswith("binaries/")]
         assert {b.split("/")[1] for b in bins} == (set(FMI3_PLATFORMS) if zig_available() else {"x86_64-linux"})
         for b in bins:
@@ -120,6 +138,7 @@ def test_every_binary_exports_every_fmi3_function(fmus, model, tmp_path):
             for arch, exported in exported_symbols(f).items():
                 assert names <= exported, (b, names - exported)
                 assert not any(e.startswith("fmi2") or e.startswith("fj2_") for e in exported), b
+                assert all(e.startswith(("fmi3", fmu)) or not e.startswith(("fmi", "fjedr")) for e in exported), b
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -186,3 +205,40 @@ def test_state_serialize_and_errors(fmus):
     bad[40] ^= 0xFF
     with pytest.raises(FMICallException):
         f.fmu.deserializeFMUState(bytes(bad))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, model):
+    """Both FMI 3.0 FMUs under fmpy, Gauss-Seidel at Ts for 20 s: u and theta as with the FMI 2.0 native FMUs
+    (bit for bit: the same C code) and within 1e-12 of the in-process loop."""
+    from fmpy.validation import validate_fmu
+
+    plant = load_plant(model)
+    n = plant.n
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    values = {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}
+    cpath = fmus / f"fjedr_controller_native3_n{n}.fmu"
+    assert validate_fmu(str(cpath)) == []
+    bound = bindings_for(fmus / f"fjedr_controller_native_n{n}.fmu", values)
+    c3, p3 = Fmu3(cpath, fmi2_named=bound), Fmu3(fmus / f"fjedr_plant_native3_{model}.fmu")
+    c2, p2 = Fmu2(fmus / f"fjedr_controller_native_n{n}.fmu", bound), Fmu2(fmus / f"fjedr_plant_native_{model}.fmu")
+    th3, u3, th2, u2 = [], [], [], []
+    for k in range(2000):
+        th3.append(p3.get("theta_true"))
+        c3.set("theta", p3.get("theta"))
+        c3.set("theta_m", p3.get("theta_m"))
+        c3.fmu.doStep(k * 0.01, 0.01)
+        u3.append(c3.get("u"))
+        p3.set("u", u3[-1])
+        p3.fmu.doStep(k * 0.01, 0.01)
+        th2.append(list(p2.fmu.getReal(p2.refs("theta_true"))))
+        c2.fmu.setReal(c2.refs("theta") + c2.refs("theta_m"), p2.fmu.getReal(p2.refs("theta") + p2.refs("theta_m")))
+        c2.fmu.doStep(k * 0.01, 0.01)
+        u2.append(list(c2.fmu.getReal(c2.refs("u"))))
+        p2.fmu.setReal(p2.refs("u"), u2[-1])
+        p2.fmu.doStep(k * 0.01, 0.01)
+    assert th3 == th2 and u3 == u2
+    ref = simulate(plant, ctrl, 20.0, 0.01)
+    assert np.max(np.abs(np.array(th3) - ref.joint("theta", n)[:2000])) <= 1e-12
+    assert np.max(np.abs(np.array(u3) - ref.joint("u", n)[:2000])) <= 1e-10
+    assert len(c3.get("D_hat")) == n * n and [int(d.start) for d in c3.vars["D_hat"].dimensions] == [n, n]

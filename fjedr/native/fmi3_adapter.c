@@ -302,3 +302,49 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     return fj3_status(fmi2DeSerializeFMUstate(C2(instance), (const fmi2Byte *)serializedState, size,
                                               (fmi2FMUstate *)FMUState));
 }
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Boolean values[],
+                          size_t nValues)
+{
+    size_t i, k = 0;
+    NEED(instance);
+    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_BOOLEAN, "fmi3GetBoolean"))
+        return fmi3Error;
+    for (i = 0; i < nvr; ++i) {
+        const fj3_var *v = &FJ3_VARS[vrs[i]];
+        fmi2ValueReference vr2[FJ3_MAXCOUNT];
+        fmi2Boolean tmp[FJ3_MAXCOUNT];
+        fmi2Status s;
+        int j;
+        FJ3_ELEMENTS(v, vr2);
+        s = fmi2GetBoolean(C2(instance), vr2, (size_t)v->count, tmp);
+        if (s != fmi2OK)
+            return fj3_status(s);
+        for (j = 0; j < v->count; ++j)
+            values[k++] = tmp[j] ? fmi3True : fmi3False;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
+                          const fmi3Boolean values[], size_t nValues)
+{
+    size_t i, k = 0;
+    NEED(instance);
+    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_BOOLEAN, "fmi3SetBoolean"))
+        return fmi3Error;
+    for (i = 0; i < nvr; ++i) {
+        const fj3_var *v = &FJ3_VARS[vrs[i]];
+        fmi2ValueReference vr2[FJ3_MAXCOUNT];
+        fmi2Boolean tmp[FJ3_MAXCOUNT];
+        fmi2Status s;
+        int j;
+        FJ3_ELEMENTS(v, vr2);
+        for (j = 0; j < v->count; ++j)
+            tmp[j] = values[k++] ? fmi2True : fmi2False;
+        s = fmi2SetBoolean(C2(instance), vr2, (size_t)v->count, tmp);
+        if (s != fmi2OK)
+            return fj3_status(s);
+    }
+    return fmi3OK;
+}
