@@ -1,6 +1,7 @@
 """FMI 3.0 native plant FMUs (fjedr.native.fmi3): validated by fmpy, array ports, the FMI 2.0 FMU's numbers."""
 from __future__ import annotations
 
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -242,3 +243,46 @@ def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, 
     assert np.max(np.abs(np.array(th3) - ref.joint("theta", n)[:2000])) <= 1e-12
     assert np.max(np.abs(np.array(u3) - ref.joint("u", n)[:2000])) <= 1e-10
     assert len(c3.get("D_hat")) == n * n and [int(d.start) for d in c3.vars["D_hat"].dimensions] == [n, n]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, tmp_path):
+    """tests/chost/fjedr_host3.c (compiled against fmpy's fmi3Functions.h), env = {}: the FMI 3.0 native controller
+    and plant for 20 s, exit 0, theta within 1e-12 rad and u within 1e-10 V of fjedr simulate."""
+    from fjedr.native.fmu import fmi_headers_dir
+    from fjedr.native.toolchain import compile_executable
+
+    plant = load_plant(model)
+    n = plant.n
+    ctrl, _, _ = make_controller("fat", plant, 0.01)
+    bound = bindings_for(fmus / f"fjedr_controller_native_n{n}.fmu", {"Ts": 0.01, **fmu_parameter_values(ctrl.params)})
+    exe = compile_executable([Path(__file__).parent / "chost" / "fjedr_host3.c"], tmp_path / "host3",
+                             include=[fmi_headers_dir()], libs=("dl",))
+    args, mds = [], {}
+    for role, name in (("c", f"fjedr_controller_native3_n{n}"), ("p", f"fjedr_plant_native3_{model}")):
+        path = fmus / f"{name}.fmu"
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp_path / name)
+        mds[role] = read_model_description(str(path))
+        args += [str(tmp_path / name / "binaries" / "x86_64-linux" / f"{name}.so"), mds[role].guid]
+    vr = {r: {v.name: v for v in md.modelVariables} for r, md in mds.items()}
+    refs = [vr["c"][k].valueReference for k in ("theta", "theta_m", "u")] + \
+        [vr["p"][k].valueReference for k in ("theta", "theta_m", "u", "theta_true")]
+    params = []
+    for name, value in bound.items():
+        base, _, idx = name.partition("[")
+        v = vr["c"][base]
+        if v.type == "Float64":
+            size = int(np.prod([int(d.start) for d in v.dimensions])) if v.dimensions else 1
+            params.append(f"c:{v.valueReference}:{int(idx.rstrip(']')) - 1 if idx else 0}:{size}={float(value)!r}")
+        else:
+            params.append(f"{'i' if v.type == 'Int32' else 'b'}:{v.valueReference}={int(value)}")
+    proc = subprocess.run([str(exe), *args, str(n), "2000", "0.01", *map(str, refs), *params], capture_output=True,
+                          text=True, env={})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "all calls returned fmi3OK" in proc.stderr
+    out = np.array([[float(x) for x in line.split(",")] for line in proc.stdout.splitlines()])
+    ref = simulate(plant, ctrl, 20.0, 0.01)
+    assert out.shape == (2000, 1 + 2 * n)
+    assert np.max(np.abs(out[:, 1:1 + n] - ref.joint("theta", n)[:2000])) <= 1e-12
+    assert np.max(np.abs(out[:, 1 + n:] - ref.joint("u", n)[:2000])) <= 1e-10
