@@ -14,6 +14,7 @@ from fmpy.fmi1 import FMICallException
 from fmu_fixtures import LoadedFmu, fmu_dir, loaded  # noqa: F401
 
 from fjedr.cosim import cosim
+from fjedr.native.engine import simulate_native
 from fjedr.native.exports import exported_symbols
 from fjedr.native.fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS
 from fjedr.native.plant_fmu import native_plant_models
@@ -214,7 +215,8 @@ def host(tmp_path_factory):
 @pytest.mark.parametrize("model", MODELS)
 def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(native_dir, host, tmp_path, model):
     """The C host, env = {} (no PYTHONPATH, no library path), 20 runs in one process, 20 s each: exit 0 and the
-    loop of fjedr simulate (the measured theta within 1e-12 rad, dtheta within 1e-10 of its range, u 1e-10 V)."""
+    loop of fjedr simulate (the measured theta within 1e-12 rad, dtheta within 1e-10 of its range, u 1e-10 V),
+    and bit for bit the loop of ``fjedr simulate --engine native`` (the same C code, the same stage matrices)."""
     plant = load_plant(model)
     ctrl, _, _ = make_controller("fat", plant, 0.01)
     dirs = []
@@ -236,3 +238,6 @@ def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(nativ
     dth = ref.joint("dtheta", plant.n)[:2000]
     assert np.max(np.abs(run.joint("dtheta") - dth)) <= 1e-10 * max(1.0, float(np.max(np.abs(dth))))
     assert np.max(np.abs(run.joint("u") - ref.joint("u", plant.n)[:2000])) <= 1e-10
+    nat = simulate_native(plant, make_controller("fat", plant, 0.01)[0], 20.0, 0.01)
+    for host_col, col in (("u", "u"), ("theta", "theta_meas"), ("theta_m", "theta_m_meas"), ("dtheta", "dtheta")):
+        assert run.joint(host_col).tolist() == nat.joint(col, plant.n)[:2000].tolist(), host_col

@@ -20,8 +20,12 @@ import warnings
 
 import numpy as np
 
+from ..integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
+from ..params import ParamError
+from ..plant import Plant
+from ..sim import _check_controller_inputs, assemble_result, sample_count
 from . import DIAG_KEYS, FAT_NMAX, load_library, params_struct
-from .plant_lib import NativePlant, load_engine
+from .plant_lib import PLANT_KINDS, NativePlant, load_engine
 
 __all__ = ["simulate_native", "native_supported"]
 
@@ -30,8 +34,6 @@ _ROWS = ("X", "MEAS", "U", "UA", "TAU", "ENERGY", "DIAG")
 
 def native_supported(plant_params, controller) -> str | None:
     """None if the native engine runs this loop, else why not (one line)."""
-    from .plant_lib import PLANT_KINDS
-
     if plant_params.kind not in PLANT_KINDS:
         return f"the native engine has no {plant_params.kind!r} plant (closed-form models only)"
     params = getattr(controller, "params", None)
@@ -73,10 +75,6 @@ def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float
     RunawayError
         As :func:`fjedr.sim.simulate`, at the same sample and with the same message.
     """
-    from ..params import ParamError
-    from ..plant import Plant
-    from ..sim import _check_controller_inputs, assemble_result, sample_count
-
     if delay not in (0, 1):
         raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
     why = native_supported(plant_params, controller)
@@ -121,8 +119,6 @@ def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float
         raise ValueError(f"native engine: loop_run returned {rc}")
     info = plant.info()
     if info["intervals_over_tolerance"]:
-        from ..integrate import ERROR_TOLERANCE, IntegrationAccuracyWarning
-
         warnings.warn(IntegrationAccuracyWarning(
             f"{plant_params.name}: the integrator's error estimate exceeded the tolerance {ERROR_TOLERANCE:g} rad in "
             f"{info['intervals_over_tolerance']} interval(s) of {ts:.6g} s (largest {info['error_estimate_max']:.3g} "

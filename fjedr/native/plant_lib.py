@@ -27,6 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..integrate import SUBSTEP_PER_PERIOD, Integrator
+from ..params import ParamError
+from ..plant import Plant
 from . import SOURCE_DIR, NativeError, _cache_dir, _SUFFIX
 
 __all__ = ["NativePlant", "plant_params_struct", "load_engine", "engine_library_path", "ENGINE_SOURCES",
@@ -121,9 +124,6 @@ def plant_params_struct(p, substep_per_period: float | None = None) -> plant_par
 
     Raises :class:`~fjedr.params.ParamError` for a model the C plant does not implement (URDF arms).
     """
-    from ..integrate import SUBSTEP_PER_PERIOD
-    from ..params import ParamError
-
     if p.kind not in PLANT_KINDS:
         raise ParamError(p.source or p.name, "rigid.kind", p.kind, "the native plant implements "
                          f"{', '.join(PLANT_KINDS)} only (use the Python plant for a URDF arm)")
@@ -167,8 +167,6 @@ class NativePlant:
     """
 
     def __init__(self, params, substep_per_period: float | None = None, python_plan: bool = True):
-        from ..params import ParamError
-
         self.params, self.n = params, int(params.n)
         self._lib = lib = load_engine()
         self._p = plant_params_struct(params, substep_per_period)
@@ -189,9 +187,6 @@ class NativePlant:
         self._a, self._b = np.zeros(n), np.zeros(n)
         self._integrator = None
         if python_plan:
-            from ..integrate import Integrator
-            from ..plant import Plant
-
             kw = {} if substep_per_period is None else {"substep_per_period": substep_per_period}
             self._integrator = Integrator(Plant(params), **kw)
 
