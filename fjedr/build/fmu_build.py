@@ -545,7 +545,7 @@ def compile_loader(model: str, inner: str, guid: str, pystate_offset: int, out: 
 
 
 # --------------------------------------------------------------------------- documentation
-_GROUP = re.compile(r"^(?P<base>.*?)\[(?P<idx>[0-9,]+)\]$")
+NAME_GROUP = re.compile(r"^(?P<base>.*?)\[(?P<idx>[0-9,]+)\]$")
 
 
 def _read_md(fmu: Path) -> ET.Element:
@@ -559,7 +559,7 @@ def _rows(root: ET.Element) -> dict[str, list[dict]]:
     order = []
     for sv in root.find("ModelVariables"):
         typ = sv[0]
-        m = _GROUP.match(sv.get("name"))
+        m = NAME_GROUP.match(sv.get("name"))
         base = m.group("base") if m else sv.get("name")
         desc = re.sub(r" \(joint \d+\)$|, entry \(\d+,\d+\)$", "", sv.get("description", ""))
         key = (base, sv.get("causality"))

@@ -71,7 +71,7 @@ FMI_FUNCTIONS = (
 """Every function an FMI 2.0 co-simulation binary exports."""
 _INPUT_ORDER = ("theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 _OUTPUT_KEY = {"theta_d_used": "theta_d", "dtheta_used": "dtheta"}
-_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
+NAME_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
 
 
 def fmi_headers_dir() -> Path:
@@ -82,7 +82,7 @@ def fmi_headers_dir() -> Path:
 
 
 # --------------------------------------------------------------------------- the one variable list
-def _python_slave(spec, staging: Path):
+def python_slave(spec, staging: Path):
     """An instance of the pythonfmu controller class of ``spec`` (as fjedr.build.fmu_build builds it)."""
     script = staging / f"{spec.name}.py"
     script.write_text(fmu_build.fmu_script(spec, "native-build"))
@@ -105,7 +105,7 @@ def python_model_description(n: int) -> tuple[ET.Element, object]:
     spec = next(s for s in fmu_build.fmu_specs(n_values=(n,), models=()) if s.kind == "controller")
     with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
         staging = Path(tmp)
-        slave = _python_slave(spec, staging)
+        slave = python_slave(spec, staging)
         xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
         fake = staging / "md.fmu"
         with zipfile.ZipFile(fake, "w") as z:
@@ -145,11 +145,11 @@ def model_description(n: int, source_hash: str) -> tuple[bytes, str, ET.Element]
 
 
 # --------------------------------------------------------------------------- the C table
-def _c_str(s: str) -> str:
+def c_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _c_num(x: float) -> str:
+def c_num(x: float) -> str:
     return repr(float(x)) if x == x and abs(x) != float("inf") else "0.0"
 
 
@@ -166,7 +166,7 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
         if kind is None:
             raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native FMU")
         caus = sv.get("causality")
-        base = _GROUP.match(sv.get("name")).group("base")
+        base = NAME_GROUP.match(sv.get("name")).group("base")
         if caus == "parameter":
             store = "rpar" if typ.tag == "Real" else "ipar"
             cls = "FJV_PAR"
@@ -186,7 +186,7 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
                 unsupported.append(i)
         start = {"true": 1.0, "false": 0.0}.get(typ.get("start"), None)
         start = float(typ.get("start", "0")) if start is None else start
-        rows.append(f"    {{{_c_str(sv.get('name'))}, {kind}, {cls}, {idx}, {_c_num(start)}}},")
+        rows.append(f"    {{{c_str(sv.get('name'))}, {kind}, {cls}, {idx}, {c_num(start)}}},")
     expected_in = [b for b in _INPUT_ORDER for _ in range(n)]
     if inputs != expected_in:
         raise ValueError(f"inputs of the controller FMU changed ({inputs}); fat_step_io expects {expected_in}")
@@ -211,7 +211,7 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
         " * do not edit (rebuild with `fjedr build-fmu --native`). */",
         "#ifndef FJV_VARS_H", "#define FJV_VARS_H", "",
         f"#define FAT_NMAX {n}", f"#define FAT_BETA_MAX {beta}", '#include "fat.h"', "",
-        f"#define FJV_MODEL_NAME {_c_str(root.get('modelName'))}", f"#define FJV_GUID {_c_str(guid)}",
+        f"#define FJV_MODEL_NAME {c_str(root.get('modelName'))}", f"#define FJV_GUID {c_str(guid)}",
         f"#define FJV_N {n}", f"#define FJV_BETA {beta}",
         f"#define FJV_NVARS {len(rows)}", f"#define FJV_NRPAR {max(counts['rpar'], 1)}",
         f"#define FJV_NIPAR {max(counts['ipar'], 1)}", f"#define FJV_NIN {counts['in']}",
@@ -239,14 +239,14 @@ def _source_hash() -> str:
     return h.hexdigest()
 
 
-def _compile_platform(platform: str, src: Path, work: Path, name: str) -> Path:
+def compile_platform(platform: str, src: Path, work: Path, name: str, main: str = "fmi2_fat.c") -> Path:
     out = work / platform / f"{name}{SUFFIX[platform]}"
     if platform == "linux64":
-        return compile_shared([src / "fmi2_fat.c"], out, include=[src])
+        return compile_shared([src / main], out, include=[src])
     slices = []
     for target in ZIG_TARGETS[platform]:
         dest = out if len(ZIG_TARGETS[platform]) == 1 else work / target / out.name
-        slices.append(compile_shared([src / "fmi2_fat.c"], dest, target=target, include=[src]))
+        slices.append(compile_shared([src / main], dest, target=target, include=[src]))
     if len(slices) > 1:
         lipo(slices, out)
     return out
@@ -276,7 +276,7 @@ def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
             for f in FMI_HEADERS:
                 shutil.copy2(fmi_headers_dir() / f, src / f)
             (src / "fjv_vars.h").write_text(vars_header(root, n, beta, guid))
-            binaries = {p: _compile_platform(p, src, work / "bin", name) for p in platforms}
+            binaries = {p: compile_platform(p, src, work / "bin", name) for p in platforms}
             fmu = out_dir / f"{name}.fmu"
             with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", xml)

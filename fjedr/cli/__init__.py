@@ -10,6 +10,9 @@ from .._version import __version__
 from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
 from ..build.native_fmu import build_native
+from ..build.native_fmi3 import build_native_controllers_fmi3, build_native_plants_fmi3
+from ..build.native_plant_fmu import build_native_plants
+from ..build.native.engine import simulate_native
 from ..campaign import add_arguments as add_campaign_arguments, cmd_campaign
 from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.extras import missing_extra_message
@@ -50,8 +53,12 @@ def _print_summary(label: str, s: dict) -> None:
 def cmd_simulate(args) -> int:
     plant = load_plant(args.plant)
     ctrl, label, kind = make_controller(args.controller, plant, args.ts)
-    res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
-    out = write_result(res, args.out, {"controller": label, "controller_kind": kind})
+    if args.engine == "native":
+
+        res = simulate_native(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+    else:
+        res = simulate(plant, ctrl, stop_time=args.stop_time, ts=args.ts)
+    out = write_result(res, args.out, {"controller": label, "controller_kind": kind, "engine": args.engine})
     _print_summary(f"{plant.name} / {label}", res.summary)
     print(f"wrote {out / 'result.csv'} and {out / 'summary.json'}")
     return 0
@@ -159,7 +166,8 @@ def cmd_build_fmu(args) -> int:
     """Every FMU, and one SSP archive per default loop (the shipped .ssd with its two FMUs)."""
 
     if args.native:
-        paths = build_native(args.out)
+        paths = build_native(args.out) + build_native_plants(args.out)
+        paths += build_native_controllers_fmi3(args.out) + build_native_plants_fmi3(args.out)
     else:
         paths = build_all(args.out, docs=None)
         paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
@@ -188,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
     sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
+    sp.add_argument("--engine", choices=("inprocess", "native"), default="inprocess",
+                    help="inprocess: fjedr.sim (numpy, the reference); native: the C controller and C plant in one "
+                         "call (FAT on single_link / planar_2link plants; same rows to 1e-12) (default: inprocess)")
     sp.set_defaults(func=cmd_simulate)
 
     rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
@@ -207,7 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "and an SSP archive per default loop")
     bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.add_argument("--native", action="store_true",
-                    help="build the native C controller FMUs fjedr_controller_native_n<k>.fmu instead (sources, "
+                    help="build the native C FMUs instead: controllers fjedr_controller_native_n<k>.fmu and the "
+                         "closed-form plants fjedr_plant_native_<model>.fmu, and both as FMI 3.0 FMUs "
+                         "fjedr_controller_native3_n<k>.fmu, fjedr_plant_native3_<model>.fmu (sources, "
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
     bp.set_defaults(func=cmd_build_fmu)
 

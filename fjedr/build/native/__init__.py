@@ -29,7 +29,7 @@ from .toolchain import compile_shared, zig_available
 from ...core.controller import OBSERVER_KEYS
 
 __all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
-           "source_files", "unpack_diagnostics", "state_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
+           "source_files", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
 C_SOURCES = ("fat.c", "fat.h")
@@ -45,8 +45,14 @@ DIAG_KEYS = (("u", "vec"), ("e", "vec"), ("S", "vec"), ("e_theta", "vec"), ("the
              ("norm_W_C", "scalar"), ("norm_W_g", "scalar"), ("norm_W_eta", "scalar"))
 """Keys of :meth:`FatController.diagnostics` in the order fat_diagnostics() writes them."""
 LAST_KEYS = tuple(key for key, shape in DIAG_KEYS if shape == "vec" and key != "eta_obs")
+_DIAG_SIZES = {"vec": lambda n: n, "mat": lambda n: n * n, "scalar": lambda n: 1}
+
+
+def diag_size(n: int) -> int:
+    """FAT_NDIAG(n) of fat.h: the number of doubles fat_diagnostics() writes for n joints."""
+    return sum(_DIAG_SIZES[shape](n) for _, shape in DIAG_KEYS)
 """The per-joint signals of ``fat_ctrl.last`` (the state's "last" without its matrices), in their order."""
-_SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+LIB_SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
 _VELOCITY = {"measured": 1, "estimated": 2}
 _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
 _REGRESSOR = {"measured": 1, "desired": 2}
@@ -82,7 +88,7 @@ def _source_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
     """$FJEDR_NATIVE_CACHE, else build/native/ of a source checkout, else ~/.cache/fjedr/native (or a temp dir)."""
     env = os.environ.get("FJEDR_NATIVE_CACHE")
     if env:
@@ -105,18 +111,18 @@ def library_path(build: bool = True, target: str | None = None) -> Path:
     ``target``: a zig target triple (e.g. ``x86_64-windows-gnu``) for a cross-compiled copy
     in the cache (what FMU builds bundle; cached, so every build bundles the same bytes).
     """
-    suffix = _SUFFIX
+    suffix = LIB_SUFFIX
     if target is None:
         env = os.environ.get("FJEDR_NATIVE_LIB")
         if env:
             return Path(env)
-        bundled = SOURCE_DIR / f"libfjedr_fat{_SUFFIX}"
+        bundled = SOURCE_DIR / f"libfjedr_fat{LIB_SUFFIX}"
         if bundled.exists():
             return bundled
     else:
         suffix = ".dll" if "windows" in target else ".dylib" if "macos" in target else ".so"
     tag = "" if target is None else f"-{target}"
-    path = _cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
+    path = cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
     if not path.exists() and build:
         compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path
@@ -172,8 +178,8 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
 
     def vec(x):
-        a = np.broadcast_to(np.asarray(x, float), (n,))
-        return _V(*a)
+        a = np.asarray(x, float).ravel()
+        return _V(*(a if a.size == n else np.broadcast_to(a, (n,))))  # broadcast_to: slow, only for a scalar
 
     for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
                 "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0", "Tm_hat"):
@@ -233,7 +239,7 @@ class NativeFatController:
         self._c = ctypes.addressof(self._mem)
         lib.fat_init(self._c, ctypes.byref(self._p))
         self._in = np.zeros(6 * self.n)
-        self._diag = np.zeros(len(LAST_KEYS) * self.n + self.n + 2 * self.n * self.n + 4)  # FAT_NDIAG(n)
+        self._diag = np.zeros(diag_size(self.n))
         self._u = np.zeros(self.n)
         self._bad = ctypes.c_int(-1)
         self._in_view = None
@@ -384,8 +390,8 @@ def bundle(dest) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     for p in source_files():
         shutil.copy2(p, dest / p.name)
-    shutil.copy2(library_path(), dest / f"libfjedr_fat{_SUFFIX}")
-    if zig_available() and _SUFFIX != ".dll":
+    shutil.copy2(library_path(), dest / f"libfjedr_fat{LIB_SUFFIX}")
+    if zig_available() and LIB_SUFFIX != ".dll":
         shutil.copy2(library_path(target="x86_64-windows-gnu"), dest / "libfjedr_fat.dll")
     return dest
 
