@@ -8,7 +8,9 @@
 * ``fat_priors``: the comparison preset whose initial weights come from the nominal model,
   ``models/<plant>.fat_priors.toml`` (single_link_rig, two_link_planar, arm3);
 * ``paper``: the FAT controller with the paper's gains, ``models/fat_paper.toml``;
-* a path to a TOML file whose ``controller`` key says ``"fat"`` (default) or ``"baseline"``.
+* ``lqg``: the model-based peer, a discrete LQG designed from the nominal plant file,
+  ``models/<plant>.lqg.toml`` (:mod:`fjedr.lqg`, docs/lqg.md);
+* a path to a TOML file whose ``controller`` key says ``"fat"`` (default), ``"baseline"`` or ``"lqg"``.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from .params import MODELS_DIR, ParamError, PlantParams, load_toml
 
 __all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
 
-CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper")
+CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper", "lqg")
 
 
 def controller_file(spec: str, plant: PlantParams) -> Path | None:
@@ -26,10 +28,11 @@ def controller_file(spec: str, plant: PlantParams) -> Path | None:
     if spec == "baseline":
         p = MODELS_DIR / f"{plant.name}.baseline.toml"
         return p if p.exists() else None
-    if spec in ("fat", "fat_priors"):
+    if spec in ("fat", "fat_priors", "lqg"):
         p = MODELS_DIR / f"{plant.name}.{spec}.toml"
         if not p.exists():
-            raise ParamError(p, "<file>", spec, f"no tuned FAT preset {spec!r} for plant {plant.name!r}")
+            what = "LQG preset" if spec == "lqg" else f"tuned FAT preset {spec!r}"
+            raise ParamError(p, "<file>", spec, f"no {what} for plant {plant.name!r}")
         return p
     if spec == "paper":
         return MODELS_DIR / "fat_paper.toml"
@@ -40,14 +43,16 @@ def controller_file(spec: str, plant: PlantParams) -> Path | None:
     return p
 
 
-def make_controller(spec: str, plant: PlantParams, ts: float):
+def make_controller(spec: str, plant: PlantParams, ts: float, delay: int | None = None):
     """Build the controller named by ``spec`` for ``plant`` at sample time ``ts``.
 
-    Returns ``(controller, label, kind)`` where kind is "fat" or "baseline".
+    ``delay``: the loop delay (samples) of the run, if known; the model-based ``lqg``
+    designs for it (its preset's ``delay`` otherwise), the other controllers ignore it.
+    Returns ``(controller, label, kind)`` where kind is "fat", "baseline" or "lqg".
     """
     path = controller_file(spec, plant)
     data = load_toml(path) if path else {}
-    kind = data.pop("controller", "baseline" if spec == "baseline" else "fat")
+    kind = data.pop("controller", {"baseline": "baseline", "lqg": "lqg"}.get(spec, "fat"))
     label = spec if spec in CONTROLLER_NAMES else Path(spec).stem
     if kind == "baseline":
         from .baseline import BaselineController, load_baseline
@@ -59,4 +64,10 @@ def make_controller(spec: str, plant: PlantParams, ts: float):
 
         p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
         return FatController(p, plant.n, ts), label, kind
-    raise ParamError(path, "controller", kind, 'must be "fat" or "baseline"')
+    if kind == "lqg":
+        from .lqg import LqgController, load_lqg, nominal_plant
+
+        p = load_lqg(data, plant.n, file=path)
+        nominal = nominal_plant(p, plant.n, file=path)
+        return LqgController(p, plant.n, ts, plant.joint.r, plant.joint.u_max, nominal, delay=delay), label, kind
+    raise ParamError(path, "controller", kind, 'must be "fat", "baseline" or "lqg"')

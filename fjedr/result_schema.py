@@ -73,6 +73,11 @@ COLUMNS: tuple[Column, ...] = (
     # baseline (P-PI cascade) diagnostics
     Column("w_ref", "rad/s", "joint", "controller", "baseline: motor velocity reference of the P position loop"),
     Column("w", "rad/s", "joint", "controller", "baseline: filtered motor velocity of the PI velocity loop"),
+    # LQG (model-based peer, fjedr.lqg) diagnostics
+    Column("u_ff", "V", "joint", "controller", "lqg: flat feedforward voltage of the nominal model, held over the "
+           "interval it is applied in"),
+    Column("phi_hat", "V", "joint", "controller", "lqg: Kalman estimate of the voltage disturbance phi of eq. (3)"),
+    Column("e_int", "rad*s", "joint", "controller", "lqg: integral of the estimated link error (anti-windup)"),
     # derived by the engine
     Column("V_tracking", "J", "scalar", "engine",
            "S/e_theta part of V of eq. (21) with the true D(theta): 1/2 S^T D S + 1/2 e_theta^T rK Kb_hat e_theta "

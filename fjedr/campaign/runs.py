@@ -53,7 +53,7 @@ def build_controller(study: Study, label: str, plant, sample: Sample):
     spec = dict(study.controllers)[label]
     if not any(d.quantity.startswith("controller.") for d in study.dims) and not any(
             q.startswith("controller.") for _, vals in study.cases for q in vals):
-        return make_controller(spec, plant, study.ts)[0]
+        return make_controller(spec, plant, study.ts, delay=study.delay)[0]
     from ..controller import FatController, FatParams, load_controller
 
     path = controller_file(spec, plant)
@@ -122,7 +122,7 @@ def _cosim(study: Study, plant, ctrl, x0):
                          "engine = 'fmu' needs plant.fmu and plant.controller_fmu (built by fjedr build-fmu)")
     if not hasattr(ctrl.params, "Kb_hat"):
         raise ParamError(study.source, "controllers", type(ctrl.params).__name__,
-                         "the FMU engine runs the FAT controller FMU; use the in-process engines for the baseline")
+                         "the FMU engine runs the FAT controller FMU; use the in-process engines for the baseline and lqg")
     ctrl_p = {"Ts": study.ts, **fmu_parameter_values(ctrl.params)}
     plant_p = {"Ts": study.ts}
     for prefix, table in (("joint.", plant.joint), ("measurement.", plant.measurement),

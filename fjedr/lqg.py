@@ -1,0 +1,525 @@
+"""Model-based peer: a discrete LQG designed from the nominal plant model (``--controller lqg``).
+
+What an engineer who has the model of eqs. (1)-(3) builds (derivation: docs/lqg.md):
+
+* **flat feedforward**: from the reference theta_d(t) and the nominal model, the state
+  x_d(t) = [theta_d, dtheta_d, theta_md, dtheta_md, i_ad] and the voltage u_ff(t) that
+  make the nominal plant follow theta_d exactly (:func:`feedforward`);
+* **linearisation** of eqs. (1)-(3) about rest at the reference's mean angle theta_0
+  (gravity slope dg/dtheta at theta_0, C = 0 at rest), discretised with a zero-order
+  hold at the sample time Ts (:func:`linearize`, ``control.c2d``);
+* **LQR** (``control.dlqr``) on the error dx = x - x_d, augmented with the integral of
+  the link error and, with ``delay = 1``, the command held for one sample
+  (:func:`augment`, :func:`design_lqr`);
+* a **steady-state Kalman filter** (``control.dlqe``) on dx and a random-walk voltage
+  disturbance phi_hat (the phi of eq. 3), from the quantised angles theta, theta_m; the
+  estimate is subtracted from the command; the filter is fed the applied (clipped)
+  voltage (:func:`design_kalman`);
+* saturation by clipping to +-u_max, with conditional integration (anti-windup).
+
+Every gain comes from the nominal plant file named by the preset's ``model`` key,
+never from the plant being controlled; only the clipping level u_max (the amplifier
+the controller is configured for) and the transmission ratio r come from the plant
+it is built for, as for the FAT and baseline controllers.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from .params import ParamError, PlantParams, from_mapping, load_plant, param, table
+from .plant import Plant
+from .reference import ReferenceParams, make_reference
+
+__all__ = ["LqgParams", "LqgDesign", "LqgController", "load_lqg", "operating_angle", "linearize", "augment",
+           "lqr_weights", "design_lqr", "design_kalman", "design", "feedforward", "closed_loop_matrix"]
+
+FD_STEP = 2e-3
+"""Time step h (s) of the central differences of the inverse dynamics along the reference (:func:`feedforward`)."""
+
+
+# --------------------------------------------------------------------------- parameters
+@dataclasses.dataclass(frozen=True)
+class LqgParams:
+    """Design parameters of the LQG controller; per-joint scales broadcast from scalars.
+
+    The LQR weights follow Bryson's rule: each state or input is weighted by one over
+    the square of the largest value that is acceptable for it.
+    """
+
+    model: str = param("-", "nominal plant file the design uses: a shipped model name or a TOML path "
+                       "relative to the preset", rule="path")
+    e_max: tuple = param("rad", "LQR scale of the link error theta - theta_d", rule="positive",
+                         vector="broadcast", default=0.01)
+    de_max: tuple = param("rad/s", "LQR scale of the link velocity error", rule="positive", vector="broadcast",
+                          default=0.5)
+    twist_max: tuple = param("rad", "LQR scale of the spring-twist error r theta_m - theta (link side)",
+                             rule="positive", vector="broadcast", default=0.1)
+    dtheta_m_max: tuple = param("rad/s", "LQR scale of the motor velocity error (motor side of r)",
+                                rule="positive", vector="broadcast", default=5.0)
+    z_max: tuple = param("rad*s", "LQR scale of the integral of the link error", rule="positive",
+                         vector="broadcast", default=0.01)
+    u_scale: tuple = param("V", "LQR scale of the feedback voltage", rule="positive", vector="broadcast",
+                           default=12.0)
+    sigma_theta: tuple = param("rad", "Kalman: standard deviation of the link angle measurement",
+                               rule="positive", vector="broadcast", default=4.2e-4)
+    sigma_theta_m: tuple = param("rad", "Kalman: standard deviation of the motor angle measurement "
+                                 "(motor side of r)", rule="positive", vector="broadcast", default=4.2e-4)
+    w_tau: tuple = param("N*m", "Kalman: standard deviation of an unmodelled link torque, held over a sample",
+                         rule="nonnegative", vector="broadcast", default=0.05)
+    w_tau_m: tuple = param("N*m", "Kalman: standard deviation of an unmodelled motor torque (motor side), "
+                           "held over a sample", rule="nonnegative", vector="broadcast", default=0.0)
+    q_phi: tuple = param("V/s^0.5", "Kalman: random-walk intensity of the voltage disturbance phi "
+                         "(variance q_phi^2 Ts per sample)", rule="positive", vector="broadcast", default=20.0)
+    delay: float = param("", "samples between a command and its application the design models: 0, or 1 for a "
+                         "Jacobi co-simulation master (a state holding the last command)", rule="nonnegative",
+                         default=0.0)
+    anti_windup: bool = param("-", "freeze the integral of the link error while the clipped command would "
+                              "push it further", rule="bool", default=True)
+    name: str = param("-", "preset name", rule="text", default="lqg")
+    description: str = param("-", "free text", rule="text", default="")
+    reference: ReferenceParams = table(ReferenceParams, "built-in reference trajectory ([reference] table)")
+
+    def validate(self, file=None, n: int | None = None) -> "LqgParams":
+        """Check what single-key rules cannot: the delay is 0 or 1, vector lengths, a non-external reference."""
+        if self.delay not in (0.0, 1.0):
+            raise ParamError(file, "delay", self.delay, "must be 0 or 1 (samples of loop delay the design models)")
+        for f in dataclasses.fields(self):
+            val = getattr(self, f.name)
+            if f.metadata.get("vector") and n is not None and isinstance(val, tuple) and len(val) not in (1, n):
+                raise ParamError(file, f.name, val, f"must have length n = {n} (one entry per joint)")
+        if self.reference.kind == "external":
+            raise ParamError(file, "reference.kind", "external", "the LQG's flat feedforward needs theta_d and its "
+                             "derivatives in advance: use a built-in reference (sinusoid or quintic)")
+        return self
+
+
+def load_lqg(data, n: int, file=None) -> LqgParams:
+    """Validate an LQG table (``reference`` may be a sub-table); ``file`` names it in errors."""
+    return from_mapping(LqgParams, data, file=file, n=n).validate(file=file, n=n)
+
+
+def nominal_plant(p: LqgParams, n: int, file=None) -> PlantParams:
+    """The nominal plant of the design: ``p.model`` relative to the preset's folder, else a shipped name."""
+    cand = Path(file).parent / p.model if file else None
+    try:
+        plant = load_plant(cand if cand is not None and cand.is_file() else p.model)
+    except ParamError as exc:
+        raise ParamError(file, "model", p.model, f"the nominal plant file cannot be loaded ({exc})") from None
+    if plant.n != n:
+        raise ParamError(file, "model", p.model, f"has n = {plant.n} joints; the plant to control has {n}")
+    return plant
+
+
+# --------------------------------------------------------------------------- design (pure functions)
+def _vec(x, n: int) -> np.ndarray:
+    return np.array(np.broadcast_to(np.asarray(x, float), (n,)))
+
+
+def operating_angle(ref: ReferenceParams, n: int) -> np.ndarray:
+    """theta_0 (rad, (n,)): the mean angle of the reference, where the model is linearised.
+
+    Sinusoid: its offset; quintic: the mid-point (q0 + q1) / 2.
+    """
+    if ref.kind == "quintic":
+        return 0.5 * (_vec(ref.q0, n) + _vec(ref.q1, n))
+    return _vec(ref.offset, n)
+
+
+def gravity_slope(rigid, theta0, h: float = 1e-6) -> np.ndarray:
+    """G_0 = dg/dtheta at theta0 (N*m/rad, (n, n)), by central differences of g."""
+    n = theta0.size
+    G = np.empty((n, n))
+    for j in range(n):
+        dq = np.zeros(n)
+        dq[j] = h
+        G[:, j] = (np.asarray(rigid.g(theta0 + dq)) - np.asarray(rigid.g(theta0 - dq))) / (2 * h)
+    return G
+
+
+def linearize(plant: Plant, theta0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous linearisation of eqs. (1)-(3) about rest at link angle theta0.
+
+    State dx = [theta, dtheta, theta_m, dtheta_m, i_a] - x_0 (5n), input du (V)::
+
+        D_0 ddtheta   = K (r theta_m - theta) - G_0 theta + tau
+        J ddtheta_m   = Km i_a - B dtheta_m - r K (r theta_m - theta) + tau_m
+        La di_a       = u - phi - Ra i_a - Kb dtheta_m
+
+    with D_0 = D(theta0), G_0 = dg/dtheta(theta0) (C(theta, dtheta) dtheta has zero slope
+    at rest).  Returns (A (5n, 5n), B (5n, n) for u, E (5n, 2n) for the torques
+    [tau (link, N*m), tau_m (motor side, N*m)]).
+    """
+    n = plant.n
+    th0 = _vec(theta0, n)
+    Dinv = np.linalg.inv(np.asarray(plant.rigid.D(th0), float))
+    G0 = gravity_slope(plant.rigid, th0)
+    K, J, B, r, Km, Kb, La, Ra = (np.diag(getattr(plant, k)) for k in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra"))
+    I, Z = np.eye(n), np.zeros((n, n))
+    Jinv, Lainv = np.linalg.inv(J), np.linalg.inv(La)
+    A = np.block([
+        [Z, I, Z, Z, Z],
+        [-Dinv @ (K + G0), Z, Dinv @ K @ r, Z, Z],
+        [Z, Z, Z, I, Z],
+        [Jinv @ r @ K, Z, -Jinv @ r @ r @ K, -Jinv @ B, Jinv @ Km],
+        [Z, Z, Z, -Lainv @ Kb, -Lainv @ Ra],
+    ])
+    Bu = np.vstack([Z, Z, Z, Z, Lainv])
+    E = np.vstack([np.hstack([Z, Z]), np.hstack([Dinv, Z]), np.hstack([Z, Z]), np.hstack([Z, Jinv]),
+                   np.hstack([Z, Z])])
+    return A, Bu, E
+
+
+def discretize(A, B, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation at ts (s) with ``control.c2d``: (Ad, Bd)."""
+    import control as ct
+
+    sysd = ct.c2d(ct.ss(A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], B.shape[1]))), ts, method="zoh")
+    return np.asarray(sysd.A), np.asarray(sysd.B)
+
+
+def augment(Ad, Bd, ts: float, n: int, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """The LQR model: dx (5n), the link-error integral z (n, rad*s), and with delay = 1 the held command q (n, V).
+
+    z_{k+1} = z_k + Ts (theta_k - theta_d,k); delay 0: dx_{k+1} = Ad dx_k + Bd du_k;
+    delay 1: dx_{k+1} = Ad dx_k + Bd q_k, q_{k+1} = du_k.  Returns (Aa, Ba).
+    """
+    nx = Ad.shape[0]
+    Ct = np.hstack([np.eye(n), np.zeros((n, nx - n))])
+    Aa = np.block([[Ad, np.zeros((nx, n))], [ts * Ct, np.eye(n)]])
+    Ba = np.vstack([Bd, np.zeros((n, n))])
+    if delay:
+        m = Aa.shape[0]
+        Aa = np.block([[Aa, Ba], [np.zeros((n, m)), np.zeros((n, n))]])
+        Ba = np.vstack([np.zeros((m, n)), np.eye(n)])
+    return Aa, Ba
+
+
+def lqr_weights(p: LqgParams, n: int, r, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bryson weights (Q, R) of the augmented LQR model of :func:`augment`.
+
+    x^T Q x = sum_j e_j^2/e_max^2 + de_j^2/de_max^2 + (r theta_m - theta)_j^2/twist_max^2
+    + dtheta_m,j^2/dtheta_m_max^2 + z_j^2/z_max^2; u^T R u = sum_j du_j^2/u_scale^2.
+    """
+    I, Z = np.eye(n), np.zeros((n, n))
+    r = np.diag(_vec(r, n))
+    rows = [np.hstack([I, Z, Z, Z, Z, Z]),                      # theta
+            np.hstack([Z, I, Z, Z, Z, Z]),                      # dtheta
+            np.hstack([-I, Z, r, Z, Z, Z]),                     # twist r theta_m - theta
+            np.hstack([Z, Z, Z, I, Z, Z]),                      # dtheta_m
+            np.hstack([Z, Z, Z, Z, Z, I])]                      # z
+    scales = [p.e_max, p.de_max, p.twist_max, p.dtheta_m_max, p.z_max]
+    Q = sum(M.T @ np.diag(1.0 / _vec(s, n) ** 2) @ M for M, s in zip(rows, scales))
+    if delay:
+        Q = np.block([[Q, np.zeros((6 * n, n))], [np.zeros((n, 6 * n)), np.zeros((n, n))]])
+    R = np.diag(1.0 / _vec(p.u_scale, n) ** 2)
+    return Q, R
+
+
+def design_lqr(Aa, Ba, Q, R) -> np.ndarray:
+    """State-feedback gain K_lqr (n, m) of ``control.dlqr``: du = -K_lqr xi."""
+    import control as ct
+
+    K, _, _ = ct.dlqr(Aa, Ba, Q, R)
+    return np.asarray(K)
+
+
+def design_kalman(Ad, Bd, Ed_tau, p: LqgParams, n: int, ts: float):
+    """Steady-state Kalman filter on chi = [dx (5n), phi (n)] from y = [theta, theta_m].
+
+    Model: dx_{k+1} = Ad dx_k + Bd (v_k - phi_k) + Ed_tau w_tau,k, phi_{k+1} = phi_k + w_phi,k,
+    y_k = [theta_k, theta_m,k] + noise; v_k the applied voltage minus u_ff.  Covariances
+    diag(w_tau^2, w_tau_m^2), q_phi^2 Ts, diag(sigma_theta^2, sigma_theta_m^2).  Gains from
+    ``control.dlqe``'s a-priori covariance P: the filtered (current) estimator gain
+    L = P C^T (C P C^T + R)^-1.  Returns (A_chi, B_chi, C_chi, L).
+    """
+    import control as ct
+
+    nx = Ad.shape[0]
+    Ach = np.block([[Ad, -Bd], [np.zeros((n, nx)), np.eye(n)]])
+    Bch = np.vstack([Bd, np.zeros((n, n))])
+    Cch = np.zeros((2 * n, nx + n))
+    Cch[:n, :n] = np.eye(n)
+    Cch[n:, 2 * n:3 * n] = np.eye(n)
+    G = np.block([[Ed_tau, np.zeros((nx, n))], [np.zeros((n, 2 * n)), np.eye(n)]])
+    QN = np.diag(np.concatenate([_vec(p.w_tau, n) ** 2, _vec(p.w_tau_m, n) ** 2, _vec(p.q_phi, n) ** 2 * ts]))
+    RN = np.diag(np.concatenate([_vec(p.sigma_theta, n) ** 2, _vec(p.sigma_theta_m, n) ** 2]))
+    _, P, _ = ct.dlqe(Ach, G, Cch, QN, RN)
+    P = np.asarray(P)
+    L = P @ Cch.T @ np.linalg.inv(Cch @ P @ Cch.T + RN)
+    return Ach, Bch, Cch, L
+
+
+@dataclasses.dataclass(frozen=True)
+class LqgDesign:
+    """The matrices of one LQG design (nominal plant, Ts, delay); see :func:`design`."""
+
+    n: int
+    ts: float
+    delay: int
+    theta0: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    K_lqr: np.ndarray
+    A_chi: np.ndarray
+    B_chi: np.ndarray
+    C_chi: np.ndarray
+    L: np.ndarray
+    Aa: np.ndarray
+    Ba: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def _design_cached(p: LqgParams, plant: PlantParams, ts: float, delay: int) -> LqgDesign:
+    nominal = Plant(plant)
+    n = plant.n
+    th0 = operating_angle(p.reference, n)
+    A, Bu, E = linearize(nominal, th0)
+    Ad, BE = discretize(A, np.hstack([Bu, E]), ts)
+    Bd, Ed = BE[:, :n], BE[:, n:]
+    Aa, Ba = augment(Ad, Bd, ts, n, delay)
+    Q, R = lqr_weights(p, n, nominal.r, delay)
+    K_lqr = design_lqr(Aa, Ba, Q, R)
+    A_chi, B_chi, C_chi, L = design_kalman(Ad, Bd, Ed, p, n, ts)
+    mats = dict(theta0=th0, Ad=Ad, Bd=Bd, K_lqr=K_lqr, A_chi=A_chi, B_chi=B_chi, C_chi=C_chi, L=L, Aa=Aa, Ba=Ba)
+    for m in mats.values():
+        m.setflags(write=False)
+    return LqgDesign(n=n, ts=float(ts), delay=int(delay), **mats)
+
+
+def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = None) -> LqgDesign:
+    """LQR and Kalman gains for the nominal plant at sample time ts (s); ``delay`` overrides ``p.delay``."""
+    return _design_cached(p, nominal, float(ts), int(p.delay if delay is None else delay))
+
+
+def closed_loop_matrix(d: LqgDesign) -> np.ndarray:
+    """Transition matrix of the nominal linear loop without saturation and without disturbance.
+
+    State [dx (5n), chi_hat (6n, the filter's posterior), z (n)] and with delay = 1 the
+    applied deviation w (n) held over the coming interval.  With M = -K_x E_x + E_phi
+    (command deviation per posterior, the disturbance estimate added back)::
+
+        delay 0:  v_k = M chi_k - K_z z_k
+        delay 1:  v_k = w_k,  w_k+1 = (M + K_q E_phi) chi_k - K_z z_k - K_q w_k
+        dx_k+1   = Ad dx_k + Bd v_k
+        chi_k+1  = (I - L C)(A_chi chi_k + B_chi v_k) + L C_y dx_k+1
+        z_k+1    = z_k + Ts E_theta chi_k
+
+    By the separation principle its eigenvalues are those of Aa - Ba K_lqr (regulator)
+    and (I - L C) A_chi (filter).
+    """
+    n, nx, nc = d.n, d.Ad.shape[0], d.A_chi.shape[0]
+    Kx, Kz = d.K_lqr[:, :nx], d.K_lqr[:, nx:nx + n]
+    Ex = np.hstack([np.eye(nx), np.zeros((nx, n))])
+    Ep = np.hstack([np.zeros((n, nx)), np.eye(n)])
+    Eth = np.hstack([np.eye(n), np.zeros((n, nc - n))])
+    Cy = d.C_chi[:, :nx]
+    IL = np.eye(nc) - d.L @ d.C_chi
+    M = -Kx @ Ex + Ep
+    nw = n if d.delay else 0
+    m = nx + nc + n + nw
+    ix, ic, iz, iw = slice(0, nx), slice(nx, nx + nc), slice(nx + nc, nx + nc + n), slice(nx + nc + n, m)
+    V = np.zeros((n, m))              # v_k as a row block over the loop state
+    if d.delay:
+        V[:, iw] = np.eye(n)
+    else:
+        V[:, ic], V[:, iz] = M, -Kz
+    T = np.zeros((m, m))
+    T[ix, ix] = d.Ad
+    T[ix] += d.Bd @ V
+    T[ic, ic] = IL @ d.A_chi
+    T[ic] += IL @ d.B_chi @ V + d.L @ Cy @ T[ix]
+    T[iz, iz] = np.eye(n)
+    T[iz, ic] = d.ts * Eth
+    if d.delay:
+        Kq = d.K_lqr[:, nx + n:]
+        T[iw, ic], T[iw, iz], T[iw, iw] = M + Kq @ Ep, -Kz, -Kq
+    return T
+
+
+# --------------------------------------------------------------------------- feedforward
+def _inverse_dynamics(rigid, theta, dtheta, ddtheta) -> np.ndarray:
+    """tau_s = D(theta) ddtheta + C(theta, dtheta) dtheta + g(theta), eq. (1), N*m."""
+    return (np.asarray(rigid.D(theta)) @ ddtheta + np.asarray(rigid.C(theta, dtheta)) @ dtheta
+            + np.asarray(rigid.g(theta)))
+
+
+def feedforward(plant: Plant, ref, t: float, h: float = FD_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Flat feedforward of the nominal model along theta_d(t): (x_d (5n,), u_ff (n,) in V).
+
+    From eq. (1) the spring torque tau_s,d = D theta_d'' + C theta_d' + g(theta_d); then
+    theta_md = (theta_d + K^-1 tau_s,d) / r, from eq. (2)
+    i_ad = (J theta_md'' + B theta_md' + r tau_s,d) / Km, from eq. (3)
+    u_ff = La i_ad' + Ra i_ad + Kb theta_md'.  theta_d, theta_d', theta_d'' are the reference's
+    own (analytic); the derivatives of tau_s,d and theta_d''' are 5-point central
+    differences with step h (s) along the analytic reference (truncation O(h^4) for the
+    first two, O(h^2) for the third).
+    """
+    n = plant.n
+    taus, dd = [], []
+    for s in (-2, -1, 0, 1, 2):
+        th, dth, ddth = (_vec(a, n) for a in ref(t + s * h))
+        taus.append(_inverse_dynamics(plant.rigid, th, dth, ddth))
+        dd.append(ddth)
+        if s == 0:
+            th_d, dth_d, ddth_d = th, dth, ddth
+    f = np.array(taus)
+    tau = f[2]
+    dtau = (f[0] - 8 * f[1] + 8 * f[3] - f[4]) / (12 * h)
+    ddtau = (-f[0] + 16 * f[1] - 30 * f[2] + 16 * f[3] - f[4]) / (12 * h * h)
+    dddtau = (-f[0] + 2 * f[1] - 2 * f[3] + f[4]) / (2 * h ** 3)
+    a = np.array(dd)
+    dddth_d = (a[0] - 8 * a[1] + 8 * a[3] - a[4]) / (12 * h)
+    Kinv, r = 1.0 / plant.K, plant.r
+    thm = (th_d + Kinv * tau) / r
+    dthm = (dth_d + Kinv * dtau) / r
+    ddthm = (ddth_d + Kinv * ddtau) / r
+    dddthm = (dddth_d + Kinv * dddtau) / r
+    ia = (plant.J * ddthm + plant.B * dthm + r * tau) / plant.Km
+    dia = (plant.J * dddthm + plant.B * ddthm + r * dtau) / plant.Km
+    u_ff = plant.La * dia + plant.Ra * ia + plant.Kb * dthm
+    return np.concatenate([th_d, dth_d, thm, dthm, ia]), u_ff
+
+
+# --------------------------------------------------------------------------- controller
+_INPUTS = ("theta", "theta_m")
+
+
+class LqgController:
+    """Discrete LQG with flat feedforward; same interface as :class:`fjedr.baseline.BaselineController`.
+
+    Parameters
+    ----------
+    params : LqgParams
+    n : int
+        Number of joints.
+    ts : float
+        Sample time, s.
+    r, u_max : float or sequence
+        Transmission ratio and the clipping level of the command (V) of the plant the
+        controller is configured for.
+    nominal : PlantParams
+        The nominal plant the design uses (:func:`nominal_plant`).
+    delay : int, optional
+        Overrides ``params.delay``: the loop delay the design models (0 or 1 sample).
+
+    At sample k (docs/lqg.md): predict chi_k|k-1 = A_chi chi_k-1|k-1 + B_chi v_k-1, correct
+    with y_k = (theta, theta_m) - (theta_d, theta_md), command
+    u_k = u_ff + phi_hat - K_lqr [dx_hat, z (, q)] clipped to +-u_max, then
+    z += Ts (theta_hat - theta_d) unless the clipped command would push it further.
+    """
+
+    def __init__(self, params: LqgParams, n: int, ts: float, r, u_max, nominal: PlantParams,
+                 delay: int | None = None):
+        self.params, self.n, self.ts = params, n, float(ts)
+        self.u_max = _vec(u_max, n)
+        self.r = _vec(r, n)
+        self.nominal = nominal
+        self._model = Plant(nominal)
+        self.design = design(params, nominal, ts, delay)
+        self.delay = self.design.delay
+        self.reference = make_reference(params.reference, n)
+        nx = 5 * n
+        self._Kx = self.design.K_lqr[:, :nx]
+        self._Kz = self.design.K_lqr[:, nx:nx + n]
+        self._Kq = self.design.K_lqr[:, nx + n:] if self.delay else None
+        self.reset()
+
+    def reset(self) -> None:
+        """Before the first sample: no estimate yet, integral 0, no command held."""
+        n = self.n
+        self._k = 0
+        self._chi = np.zeros(6 * n)       # posterior estimate [dx_hat, phi_hat] of the last sample
+        self._v = np.zeros(n)             # applied voltage minus u_ff over the last interval, V
+        self._z = np.zeros(n)             # integral of the link error, rad*s
+        self._cmd_prev = np.zeros(n)      # delay 1: the command applied over the coming interval, V
+        self._diag: dict = {}
+
+    def _check(self, name: str, val) -> np.ndarray:
+        a = np.asarray(val, float).reshape(-1)
+        if a.size != self.n:
+            raise ValueError(f"step: input {name!r} must have {self.n} entries, got {a.size}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"step: input {name!r} is not finite: {a.tolist()!r}")
+        return a
+
+    def step(self, t, theta, theta_m, dtheta=None, theta_d=None, dtheta_d=None, ddtheta_d=None):
+        """One sample: the clipped command u (n,) in V for the measured angles (rad) at t (s).
+
+        ``dtheta`` is ignored (the filter estimates the velocities).  The feedforward
+        needs the built-in reference: a given ``theta_d`` must match it (it is used for
+        the error only).  A non-finite input raises ValueError naming it; the state is
+        then unchanged.
+        """
+        theta, theta_m = self._check("theta", theta), self._check("theta_m", theta_m)
+        n, ts, d = self.n, self.ts, self.design
+        x_d, _ = feedforward(self._model, self.reference, t)
+        th_d = x_d[:n] if theta_d is None else self._check("theta_d", theta_d)
+        _, u_ff_now = feedforward(self._model, self.reference, t + 0.5 * ts)       # held over [t_k, t_k+1]
+        u_ff_cmd = u_ff_now if not self.delay else feedforward(self._model, self.reference, t + 1.5 * ts)[1]
+        y = np.concatenate([theta - x_d[:n], theta_m - x_d[2 * n:3 * n]])
+        if self._k == 0:   # first sample: the measured angles, at rest, no disturbance
+            prior = np.zeros(6 * n)
+            prior[:n], prior[2 * n:3 * n] = y[:n], y[n:]
+            prior[n:2 * n], prior[3 * n:5 * n] = -x_d[n:2 * n], -x_d[3 * n:5 * n]
+        else:
+            prior = d.A_chi @ self._chi + d.B_chi @ self._v
+        chi = prior + d.L @ (y - d.C_chi @ prior)
+        dx_hat, phi_hat = chi[:5 * n], chi[5 * n:]
+        du = -self._Kx @ dx_hat - self._Kz @ self._z
+        if self.delay:   # q: what the held command applies over [t_k, t_k+1], net of the disturbance estimate
+            du = du - self._Kq @ (self._cmd_prev - u_ff_now - phi_hat)
+        u_unsat = u_ff_cmd + du + phi_hat
+        if not np.all(np.isfinite(u_unsat)):
+            raise ValueError("step: the command u is not finite although every input is (numeric overflow)")
+        cmd = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)
+        dz = ts * dx_hat[:n]
+        if self.params.anti_windup:
+            excess = u_unsat - cmd
+            push = -self._Kz @ dz
+            if np.any((excess != 0) & (push * excess > 0)):
+                dz = np.zeros(n)
+        applied = cmd if not self.delay else self._cmd_prev
+        self._v = applied - u_ff_now
+        self._chi = chi
+        self._z = self._z + dz
+        if self.delay:
+            self._cmd_prev = cmd
+        self._k += 1
+        self._diag = {"theta_d": th_d, "e": theta - th_d, "theta_md": x_d[2 * n:3 * n], "u_ff": u_ff_cmd,
+                      "phi_hat": phi_hat, "e_int": self._z.copy(), "u_unsat": u_unsat}
+        return cmd
+
+    def diagnostics(self) -> dict:
+        """Signals of the last step: theta_d, e, theta_md, u_ff, phi_hat (V), e_int (rad*s), u_unsat."""
+        return self._diag
+
+    def get_state(self) -> dict:
+        """The whole internal state as JSON-safe plain data."""
+        return {"kind": "fjedr.LqgController", "version": 1, "n": self.n, "ts": self.ts, "delay": self.delay,
+                "k": self._k, "chi": self._chi.tolist(), "v": self._v.tolist(), "z": self._z.tolist(),
+                "cmd_prev": self._cmd_prev.tolist(),
+                "diag": {k: np.asarray(v).tolist() for k, v in self._diag.items()}}
+
+    def set_state(self, s: dict) -> None:
+        """Restore a state from :meth:`get_state` (continuation is bit-identical)."""
+        try:
+            if s.get("kind") != "fjedr.LqgController" or s.get("version") != 1:
+                raise ValueError("not an LqgController state (version 1)")
+            if s["n"] != self.n or float(s["ts"]) != self.ts or s["delay"] != self.delay:
+                raise ValueError(f"state is for n={s['n']}, ts={s['ts']}, delay={s['delay']}; controller has "
+                                 f"n={self.n}, ts={self.ts}, delay={self.delay}")
+            vals = {k: np.array(s[k], float) for k in ("chi", "v", "z", "cmd_prev")}
+            shapes = {"chi": (6 * self.n,), "v": (self.n,), "z": (self.n,), "cmd_prev": (self.n,)}
+            for k, shape in shapes.items():
+                if vals[k].shape != shape:
+                    raise ValueError(f"{k} has shape {vals[k].shape}, expected {shape}")
+            k_ = int(s["k"])
+            diag = {k: np.array(v, float) for k, v in s["diag"].items()}
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"invalid LqgController state: {exc!r}") from None
+        self._chi, self._v, self._z, self._cmd_prev = (vals[k] for k in ("chi", "v", "z", "cmd_prev"))
+        self._k, self._diag = k_, diag
