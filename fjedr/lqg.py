@@ -13,7 +13,9 @@ What an engineer who has the model of eqs. (1)-(3) builds (derivation: docs/lqg.
   (:func:`augment`, :func:`design_lqr`);
 * a **steady-state Kalman filter** (``control.dlqe``) on dx and a random-walk voltage
   disturbance phi_hat (the phi of eq. 3), from the quantised angles theta, theta_m; the
-  estimate is subtracted from the command; the filter is fed the applied (clipped)
+  estimate is subtracted from the command; optionally (``q_tau > 0``) a random-walk
+  link torque tau_d (an unmodelled load, e.g. a payload's gravity), compensated by its
+  static target (:func:`disturbance_targets`); the filter is fed the applied (clipped)
   voltage (:func:`design_kalman`);
 * saturation by clipping to +-u_max, with conditional integration (anti-windup).
 
@@ -35,7 +37,8 @@ from .plant import Plant
 from .reference import ReferenceParams, make_reference
 
 __all__ = ["LqgParams", "LqgDesign", "LqgController", "load_lqg", "operating_angle", "linearize", "augment",
-           "lqr_weights", "design_lqr", "design_kalman", "design", "feedforward", "closed_loop_matrix"]
+           "lqr_weights", "design_lqr", "design_kalman", "disturbance_targets", "design", "plant_model",
+           "feedforward", "closed_loop_matrix"]
 
 FD_STEP = 2e-3
 """Time step h (s) of the central differences of the inverse dynamics along the reference (:func:`feedforward`)."""
@@ -74,6 +77,9 @@ class LqgParams:
                            "held over a sample", rule="nonnegative", vector="broadcast", default=0.0)
     q_phi: tuple = param("V/s^0.5", "Kalman: random-walk intensity of the voltage disturbance phi "
                          "(variance q_phi^2 Ts per sample)", rule="positive", vector="broadcast", default=20.0)
+    q_tau: tuple = param("N*m/s^0.5", "Kalman: random-walk intensity of a link-torque disturbance tau_d "
+                         "(variance q_tau^2 Ts per sample); 0 = no such state", rule="nonnegative",
+                         vector="broadcast", default=0.0)
     delay: float = param("", "samples between a command and its application the design models: 0, or 1 for a "
                          "Jacobi co-simulation master (a state holding the last command)", rule="nonnegative",
                          default=0.0)
@@ -228,29 +234,58 @@ def design_lqr(Aa, Ba, Q, R) -> np.ndarray:
 
 
 def design_kalman(Ad, Bd, Ed_tau, p: LqgParams, n: int, ts: float):
-    """Steady-state Kalman filter on chi = [dx (5n), phi (n)] from y = [theta, theta_m].
+    """Steady-state Kalman filter on chi = [dx (5n), d] from y = [theta, theta_m].
 
-    Model: dx_{k+1} = Ad dx_k + Bd (v_k - phi_k) + Ed_tau w_tau,k, phi_{k+1} = phi_k + w_phi,k,
-    y_k = [theta_k, theta_m,k] + noise; v_k the applied voltage minus u_ff.  Covariances
-    diag(w_tau^2, w_tau_m^2), q_phi^2 Ts, diag(sigma_theta^2, sigma_theta_m^2).  Gains from
-    ``control.dlqe``'s a-priori covariance P: the filtered (current) estimator gain
-    L = P C^T (C P C^T + R)^-1.  Returns (A_chi, B_chi, C_chi, L).
+    d = [phi (n)] or, with ``q_tau > 0``, [phi (n), tau_d (n)].  Model::
+
+        dx_k+1  = Ad dx_k + Bd (v_k - phi_k) + E_link tau_d,k + Ed_tau w_tau,k
+        d_k+1   = d_k + w_d,k
+        y_k     = [theta_k, theta_m,k] + noise
+
+    v_k the applied voltage minus u_ff; E_link the link-torque column block of Ed_tau.
+    Covariances: w_tau diag(w_tau^2, w_tau_m^2); w_d diag(q_phi^2, q_tau^2) Ts; noise
+    diag(sigma_theta^2, sigma_theta_m^2).  Gains from ``control.dlqe``'s a-priori
+    covariance P: the filtered (current) estimator gain L = P C^T (C P C^T + R)^-1.
+    Returns (A_chi, B_chi, C_chi, L).
     """
     import control as ct
 
     nx = Ad.shape[0]
-    Ach = np.block([[Ad, -Bd], [np.zeros((n, nx)), np.eye(n)]])
-    Bch = np.vstack([Bd, np.zeros((n, n))])
-    Cch = np.zeros((2 * n, nx + n))
+    torque = bool(np.any(_vec(p.q_tau, n) > 0))
+    Bdist = np.hstack([-Bd, Ed_tau[:, :n]]) if torque else -Bd
+    nd = Bdist.shape[1]
+    Ach = np.block([[Ad, Bdist], [np.zeros((nd, nx)), np.eye(nd)]])
+    Bch = np.vstack([Bd, np.zeros((nd, n))])
+    Cch = np.zeros((2 * n, nx + nd))
     Cch[:n, :n] = np.eye(n)
     Cch[n:, 2 * n:3 * n] = np.eye(n)
-    G = np.block([[Ed_tau, np.zeros((nx, n))], [np.zeros((n, 2 * n)), np.eye(n)]])
-    QN = np.diag(np.concatenate([_vec(p.w_tau, n) ** 2, _vec(p.w_tau_m, n) ** 2, _vec(p.q_phi, n) ** 2 * ts]))
+    G = np.block([[Ed_tau, np.zeros((nx, nd))], [np.zeros((nd, 2 * n)), np.eye(nd)]])
+    qd = [_vec(p.q_phi, n) ** 2 * ts] + ([_vec(p.q_tau, n) ** 2 * ts] if torque else [])
+    QN = np.diag(np.concatenate([_vec(p.w_tau, n) ** 2, _vec(p.w_tau_m, n) ** 2, *qd]))
     RN = np.diag(np.concatenate([_vec(p.sigma_theta, n) ** 2, _vec(p.sigma_theta_m, n) ** 2]))
     _, P, _ = ct.dlqe(Ach, G, Cch, QN, RN)
     P = np.asarray(P)
     L = P @ Cch.T @ np.linalg.inv(Cch @ P @ Cch.T + RN)
     return Ach, Bch, Cch, L
+
+
+def disturbance_targets(plant: Plant, nd: int) -> tuple[np.ndarray, np.ndarray]:
+    """Static compensation (N_x (5n, nd), N_u (n, nd)) of the disturbance estimates d = [phi (, tau_d)].
+
+    A voltage phi is cancelled at the input: N_u = I, N_x = 0.  A constant link torque
+    tau_d is held by the spring with theta unchanged: K r dtheta_m = -tau_d, the motor
+    holds the extra spring torque, Km di_a = -r tau_d, and the voltage drives that
+    current, du = Ra di_a: dtheta_m = -tau_d / (r K), di_a = -r tau_d / Km,
+    du = -Ra r tau_d / Km.  The command is u = u_ff + N_u d - K_x (dx - N_x d) - ...
+    """
+    n = plant.n
+    Nx, Nu = np.zeros((5 * n, nd)), np.zeros((n, nd))
+    Nu[:, :n] = np.eye(n)
+    if nd == 2 * n:
+        Nx[2 * n:3 * n, n:] = np.diag(-1.0 / (plant.r * plant.K))
+        Nx[4 * n:, n:] = np.diag(-plant.r / plant.Km)
+        Nu[:, n:] = np.diag(-plant.Ra * plant.r / plant.Km)
+    return Nx, Nu
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,6 +305,8 @@ class LqgDesign:
     L: np.ndarray
     Aa: np.ndarray
     Ba: np.ndarray
+    Nx: np.ndarray
+    Nu: np.ndarray
 
 
 @functools.lru_cache(maxsize=64)
@@ -284,10 +321,18 @@ def _design_cached(p: LqgParams, plant: PlantParams, ts: float, delay: int) -> L
     Q, R = lqr_weights(p, n, nominal.r, delay)
     K_lqr = design_lqr(Aa, Ba, Q, R)
     A_chi, B_chi, C_chi, L = design_kalman(Ad, Bd, Ed, p, n, ts)
-    mats = dict(theta0=th0, Ad=Ad, Bd=Bd, K_lqr=K_lqr, A_chi=A_chi, B_chi=B_chi, C_chi=C_chi, L=L, Aa=Aa, Ba=Ba)
+    Nx, Nu = disturbance_targets(nominal, A_chi.shape[0] - 5 * n)
+    mats = dict(theta0=th0, Ad=Ad, Bd=Bd, K_lqr=K_lqr, A_chi=A_chi, B_chi=B_chi, C_chi=C_chi, L=L, Aa=Aa, Ba=Ba,
+                Nx=Nx, Nu=Nu)
     for m in mats.values():
         m.setflags(write=False)
     return LqgDesign(n=n, ts=float(ts), delay=int(delay), **mats)
+
+
+def plant_model(plant: PlantParams, theta0, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH model (Ad, Bd) at ts (s) of ``plant`` linearised at rest at theta0 (rad): :func:`linearize`."""
+    A, Bu, _ = linearize(Plant(plant), theta0)
+    return discretize(A, Bu, ts)
 
 
 def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = None) -> LqgDesign:
@@ -295,15 +340,20 @@ def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = No
     return _design_cached(p, nominal, float(ts), int(p.delay if delay is None else delay))
 
 
-def closed_loop_matrix(d: LqgDesign) -> np.ndarray:
-    """Transition matrix of the nominal linear loop without saturation and without disturbance.
+def closed_loop_matrix(d: LqgDesign, plant: tuple | None = None) -> np.ndarray:
+    """Transition matrix of the linear loop without saturation and without disturbance.
 
-    State [dx (5n), chi_hat (6n, the filter's posterior), z (n)] and with delay = 1 the
-    applied deviation w (n) held over the coming interval.  With M = -K_x E_x + E_phi
-    (command deviation per posterior, the disturbance estimate added back)::
+    ``plant``: (Ad, Bd) of the plant in the loop (default: the design's nominal model);
+    another plant's ZOH model (:func:`plant_model`) gives the loop of the nominal
+    controller on that plant.
+
+    State [dx (5n), chi_hat (the filter's posterior), z (n)] and with delay = 1 the
+    applied deviation w (n) held over the coming interval.  With
+    M = -K_x (E_x - N_x E_d) + N_u E_d (command deviation per posterior, the disturbance
+    compensation included; E_x, E_d pick dx_hat, d_hat out of chi)::
 
         delay 0:  v_k = M chi_k - K_z z_k
-        delay 1:  v_k = w_k,  w_k+1 = (M + K_q E_phi) chi_k - K_z z_k - K_q w_k
+        delay 1:  v_k = w_k,  w_k+1 = (M + K_q N_u E_d) chi_k - K_z z_k - K_q w_k
         dx_k+1   = Ad dx_k + Bd v_k
         chi_k+1  = (I - L C)(A_chi chi_k + B_chi v_k) + L C_y dx_k+1
         z_k+1    = z_k + Ts E_theta chi_k
@@ -313,12 +363,13 @@ def closed_loop_matrix(d: LqgDesign) -> np.ndarray:
     """
     n, nx, nc = d.n, d.Ad.shape[0], d.A_chi.shape[0]
     Kx, Kz = d.K_lqr[:, :nx], d.K_lqr[:, nx:nx + n]
-    Ex = np.hstack([np.eye(nx), np.zeros((nx, n))])
-    Ep = np.hstack([np.zeros((n, nx)), np.eye(n)])
+    nd = nc - nx
+    Ex = np.hstack([np.eye(nx), np.zeros((nx, nd))])
+    Ed = np.hstack([np.zeros((nd, nx)), np.eye(nd)])
     Eth = np.hstack([np.eye(n), np.zeros((n, nc - n))])
     Cy = d.C_chi[:, :nx]
     IL = np.eye(nc) - d.L @ d.C_chi
-    M = -Kx @ Ex + Ep
+    M = -Kx @ (Ex - d.Nx @ Ed) + d.Nu @ Ed
     nw = n if d.delay else 0
     m = nx + nc + n + nw
     ix, ic, iz, iw = slice(0, nx), slice(nx, nx + nc), slice(nx + nc, nx + nc + n), slice(nx + nc + n, m)
@@ -327,16 +378,17 @@ def closed_loop_matrix(d: LqgDesign) -> np.ndarray:
         V[:, iw] = np.eye(n)
     else:
         V[:, ic], V[:, iz] = M, -Kz
+    Ap, Bp = (d.Ad, d.Bd) if plant is None else plant
     T = np.zeros((m, m))
-    T[ix, ix] = d.Ad
-    T[ix] += d.Bd @ V
+    T[ix, ix] = Ap
+    T[ix] += Bp @ V
     T[ic, ic] = IL @ d.A_chi
     T[ic] += IL @ d.B_chi @ V + d.L @ Cy @ T[ix]
     T[iz, iz] = np.eye(n)
     T[iz, ic] = d.ts * Eth
     if d.delay:
         Kq = d.K_lqr[:, nx + n:]
-        T[iw, ic], T[iw, iz], T[iw, iw] = M + Kq @ Ep, -Kz, -Kq
+        T[iw, ic], T[iw, iz], T[iw, iw] = M + Kq @ d.Nu @ Ed, -Kz, -Kq
     return T
 
 
@@ -432,7 +484,7 @@ class LqgController:
         """Before the first sample: no estimate yet, integral 0, no command held."""
         n = self.n
         self._k = 0
-        self._chi = np.zeros(6 * n)       # posterior estimate [dx_hat, phi_hat] of the last sample
+        self._chi = np.zeros(self.design.A_chi.shape[0])   # posterior [dx_hat, phi_hat (, tau_hat)], last sample
         self._v = np.zeros(n)             # applied voltage minus u_ff over the last interval, V
         self._z = np.zeros(n)             # integral of the link error, rad*s
         self._cmd_prev = np.zeros(n)      # delay 1: the command applied over the coming interval, V
@@ -462,17 +514,18 @@ class LqgController:
         u_ff_cmd = u_ff_now if not self.delay else feedforward(self._model, self.reference, t + 1.5 * ts)[1]
         y = np.concatenate([theta - x_d[:n], theta_m - x_d[2 * n:3 * n]])
         if self._k == 0:   # first sample: the measured angles, at rest, no disturbance
-            prior = np.zeros(6 * n)
+            prior = np.zeros(self._chi.size)
             prior[:n], prior[2 * n:3 * n] = y[:n], y[n:]
             prior[n:2 * n], prior[3 * n:5 * n] = -x_d[n:2 * n], -x_d[3 * n:5 * n]
         else:
             prior = d.A_chi @ self._chi + d.B_chi @ self._v
         chi = prior + d.L @ (y - d.C_chi @ prior)
-        dx_hat, phi_hat = chi[:5 * n], chi[5 * n:]
-        du = -self._Kx @ dx_hat - self._Kz @ self._z
-        if self.delay:   # q: what the held command applies over [t_k, t_k+1], net of the disturbance estimate
-            du = du - self._Kq @ (self._cmd_prev - u_ff_now - phi_hat)
-        u_unsat = u_ff_cmd + du + phi_hat
+        dx_hat, d_hat = chi[:5 * n], chi[5 * n:]
+        phi_hat, u_d = d_hat[:n], d.Nu @ d_hat
+        du = -self._Kx @ (dx_hat - d.Nx @ d_hat) - self._Kz @ self._z
+        if self.delay:   # q: what the held command applies over [t_k, t_k+1], net of the compensation
+            du = du - self._Kq @ (self._cmd_prev - u_ff_now - u_d)
+        u_unsat = u_ff_cmd + du + u_d
         if not np.all(np.isfinite(u_unsat)):
             raise ValueError("step: the command u is not finite although every input is (numeric overflow)")
         cmd = np.minimum(np.maximum(u_unsat, -self.u_max), self.u_max)
@@ -491,10 +544,13 @@ class LqgController:
         self._k += 1
         self._diag = {"theta_d": th_d, "e": theta - th_d, "theta_md": x_d[2 * n:3 * n], "u_ff": u_ff_cmd,
                       "phi_hat": phi_hat, "e_int": self._z.copy(), "u_unsat": u_unsat}
+        if d_hat.size > n:
+            self._diag["tau_hat"] = d_hat[n:]
         return cmd
 
     def diagnostics(self) -> dict:
-        """Signals of the last step: theta_d, e, theta_md, u_ff, phi_hat (V), e_int (rad*s), u_unsat."""
+        """Signals of the last step: theta_d, e, theta_md, u_ff, phi_hat (V), e_int (rad*s), u_unsat,
+        and tau_hat (N*m, the link-torque estimate) when the design has one."""
         return self._diag
 
     def get_state(self) -> dict:
@@ -513,7 +569,7 @@ class LqgController:
                 raise ValueError(f"state is for n={s['n']}, ts={s['ts']}, delay={s['delay']}; controller has "
                                  f"n={self.n}, ts={self.ts}, delay={self.delay}")
             vals = {k: np.array(s[k], float) for k in ("chi", "v", "z", "cmd_prev")}
-            shapes = {"chi": (6 * self.n,), "v": (self.n,), "z": (self.n,), "cmd_prev": (self.n,)}
+            shapes = {"chi": self._chi.shape, "v": (self.n,), "z": (self.n,), "cmd_prev": (self.n,)}
             for k, shape in shapes.items():
                 if vals[k].shape != shape:
                     raise ValueError(f"{k} has shape {vals[k].shape}, expected {shape}")

@@ -77,6 +77,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("u_ff", "V", "joint", "controller", "lqg: flat feedforward voltage of the nominal model, held over the "
            "interval it is applied in"),
     Column("phi_hat", "V", "joint", "controller", "lqg: Kalman estimate of the voltage disturbance phi of eq. (3)"),
+    Column("tau_hat", "N*m", "joint", "controller", "lqg: Kalman estimate of an unmodelled link torque (q_tau > 0)"),
     Column("e_int", "rad*s", "joint", "controller", "lqg: integral of the estimated link error (anti-windup)"),
     # derived by the engine
     Column("V_tracking", "J", "scalar", "engine",
