@@ -16,6 +16,8 @@ paper regressor               ``regressor = "measured"`` (dv, v of eq. (7)), the
 with model priors             ``models/<plant>.fat_priors.toml`` (only if it exists)
 paper gains                   ``models/fat_paper.toml`` (eqs. (39)-(40))
 baseline                      the P-PI cascade (``--controller baseline``)
+lqg (model-based peer)        the LQG of ``models/<plant>.lqg.toml``, designed for the row's delay
+                              (only if it exists; docs/lqg.md)
 ============================  ==========================================================
 
 A Q of 1e30 makes the rate of every weight at least 1e28 times smaller than with
@@ -70,6 +72,8 @@ def variants(table: dict, plant: PlantParams) -> list[tuple[str, object]]:
         out.append(("with model priors", str(priors)))
     out.append(("paper gains", "paper"))
     out.append(("baseline", "baseline"))
+    if (MODELS_DIR / f"{plant.name}.lqg.toml").exists():
+        out.append(("lqg (model-based peer)", "lqg"))
     return out
 
 
@@ -85,7 +89,7 @@ def run_variant(plant: PlantParams, controller, delay: int = 0, ts: float = 0.01
         p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
         ctrl = FatController(p, plant.n, ts)
     else:
-        ctrl = make_controller(controller, plant, ts)[0]
+        ctrl = make_controller(controller, plant, ts, delay=delay)[0]   # the LQG designs for the delay
     with np.errstate(all="ignore"):
         try:
             return simulate(plant, ctrl, stop_time=stop_time, ts=ts, delay=delay).summary
@@ -180,9 +184,9 @@ def cmd_ablate(args) -> int:
         if not (math.isfinite(v) and v > 0):
             raise ParamError("--" + name.replace("_", "-"), "--" + name.replace("_", "-"), v,
                              "must be a positive finite number of seconds")
-    if args.controller in ("baseline", "paper"):
+    if args.controller in ("baseline", "paper", "lqg"):
         raise ParamError("--controller", "--controller", args.controller, "must be a FAT preset to ablate "
-                         "(fat or a TOML file); paper gains and baseline are rows of the table")
+                         "(fat or a TOML file); paper gains, baseline and lqg are rows of the table")
     path = controller_file(args.controller, plant)
     table = load_toml(path)
     if table.get("controller", "fat") != "fat":

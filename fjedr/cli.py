@@ -17,7 +17,7 @@ DEFAULT_CONTROLLER = "fat"
 """The controller every command uses unless told otherwise: the plant's tuned FAT preset (models/<plant>.fat.toml)."""
 CONTROLLER_HELP = ("fat (the plant's tuned model-free FAT preset, zero initial weights) | fat_priors (the comparison "
                    "preset with initial weights from the nominal model) | paper (the paper's gains, eqs. 39-40) "
-                   "| baseline (P-PI cascade) "
+                   "| baseline (P-PI cascade) | lqg (model-based peer: discrete LQG from the nominal model, docs/lqg.md) "
                    f"| TOML file (default: {DEFAULT_CONTROLLER})")
 
 

@@ -37,7 +37,8 @@ from .plant import Plant
 from .reference import ReferenceParams, make_reference
 
 __all__ = ["LqgParams", "LqgDesign", "LqgController", "load_lqg", "operating_angle", "linearize", "augment",
-           "lqr_weights", "design_lqr", "design_kalman", "disturbance_targets", "design", "plant_model",
+           "lqr_weights", "design_lqr", "design_kalman", "disturbance_targets", "design", "scheduled_designs", "schedule_points",
+           "schedule_variable", "plant_model",
            "feedforward", "closed_loop_matrix"]
 
 FD_STEP = 2e-3
@@ -80,6 +81,8 @@ class LqgParams:
     q_tau: tuple = param("N*m/s^0.5", "Kalman: random-walk intensity of a link-torque disturbance tau_d "
                          "(variance q_tau^2 Ts per sample); 0 = no such state", rule="nonnegative",
                          vector="broadcast", default=0.0)
+    schedule: int = param("", "design points along the reference's range, gains interpolated linearly in "
+                          "between (1 = one design at the mean angle)", rule="int>=1", default=1)
     delay: float = param("", "samples between a command and its application the design models: 0, or 1 for a "
                          "Jacobi co-simulation master (a state holding the last command)", rule="nonnegative",
                          default=0.0)
@@ -133,6 +136,26 @@ def operating_angle(ref: ReferenceParams, n: int) -> np.ndarray:
     if ref.kind == "quintic":
         return 0.5 * (_vec(ref.q0, n) + _vec(ref.q1, n))
     return _vec(ref.offset, n)
+
+
+def schedule_points(ref: ReferenceParams, n: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Design angles along the reference: theta_0 + sigma a for sigma in linspace(-1, 1, count).
+
+    a (rad, (n,)) is the reference's half range (sinusoid: its amplitude; quintic:
+    (q1 - q0) / 2).  Returns (sigma (count,), angles (count, n)); count = 1: sigma = 0.
+    """
+    th0 = operating_angle(ref, n)
+    a = 0.5 * (_vec(ref.q1, n) - _vec(ref.q0, n)) if ref.kind == "quintic" else _vec(ref.amplitude, n)
+    sigma = np.zeros(1) if count == 1 else np.linspace(-1.0, 1.0, count)
+    return sigma, th0 + sigma[:, None] * a
+
+
+def schedule_variable(ref: ReferenceParams, n: int, theta_d) -> float:
+    """sigma in [-1, 1] of theta_d: its least-squares position theta_0 + sigma a on the scheduling line."""
+    th0 = operating_angle(ref, n)
+    a = 0.5 * (_vec(ref.q1, n) - _vec(ref.q0, n)) if ref.kind == "quintic" else _vec(ref.amplitude, n)
+    aa = float(a @ a)
+    return 0.0 if aa == 0.0 else float(np.clip(a @ (np.asarray(theta_d, float) - th0) / aa, -1.0, 1.0))
 
 
 def gravity_slope(rigid, theta0, h: float = 1e-6) -> np.ndarray:
@@ -309,11 +332,11 @@ class LqgDesign:
     Nu: np.ndarray
 
 
-@functools.lru_cache(maxsize=64)
-def _design_cached(p: LqgParams, plant: PlantParams, ts: float, delay: int) -> LqgDesign:
+@functools.lru_cache(maxsize=256)
+def _design_cached(p: LqgParams, plant: PlantParams, ts: float, delay: int, th0_key: tuple | None = None) -> LqgDesign:
     nominal = Plant(plant)
     n = plant.n
-    th0 = operating_angle(p.reference, n)
+    th0 = operating_angle(p.reference, n) if th0_key is None else np.array(th0_key, float)
     A, Bu, E = linearize(nominal, th0)
     Ad, BE = discretize(A, np.hstack([Bu, E]), ts)
     Bd, Ed = BE[:, :n], BE[:, n:]
@@ -335,9 +358,21 @@ def plant_model(plant: PlantParams, theta0, ts: float) -> tuple[np.ndarray, np.n
     return discretize(A, Bu, ts)
 
 
-def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = None) -> LqgDesign:
-    """LQR and Kalman gains for the nominal plant at sample time ts (s); ``delay`` overrides ``p.delay``."""
-    return _design_cached(p, nominal, float(ts), int(p.delay if delay is None else delay))
+def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = None, theta0=None) -> LqgDesign:
+    """LQR and Kalman gains for the nominal plant at sample time ts (s); ``delay`` overrides ``p.delay``.
+
+    ``theta0`` (rad): the linearisation angle (default: :func:`operating_angle` of the reference).
+    """
+    key = None if theta0 is None else tuple(float(x) for x in np.broadcast_to(theta0, (nominal.n,)))
+    return _design_cached(p, nominal, float(ts), int(p.delay if delay is None else delay), key)
+
+
+def scheduled_designs(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = None):
+    """(sigma (count,), [LqgDesign at each point of :func:`schedule_points`]), count = ``p.schedule``."""
+    sigma, angles = schedule_points(p.reference, nominal.n, p.schedule)
+    if p.schedule == 1:
+        return sigma, [design(p, nominal, ts, delay)]
+    return sigma, [design(p, nominal, ts, delay, th) for th in angles]
 
 
 def closed_loop_matrix(d: LqgDesign, plant: tuple | None = None) -> np.ndarray:
@@ -474,11 +509,25 @@ class LqgController:
         self.design = design(params, nominal, ts, delay)
         self.delay = self.design.delay
         self.reference = make_reference(params.reference, n)
-        nx = 5 * n
-        self._Kx = self.design.K_lqr[:, :nx]
-        self._Kz = self.design.K_lqr[:, nx:nx + n]
-        self._Kq = self.design.K_lqr[:, nx + n:] if self.delay else None
+        self._sigma, self.designs = scheduled_designs(params, nominal, ts, delay)
+        self._mats = [self._matrices(d) for d in self.designs]
         self.reset()
+
+    @staticmethod
+    def _matrices(d: LqgDesign) -> dict:
+        nx, n = d.Ad.shape[0], d.n
+        return {"A_chi": d.A_chi, "B_chi": d.B_chi, "C_chi": d.C_chi, "L": d.L, "Nx": d.Nx, "Nu": d.Nu,
+                "Kx": d.K_lqr[:, :nx], "Kz": d.K_lqr[:, nx:nx + n], "Kq": d.K_lqr[:, nx + n:]}
+
+    def _scheduled(self, theta_d) -> dict:
+        """The design matrices at theta_d: linear interpolation between the two nearest design points."""
+        if len(self._mats) == 1:
+            return self._mats[0]
+        s = schedule_variable(self.params.reference, self.n, theta_d)
+        j = min(int(np.searchsorted(self._sigma, s, side="right")) - 1, len(self._sigma) - 2)
+        w = (s - self._sigma[j]) / (self._sigma[j + 1] - self._sigma[j])
+        a, b = self._mats[j], self._mats[j + 1]
+        return {k: (1.0 - w) * a[k] + w * b[k] for k in a}
 
     def reset(self) -> None:
         """Before the first sample: no estimate yet, integral 0, no command held."""
@@ -507,8 +556,9 @@ class LqgController:
         then unchanged.
         """
         theta, theta_m = self._check("theta", theta), self._check("theta_m", theta_m)
-        n, ts, d = self.n, self.ts, self.design
+        n, ts = self.n, self.ts
         x_d, _ = feedforward(self._model, self.reference, t)
+        d = self._scheduled(x_d[:n])
         th_d = x_d[:n] if theta_d is None else self._check("theta_d", theta_d)
         _, u_ff_now = feedforward(self._model, self.reference, t + 0.5 * ts)       # held over [t_k, t_k+1]
         u_ff_cmd = u_ff_now if not self.delay else feedforward(self._model, self.reference, t + 1.5 * ts)[1]
@@ -518,13 +568,13 @@ class LqgController:
             prior[:n], prior[2 * n:3 * n] = y[:n], y[n:]
             prior[n:2 * n], prior[3 * n:5 * n] = -x_d[n:2 * n], -x_d[3 * n:5 * n]
         else:
-            prior = d.A_chi @ self._chi + d.B_chi @ self._v
-        chi = prior + d.L @ (y - d.C_chi @ prior)
+            prior = d["A_chi"] @ self._chi + d["B_chi"] @ self._v
+        chi = prior + d["L"] @ (y - d["C_chi"] @ prior)
         dx_hat, d_hat = chi[:5 * n], chi[5 * n:]
-        phi_hat, u_d = d_hat[:n], d.Nu @ d_hat
-        du = -self._Kx @ (dx_hat - d.Nx @ d_hat) - self._Kz @ self._z
+        phi_hat, u_d = d_hat[:n], d["Nu"] @ d_hat
+        du = -d["Kx"] @ (dx_hat - d["Nx"] @ d_hat) - d["Kz"] @ self._z
         if self.delay:   # q: what the held command applies over [t_k, t_k+1], net of the compensation
-            du = du - self._Kq @ (self._cmd_prev - u_ff_now - u_d)
+            du = du - d["Kq"] @ (self._cmd_prev - u_ff_now - u_d)
         u_unsat = u_ff_cmd + du + u_d
         if not np.all(np.isfinite(u_unsat)):
             raise ValueError("step: the command u is not finite although every input is (numeric overflow)")
@@ -532,7 +582,7 @@ class LqgController:
         dz = ts * dx_hat[:n]
         if self.params.anti_windup:
             excess = u_unsat - cmd
-            push = -self._Kz @ dz
+            push = -d["Kz"] @ dz
             if np.any((excess != 0) & (push * excess > 0)):
                 dz = np.zeros(n)
         applied = cmd if not self.delay else self._cmd_prev

@@ -388,7 +388,8 @@ def _controllers(file, base: Path, raw, plant) -> tuple:
     out = []
     for label, spec in raw.items():
         if not isinstance(spec, str):
-            raise ParamError(file, f"controllers.{label}", spec, "must be baseline | fat | fat_priors | paper | lqg | a TOML file")
+            raise ParamError(file, f"controllers.{label}", spec,
+                             "must be baseline | fat | fat_priors | paper | lqg | a TOML file")
         spec = spec if spec in CONTROLLER_NAMES else _relpath(base, spec)
         try:
             resolved = controller_file(spec, plant)

@@ -30,7 +30,7 @@ def test_variants_change_only_what_their_label_says():
     assert v["no D/C learning"]["Q_g"] == table["Q_g"] and v["no D/C learning"]["Q_D"] == A.FROZEN_Q
     assert v["paper regressor (dv, v)"] == {**table, "regressor": "measured"}   # the preset uses "desired"
     assert v["with model priors"] == str(MODELS_DIR / "two_link_planar.fat_priors.toml")
-    assert v["paper gains"] == "paper" and v["baseline"] == "baseline"
+    assert v["paper gains"] == "paper" and v["baseline"] == "baseline" and v["lqg (model-based peer)"] == "lqg"
     assert all(v["zero priors"][k] == 0.0 for k in A.PRIOR_KEYS)
 
 
@@ -40,7 +40,8 @@ def test_ablate_on_the_rig_writes_the_table(tmp_path, capsys):
     printed = capsys.readouterr().out
     rows = list(csv.DictReader(open(out / "ablation.csv")))
     labels = [r["variant"] for r in rows]
-    assert labels[0] == "as shipped" and "frozen adaptation" in labels and labels[-1] == "baseline"
+    assert labels[0] == "as shipped" and "frozen adaptation" in labels and labels[-2:] == [
+        "baseline", "lqg (model-based peer)"]
     assert "with model priors" in labels and "paper gains" in labels
     assert all(r["delay"] == "0" for r in rows)
     # the "as shipped" row is the preset's own run
@@ -54,6 +55,8 @@ def test_ablate_on_the_rig_writes_the_table(tmp_path, capsys):
     assert float(frozen["max_weight_norm"]) < 1e-20
     # the paper gains do not meet the bounds on the rig, and the table says so
     assert rows[labels.index("paper gains")]["meets_bounds"] == "False"
+    # the model-based peer meets them nominally
+    assert rows[labels.index("lqg (model-based peer)")]["meets_bounds"] == "True"
     data = json.loads((out / "ablation.json").read_text())
     assert data["plant"] == "single_link_rig" and len(data["rows"]) == len(rows)
     md = (out / "ablation.md").read_text()

@@ -26,6 +26,12 @@ def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
         from ..presets import make_controller
 
         ctrl, label, kind = make_controller(str(spec_or_obj), plant_params, ts)
+        if kind == "lqg":
+            from ..params import ParamError
+
+            raise ParamError("--controller", "--controller", str(spec_or_obj), "the linear analysis has models of "
+                             "the FAT and baseline controllers only; the LQG's own linear loop is checked by "
+                             "fjedr.lqg.closed_loop_matrix (docs/lqg.md)")
         return ctrl, label
     ctrl = spec_or_obj
     if abs(ctrl.ts - ts) > 1e-12 * ts:

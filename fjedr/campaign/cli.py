@@ -42,7 +42,7 @@ def add_arguments(ap) -> None:
     g = ap.add_argument_group("robustness study without a study file")
     g.add_argument("--plant", action=_Given, default=LEGACY_DEFAULTS["plant"], help="plant TOML file or model name (default: single_link_rig)")
     g.add_argument("--controller", action=_Given, default=LEGACY_DEFAULTS["controller"],
-                   help="baseline | fat | fat_priors | paper | TOML file (default: fat)")
+                   help="baseline | fat | fat_priors | paper | lqg | TOML file (default: fat)")
     g.add_argument("--samples", type=int_at_least(0), action=_Given, default=LEGACY_DEFAULTS["samples"], help="number of perturbed plants (default: 20)")
     g.add_argument("--rel", type=_number, action=_Given, default=LEGACY_DEFAULTS["rel"], help="relative parameter perturbation, 0 <= rel < 1 (default: 0.2 = +-20 %%)")
     g.add_argument("--disturbance", type=_number, action=_Given, default=LEGACY_DEFAULTS["disturbance"],
