@@ -205,3 +205,30 @@ def test_nominal_tracking_other_plants(name):
     ctrl, _, _ = make_controller("lqg", plant, TS)
     s = simulate(plant, ctrl, stop_time=20.0, ts=TS).summary
     assert max(s["rms_error"]) <= 0.001 and max(s["saturation_fraction_after_2s"]) == 0.0, s
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_compare_studies_name_lqg(name):
+    from fjedr.study import load_study
+
+    study = load_study(MODELS_DIR / "studies" / f"{name}_compare.toml")
+    assert ("lqg", "lqg") in study.controllers
+
+
+def test_analyze_refuses_lqg_with_one_line():
+    from fjedr.analysis import analyze
+
+    with pytest.raises(ParamError, match="FAT and baseline controllers only"):
+        analyze(load_plant("single_link_rig"), "lqg", stop_time=0.1, points=2)
+
+
+def test_campaign_builds_lqg_for_the_study_delay():
+    from fjedr.campaign.runs import build_controller
+    from fjedr.study import load_study
+
+    study = dataclasses.replace(load_study(MODELS_DIR / "studies" / "single_link_rig_compare.toml"), delay=1)
+    sample = study.samples()[3]
+    from fjedr.study import sample_plant
+
+    ctrl = build_controller(study, "lqg", sample_plant(study, sample), sample)
+    assert isinstance(ctrl, LqgController) and ctrl.delay == 1
