@@ -39,7 +39,7 @@ from .reference import ReferenceParams, make_reference
 __all__ = ["LqgParams", "LqgDesign", "LqgController", "load_lqg", "operating_angle", "linearize", "augment",
            "lqr_weights", "design_lqr", "design_kalman", "disturbance_targets", "design", "scheduled_designs", "schedule_points",
            "schedule_variable", "plant_model",
-           "feedforward", "closed_loop_matrix"]
+           "feedforward", "closed_loop_matrix", "disturbance_gain"]
 
 FD_STEP = 2e-3
 """Time step h (s) of the central differences of the inverse dynamics along the reference (:func:`feedforward`)."""
@@ -425,6 +425,25 @@ def closed_loop_matrix(d: LqgDesign, plant: tuple | None = None) -> np.ndarray:
         Kq = d.K_lqr[:, nx + n:]
         T[iw, ic], T[iw, iz], T[iw, iw] = M + Kq @ d.Nu @ Ed, -Kz, -Kq
     return T
+
+
+def disturbance_gain(d: LqgDesign, frequency: float, plant: tuple | None = None) -> np.ndarray:
+    """|theta / phi| (rad/V, (n,) per joint of a phi on every joint) of the linear loop at ``frequency`` (Hz).
+
+    phi enters eq. (3) as -phi at the motor: -Bd phi in the plant rows of
+    :func:`closed_loop_matrix` and, through the next measurement, -L C_y Bd phi in the
+    filter's.  ``plant`` as in :func:`closed_loop_matrix`.  A sinusoid of amplitude a (V)
+    at that frequency adds a gain * a / sqrt(2) rad rms to the link error.
+    """
+    T = closed_loop_matrix(d, plant)
+    Bp = d.Bd if plant is None else plant[1]
+    nx, nc = Bp.shape[0], d.A_chi.shape[0]
+    b = np.zeros((T.shape[0], d.n))
+    b[:nx] = -Bp
+    b[nx:nx + nc] = d.L @ d.C_chi[:, :nx] @ (-Bp)
+    z = np.exp(2j * np.pi * frequency * d.ts)
+    resp = np.linalg.solve(z * np.eye(T.shape[0]) - T, b)[:d.n]
+    return np.abs(resp @ np.ones(d.n))
 
 
 # --------------------------------------------------------------------------- feedforward

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from fjedr.lqg import (LqgController, closed_loop_matrix, design, feedforward, linearize, load_lqg, nominal_plant,
+from fjedr.lqg import (LqgController, closed_loop_matrix, design, disturbance_gain, feedforward, linearize, load_lqg, nominal_plant,
                        plant_model)
 from fjedr.params import MODELS_DIR, ParamError, DisturbanceParams, load_plant, load_toml, perturb_plant
 from fjedr.plant import Plant
@@ -232,3 +232,19 @@ def test_campaign_builds_lqg_for_the_study_delay():
 
     ctrl = build_controller(study, "lqg", sample_plant(study, sample), sample)
     assert isinstance(ctrl, LqgController) and ctrl.delay == 1
+
+
+def test_disturbance_gain_predicts_the_simulated_error():
+    """The linear loop's |theta/phi| at 1.5 Hz times a/sqrt(2) is the rms error a 0.5 V sinusoid adds (within 20 %),
+    and a constant phi is rejected (gain ~ 0 at 0 Hz: disturbance state and integral)."""
+    plant = load_plant("single_link_rig")
+    _, c = _controller()
+    g = disturbance_gain(c.design, 1.5)[0]
+    assert disturbance_gain(c.design, 1e-6)[0] < 1e-3 * g
+    quiet = simulate(plant, c, stop_time=10.0, ts=TS)
+    c.reset()
+    noisy = simulate(dataclasses.replace(plant, disturbance=DisturbanceParams(kind="sinusoid", amplitude=0.5,
+                                                                              frequency=1.5)), c, 10.0, TS)
+    e = lambda r: (r.columns["theta[1]"] - r.columns["theta_d[1]"])[r.time >= 5.0]   # noqa: E731
+    added = np.sqrt(np.mean((e(noisy) - e(quiet)) ** 2))
+    assert added == pytest.approx(g * 0.5 / np.sqrt(2), rel=0.2)
