@@ -10,7 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..core.atomic import strict_json
-from ..core.params import PlantParams, load_plant
+from ..core.params import ParamError, PlantParams, load_plant
 from ..core.plant import make_disturbance
 from .conditions import paper_conditions
 from .fmu_check import fmu_check_along_run
@@ -26,6 +26,10 @@ from ..sim.loop import simulate
 def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
     if isinstance(spec_or_obj, (str, Path)):
         ctrl, label, kind = make_controller(str(spec_or_obj), plant_params, ts)
+        if kind == "lqg":
+            raise ParamError("controller", "controller", str(spec_or_obj), "the linear analysis has models of "
+                             "the FAT and baseline controllers only; the LQG's own linear loop is checked by "
+                             "fjedr.core.lqg.closed_loop_matrix (docs/lqg.md)")
         return ctrl, label
     ctrl = spec_or_obj
     if abs(ctrl.ts - ts) > 1e-12 * ts:
