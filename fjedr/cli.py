@@ -302,6 +302,16 @@ def build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
     add_plot_arguments(pp)
     pp.set_defaults(func=cmd_plot)
+    from .identify.cli import add_excite_arguments, add_identify_arguments, cmd_excite, cmd_identify
+
+    xp = sub.add_parser("excite", help="design an identification experiment (multisine, PRBS, chirp), checked on the "
+                        "nominal model; writes the voltage CSV, and with --run/--run-fmu a log")
+    add_excite_arguments(xp)
+    xp.set_defaults(func=cmd_excite)
+    ip = sub.add_parser("identify", help="grey-box identification of a rig's log: plant TOML with 95 %% intervals of "
+                        "the identifiable combinations, validation fit %%, report")
+    add_identify_arguments(ip)
+    ip.set_defaults(func=cmd_identify)
     _add_global_flags(ap, sub)
     return ap
 

@@ -199,7 +199,7 @@ def quantum_of(y: np.ndarray) -> float:
     k = y / q
     if np.max(np.abs(k - np.round(k))) > 1e-3:
         return 0.0
-    return q
+    return float(f"{q:.9g}")   # the grid step, without the rounding of the differences
 
 
 def check_excitation(log: Log, u_max) -> None:

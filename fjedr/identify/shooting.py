@@ -30,9 +30,9 @@ __all__ = ["plans", "simulate_segments", "planar_link_acceleration", "substeps_f
 
 
 def substeps_for(p: PlantParams, ts: float) -> int:
-    """ETDRK4 substeps per sample the integrator would use for ``p``, with 50 % margin (parameters move in a fit)."""
+    """ETDRK4 substeps per sample the integrator would use for ``p``, with 20 % margin (parameters move in a fit)."""
     it = Integrator(Plant(p))
-    return max(1, math.ceil(1.5 * ts / it.h_max - 1e-9))
+    return max(1, math.ceil(1.2 * ts / it.h_max - 1e-9))
 
 
 def planar_link_acceleration(theta, dtheta, tau, coef):

@@ -152,7 +152,7 @@ class Structure:
 def structure_for(kind: str) -> Structure:
     """The :class:`Structure` of ``kind`` (single_link or planar_2link); urdf is refused with the reason."""
     motor = lambda i: (f"J Ra/Km[{i}]", f"B Ra/Km + Kb[{i}]", f"K Ra/Km[{i}]")  # noqa: E731
-    motor_units = ("kg*m^2*ohm/(N*m/A) = V*s^2/rad", "V*s/rad", "V/rad")
+    motor_units = ("V*s^2/rad", "V*s/rad", "V/rad")
     if kind == "single_link":
         return Structure(kind, 1, ("D/K", "m g0 lc/K") + motor(1), ("s^2", "rad") + motor_units)
     if kind == "planar_2link":
