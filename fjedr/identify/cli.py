@@ -178,9 +178,9 @@ def run_identify(log_path, kind: str, nominal: PlantParams, fixed: dict | None =
     """The whole ``identify`` computation without files: (identified plant, result dictionary for the report)."""
     from . import greybox as gb
     from .log import check_excitation, quantum_of, read_log
-    from .structure import FIXED, NOT_IDENTIFIABLE, structure_for
+    from .structure import FIXED, NOT_IDENTIFIABLE, structure_of
 
-    st = structure_for(kind)
+    st = structure_of(nominal)
     full = read_log(log_path, st.n, columns, units)
     check_excitation(full, nominal.joint.u_max)
     if full.i_a is not None:
@@ -216,6 +216,8 @@ def run_identify(log_path, kind: str, nominal: PlantParams, fixed: dict | None =
     if np.any(np.array(plant.joint.B) != np.array(exact.joint.B)):
         notes.append("B Ra/Km + Kb came out below the fixed Kb: B written as 0 (fix a smaller Kb with --fix)")
     unid = list(NOT_IDENTIFIABLE)
+    if not st.gravity:
+        unid[3] = "the split of the link's D into m lc^2 and I (no gravity torque): m and lc kept, I makes up D"
     if kind == "planar_2link":
         unid[0] += "; Km[2]/Ra[2] follows from K[2]/K[1] and is written with the fixed Ra[2]"
     result = {

@@ -112,7 +112,8 @@ def equation_error_start(log: Log, st: Structure, nominal: PlantParams, fixed: d
     tw = r * thm - th                                   # spring twist, rad
     cut = slice(10, -10)                                # the filter's edge samples are poor
     if st.kind == "single_link":
-        link = _lstsq(np.column_stack((ddth[cut, 0], np.sin(th[cut, 0]))), tw[cut, 0])
+        cols = (ddth[cut, 0], np.sin(th[cut, 0]))[:1 + st.gravity]
+        link = _lstsq(np.column_stack(cols), tw[cut, 0])
     else:
         q2, d1, d2 = th[:, 1], dth[:, 0], dth[:, 1]
         c2, s2, s1, s12 = np.cos(q2), np.sin(q2), np.sin(th[:, 0]), np.sin(th[:, 0] + q2)

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..params import ParamError, PlantParams
 
-__all__ = ["Structure", "structure_for", "FIXED", "NOT_IDENTIFIABLE", "rigid_from_base", "base_of"]
+__all__ = ["Structure", "structure_for", "structure_of", "has_gravity", "check_gravity", "FIXED", "NOT_IDENTIFIABLE", "rigid_from_base", "base_of"]
 
 FIXED = ("Ra", "Km", "Kb", "La", "r", "u_max", "g0", "masses")
 """What the convention fixes (never estimated): see the module docstring."""
@@ -73,6 +73,9 @@ def rigid_from_base(nominal, kind: str, base, physical: bool = True):
     if kind == "single_link":
         D, mgl = base
         m = nominal.m
+        if mgl == 0.0 or g0 == 0.0:      # no gravity torque: lc and m as given, I makes up D
+            lc = nominal.lc if not physical or D - m * nominal.lc ** 2 >= 0 else 0.0
+            return dataclasses.replace(nominal, lc=lc, I=D - m * lc ** 2)
         if physical and m * D < (mgl / g0) ** 2:
             m = (mgl / g0) ** 2 / D
         lc = mgl / (g0 * m)
@@ -104,6 +107,8 @@ class Structure:
     n: int
     names: tuple
     units: tuple
+    gravity: bool = True
+    """False for a link in a horizontal plane (g0 = 0): the gravity combination is absent."""
 
     def combinations(self, p: PlantParams) -> np.ndarray:
         """The identifiable combinations of plant ``p`` (the truth, for a plant file), in :attr:`names` order."""
@@ -113,7 +118,7 @@ class Structure:
                                  j["B"][i] * j["Ra"][i] / j["Km"][i] + j["Kb"][i],
                                  j["K"][i] * j["Ra"][i] / j["Km"][i]] for i in range(self.n)])
         if self.kind == "single_link":
-            return np.concatenate([base / j["K"][0], motor])
+            return np.concatenate([base[:1 + self.gravity] / j["K"][0], motor])
         return np.concatenate([base / j["K"][0], [j["K"][1] / j["K"][0]], motor])
 
     def plant(self, c, nominal: PlantParams, fixed: dict | None = None, physical: bool = True,
@@ -128,8 +133,8 @@ class Structure:
         c = np.asarray(c, float)
         n = self.n
         fx = {k: np.asarray((fixed or {}).get(k, nominal.vec(k)), float) * np.ones(n) for k in ("Ra", "Km", "Kb", "La")}
-        nb = 2 if self.kind == "single_link" else 5
-        base_K = c[:nb]
+        nb = (1 + self.gravity) if self.kind == "single_link" else 5
+        base_K = c[:nb] if self.gravity else np.array([c[0], 0.0])
         motor = c[-3 * n:].reshape(n, 3)
         K1 = motor[0, 2] * fx["Km"][0] / fx["Ra"][0]
         K = np.array([K1] if n == 1 else [K1, c[nb] * K1])
@@ -149,11 +154,16 @@ class Structure:
                                    disturbance=type(nominal.disturbance)(), source="")
 
 
-def structure_for(kind: str) -> Structure:
-    """The :class:`Structure` of ``kind`` (single_link or planar_2link); urdf is refused with the reason."""
+def structure_for(kind: str, gravity: bool = True) -> Structure:
+    """The :class:`Structure` of ``kind`` (single_link or planar_2link); urdf is refused with the reason.
+
+    ``gravity``: False for a single link in a horizontal plane (g0 = 0 or lc = 0): no m g0 lc/K.
+    """
     motor = lambda i: (f"J Ra/Km[{i}]", f"B Ra/Km + Kb[{i}]", f"K Ra/Km[{i}]")  # noqa: E731
     motor_units = ("V*s^2/rad", "V*s/rad", "V/rad")
     if kind == "single_link":
+        if not gravity:
+            return Structure(kind, 1, ("D/K",) + motor(1), ("s^2",) + motor_units, gravity=False)
         return Structure(kind, 1, ("D/K", "m g0 lc/K") + motor(1), ("s^2", "rad") + motor_units)
     if kind == "planar_2link":
         return Structure(kind, 2, ("a/K[1]", "b/K[1]", "d/K[1]", "g1/K[1]", "g2/K[1]", "K[2]/K[1]") + motor(1)
@@ -164,8 +174,19 @@ def structure_for(kind: str) -> Structure:
     raise ParamError("--kind", "--kind", kind, "must be single_link or planar_2link")
 
 
+def has_gravity(p: PlantParams) -> bool:
+    """Whether gravity acts on the links of ``p`` (g0 > 0, and for a single link lc > 0)."""
+    return p.rigid.g0 > 0 and (p.kind != "single_link" or p.rigid.lc > 0)
+
+
+def structure_of(p: PlantParams) -> Structure:
+    """The :class:`Structure` of the kind of plant ``p``, with or without the gravity combination."""
+    check_gravity(p)
+    return structure_for(p.kind, has_gravity(p))
+
+
 def check_gravity(p: PlantParams) -> None:
-    """Refuse a nominal plant without gravity: the g-combinations would not enter the dynamics."""
-    if p.rigid.g0 == 0 or not math.isfinite(p.rigid.g0):
-        raise ParamError(p.source or p.name, "rigid.g0", p.rigid.g0, "identification needs gravity (g0 > 0): "
-                         "without it m g0 lc/K does not enter eqs. (1)-(3) and is not identifiable")
+    """Refuse a two-link nominal plant without gravity: l1 would follow from b/g2, which is then undefined."""
+    if p.kind == "planar_2link" and not p.rigid.g0 > 0:
+        raise ParamError(p.source or p.name, "rigid.g0", p.rigid.g0, "identifying a two-link arm needs gravity "
+                         "(g0 > 0): without it g1/K, g2/K are not in eqs. (1)-(3) and l1 is not identifiable")
