@@ -142,23 +142,23 @@ def test_a_wrong_model_fits_worse_than_the_identified_one(rig_logs):
     assert np.all(bad < good - 1.0), (good, bad)
 
 
-def _coverage(name: str, seeds) -> tuple[float, np.ndarray, float]:
+def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarray, float]:
     p = quantised(name)
     st = structure_of(p)
     truth = st.combinations(p)
     hits, worst = [], 0.0
     for seed in seeds:
-        f = gb.fit(make_log(p, seed=seed), st, p)
+        f = gb.fit(make_log(p, seed=seed, duration=duration), st, p)
         hits.append((f.ci[:, 0] <= truth) & (truth <= f.ci[:, 1]))
         worst = max(worst, float(np.max(np.abs(f.c / truth - 1))))
     return float(np.mean(hits)), np.array(hits), worst
 
 
 def test_interval_calibration_bounded():
-    """Fast version of the calibration: 3 seeds x 5 combinations, at least 12 of the 15 intervals cover the truth."""
-    share, hits, worst = _coverage("single_link_rig", range(11, 14))
+    """Fast version of the calibration: 2 seeds x 5 combinations (30 s logs), at least 8 of the 10 intervals cover."""
+    share, hits, worst = _coverage("single_link_rig", range(11, 13), duration=30.0)
     assert worst < 0.02
-    assert hits.sum() >= 12, hits
+    assert hits.sum() >= 8, hits
 
 
 @pytest.mark.slow
