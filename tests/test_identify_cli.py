@@ -88,18 +88,23 @@ def test_excite_beyond_a_limit_is_refused_before_anything_is_written(tmp_path, c
     assert not (out / "excitation.csv").exists()
 
 
+def _as_daq_log(src, dst):
+    """The log with a DAQ's own column names and the angles in degrees."""
+    _, data = _table(src)
+    data[:, 2:] = np.degrees(data[:, 2:])
+    return _write(dst, ["t", "volts", "arm_deg", "motor_deg"], data)
+
+
 def test_the_walk_identify_then_every_command_takes_the_plant(logs, tmp_path, capsys):
     """identify (renamed columns in degrees) -> plant file; simulate and analyze take it; it is within 2 %."""
-    header, data = _table(logs / "s1" / "log.csv")
-    data[:, 2:] = np.degrees(data[:, 2:])
-    renamed = _write(tmp_path / "daq.csv", ["t", "volts", "arm_deg", "motor_deg"], data)
+    renamed, renamed2 = (_as_daq_log(logs / f"s{s}" / "log.csv", tmp_path / f"daq{s}.csv") for s in (1, 2))
     np.testing.assert_allclose(read_log(renamed, 1, {"time": "t", "u[1]": "volts", "theta[1]": "arm_deg",
                                                      "theta_m[1]": "motor_deg"}, "deg").theta,
                                read_log(logs / "s1" / "log.csv", 1).theta, rtol=1e-12)
     plant_file = tmp_path / "my_rig.toml"
     rc, out, err = run_cli(["identify", str(renamed), "--kind", "single_link", "--out", str(plant_file),
                             "--columns", "time=t,u[1]=volts,theta[1]=arm_deg,theta_m[1]=motor_deg", "--units", "deg",
-                            "--validate", str(logs / "s2" / "log.csv")], capsys)
+                            "--validate", str(renamed2)], capsys)
     assert rc == 0, err
     assert "not identifiable" in out and "fit %" in out
     ident, truth = load_plant(plant_file), load_plant(logs / "rig.toml")
@@ -156,3 +161,23 @@ def test_urdf_kind_and_bad_options_are_refused(logs, tmp_path, capsys):
     rc, _, err = run_cli(["identify", log, "--kind", "single_link", "--out", str(tmp_path / "p.toml"),
                           "--columns", "theta[1]"], capsys)
     assert_one_line_error(rc, err, "OURS=THEIRS")
+
+
+@pytest.mark.slow
+def test_a_preset_tuned_on_the_identified_plant_meets_the_bounds_on_the_true_plant(logs, tmp_path, capsys):
+    """identify -> tune --plant my_rig.toml (from the nominal rig's preset) -> the true plant, in process."""
+    from fjedr.campaign import violations
+    from fjedr.presets import make_controller
+    from fjedr.sim import simulate
+
+    plant_file, preset = tmp_path / "my_rig.toml", tmp_path / "my_rig.fat.toml"
+    rc, _, err = run_cli(["identify", str(logs / "s1" / "log.csv"), "--kind", "single_link", "--out",
+                          str(plant_file)], capsys)
+    assert rc == 0, err
+    rc, out, err = run_cli(["tune", "--plant", str(plant_file), "--start", "models/single_link_rig.fat.toml",
+                            "--max-evals", "8", "--robust", "2", "--analyze-points", "0", "--out", str(preset)], capsys)
+    assert rc == 0, err
+    truth = load_plant(logs / "rig.toml")
+    ctrl, _, _ = make_controller(str(preset), truth, 0.01)
+    s = simulate(truth, ctrl, stop_time=20.0, ts=0.01).summary
+    assert violations(s) == [], s
