@@ -4,11 +4,13 @@ from __future__ import annotations
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cli_run import assert_one_line_error, run_cli
+from fmu_fixtures import fmu_dir  # noqa: F401
 from fjedr.params import load_plant
 from fjedr.identify.log import read_log
 from fjedr.identify.structure import structure_of
@@ -181,3 +183,38 @@ def test_a_preset_tuned_on_the_identified_plant_meets_the_bounds_on_the_true_pla
     ctrl, _, _ = make_controller(str(preset), truth, 0.01)
     s = simulate(truth, ctrl, stop_time=20.0, ts=0.01).summary
     assert violations(s) == [], s
+
+
+@pytest.mark.slow
+def test_the_foreign_c_plant_fmu_identified_from_its_log_tuned_and_cosimulated(fmu_dir, tmp_path, capsys):  # noqa: F811
+    """excite --run-fmu on the C rig of the tests -> identify -> tune -> controller FMU + C rig FMU within the bounds."""
+    import sys
+
+    from fjedr.campaign import violations
+    from fjedr.cosim import cosim
+    from fjedr.params import MODELS_DIR
+    from fjedr.presets import make_controller
+    from fjedr.ssp import fmu_parameter_values
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from foreign.build import build_c_rig
+
+    c_fmu, c_map = build_c_rig(tmp_path / "c"), MODELS_DIR / "maps" / "c_rig.toml"
+    rc, _, err = run_cli(["excite", "--kind", "single_link", "--run-fmu", str(c_fmu), "--map", str(c_map),
+                          "--out", str(tmp_path / "ex")], capsys)
+    assert rc == 0, err
+    plant_file, preset = tmp_path / "c_rig.toml", tmp_path / "c_rig.fat.toml"
+    rc, out, err = run_cli(["identify", str(tmp_path / "ex" / "log.csv"), "--kind", "single_link", "--out",
+                            str(plant_file)], capsys)
+    assert rc == 0, err
+    # the C rig's own parameters are those of single_link_rig (tests/foreign/c_rig/c_rig.c, DEFAULTS)
+    st = structure_of(load_plant("single_link_rig"))
+    assert np.all(np.abs(st.combinations(load_plant(plant_file)) / st.combinations(load_plant("single_link_rig"))
+                         - 1) < 0.02)
+    rc, _, err = run_cli(["tune", "--plant", str(plant_file), "--start", "models/single_link_rig.fat.toml",
+                          "--max-evals", "8", "--robust", "2", "--analyze-points", "0", "--out", str(preset)], capsys)
+    assert rc == 0, err
+    ctrl, _, _ = make_controller(str(preset), load_plant(plant_file), 0.01)
+    res = cosim(fmu_dir / "fjedr_controller_n1.fmu", c_fmu, stop_time=20.0, step=0.01, port_map=c_map,
+                parameters={"controller": {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}})
+    assert violations(res.summary) == [], res.summary

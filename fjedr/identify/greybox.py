@@ -31,6 +31,7 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from ..params import ParamError, PlantParams
+from ..plant import Plant
 from .log import Log
 from .shooting import plans, simulate_segments, substeps_for
 from .structure import Structure
@@ -130,7 +131,20 @@ def equation_error_start(log: Log, st: Structure, nominal: PlantParams, fixed: d
     nom = st.combinations(nominal if not fixed else st.plant(st.combinations(nominal), nominal, fixed,
                                                              physical=False))
     ok = np.isfinite(c) & (c > 0)
-    return np.where(ok, c, nom), ["log" if k else "nominal" for k in ok]
+    c = np.where(ok, c, nom)
+    if not _valid(st, c, nominal, fixed):       # e.g. a two-link D(theta) that is not positive definite
+        ok[:link.size] = False
+        c[:link.size] = nom[:link.size]
+    return c, ["log" if k else "nominal" for k in ok]
+
+
+def _valid(st: Structure, c, nominal: PlantParams, fixed) -> bool:
+    """Whether the combinations ``c`` make a plant fjedr can simulate (positive-definite D, finite rates)."""
+    try:
+        Plant(st.plant(c, nominal, fixed, physical=False))
+    except (ParamError, ZeroDivisionError, FloatingPointError):
+        return False
+    return True
 
 
 def _initial_states(log: Log, rows, nominal: PlantParams, fixed: dict | None):
@@ -163,7 +177,8 @@ class _Problem:
         self.scale = np.maximum(np.std(x_all, axis=0), 1e-6)
         self.y_scale = np.maximum(np.std(log.y, axis=0), 1e-9)
         self.set_sigma(1e-3 * self.y_scale)
-        self.k = st.names.__len__()
+        self.k = len(st.names)
+        self.size = int(self.mask.sum()) * 2 * n + (S - 1) * 5 * n
 
     def set_sigma(self, sigma):
         self.sigma = np.asarray(sigma, float)
@@ -183,9 +198,17 @@ class _Problem:
         return np.concatenate((out, cont))
 
     def residual(self, v):
+        """The residual vector at v; a trial point without a valid plant (D not positive definite,
+        a non-finite run) gets residuals of 1e6 each, so the solver steps back."""
         c, X0 = self.split(v)
-        Y, X_end = simulate_segments(plans([self.params_of(c)], self.ts, self.m), X0[None], self.U)
-        return self._residuals(Y[0], X_end[0], X0)
+        try:
+            pl = plans([self.params_of(c)], self.ts, self.m)
+        except (ParamError, ZeroDivisionError):
+            return np.full(self.size, 1e6)
+        with np.errstate(all="ignore"):
+            Y, X_end = simulate_segments(pl, X0[None], self.U)
+        r = self._residuals(Y[0], X_end[0], X0)
+        return r if np.all(np.isfinite(r)) else np.full(self.size, 1e6)
 
     def jacobian(self, v, h: float = 1e-7):
         """Forward differences: one batched run of 1 + k parameter steps + 5n state steps (all segments at once)."""
