@@ -45,16 +45,17 @@ def main() -> None:
     p = dataclasses.replace(p, measurement=dataclasses.replace(p.measurement, quantum=Q12, quantum_m=Q12))
     exp = Experiment(amplitude=0.25 * float(np.min(p.joint.u_max)), duration=60.0)
     _, u = excitation(exp, p.n)
-    sims, fits, whole = [], [], []
+    sims, fits, whole, cpu = [], [], [], []
     for _ in range(args.repeat):
         t0 = time.perf_counter()
         res = run_in_process(p, exp, u)
         sims.append(time.perf_counter() - t0)
         log = Log(*log_of_result(res, p.n))
         st = structure_of(p)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         f = gb.fit(log, st, p)
         fits.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         with tempfile.TemporaryDirectory() as tmp:
             path = write_log(Path(tmp) / "log.csv", *log_of_result(res, p.n))
             t0 = time.perf_counter()
@@ -68,6 +69,7 @@ def main() -> None:
           f"({f.nfev} residual, {f.njev} Jacobian evaluations; largest relative error {err:.2e})")
     print(f"identify (fit 75 %, validate 25 %): {tot:8.3f} s  = {tot / sim:6.1f} simulations; validation fit % "
           + ", ".join(f"{x:.2f}" for x in out["validation"]["fit_percent"]))
+    print(f"CPU time of the fit (this process): {min(cpu):8.3f} s (wall times above include waiting for a busy machine)")
     print(f"target <= 30 s: {'met' if tot <= 30 else 'NOT met'}")
 
 

@@ -18,8 +18,9 @@ minimises their sum of squares with a Jacobian of batched forward differences.  
 values come from the log itself: an equation-error regression of (1')-(2') on
 Savitzky-Golay derivatives of the measured angles (:func:`equation_error_start`); the
 noise levels sigma_c are re-estimated from the residuals of a first fit and the fit is
-repeated.  The covariance of the estimate is s^2 (J^T J)^-1 of that final fit, s^2 the
-residual variance; the 95 % intervals are c +- 1.96 sd(c).
+repeated.  The covariance of the estimate is the sandwich H^-1 S H^-1 of that final fit
+(H = J^T J, S the Newey-West covariance of the score over the correlated residuals,
+:func:`covariance`); the 95 % intervals are c +- 1.96 sd(c).
 """
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ from .log import Log
 from .shooting import plans, simulate_segments, substeps_for
 from .structure import Structure
 
-__all__ = ["Fit", "fit", "equation_error_start", "simulate_log", "fit_percent", "correlations",
+__all__ = ["Fit", "fit", "equation_error_start", "simulate_log", "fit_percent", "correlations", "covariance",
+           "correlation_lags",
            "CONTINUITY_WEIGHT", "Z95"]
 
 CONTINUITY_WEIGHT = 1e3
@@ -290,9 +292,7 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
         prob.set_sigma(sigma)
     Jm, r = prob.jacobian(v)
     n_out = int(prob.mask.sum()) * 2 * st.n
-    dof = max(1, n_out - nv)
-    s2 = float(np.sum(r[:n_out] ** 2) / dof)
-    cov = s2 * np.linalg.pinv(Jm.T @ Jm)
+    cov = covariance(Jm, r, n_out, 2 * st.n, nv)
     c, X0 = prob.split(v)
     sd_log = np.sqrt(np.maximum(np.diag(cov)[:k], 0.0))
     sd = c * sd_log
@@ -303,6 +303,44 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
     status = res.message + (f"; at the bound (factor 100 from the start): "
                             f"{', '.join(np.array(st.names)[at_bound])}" if at_bound.any() else "")
     return Fit(st, c, sd, ci, corr, prob.sigma, c0, src, X0, L, m, float(res.cost), total_nfev, total_njev, status)
+
+
+def correlation_lags(e, most: int = 200) -> int:
+    """Lags (samples) over which the residuals e (N, ny) stay correlated: the first lag where the
+    mean |autocorrelation| over the channels falls inside the 95 % band 1.96/sqrt(N), at least the
+    Newey-West rule 4 (N/100)^(2/9), at most ``most``."""
+    e = np.asarray(e, float) - np.mean(e, axis=0)
+    N = e.shape[0]
+    r0 = np.maximum(np.sum(e * e, axis=0), 1e-300)
+    band = Z95 / math.sqrt(N)
+    rule = int(math.ceil(4 * (N / 100) ** (2 / 9)))
+    for lag in range(1, min(most, N // 4)):
+        if np.mean(np.abs(np.sum(e[:-lag] * e[lag:], axis=0) / r0)) < band:
+            return max(rule, lag)
+    return max(rule, min(most, N // 4))
+
+
+def covariance(Jm, r, n_out: int, ny: int, nv: int):
+    """Covariance of the estimate: H^-1 S H^-1 (H = J^T J) with the Newey-West estimate S of the
+    covariance of the score J^T r over the correlated output residuals.
+
+    The residuals of a quantised or filtered sensor are not white (the rounding error of a slowly
+    moving angle repeats from sample to sample), and s^2 H^-1 then gives intervals that are too
+    narrow; the Bartlett-weighted sum of the score's autocovariances up to
+    :func:`correlation_lags` accounts for that.  The continuity rows enter H only (their
+    residuals are zero at the optimum of the constrained problem).
+    """
+    H_inv = np.linalg.pinv(Jm.T @ Jm)
+    r_out = r[:n_out]
+    N = n_out // ny
+    g = (Jm[:n_out] * r_out[:, None]).reshape(N, ny, nv).sum(axis=1)          # score per sample (N, nv)
+    lags = correlation_lags(r_out.reshape(N, ny))
+    S = g.T @ g
+    for lag in range(1, lags + 1):
+        G = g[lag:].T @ g[:-lag]
+        S += (1.0 - lag / (lags + 1.0)) * (G + G.T)
+    scale = N / max(1, N - nv / ny)                                              # small-sample correction
+    return scale * H_inv @ S @ H_inv
 
 
 # --------------------------------------------------------------------------- validation
