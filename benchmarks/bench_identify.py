@@ -14,7 +14,7 @@ The target of the identification issue is <= 30 s for the whole identification; 
 ratio to one simulation says how many simulations' worth of work the fit is, which is
 what carries over to another machine.
 
-    python benchmarks/bench_identify.py [--plant single_link_rig] [--repeat 1]
+    PYTHONPATH=. python benchmarks/bench_identify.py [--plant single_link_rig] [--repeat 1]
 """
 from __future__ import annotations
 
