@@ -29,7 +29,8 @@ from ..report.plot import add_arguments as add_plot_arguments, cmd_plot
 from ..sim.loop import sample_count, simulate, write_result
 from ..campaign.tuning import cmd_tune_study
 from ..tuning import add_tune_arguments, cmd_tune
-from .console import NORMAL, QUIET, detail, info, quiet_stderr, set_verbosity
+from ..identify.cli import add_excite_arguments, add_identify_arguments, cmd_excite, cmd_identify
+from ..core.console import NORMAL, QUIET, detail, info, quiet_stderr, set_verbosity
 
 __all__ = ["main"]
 
@@ -256,6 +257,16 @@ def build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
     add_plot_arguments(pp)
     pp.set_defaults(func=cmd_plot)
+
+
+    xp = sub.add_parser("excite", help="design an identification experiment (multisine, PRBS, chirp), checked on the "
+                        "nominal model; writes the voltage CSV, and with --run/--run-fmu a log")
+    add_excite_arguments(xp)
+    xp.set_defaults(func=cmd_excite)
+    ip = sub.add_parser("identify", help="grey-box identification of a rig's log: plant TOML with 95 %% intervals of "
+                        "the identifiable combinations, validation fit %%, report")
+    add_identify_arguments(ip)
+    ip.set_defaults(func=cmd_identify)
     _add_global_flags(ap, sub)
     return ap
 
