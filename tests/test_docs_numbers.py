@@ -138,7 +138,47 @@ def _robustness(plant: str, count: int = 20) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def _compare_counts(plant: str) -> dict:
+    """``fjedr campaign <plant>_compare [--delay 1] [--seed 2]``: the model-free preset's runs within the bounds."""
+    import dataclasses as dc
+
+    from fjedr.campaign.study import load_study
+    from fjedr.campaign.tuning import run_ratios, training_set
+    from fjedr.core.params import MODELS_DIR, load_toml
+
+    study = load_study(f"{plant}_compare")
+    table = load_toml(MODELS_DIR / f"{plant}.fat.toml")
+    out = {}
+    for seed in (1, 2):
+        ts = training_set(dc.replace(study, controllers=(("fat", "fat"),)), seed, study.samples_count)
+        for delay in (0, 1):
+            m, _ = run_ratios(table, ts, delay)
+            out[f"d{delay}s{seed}"] = int((m <= 1.0).sum())
+            out[f"p{delay}s{seed}"] = 100.0 * float((m <= 1.0).mean())
+    return out
+
+
+def _ablate_rows() -> dict:
+    """``fjedr ablate --plant single_link_rig``: the shipped preset and its observer variants, nominal and with phi."""
+    from fjedr.core.params import MODELS_DIR, load_plant, load_toml
+    from fjedr.report.ablate import disturbed, run_variant
+
+    plant = load_plant("single_link_rig")
+    table = load_toml(MODELS_DIR / "single_link_rig.fat.toml")
+    out = {}
+    for tag, t, delay in (("s0", table, 0), ("s1", table, 1), ("nm", {**table, "Tm_hat": 0.0}, 0),
+                          ("no", {**table, "tau_eta": 0.0, "Tm_hat": 0.0}, 0)):
+        for sfx, pl in (("", plant), ("_phi", disturbed(plant))):
+            sm = run_variant(pl, t, delay)
+            out[f"{tag}{sfx}_rms"], out[f"{tag}{sfx}_max"] = sm["rms_error"][0], sm["max_abs_error"][0]
+    return out
+
+
 SOURCES = {
+    "rig compare": lambda: _compare_counts("single_link_rig"),
+    "quanser compare": lambda: _compare_counts("quanser_rotflex"),
+    "rig ablate": _ablate_rows,
     "rig tuned": lambda: _run_fields("single_link_rig", "fat"),
     "rig paper": lambda: _run_fields("single_link_rig", "paper"),
     "rig paper verdict": lambda: _verdict_lines("single_link_rig", "paper"),
@@ -195,6 +235,19 @@ QUOTES = (
           "samples saturated", "rig tuned"),
     Quote("docs/analysis.md", "K_D/D_i = {ratio:.1e} rad/s far above pi/Ts = {nyquist:.0f} rad/s", "rig paper S-loop"),
     Quote("docs/analysis.md", "and a spectral radius of {rho:.1f}", "rig paper"),
+    # docs/robustness.md: the compare studies (slow) and the observer's ablation
+    Quote("docs/robustness.md", "| `fat` (model-free, η observer) | {d0s1} / 201 ({p0s1:.1f} %) | {d1s1} / 201 ({p1s1:.1f} %) | "
+          "{d0s2} / 201 ({p0s2:.1f} %) | {d1s2} / 201 ({p1s2:.1f} %) |", "rig compare", slow=True),
+    Quote("docs/robustness.md", "`fat` {p0s1:.1f} % / {p1s1:.1f} % (seed 1, delay 0 / 1), {p0s2:.1f} % / {p1s2:.1f} % (seed 2)",
+          "quanser compare", slow=True),
+    Quote("docs/robustness.md", "| as shipped | 0 | {s0_rms:.4f} / {s0_max:.4f} | yes | {s0_phi_rms:.4f} / {s0_phi_max:.4f} | yes |",
+          "rig ablate"),
+    Quote("docs/robustness.md", "| as shipped | 1 | {s1_rms:.4f} / {s1_max:.4f} | yes | {s1_phi_rms:.4f} / {s1_phi_max:.4f} | yes |",
+          "rig ablate"),
+    Quote("docs/robustness.md", "| no motor model (`Tm_hat = 0`) | 0 | {nm_rms:.4f} / {nm_max:.4f} | no | "
+          "{nm_phi_rms:.4f} / {nm_phi_max:.4f} | no |", "rig ablate"),
+    Quote("docs/robustness.md", "| no η observer (`tau_eta = 0`) | 0 | {no_rms:.4f} / {no_max:.4f} | yes | "
+          "{no_phi_rms:.4f} / {no_phi_max:.4f} | no |", "rig ablate"),
     # docs/cosim.md
     Quote("docs/cosim.md", "({j1_rms:.4f} / {j1_max:.4f} rad on the paper case)", "rig tuned"),
 )
