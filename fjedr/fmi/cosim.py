@@ -53,6 +53,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 import shutil
 import tempfile
 import time as _time
@@ -407,6 +408,18 @@ def no_match_message(md, path) -> str:
             f"\nIts ports:\n{describe_ports(md)}\nA map to fill in:\n{template(md)}")
 
 
+def _exact_output(name: str, outputs: Mapping[str, object]) -> str:
+    """The exact counterpart of a measured output of fjedr's plant FMUs (``theta[i]`` -> ``theta_true[i]``).
+
+    A map on one of fjedr's own plants connects the sensor outputs; the result's
+    ``theta`` and ``theta_m`` columns are the true angles (:data:`FMU_RENAMES`), read
+    through the same map.
+    """
+    m = re.fullmatch(r"(theta|theta_m)\[(\d+)\]", name)
+    exact = f"{m.group(1)}_true[{m.group(2)}]" if m else name
+    return exact if exact in outputs else name
+
+
 def _mapped_connections(pm, ct: Slave) -> tuple[list[Connection], list, list[Connection], list]:
     """Connections and (gain, offset) per connection of a port map: plant -> controller, controller -> plant."""
     p2c, p2c_scale, c2p, c2p_scale = [], [], [], []
@@ -670,8 +683,9 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
         reals, ints = rec[role]
         data = np.array(rows[role], float).reshape(steps + 1, -1)
         for j, v in enumerate(reals + ints):
-            if role == PLANT and not own_plant:
+            if role == PLANT:
                 raw[v.name] = data[:, j]
+            if role == PLANT and not own_plant:
                 if pm is None and _in_schema(v.name):  # fjedr's names, exact angles: kept as named
                     cols[v.name] = data[:, j]
                 continue
@@ -681,7 +695,8 @@ def cosim(controller_fmu: str | Path | None = None, plant_fmu: str | Path | None
     if pm is not None:
         for i, jm in enumerate(pm.joints, start=1):
             for sig, sensor in jm.sensors().items():
-                cols[f"{sig}[{i}]"] = sensor.to_fjedr(raw[sensor.output])
+                reading = _exact_output(sensor.output, raw) if own_plant else sensor.output
+                cols[f"{sig}[{i}]"] = sensor.to_fjedr(raw[reading])
     U_sent = np.array(sent, float).reshape(steps + 1, -1)
     for i in range(n_joints):
         if f"u_applied[{i + 1}]" not in cols:  # the voltage the plant was sent (it may clip it further)

@@ -395,13 +395,41 @@ def template(md) -> str:
     pars = [v for v in md.modelVariables if v.causality == "parameter"]
     angle = [v for v in outs if _unit_of(v) in ANGLE_UNITS]
     rate = [v for v in outs if _unit_of(v) in RATE_UNITS]
-    cmd = ins[0] if ins else None
     lines = [f"# Port map of {md.modelName} for fjedr (fjedr map-template). Fill in, then:",
              "#   fjedr cosim --plant PLANT.fmu --map THIS.toml",
              "# fjedr value = sign * unit * (reading - offset); offset = the FMU's reading where fjedr's angle is 0.",
              "#", "# The FMU's ports:"]
     lines += [f"#   {x}" for x in describe_ports(md).splitlines()]
-    lines += [f'name = "{re.sub(r"[^A-Za-z0-9_.-]", "_", md.modelName)}"', "", "[[joint]]"]
+    lines += [f'name = "{re.sub(r"[^A-Za-z0-9_.-]", "_", md.modelName)}"', ""]
+    own = own_names_map(md)
+    if own is not None:  # fjedr's own names: the map of every joint, as the master would connect them
+        lines += _joint_lines(own)
+    else:
+        lines += ["[[joint]]"] + _guessed_joint_lines(ins, angle, rate)
+    lines += ["", "[parameters]   # set before initialisation; the FMU's parameters and their start values:"]
+    for v in pars:
+        start = v.start if v.start is not None else "?"
+        lines.append(f'# "{v.name}" = {start}   # {_unit_of(v) or "-"}' + (f"  {v.description}" if v.description else ""))
+    lines += ["", "[start]   # start values of states, e.g. the initial link angle", ""]
+    return "\n".join(lines)
+
+
+def _joint_lines(pm: PortMap) -> list[str]:
+    """``[[joint]]`` tables of a map with fjedr's own names: the connections a master makes without a map."""
+    lines = []
+    for j in pm.joints:
+        lines += ["[[joint]]", f'command = {{ input = "{j.command.input}", unit = "V" }}',
+                  f'theta = {{ output = "{j.theta.output}", unit = "rad", sign = 1, offset = 0.0 }}']
+        if j.theta_m is not None:
+            lines.append(f'theta_m = {{ output = "{j.theta_m.output}", unit = "rad" }}')
+        lines += ['# dtheta = { output = "...", unit = "rad/s" }   # link velocity, optional', ""]
+    return lines
+
+
+def _guessed_joint_lines(ins, angle, rate) -> list[str]:
+    """One ``[[joint]]`` table with the likely names of an FMU with names of its own filled in."""
+    lines = []
+    cmd = ins[0] if ins else None
     if cmd is None:
         lines.append('command = { input = "FILL_IN", unit = "V" }   # or unit = "normalized", full_scale = <V at +1>')
     else:
@@ -422,12 +450,7 @@ def template(md) -> str:
         lines.append(f'dtheta = {{ output = "{rate[0].name}", unit = "{_unit_of(rate[0])}" }}')
     else:
         lines.append('# dtheta = { output = "...", unit = "rad/s" }   # link velocity, optional')
-    lines += ["", "[parameters]   # set before initialisation; the FMU's parameters and their start values:"]
-    for v in pars:
-        start = v.start if v.start is not None else "?"
-        lines.append(f'# "{v.name}" = {start}   # {_unit_of(v) or "-"}' + (f"  {v.description}" if v.description else ""))
-    lines += ["", "[start]   # start values of states, e.g. the initial link angle", ""]
-    return "\n".join(lines)
+    return lines
 
 
 def read_description(fmu: str | Path):

@@ -1,0 +1,63 @@
+"""Reliability, second round: the port-map round trip, absurd sizes, overflow-sized parameters,
+memory of refused steps, faults at start-up and the smaller defects of the second fuzz pass.
+
+Each test here failed before the fix it covers (the figures before/after are in the commit messages).
+"""
+from __future__ import annotations
+
+import csv
+import re
+
+import numpy as np
+import pytest
+from fmu_fixtures import fmu_dir, plant_model_names  # noqa: F401
+from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
+
+from cli_run import assert_one_line_error, run_cli
+from fjedr.fmi.cosim import cosim
+from fjedr.fmi.portmap import load_port_map, read_description
+from fjedr.fmi.ssp import loop_system
+
+FOREIGN = {"modelica": build_modelica_rig, "c": build_c_rig, "own": build_own_names_rig}
+
+
+@pytest.fixture(scope="module")
+def foreign_plants(tmp_path_factory):
+    d = tmp_path_factory.mktemp("foreign2")
+    return {kind: build(d) for kind, build in FOREIGN.items()}
+
+
+def read_csv(path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _joints(md) -> int:
+    return sum(1 for v in md.modelVariables if v.causality == "input" and re.fullmatch(r"u\[\d+\]", v.name)) or 1
+
+
+# ------------------------------------------------------------------------------ 1. the port-map round trip
+@pytest.mark.parametrize("plant", [f"fjedr_plant_{m}" for m in plant_model_names()] + [f"foreign:{k}" for k in FOREIGN])
+def test_every_map_template_writes_round_trips_through_cosim(plant, fmu_dir, foreign_plants, tmp_path, capsys):
+    path = foreign_plants[plant.split(":")[1]] if plant.startswith("foreign:") else fmu_dir / f"{plant}.fmu"
+    rc, text, err = run_cli(["map-template", str(path)], capsys)
+    assert rc == 0, err
+    (tmp_path / "map.toml").write_text(text)
+    pm = load_port_map(tmp_path / "map.toml")
+    md = read_description(path)
+    n = _joints(md)
+    assert len(pm.joints) == n  # a map of every joint of a plant with fjedr's names
+    controller = str(fmu_dir / f"fjedr_controller_n{n}.fmu")
+    argv = ["cosim", "--controller", controller, "--plant", str(path), "--stop-time", "0.2", "--step", "0.01"]
+    rc, _, err = run_cli(argv + ["--map", str(tmp_path / "map.toml"), "--out", str(tmp_path / "mapped")], capsys)
+    assert rc == 0 and "Traceback" not in err, err
+    mapped = read_csv(tmp_path / "mapped" / "result.csv")
+    for i in range(1, n + 1):
+        assert np.all(np.isfinite(mapped[f"theta[{i}]"]))
+    if plant.startswith("fjedr_plant_") or plant == "foreign:own":  # fjedr's names: the map changes nothing
+        mapped = cosim(controller, path, stop_time=0.2, step=0.01, port_map=tmp_path / "map.toml").columns
+        own = cosim(controller, path, stop_time=0.2, step=0.01, connections=loop_system(controller, path)).columns
+        for i in range(1, n + 1):
+            for col in (f"theta[{i}]", f"u[{i}]", f"u_applied[{i}]"):
+                assert np.array_equal(mapped[col], own[col]), col
