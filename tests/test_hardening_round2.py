@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import re
+import time
 
 import numpy as np
 import pytest
@@ -14,6 +15,9 @@ from fmu_fixtures import fmu_dir, plant_model_names  # noqa: F401
 from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from cli_run import assert_one_line_error, run_cli
+from fjedr.campaign.study import load_study
+from fjedr.core.limits import MAX_STUDY_SAMPLES
+from fjedr.core.params import MODELS_DIR
 from fjedr.fmi.cosim import cosim
 from fjedr.fmi.portmap import load_port_map, read_description
 from fjedr.fmi.ssp import loop_system
@@ -61,3 +65,44 @@ def test_every_map_template_writes_round_trips_through_cosim(plant, fmu_dir, for
         for i in range(1, n + 1):
             for col in (f"theta[{i}]", f"u[{i}]", f"u_applied[{i}]"):
                 assert np.array_equal(mapped[col], own[col]), col
+
+
+# ------------------------------------------------------------------------------ 2. absurd sample counts
+ROBUSTNESS = (MODELS_DIR / "studies" / "robustness.toml").read_text()
+
+
+def _study_file(tmp_path, text: str) -> str:
+    f = tmp_path / "study.toml"
+    f.write_text(text)
+    return str(f)
+
+
+GRID = ROBUSTNESS.replace('sampling = "montecarlo"\nsamples = 20', 'sampling = "grid"').replace(
+    'rel = 0.2          # factor', 'rel = 0.2\npoints = POINTS   # factor')
+
+
+@pytest.mark.parametrize("case, words", [
+    ("file samples = 1e9", ("study.toml: samples = 1000000000", f"limit of {MAX_STUDY_SAMPLES}")),
+    ("--samples 1e9 over a study file", ("--samples = 1000000000", f"limit of {MAX_STUDY_SAMPLES}")),
+    ("--samples 1e9", ("--samples = 1000000000", f"limit of {MAX_STUDY_SAMPLES}")),
+    ("grid points = 1e9", ("study.toml: uncertain[0].points = 1000000000", f"limit of {MAX_STUDY_SAMPLES}")),
+    ("grid of 10 x 10 points", ("samples = 10000000000", "grid", f"limit of {MAX_STUDY_SAMPLES}")),
+])
+def test_absurd_sample_counts_are_refused_up_front(case, words, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = {"file samples = 1e9": lambda: [_study_file(tmp_path, ROBUSTNESS.replace("samples = 20",
+                                                                                     "samples = 1000000000"))],
+            "--samples 1e9 over a study file": lambda: [_study_file(tmp_path, ROBUSTNESS), "--samples", "1000000000"],
+            "--samples 1e9": lambda: ["--samples", "1000000000"],
+            "grid points = 1e9": lambda: [_study_file(tmp_path, GRID.replace("POINTS", "1000000000"))],
+            "grid of 10 x 10 points": lambda: [_study_file(tmp_path, GRID.replace("POINTS", "10"))]}[case]()
+    t0 = time.perf_counter()
+    rc, _, err = run_cli(["campaign", *argv, "--out", str(out), "--no-progress"], capsys)
+    assert time.perf_counter() - t0 < 10.0
+    assert_one_line_error(rc, err, *words)
+    assert not out.exists()
+
+
+def test_the_largest_allowed_sample_count_still_loads(tmp_path):
+    study = load_study(_study_file(tmp_path, ROBUSTNESS.replace("samples = 20", f"samples = {MAX_STUDY_SAMPLES}")))
+    assert study.samples_count == MAX_STUDY_SAMPLES

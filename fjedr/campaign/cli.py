@@ -8,7 +8,7 @@ from ..analysis.foreign import add_arguments as add_foreign_arguments
 from .foreign import cmd_campaign_foreign
 from ..core.params import ParamError
 from .execute import run_campaign
-from .study import load_study, robustness_study
+from .study import check_sample_count, load_study, robustness_study
 from .summary import write_outputs
 
 __all__ = ["add_arguments", "cmd_campaign", "LEGACY_DEFAULTS"]
@@ -91,6 +91,8 @@ def _study(args):
             raise ParamError(flag, flag, getattr(args, other[0]),
                              "the study file sets plant, controllers and run settings; give either a study file "
                              "or the robustness flags (--seed, --samples and --delay apply to a study file too)")
+        if "samples" in given:  # before the file: its own count is checked as it loads
+            check_sample_count("--samples", "--samples", args.samples)
         study = load_study(args.study)
         changes = {STUDY_OVERRIDES[g]: getattr(args, g) for g in given}
         return dataclasses.replace(study, **changes) if changes else study

@@ -20,6 +20,7 @@ from ..errors import ParamError
 from ..fmi.cosim import cosim, default_fmus
 from ..fmi.portmap import PortMap, as_port_map
 from .execute import cluster_client
+from .study import check_sample_count
 
 __all__ = ["foreign_campaign", "write_foreign_campaign", "cmd_campaign_foreign"]
 
@@ -94,6 +95,7 @@ def cmd_campaign_foreign(args) -> int:
 
     if args.map is None:
         raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
+    check_sample_count("--samples", "--samples", args.samples)
     pm = as_port_map(args.map)
     controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
     print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "

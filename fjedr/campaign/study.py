@@ -48,9 +48,10 @@ import numpy as np
 from ..core.params import (MODELS_DIR, PERTURBED_JOINT_KEYS, JointParams, ParamError, load_toml, plant_from_dict,
                      resolve_model_file, shipped_plant_models)
 from ..core.controller import FatParams
+from ..core.limits import MAX_STUDY_SAMPLES, check_at_most
 from ..core.presets import CONTROLLER_NAMES, controller_file
 
-__all__ = ["Dimension", "Study", "Sample", "load_study", "study_from_table", "robustness_study",
+__all__ = ["Dimension", "Study", "Sample", "load_study", "study_from_table", "robustness_study", "check_sample_count",
            "sample_plant", "sample_controller_overrides", "sample_x0", "controller_quantities", "SAMPLINGS", "DISTRIBUTIONS",
            "ENGINES", "STUDIES_DIR"]
 
@@ -315,6 +316,15 @@ def _split_joint(name: str):
 
 
 # --------------------------------------------------------------------------- loading
+SAMPLES_REASON = "the sample table is drawn in memory before the first run: fjedr.core.limits.MAX_STUDY_SAMPLES"
+
+
+def check_sample_count(source, key: str, count: int) -> int:
+    """``count`` if at most :data:`fjedr.core.limits.MAX_STUDY_SAMPLES`, else one :class:`LimitError` naming ``key``."""
+    check_at_most(source, key, count, MAX_STUDY_SAMPLES, SAMPLES_REASON)
+    return count
+
+
 def load_study(path: str | Path) -> Study:
     """Read and validate a study TOML file (a path, or the name of a file in ``models/studies/``)."""
     p = Path(path)
@@ -575,9 +585,14 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
             if not d.values and d.points is None:
                 raise ParamError(file, f"uncertain[{i_of[d.name]}].points", None,
                                  "sampling = 'grid' needs points (or values) for every uncertain quantity")
-        count = math.prod(len(d.levels()) for d in dims) if dims else 0
+        for d in dims:
+            if not d.values:
+                check_at_most(file, f"uncertain[{i_of[d.name]}].points", d.points, MAX_STUDY_SAMPLES, SAMPLES_REASON)
+        count = math.prod(len(d.values) or d.points for d in dims) if dims else 0
+        check_at_most(file, "samples", count, MAX_STUDY_SAMPLES, "the grid's size, the product of its levels; "
+                      + SAMPLES_REASON)
     else:
-        count = _integer(file, "samples", data.get("samples", 0), 0)
+        count = check_sample_count(file, "samples", _integer(file, "samples", data.get("samples", 0), 0))
         if count and not dims:
             raise ParamError(file, "samples", count, "needs at least one [[uncertain]] quantity to sample")
     cases = []
@@ -623,6 +638,7 @@ def robustness_study(plant_spec: str = "single_link_rig", controller: str = "fat
     for flag, value, rule in (("--rel", rel, "nonnegative"), ("--disturbance", disturbance, "nonnegative")):
         _number(flag, flag, value, rule)
     _integer("--seed", "--seed", seed, 0)
+    check_sample_count("--samples", "--samples", samples)
     if not rel < 1:
         raise ParamError("--rel", "--rel", rel, "must be < 1: the factor 1 - rel must stay > 0 (stiffness, "
                          "inertia, resistance ... cannot become zero or negative)")

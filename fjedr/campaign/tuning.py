@@ -35,7 +35,7 @@ from ..core.presets import controller_file
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate
 from ..tuning import DEFAULT_KEYS, format_preset, parse_delays, search
-from .study import load_study, sample_plant, sample_x0
+from .study import check_sample_count, load_study, sample_plant, sample_x0
 
 __all__ = ["TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
            "TRANSIENT"]
@@ -58,6 +58,7 @@ def training_set(study, seed: int, samples: int) -> TrainingSet:
     """The study's distribution sampled with ``seed`` (``samples`` points, plus its nominal plant and cases)."""
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ParamError(study.source, "train samples", samples, "must be an integer >= 1")
+    check_sample_count(study.source, "train samples", samples)
     st = dataclasses.replace(study, seed=int(seed), samples_count=int(samples))
     drawn = st.samples()
     return TrainingSet(st, tuple(s.name for s in drawn), tuple(sample_plant(st, s) for s in drawn),

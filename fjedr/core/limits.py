@@ -16,7 +16,7 @@ from ..errors import ParamError
 
 __all__ = [
     "LimitError", "check_at_most",
-    "MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_BETA", "FIELD_MAX",
+    "MAX_SAMPLES", "MAX_STUDY_SAMPLES", "MAX_SUBSTEPS", "MAX_BETA", "FIELD_MAX",
     "MAX_PARAM_FILE_BYTES", "MAX_SSD_BYTES", "MAX_ARCHIVE_MEMBERS", "MAX_UNPACKED_BYTES",
 ]
 
@@ -24,6 +24,13 @@ MAX_SAMPLES = 2_000_000
 """Samples (macro steps + 1) of one in-process run or co-simulation.  Every sample is kept
 in memory as a result row (about 40 values of 8 bytes for one joint, 110 for three), so
 this bounds a run's result to a few hundred MB: 2e6 samples are 5.5 h at Ts = 10 ms."""
+
+MAX_STUDY_SAMPLES = 100_000
+"""Sampled plants of one study (``samples``, ``--samples``, the size of a grid, the training
+sample of ``tune``).  The sample table is drawn in memory before the first run: 1e5
+Monte-Carlo samples of the 10 uncertain quantities of models/studies/robustness.toml took
+39 s and 76 MB here, and each sample is one run per controller (minutes of CPU per thousand);
+1e9 grew the process by ~14 MB/s for minutes without a line of output."""
 
 MAX_SUBSTEPS = 10_000
 """Integrator substeps in one communication interval (:mod:`fjedr.core.integrate`).  The
