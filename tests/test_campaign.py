@@ -156,7 +156,7 @@ def test_chunks_engines_and_progress_line(tmp_path):
     (["--disturbance", "nan"], "--disturbance = nan: must be a finite number"),
     (["--disturbance", "-0.5"], "--disturbance = -0.5: must be >= 0"),
     (["--seed", "-1"], "--seed = -1: must be an integer >= 0"),
-    (["robustness", "--samples", "3"], "give either a study file or the robustness flags"),
+    (["robustness", "--rel", "0.1"], "give either a study file or the robustness flags"),
     (["no_such_study"], "no such study file"),
     (["--engine", "fmu", "--samples", "1"], "the fmu engine needs plant.fmu"),
 ])
