@@ -11,10 +11,11 @@ import time
 
 import numpy as np
 import pytest
-from fmu_fixtures import fmu_dir, plant_model_names  # noqa: F401
+from fmu_fixtures import fmu_dir, loaded, plant_model_names, refused  # noqa: F401
 from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from cli_run import assert_one_line_error, run_cli
+from test_native_fmu import native_dir  # noqa: F401
 from fjedr.campaign.study import load_study
 from fjedr.core.limits import MAX_STUDY_SAMPLES
 from fjedr.core.params import MODELS_DIR
@@ -106,3 +107,53 @@ def test_absurd_sample_counts_are_refused_up_front(case, words, tmp_path, capsys
 def test_the_largest_allowed_sample_count_still_loads(tmp_path):
     study = load_study(_study_file(tmp_path, ROBUSTNESS.replace("samples = 20", f"samples = {MAX_STUDY_SAMPLES}")))
     assert study.samples_count == MAX_STUDY_SAMPLES
+
+
+# ------------------------------------------------------------------------------ 3. overflow-sized parameters
+OVERFLOWS = {  # controller file text -> (key in the message, rule word)
+    "omega = 1e308": ("omega = 1e+308", "at most 1e+12"),
+    "Lambda = 1e308": ("Lambda = 1e+308", "at most 1e+12"),
+    "g_hat0 = 1e308": ("g_hat0 = 1e+308", "at most 1e+12"),
+    "sigma_g = 1e308": ("sigma_g = 1e+308", "at most 1e+12"),
+    "Q_g = 1e-320": ("Q_g = 1e-320", ">= 1e-12"),
+    "tau_eta = 1e308": ("tau_eta = 1e+308", "at most 1e+12"),
+    "tau_eta = 0.03\ntau_m = 1e308": ("tau_m = 1e+308", "at most 1e+12"),
+    "tau_eta = 0.03\nTm_hat = 1e308": ("Tm_hat = 1e+308", "at most 1e+12"),
+    "tau_eta = 0.03\ntau_lead = 1e308": ("tau_lead = 1e+308", "at most 1e+12"),
+    "[reference]\nfrequency = 1e308": ("reference.frequency = 1e+308", "at most 1e+12"),
+}
+
+
+@pytest.mark.parametrize("text", list(OVERFLOWS))
+def test_overflow_sized_controller_parameters_are_one_line_exit_2(text, tmp_path, capsys):
+    (tmp_path / "c.toml").write_text(text + "\n")
+    rc, _, err = run_cli(["simulate", "--controller", str(tmp_path / "c.toml"), "--stop-time", "0.1",
+                          "--out", str(tmp_path / "o")], capsys)
+    assert_one_line_error(rc, err, "c.toml", *OVERFLOWS[text])
+    assert not (tmp_path / "o").exists()
+
+
+def test_overflow_sized_noise_is_one_line_exit_2(tmp_path, capsys):
+    text = re.sub(r"^noise_std = .*$", "noise_std = 1e308", (MODELS_DIR / "single_link_rig.toml").read_text(), flags=re.M)
+    (tmp_path / "p.toml").write_text(text)
+    rc, _, err = run_cli(["simulate", "--plant", str(tmp_path / "p.toml"), "--stop-time", "0.1",
+                          "--out", str(tmp_path / "o")], capsys)
+    assert_one_line_error(rc, err, "p.toml", "measurement.noise_std = 1e+308", "at most 1e+12")
+
+
+FMU_OVERFLOWS = [("Q_g[1]", 1e-320, ">= 1e-12"), ("omega", 1e308, "at most 1e+12"),
+                 ("sigma_g[1]", 1e308, "at most 1e+12"), ("g_hat0[1]", 1e308, "at most 1e+12"),
+                 ("tau_eta", 1e308, "at most 1e+12"), ("reference.frequency[1]", 1e308, "at most 1e+12")]
+
+
+@pytest.mark.parametrize("key, value, rule", FMU_OVERFLOWS)
+def test_controller_fmus_refuse_overflow_sized_parameters_at_initialisation(key, value, rule, fmu_dir, native_dir):
+    for lf in (loaded(fmu_dir, "fjedr_controller_n1"), loaded(native_dir, "fjedr_controller_native_n1")):
+        lf.clear_messages()
+        fmu = lf.instance(init=False)
+        fmu.setReal([lf.vr[key]], [value])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
+        assert any(f"{key} = " in m and rule in m for _, m in lf.messages), (lf.path, lf.messages)
+        fmu.freeInstance()

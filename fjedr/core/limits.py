@@ -16,7 +16,7 @@ from ..errors import ParamError
 
 __all__ = [
     "LimitError", "check_at_most",
-    "MAX_SAMPLES", "MAX_STUDY_SAMPLES", "MAX_SUBSTEPS", "MAX_BETA", "FIELD_MAX",
+    "MAX_SAMPLES", "MAX_STUDY_SAMPLES", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAGNITUDE_BOUNDED", "magnitude_violation", "MAX_SUBSTEPS", "MAX_BETA", "FIELD_MAX",
     "MAX_PARAM_FILE_BYTES", "MAX_SSD_BYTES", "MAX_ARCHIVE_MEMBERS", "MAX_UNPACKED_BYTES",
 ]
 
@@ -41,6 +41,22 @@ whose flexible mode is absurdly fast (``K = [1e308]``) would loop for hours."""
 MAX_BETA = 1_000
 """Fourier basis terms (beta).  The weights take (2n + 2) n beta values and every sample
 costs O(n^2 beta) operations; beta = 1e8 asked for 2.98 GiB.  The paper's beta is 5-11."""
+
+MAX_MAGNITUDE = 1e12
+"""Largest |value| of a number of the controller, its reference and the sensors
+(:data:`MAGNITUDE_BOUNDED`).  Their arithmetic multiplies a few of them with each other
+and with the signals (K_D Kb_hat alpha, Lambda e, omega t, u_max / Q, noise_std times a
+normal draw); 1e308 overflowed to inf or NaN on the first sample.  With every factor
+within 1e-12..1e12 such products stay far inside double precision (1.8e308); the shipped
+values lie within 1e-7..1e6."""
+
+MIN_POSITIVE = 1e-12
+"""Smallest value of a parameter that must be > 0 in :data:`MAGNITUDE_BOUNDED`: the laws
+divide by them (1/Q_g, 1/r, 1/omega); Q_g = 1e-320 made 1/Q_g = inf."""
+
+MAGNITUDE_BOUNDED = frozenset({"FatParams", "ReferenceParams", "MeasurementParams"})
+"""Parameter classes whose numbers :func:`magnitude_violation` bounds (the plant's physical
+parameters have rules of their own: the substep limit, I + m lc^2, the model's coefficients)."""
 
 FIELD_MAX: dict[str, int | float] = {"FatParams.beta": MAX_BETA}
 """Upper limits on parameter fields (``<dataclass>.<field>``), applied by
@@ -72,3 +88,15 @@ def check_at_most(what: str, key: str, value: Any, limit: int | float, reason: s
     """
     if value > limit:
         raise LimitError(what, key, value, f"exceeds the limit of {limit} ({reason})")
+
+
+def magnitude_violation(x: float, rule: str) -> str | None:
+    """None if the finite number ``x`` is within :data:`MAX_MAGNITUDE` (and, for ``rule = "positive"``,
+    at least :data:`MIN_POSITIVE`), else the rule it breaks."""
+    if abs(x) > MAX_MAGNITUDE:
+        return (f"must be at most {MAX_MAGNITUDE:g} in magnitude (larger values overflow the products of the "
+                "control law in double precision; fjedr.core.limits.MAX_MAGNITUDE)")
+    if rule == "positive" and x < MIN_POSITIVE:
+        return (f"must be >= {MIN_POSITIVE:g} (its reciprocal enters the control law and must stay finite; "
+                "fjedr.core.limits.MIN_POSITIVE)")
+    return None

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import ParamError
 from .resources import MODELS_DIR  # shipped plants and presets; re-exported
-from .limits import FIELD_MAX, LimitError, MAX_PARAM_FILE_BYTES
+from .limits import FIELD_MAX, LimitError, MAGNITUDE_BOUNDED, MAX_PARAM_FILE_BYTES, magnitude_violation
 from .safezip import inside
 
 __all__ = [
@@ -103,6 +103,14 @@ def _violation(x: Any, rule: str) -> str | None:
     return None
 
 
+def _bounded_violation(cls_name: str, x: Any, rule: str) -> str | None:
+    """:func:`_violation`, then, for the classes of :data:`fjedr.core.limits.MAGNITUDE_BOUNDED`, the magnitude rule."""
+    bad = _violation(x, rule)
+    if bad is None and cls_name in MAGNITUDE_BOUNDED and rule in ("finite", "positive", "nonnegative"):
+        bad = magnitude_violation(float(x), rule)
+    return bad
+
+
 def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file, key: str):
     meta = f.metadata
     rule = meta["rule"]
@@ -124,7 +132,7 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
             raise ParamError(file, key, raw, "must be a file path string" + what)
         return raw
     if meta["vector"] == "broadcast" and not isinstance(raw, (list, tuple)):
-        bad = _violation(raw, rule)
+        bad = _bounded_violation(cls_name, raw, rule)
         if bad:
             raise ParamError(file, key, raw, bad + what)
         return (float(raw),) * (n or 1)
@@ -134,11 +142,11 @@ def _convert(cls_name: str, f: dataclasses.Field, raw: Any, n: int | None, file,
         if n is not None and len(raw) != n:
             raise ParamError(file, key, raw, f"must have length n = {n} (one entry per joint), got {len(raw)}")
         for x in raw:
-            bad = _violation(x, rule)
+            bad = _bounded_violation(cls_name, x, rule)
             if bad:
                 raise ParamError(file, key, raw, "every entry " + bad + what)
         return tuple(float(x) for x in raw)
-    bad = _violation(raw, rule)
+    bad = _bounded_violation(cls_name, raw, rule)
     if bad:
         raise ParamError(file, key, raw, bad + what)
 

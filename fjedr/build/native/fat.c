@@ -63,17 +63,27 @@ static int bad(char *msg, size_t len, const char *key, int i, double x, const ch
     return FAT_E_PARAM;
 }
 
+/* fjedr.core.limits.MAX_MAGNITUDE and MIN_POSITIVE: the products and quotients of the laws stay finite */
+#define FAT_MAX_MAGNITUDE 1e12
+#define FAT_MIN_POSITIVE 1e-12
+
 static int rule_ok(double x, int rule)
 {
-    if (!isfinite(x))
+    if (!isfinite(x) || fabs(x) > FAT_MAX_MAGNITUDE)
         return 0;
-    return rule == R_FINITE || (rule == R_POSITIVE && x > 0) || (rule == R_NONNEGATIVE && x >= 0);
+    return rule == R_FINITE || (rule == R_POSITIVE && x >= FAT_MIN_POSITIVE) || (rule == R_NONNEGATIVE && x >= 0);
 }
 
 static const char *rule_text(double x, int rule)
 {
     if (!isfinite(x))
         return "must be a finite number (NaN and inf are not allowed)";
+    if (fabs(x) > FAT_MAX_MAGNITUDE)
+        return "must be at most 1e+12 in magnitude (larger values overflow the products of the control law in "
+               "double precision; fjedr.core.limits.MAX_MAGNITUDE)";
+    if (rule == R_POSITIVE && x > 0)
+        return "must be >= 1e-12 (its reciprocal enters the control law and must stay finite; "
+               "fjedr.core.limits.MIN_POSITIVE)";
     return rule == R_POSITIVE ? "must be > 0" : rule == R_NONNEGATIVE ? "must be >= 0" : "must be a finite number";
 }
 
