@@ -43,8 +43,8 @@ def test_interrupted_write_result_never_pairs_a_table_with_another_runs_summary(
     with pytest.raises(KeyboardInterrupt):
         sim.write_result(new, tmp_path)
     assert (tmp_path / "result.csv").read_bytes() == old_csv  # the old table, complete
-    assert not (tmp_path / "summary.json").exists()  # and no summary that could belong to the new run
-    assert sorted(x.name for x in tmp_path.iterdir()) == ["result.csv"]
+    assert json.loads((tmp_path / "summary.json").read_text())["run"] == "old"  # with its own summary
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["result.csv", "summary.json"]
 
 
 def test_strict_json_replaces_non_finite_values_and_names_them(tmp_path):

@@ -199,3 +199,37 @@ def test_refused_steps_with_logging_off_keep_no_memory(name, var, fmu_dir):
     fmu.terminate()
     fmu.freeInstance()
     assert growth < 1e6, f"RSS grew by {growth / 1e6:.2f} MB"
+
+
+# ------------------------------------------------------------------------------ 6. the smaller ones
+@pytest.mark.parametrize("at_call", [1, 2])
+def test_interrupt_while_the_result_is_replaced_keeps_a_matching_pair(at_call, tmp_path, monkeypatch):
+    """SIGINT at the n-th file replacement: result.csv and summary.json are the old pair or the new pair."""
+    import json
+    import os
+    import signal
+
+    from fjedr.core.params import load_plant
+    from fjedr.core.presets import make_controller
+    from fjedr.sim.loop import simulate, write_result
+
+    plant = load_plant("single_link_rig")
+    old = simulate(plant, make_controller("fat", plant, 0.01)[0], stop_time=0.05, ts=0.01)
+    new = simulate(plant, make_controller("fat", plant, 0.01)[0], stop_time=0.1, ts=0.01)
+    write_result(old, tmp_path)
+    real, calls = os.replace, []
+
+    def replace_then_interrupt(src, dst):
+        real(src, dst)
+        calls.append(dst)
+        if len(calls) == at_call:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(os, "replace", replace_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        write_result(new, tmp_path)
+    monkeypatch.setattr(os, "replace", real)
+    rows = len((tmp_path / "result.csv").read_text().splitlines()) - 1
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (rows, summary["stop_time"]) in ((6, 0.05), (11, 0.1)), (rows, summary.get("stop_time"))
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]

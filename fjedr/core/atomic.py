@@ -20,16 +20,60 @@ from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["atomic_open", "write_text", "write_bytes", "write_json", "strict_json"]
+__all__ = ["atomic_open", "atomic_group", "write_text", "write_bytes", "write_json", "strict_json"]
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w", **kwargs) -> Iterator[Any]:
+def atomic_group() -> Iterator[list]:
+    """Files that are replaced together: the old set or the new set, also under SIGINT.
+
+    Pass the yielded list as ``group`` to :func:`atomic_open` (or :func:`write_json`,
+    :func:`write_text`) inside the block: each file is written to its temporary name;
+    when the block ends normally, every temporary file is renamed to its path with
+    SIGINT and SIGTERM held back (a signal that arrives meanwhile is delivered after
+    the last rename).  On an exception no path is touched and the temporary files are
+    deleted.
+    """
+    group: list[tuple[str, Path]] = []
+    try:
+        yield group
+        held = _hold_signals()
+        try:
+            for tmp, path in group:
+                os.replace(tmp, path)
+        finally:
+            _release_signals(held)
+    except BaseException:
+        for tmp, _ in group:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+
+
+def _hold_signals():
+    import signal
+    import threading
+
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+
+
+def _release_signals(held) -> None:
+    import signal
+
+    if held is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w", group: list | None = None, **kwargs) -> Iterator[Any]:
     """Open a temporary file next to ``path`` for writing; on success rename it to ``path``.
 
     ``mode`` is ``"w"`` (text; ``kwargs`` go to :func:`open`, e.g. ``newline=""``) or
     ``"wb"``.  On an exception (KeyboardInterrupt included) ``path`` is untouched and
-    the temporary file is deleted.
+    the temporary file is deleted.  With ``group`` (from :func:`atomic_group`) the
+    rename waits for the end of the group's block.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode = {mode!r}: must be 'w' or 'wb'")
@@ -40,16 +84,19 @@ def atomic_open(path: str | Path, mode: str = "w", **kwargs) -> Iterator[Any]:
                        **kwargs) as fh:
             yield fh
         os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        if group is not None:
+            group.append((tmp, path))
+        else:
+            os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
 
 
-def write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_open(path, "w") as fh:
+def write_text(path: str | Path, text: str, group: list | None = None) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (with ``group``: when the group is replaced)."""
+    with atomic_open(path, "w", group) as fh:
         fh.write(text)
     return Path(path)
 
@@ -89,10 +136,10 @@ def strict_json(obj: Any) -> tuple[Any, list[str]]:
     return _finite(obj, "", bad), bad
 
 
-def write_json(path: str | Path, obj: Any) -> Path:
+def write_json(path: str | Path, obj: Any, group: list | None = None) -> Path:
     """Write ``obj`` as strict JSON (indent 2, newline at the end) atomically.
 
     Non-finite numbers must have been replaced first (:func:`strict_json`): a NaN or
     inf left in ``obj`` raises ``ValueError`` rather than writing invalid JSON.
     """
-    return write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    return write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n", group)

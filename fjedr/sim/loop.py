@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.atomic import atomic_open, strict_json, write_json
+from ..core.atomic import atomic_group, atomic_open, strict_json, write_json
 from ..core.integrate import Integrator
 from ..core.limits import MAX_SAMPLES, check_at_most
 from ..core.params import ParamError, PlantParams
@@ -241,10 +241,9 @@ def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = 
     """Write ``result.csv`` (time first) and ``summary.json`` (with a ``units`` map of the
     columns) into ``out_dir``, each atomically.
 
-    The pair always belongs together: the previous ``summary.json`` is removed before
-    the new ``result.csv`` replaces the old one, and the new summary is written last,
-    so an interrupted write leaves either the old pair, or a new ``result.csv`` alone,
-    never a table next to another run's summary.  The summary is strict JSON:
+    The pair always belongs together: both are written to temporary names, then
+    replaced together with SIGINT held back (:func:`fjedr.core.atomic.atomic_group`),
+    so an interrupted write leaves the old pair or the new pair.  The summary is strict JSON:
     non-finite numbers are written as null and their keys listed under
     ``"non_finite_values"`` (absent when every number is finite).
     """
@@ -254,12 +253,12 @@ def write_result(res: Result, out_dir: str | Path, extra_summary: dict | None = 
     summary, bad = strict_json({**res.summary, **(extra_summary or {}), "units": units_of(["time", *names])})
     if bad:
         summary["non_finite_values"] = bad
-    (out / "summary.json").unlink(missing_ok=True)
-    with atomic_open(out / "result.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["time", *names])
-        data = np.column_stack([res.time, *(res.columns[k] for k in names)])
-        for row in data:
-            w.writerow([repr(float(v)) for v in row])
-    write_json(out / "summary.json", summary)
+    with atomic_group() as pair:
+        with atomic_open(out / "result.csv", "w", pair, newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time", *names])
+            data = np.column_stack([res.time, *(res.columns[k] for k in names)])
+            for row in data:
+                w.writerow([repr(float(v)) for v in row])
+        write_json(out / "summary.json", summary, pair)
     return out
