@@ -233,3 +233,44 @@ def test_interrupt_while_the_result_is_replaced_keeps_a_matching_pair(at_call, t
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert (rows, summary["stop_time"]) in ((6, 0.05), (11, 0.1)), (rows, summary.get("stop_time"))
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
+
+
+_FREE_TWICE = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+d = extract(path)
+fmus = []
+for k in range(2):
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=f"i{k}")
+    fmu.instantiate(loggingOn=False)
+    fmus.append(fmu)
+first, other = fmus
+comp = first.component
+first.fmi2FreeInstance(comp)
+first.fmi2FreeInstance(comp)  # host misuse: a second free of the same instance
+first.fmi2FreeInstance(None)  # and a null one
+other.setupExperiment(startTime=0.0)  # the other instance is untouched
+other.enterInitializationMode()
+other.exitInitializationMode()
+other.doStep(0.0, 0.01)
+other.terminate()
+other.fmi2FreeInstance(other.component)
+other.fmi2FreeInstance(other.component)
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("which", ["fjedr_controller_n1", "fjedr_plant_single_link_rig", "native"])
+def test_free_instance_twice_is_null_safe_and_idempotent(which, fmu_dir, native_dir, tmp_path):
+    import subprocess
+    import sys
+
+    path = native_dir / "fjedr_controller_native_n1.fmu" if which == "native" else fmu_dir / f"{which}.fmu"
+    (tmp_path / "free_twice.py").write_text(_FREE_TWICE)
+    proc = subprocess.run([sys.executable, str(tmp_path / "free_twice.py"), str(path)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", (proc.returncode, proc.stdout, proc.stderr[-2000:])
