@@ -82,6 +82,10 @@ STEP_TOL = 1e-9
 """Relative tolerance (times Ts) when matching communication points to sample instants."""
 MAX_SAMPLES_PER_STEP = 100_000
 """Most sample times Ts one fmi2DoStep may cover (bounded work per call: doStep(0, 1e9) is refused)."""
+MAX_START_TIME = 1e9
+"""Largest |startTime| in s (31.7 years, beyond any co-simulation run).  The FMUs count samples
+as integers t / Ts: startTime = 1e308 overflowed that count ("cannot convert float infinity to
+integer" at initialisation)."""
 LOG_QUEUE_MAX = 200
 """Most log messages kept between two FMI calls; beyond, one message counts the dropped ones."""
 
@@ -361,6 +365,11 @@ class SlaveBase(Fmi2Slave):
         t = float(start_time)
         if not math.isfinite(t):
             self._error(f"{self.modelName}: fmi2SetupExperiment: startTime = {t!r} is not finite; 0 is used")
+            t = 0.0
+        elif abs(t) > MAX_START_TIME:
+            self._error(f"{self.modelName}: fmi2SetupExperiment: startTime = {t!r} s is outside "
+                        f"+-{MAX_START_TIME:g} s (MAX_START_TIME: the FMU counts samples t / Ts in double "
+                        f"precision); 0 is used")
             t = 0.0
         self._t_start = t
 

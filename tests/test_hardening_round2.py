@@ -274,3 +274,16 @@ def test_free_instance_twice_is_null_safe_and_idempotent(which, fmu_dir, native_
     proc = subprocess.run([sys.executable, str(tmp_path / "free_twice.py"), str(path)], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", (proc.returncode, proc.stdout, proc.stderr[-2000:])
+
+
+@pytest.mark.parametrize("name", ["fjedr_plant_single_link_rig", "fjedr_controller_n1"])
+@pytest.mark.parametrize("t0", [1e308, -1e308])
+def test_absurd_start_time_is_refused_with_a_clear_message(name, t0, fmu_dir):
+    lf = loaded(fmu_dir, name)
+    lf.clear_messages()
+    fmu = lf.instance("start", init=False)
+    refused(fmu.setupExperiment, None, t0, name="fmi2SetupExperiment")
+    msgs = [m for _, m in lf.messages]
+    assert any(f"startTime = {t0!r}" in m and "1e+09 s" in m for m in msgs), msgs
+    assert not any("infinity to integer" in m for m in msgs), msgs
+    fmu.freeInstance()
