@@ -287,3 +287,48 @@ def test_absurd_start_time_is_refused_with_a_clear_message(name, t0, fmu_dir):
     assert any(f"startTime = {t0!r}" in m and "1e+09 s" in m for m in msgs), msgs
     assert not any("infinity to integer" in m for m in msgs), msgs
     fmu.freeInstance()
+
+
+# ------------------------------------------------------------------------------ 5. a cluster that fails to start
+CAMPAIGN = ["-m", "fjedr.cli", "campaign", "--samples", "1", "--stop-time", "0.2", "--disturbance", "0",
+            "--no-figures", "--no-progress", "--workers", "1"]
+
+
+def _campaign(out, env_extra=None, extra=(), timeout=240):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, **(env_extra or {})}
+    return subprocess.run([sys.executable, *CAMPAIGN, *extra, "--out", str(out)], capture_output=True, text=True,
+                          env=env, timeout=timeout)
+
+
+def test_a_local_cluster_that_fails_to_start_is_one_line_exit_1_and_a_retry_runs(tmp_path):
+    out = tmp_path / "out"
+    # every worker's preload fails: the nanny cannot start (as when a worker process is killed at start-up)
+    proc = _campaign(out, {"DASK_DISTRIBUTED__WORKER__PRELOAD": '["fjedr_no_such_module"]'})
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert len(lines) == 1 and lines[0].startswith("fjedr: error: ") and "Traceback" not in proc.stderr, proc.stderr
+    assert "did not start" in lines[0] and "again" in lines[0]
+    assert not list(out.glob(".dask-scratch-*"))
+    again = _campaign(out)  # 0.2 s runs miss the 20 s bounds: exit 1 with every run done, not a failure
+    assert again.returncode in (0, 1) and "Traceback" not in again.stderr, again.stderr[-3000:]
+    rows = list(csv.DictReader(open(out / "campaign.csv", newline="")))
+    assert len(rows) == 2 and all(r["status"] in ("ok", "violation") for r in rows), rows
+    assert not list(out.glob(".dask-scratch-*"))
+
+
+def test_an_unreachable_scheduler_says_what_it_waits_for_and_gives_up_in_time(tmp_path):
+    from fjedr.campaign.execute import SCHEDULER_TIMEOUT
+
+    t0 = time.perf_counter()
+    proc = _campaign(tmp_path / "out", extra=("--scheduler", "tcp://127.0.0.1:1"))
+    wall = time.perf_counter() - t0
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert any("connecting to the dask scheduler at tcp://127.0.0.1:1" in ln and f"{SCHEDULER_TIMEOUT:g} s" in ln
+               for ln in lines), lines
+    assert lines[-1].startswith("fjedr: error: ") and "tcp://127.0.0.1:1" in lines[-1]
+    assert wall < SCHEDULER_TIMEOUT + 15.0, wall

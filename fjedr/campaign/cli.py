@@ -7,7 +7,7 @@ from ..core.argtypes import int_at_least, positive_float
 from ..analysis.foreign import add_arguments as add_foreign_arguments
 from .foreign import cmd_campaign_foreign
 from ..core.params import ParamError
-from .execute import run_campaign
+from .execute import ClusterError, run_campaign
 from .study import check_sample_count, load_study, robustness_study
 from .summary import write_outputs
 
@@ -101,7 +101,17 @@ def _study(args):
 
 
 def cmd_campaign(args) -> int:
-    """Run the study; exit 0 if every run met the bounds, 1 on violations or failures, 130 if interrupted."""
+    """Run the study; exit 0 if every run met the bounds, 1 on violations, failures or no cluster, 130 if interrupted."""
+    import sys
+
+    try:
+        return _campaign(args)
+    except ClusterError as exc:  # no scheduler, or the LocalCluster did not start: one line, exit 1
+        print(f"fjedr: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _campaign(args) -> int:
 
     if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.analysis.foreign
 

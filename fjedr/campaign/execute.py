@@ -26,7 +26,7 @@ from .runs import run_chunk
 from .store import ResultStore
 from ..core.params import ParamError
 
-__all__ = ["run_campaign", "run_local", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
+__all__ = ["run_campaign", "run_local", "ClusterError", "SCHEDULER_TIMEOUT", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
 
 STORE_NAME = "results.sqlite"
 
@@ -100,22 +100,53 @@ class _Progress:
             sys.stderr.flush()
 
 
+SCHEDULER_TIMEOUT = 10.0
+"""Seconds a campaign waits for the dask scheduler given by ``--scheduler`` (or dask's configuration)."""
+
+
+class ClusterError(RuntimeError):
+    """The dask scheduler cannot be reached, or the LocalCluster did not start: nothing was run (exit 1)."""
+
+
+def _first_line(exc: BaseException) -> str:
+    """The innermost reason of a chain of exceptions, on one line."""
+    while exc.__cause__ is not None or (exc.__context__ is not None and not exc.__suppress_context__):
+        exc = exc.__cause__ or exc.__context__
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return f"{type(exc).__name__}: {text}"[:300]
+
+
 def _client(scheduler: str | None, workers: int, scratch_parent: Path):
-    """(client, cluster or None, private scratch folder or None)."""
+    """(client, cluster or None, private scratch folder or None); :class:`ClusterError` if there is none."""
     import dask
     from dask.distributed import Client, LocalCluster
 
     address = scheduler or dask.config.get("scheduler-address", None)
     if address:
-        return Client(address, timeout="30s"), None, None
+        print(f"campaign: connecting to the dask scheduler at {address} (giving up after {SCHEDULER_TIMEOUT:g} s)",
+              file=sys.stderr, flush=True)
+        try:
+            return Client(address, timeout=f"{SCHEDULER_TIMEOUT}s"), None, None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ClusterError(f"no dask scheduler answered at {address} within {SCHEDULER_TIMEOUT:g} s "
+                               f"({_first_line(exc)}); nothing was run") from None
     scratch = Path(tempfile.mkdtemp(prefix=".dask-scratch-", dir=scratch_parent))
-    # no dashboard; the scheduler's HTTP endpoint on a free port rather than a shared fixed one
-    # a run's failure is stored with its reason; what the workers log (e.g. a heartbeat lost while the
-    # cluster shuts down) is kept to critical messages
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch),
-                           silence_logs=logging.CRITICAL)
-    return Client(cluster), cluster, scratch
+    cluster = None
+    try:
+        # no dashboard; the scheduler's HTTP endpoint on a free port rather than a shared fixed one
+        # a run's failure is stored with its reason; what the workers log (e.g. a heartbeat lost while the
+        # cluster shuts down) is kept to critical messages
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch),
+                               silence_logs=logging.CRITICAL)
+        return Client(cluster), cluster, scratch
+    except Exception as exc:  # noqa: BLE001 - whatever stopped a worker or the scheduler from starting
+        if cluster is not None:
+            with contextlib.suppress(Exception):
+                cluster.close()
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise ClusterError(f"the LocalCluster of {workers} worker process(es) did not start ({_first_line(exc)}); "
+                           "nothing was run: run the same command again") from None
 
 
 @contextlib.contextmanager
