@@ -332,3 +332,16 @@ def test_an_unreachable_scheduler_says_what_it_waits_for_and_gives_up_in_time(tm
                for ln in lines), lines
     assert lines[-1].startswith("fjedr: error: ") and "tcp://127.0.0.1:1" in lines[-1]
     assert wall < SCHEDULER_TIMEOUT + 15.0, wall
+
+
+def test_numeric_warnings_are_one_line_each_and_never_precede_an_error(tmp_path, capsys):
+    text = re.sub(r"^m = .*$", "m = 1e300", (MODELS_DIR / "single_link_rig.toml").read_text(), flags=re.M)
+    (tmp_path / "m300.toml").write_text(text)
+    rc, _, err = run_cli(["analyze", "--plant", str(tmp_path / "m300.toml"), "--stop-time", "0.1", "--out",
+                          str(tmp_path / "a")], capsys)
+    assert rc == 0, err
+    warned = [ln for ln in err.splitlines() if "Warning" in ln or "warning" in ln]
+    assert warned and all(ln.startswith("fjedr: warning: ") for ln in warned), err  # no source lines
+    (tmp_path / "bad.toml").write_text(text.replace("n = 1", "n = 1\nbogus = 1"))
+    rc, _, err = run_cli(["analyze", "--plant", str(tmp_path / "bad.toml"), "--stop-time", "0.1"], capsys)
+    assert_one_line_error(rc, err, "bogus")

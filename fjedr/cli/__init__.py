@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -277,6 +279,29 @@ def _error(message: str) -> int:
     return EXIT_USAGE
 
 
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Warnings of a command (numpy's overflow warnings...) as one line each, after it succeeded.
+
+    Python prints a warning with its source line as it happens, before the error line
+    a failing command ends with.  Here they are collected; a command that returns 0
+    prints each distinct one as ``fjedr: warning: ...``, one that fails only its error.
+    """
+    import warnings
+
+    result: list = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default", RuntimeWarning)  # once per location; other filters unchanged
+        yield result
+    if result and result[0] == EXIT_OK:
+        seen = set()
+        for w in caught:
+            line = f"fjedr: warning: {w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})"
+            if line not in seen:
+                seen.add(line)
+                print(line, file=sys.stderr)
+
+
 def main(argv=None) -> int:
     """Run one ``fjedr`` command; every expected failure ends in one line on stderr and an exit code.
 
@@ -291,8 +316,9 @@ def main(argv=None) -> int:
             return EXIT_OK
         set_verbosity(QUIET if args.quiet else NORMAL + (args.verbose or 0))
         _check_combinations(args)
-        with quiet_stderr(bool(args.quiet)):
-            return args.func(args)
+        with quiet_stderr(bool(args.quiet)), _one_line_warnings() as result:
+            result.append(args.func(args))
+            return result[0]
     except KeyboardInterrupt:
         print("fjedr: interrupted (SIGINT); files already written are complete, the one being written was "
               "not replaced", file=sys.stderr)
