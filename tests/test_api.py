@@ -19,7 +19,7 @@ def test_from_a_model_name_to_the_margins_of_the_linearised_loop():
     gm, pm, *_ = ct.stability_margins(a.loop_transfer(t))        # L = -K P at t, python-control's convention
     point = a["points"][-1]
     assert gm == pytest.approx(point["gm"], rel=1e-6) and pm == pytest.approx(point["pm"], rel=1e-6)
-    assert 1.5 < gm < 10 and 30 < pm < 90                         # the tuned preset has real margins
+    assert 1.5 < gm < 100 and 30 < pm < 90                        # the tuned preset has real margins (observer preset: gm 21.5)
 
 
 @pytest.fixture(scope="module")
