@@ -49,6 +49,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .core.argtypes import flag_errors
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
 from .core.params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
 from .analysis.foreign import ForeignPlant, add_arguments as add_foreign_arguments, linear_check_foreign, tune_cases
@@ -64,7 +65,7 @@ from .analysis import analyze, sampled_loop
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
     "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
-    "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
+    "parse_delays", "TUNE_FLAGS", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
     "add_tune_arguments", "cmd_tune",
 ]
 
@@ -85,7 +86,7 @@ def parse_delays(text) -> tuple[int, ...]:
     except ValueError:
         vals = ()
     if not vals or any(v not in (0, 1) for v in vals) or len(set(vals)) != len(vals):
-        raise ParamError("--delay", "--delay", text, "must be 0, 1 or 0,1 (samples between command and "
+        raise ParamError("parse_delays()", "delays", text, "must be 0, 1 or 0,1 (samples between command and "
                          "application; each listed delay is checked)")
     return vals
 
@@ -101,11 +102,11 @@ def make_cases(plant: PlantParams, robust: int = 3, seed: int = 1000, rel: float
     """
     delays = parse_delays(",".join(str(d) for d in delays))
     if isinstance(robust, bool) or not isinstance(robust, (int, np.integer)) or robust < 0:
-        raise ParamError("--robust", "--robust", robust, "must be an integer >= 0 (number of perturbed plants)")
+        raise ParamError("make_cases()", "robust", robust, "must be an integer >= 0 (number of perturbed plants)")
     if not (isinstance(rel, (int, float)) and 0 <= rel < 1):
-        raise ParamError("--rel", "--rel", rel, "must be a number in [0, 1) (relative parameter spread)")
+        raise ParamError("make_cases()", "rel", rel, "must be a number in [0, 1) (relative parameter spread)")
     if not (isinstance(disturbance, (int, float)) and math.isfinite(disturbance) and disturbance >= 0):
-        raise ParamError("--disturbance", "--disturbance", disturbance, "must be a finite number >= 0 "
+        raise ParamError("make_cases()", "disturbance", disturbance, "must be a finite number >= 0 "
                          "(fraction of u_max)")
     cases = [Case("nominal", plant, 1.0)]
     cases += [Case(f"perturbed seed {seed + i}", perturb_plant(plant, rel, seed + i), 2.0)
@@ -216,12 +217,12 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     from scipy.optimize import minimize
 
     if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
-        raise ParamError("--max-evals", "--max-evals", max_evals, "must be an integer >= 1")
+        raise ParamError("search()", "max_evals", max_evals, "must be an integer >= 1")
 
     known = {f.name for f in dataclasses.fields(FatParams)}
     for k in keys:
         if k not in known or k in ("beta", "omega", "velocity", "name", "description", "reference", "r", "u_max"):
-            raise ParamError("--keys", "--keys", k, "must be a positive gain of the FAT controller "
+            raise ParamError("search()", "keys", k, "must be a positive gain of the FAT controller "
                              f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))})")
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     v0 = {k: _values(start, k) for k in keys}
@@ -309,7 +310,7 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
     ref_p = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=plant.n)
     ref = make_reference(ref_p)
     if ref is None:
-        raise ParamError("--prior-weights", "reference.kind", "external",
+        raise ParamError("prior_weights()", "reference.kind", "external",
                          "prior weights need a built-in reference (sinusoid or quintic)")
     rg = make_rigid(plant)
     n = plant.n
@@ -499,9 +500,9 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     log(f"tune: {plant.name}: {len(cases)} cases ({', '.join(c.label for c in cases)}), "
         f"at most {max_evals} evaluations")
     if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
-        raise ParamError("--margin", "--margin", margin, "must be an integer >= 0 (plants of the linear margin)")
+        raise ParamError("tune()", "margin", margin, "must be an integer >= 0 (plants of the linear margin)")
     if not (isinstance(min_decay, (int, float)) and math.isfinite(min_decay) and min_decay > 0):
-        raise ParamError("--min-decay", "--min-decay", min_decay, "must be a positive finite rate in 1/s")
+        raise ParamError("tune()", "min_decay", min_decay, "must be a positive finite rate in 1/s")
     mplants = ([plant] + [perturb_plant(plant, rel, seed + 500 + i) for i in range(1, margin + 1)]) if margin else []
 
     def total(t, r):
@@ -671,6 +672,11 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     add_foreign_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
 
 
+TUNE_FLAGS = {"delays": "--delay", "robust": "--robust", "rel": "--rel", "disturbance": "--disturbance",
+              "max_evals": "--max-evals", "keys": "--keys", "margin": "--margin", "min_decay": "--min-decay"}
+"""Parameter of the tuning functions -> the ``fjedr tune`` flag that sets it (for the CLI's messages)."""
+
+
 def cmd_tune(args) -> int:
     """``fjedr tune``: search gains, write the preset with the measured numbers in its header."""
 
@@ -692,7 +698,8 @@ def cmd_tune(args) -> int:
     keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
     if not keys:
         raise ParamError("--keys", "--keys", args.keys, "must name at least one key")
-    delays = parse_delays(args.delay)
+    with flag_errors(TUNE_FLAGS):
+        delays = parse_delays(args.delay)
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
     cases = None
     if getattr(args, "plant_fmu", None):  # on a plant FMU through its port map (docs/foreign_plants.md)
@@ -701,13 +708,15 @@ def cmd_tune(args) -> int:
             raise ParamError("--plant-fmu", "--plant-fmu", args.plant_fmu, "--prior-weights and --margin need the "
                              "plant's equations; a plant FMU is a black box")
         plant = ForeignPlant.load(args.plant_fmu, args.map, like=plant)
-        cases = tune_cases(plant, args.robust, args.seed, args.rel)
+        with flag_errors(TUNE_FLAGS):
+            cases = tune_cases(plant, args.robust, args.seed, args.rel)
         out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
     _controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
-    out = tune(plant, start, cases=cases, robust=args.robust, max_evals=args.max_evals, seed=args.seed, keys=keys,
-               rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
-               use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
-               min_decay=args.min_decay, delays=delays)
+    with flag_errors(TUNE_FLAGS):
+        out = tune(plant, start, cases=cases, robust=args.robust, max_evals=args.max_evals, seed=args.seed,
+                   keys=keys, rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
+                   use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
+                   min_decay=args.min_decay, delays=delays)
     table = dict(out["table"])
     table["name"] = f"{plant.name}_fat"
     table["description"] = f"FAT preset tuned for {plant.name} at Ts = {args.ts * 1e3:g} ms (fjedr tune)"

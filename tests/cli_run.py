@@ -14,9 +14,9 @@ def run_cli(argv, capsys):
     return rc, out, err
 
 
-def assert_one_line_error(rc, err, *words):
-    """Exit 2, stderr one line ``fjedr: error: ...`` containing every one of ``words``, no traceback."""
-    assert rc == 2, err
+def assert_one_line_error(rc, err, *words, code: int = 2):
+    """Exit ``code`` (2: bad input, 1: the run failed), stderr one line ``fjedr: error: ...`` with every one of ``words``."""
+    assert rc == code, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fjedr: error: "), err
     assert "Traceback" not in err

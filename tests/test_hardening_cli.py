@@ -141,7 +141,8 @@ def test_runaway_stops_the_run_with_time_state_and_reason(tmp_path, capsys):
                                                                   flags=re.M))
     rc, _, err = run_cli(["simulate", "--plant", str(p), "--controller", "paper", "--stop-time", "2",
                           "--out", str(tmp_path / "o")], capsys)
-    assert_one_line_error(rc, err, "run stopped at t =", "plausible bound", "state: theta[1]=")
+    # a runaway is a failed run (fjedr.errors.RunError): exit 1, one line
+    assert_one_line_error(rc, err, "run stopped at t =", "plausible bound", "state: theta[1]=", code=1)
     assert not (tmp_path / "o" / "summary.json").exists()
 
 

@@ -41,9 +41,9 @@ def test_make_cases_seeds_and_disturbance():
     assert cases[-1].plant.disturbance.kind == "constant"
     assert cases[-1].plant.disturbance.amplitude == pytest.approx(1.2)
     assert len(T.make_cases(p, robust=0, disturbance=0.0)) == 1
-    with pytest.raises(ParamError, match="--robust"):
+    with pytest.raises(ParamError, match=r"^make_cases\(\): robust = -1: "):
         T.make_cases(p, robust=-1)
-    with pytest.raises(ParamError, match="--rel"):
+    with pytest.raises(ParamError, match=r"^make_cases\(\): rel = 1.5: "):
         T.make_cases(p, rel=1.5)
 
 
@@ -153,8 +153,9 @@ def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
 def test_parse_delays_and_delayed_cases():
     assert T.parse_delays("0,1") == (0, 1) and T.parse_delays("1") == (1,)
     for bad in ("2", "0,0", "", "x"):
-        with pytest.raises(ParamError, match="--delay"):
+        with pytest.raises(ParamError, match=r"^parse_delays\(\): delays = ") as info:
             T.parse_delays(bad)
+        assert "--" not in str(info.value)  # a library message names the parameter, not a CLI flag
     p = load_plant("single_link_rig")
     cases = T.make_cases(p, robust=1, delays=(0, 1))
     assert [c.delay for c in cases] == [0, 0, 0, 1, 1, 1]

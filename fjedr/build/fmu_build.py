@@ -34,6 +34,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+from ..errors import RunError
 from .._version import __version__
 from ..core.atomic import atomic_open, write_bytes, write_text
 from ..core.params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
@@ -62,7 +63,7 @@ _PYSTATE_SYMBOL = "_ZN12_GLOBAL__N_17pyStateE"
 """pythonfmu 0.7.0's static interpreter handle (see the exit fix in fjedr_fmi_loader.c)."""
 
 
-class BuildError(RuntimeError):
+class BuildError(RunError, RuntimeError):
     """The FMUs cannot be built here (no C compiler, unexpected pythonfmu binary)."""
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ..errors import RunError
 from ..core.params import ParamError, load_toml
 from .study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
 from ..core.acceptance import violations
@@ -35,7 +36,7 @@ from ..sim.loop import simulate
 __all__ = ["run_chunk", "build_controller", "RunTimeout"]
 
 
-class RunTimeout(TimeoutError):
+class RunTimeout(RunError, TimeoutError):
     """A run passed the study's per-run timeout."""
 
 

@@ -29,12 +29,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..core.acceptance import BOUNDS
+from ..core.argtypes import flag_errors
 from ..core.controller import FatController, load_controller
 from ..core.params import ParamError, load_toml
 from ..core.presets import controller_file
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate
-from ..tuning import DEFAULT_KEYS, format_preset, parse_delays, search
+from ..tuning import DEFAULT_KEYS, TUNE_FLAGS, format_preset, parse_delays, search
 from .study import load_study, sample_plant, sample_x0
 
 __all__ = ["TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
@@ -199,9 +200,10 @@ def cmd_tune_study(args) -> int:
     if start.get("controller", "fat") != "fat":
         raise ParamError(spec, "controller", start.get("controller"), 'the tuner tunes "fat" presets only')
     keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
-    delays = parse_delays(args.delay if args.delay != "0" else "0,1")
-    out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
-                     train_samples=args.train_samples, delays=delays)
+    with flag_errors(TUNE_FLAGS):
+        delays = parse_delays(args.delay if args.delay != "0" else "0,1")
+        out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
+                         train_samples=args.train_samples, delays=delays)
     table = dict(out["table"], name=f"{plant.name}_fat",
                  description=f"FAT preset for {plant.name}, tuned against the study {study.name} (fjedr tune --study)")
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 
 from .._version import __version__
+from ..errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, FjedrError
 from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
 from ..build.native_fmu import build_native
@@ -14,7 +15,6 @@ from ..campaign import add_arguments as add_campaign_arguments, cmd_campaign
 from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.extras import missing_extra_message
 from ..core.params import ParamError, load_plant
-from ..core.plant import RunawayError
 from ..core.presets import make_controller
 from ..fmi.cosim import add_arguments as add_cosim_arguments, cmd_cosim, cosim
 from ..fmi.portmap import cmd_map_template
@@ -267,14 +267,14 @@ def _check_combinations(args) -> None:
         sample_count(stop_time, ts, args.command)
 
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-"""Exit codes: done; the run itself failed (an FMU error, a failed check); a bad command line,
-file, parameter, limit or runaway (one line ``fjedr: error: ...``); interrupted by SIGINT."""
+# Exit codes (fjedr.errors): 0 done; 1 the run itself failed (RunError: an FMU error, a build that cannot
+# be done here, a runaway, a failed check); 2 bad input (InputError: a command line, file, parameter,
+# limit); 130 interrupted by SIGINT.  Every one ends in one line on stderr.
 
 
-def _error(message: str) -> int:
-    print(f"fjedr: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
+def _error(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"fjedr: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return code
 
 
 def main(argv=None) -> int:
@@ -297,8 +297,8 @@ def main(argv=None) -> int:
         print("fjedr: interrupted (SIGINT); files already written are complete, the one being written was "
               "not replaced", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (ParamError, RunawayError) as exc:
-        return _error(str(exc))
+    except FjedrError as exc:  # InputError -> 2, RunError -> 1 (fjedr.errors)
+        return _error(str(exc), exc.exit_code)
     except ModuleNotFoundError as exc:  # an optional extra (fjedr[urdf], fjedr[campaign]) is not installed
 
         msg = missing_extra_message(exc)

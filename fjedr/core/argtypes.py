@@ -2,9 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+from typing import Iterator, Mapping
 
-__all__ = ["positive_float", "int_at_least", "out_dir"]
+from ..errors import ParamError
+
+__all__ = ["positive_float", "int_at_least", "out_dir", "flag_errors"]
 
 
 def positive_float(text: str) -> float:
@@ -48,3 +52,20 @@ def out_dir(text: str) -> str:
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{text!r}: {parent} is not a writable folder")
     return text
+
+
+@contextlib.contextmanager
+def flag_errors(flags: Mapping[str, str]) -> Iterator[None]:
+    """Re-word a library :class:`ParamError` about a function parameter as one about its command-line flag.
+
+    Library functions name their parameters (``make_cases(): robust = -1: ...``); a command that
+    passes an option through wraps the call, ``with flag_errors({"robust": "--robust"}): ...``, so the
+    user reads ``--robust = -1: ...``.  Errors about other keys pass unchanged.
+    """
+    try:
+        yield
+    except ParamError as exc:
+        flag = flags.get(exc.key)
+        if flag is None:
+            raise
+        raise ParamError(flag, flag, exc.value, exc.rule) from None

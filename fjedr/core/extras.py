@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import importlib
 
+from ..errors import InputError
+
 __all__ = ["EXTRAS", "MissingExtra", "missing_extra_message", "require"]
 
 EXTRAS = {
@@ -19,7 +21,7 @@ EXTRAS = {
 """Top-level module -> (pip extra, what needs it)."""
 
 
-class MissingExtra(ModuleNotFoundError):
+class MissingExtra(InputError, ModuleNotFoundError):
     """An optional dependency of fjedr is not installed; the message names the extra to install."""
 
 

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from ..errors import RunError
 from .params import DisturbanceParams, MeasurementParams, ParamError, PlantParams
 from .rigid import make_rigid
 
@@ -169,7 +170,7 @@ RATE_FACTOR = 100.0
 """How far beyond its no-load speed (rate) and stall current a plausible state may go."""
 
 
-class RunawayError(ArithmeticError):
+class RunawayError(RunError, ArithmeticError):
     """A run whose state became non-finite or implausible: the message names the time, the state and why.
 
     ``t`` (s) and ``x`` (the state vector) are kept as attributes.

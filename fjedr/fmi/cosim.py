@@ -61,6 +61,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..errors import RunError
 from ..core.params import ParamError, PlantParams, load_plant
 from .portmap import as_port_map, own_names_map
 from ..core.result_schema import FMU_RENAMES, column_spec, ordered, result_column
@@ -88,7 +89,7 @@ COLUMN_RENAMES = FMU_RENAMES
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
-class CosimError(RuntimeError):
+class CosimError(RunError, RuntimeError):
     """An FMU failed during the co-simulation: names the FMU, the call, the time and the FMU's message."""
 
 

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = ["FORMAT", "VERSION", "MAGIC", "StateError", "jsonable", "from_jsonable", "to_bytes", "from_bytes",
            "header", "check_header"]
 
@@ -42,7 +44,7 @@ _HEAD = re.compile(rb"FJEDR-FMU-STATE (\d+) (\S+) ([0-9a-f]{8}) (\d+)")
 _NONFINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
 
-class StateError(ValueError):
+class StateError(InputError, ValueError):
     """An FMU state that this FMU cannot restore (wrong FMU, wrong version, damaged)."""
 
 

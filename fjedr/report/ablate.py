@@ -42,6 +42,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..core.acceptance import violations
+from ..core.argtypes import flag_errors
 from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 from ..core.controller import FatController, load_controller
 from ..core.presets import controller_file, make_controller
@@ -205,7 +206,8 @@ def cmd_ablate(args) -> int:
     """``fjedr ablate``: run the variants, print the Markdown table, write CSV/JSON/Markdown."""
 
     plant = load_plant(args.plant)
-    delays = parse_delays(args.delay)
+    with flag_errors({"delays": "--delay"}):
+        delays = parse_delays(args.delay)
     for name in ("ts", "stop_time"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):

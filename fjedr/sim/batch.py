@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from ..errors import RunError
 from ..core.controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control,
                                motor_lead, regressor_signals, voltage_control, weight_rates)
 from ..core.differentiator import filtered_derivative
@@ -45,7 +46,7 @@ from .loop import Result, summarize
 __all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
 
 
-class BatchTimeout(TimeoutError):
+class BatchTimeout(RunError, TimeoutError):
     """The batch ran past its deadline."""
 
 

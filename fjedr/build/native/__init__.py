@@ -24,6 +24,8 @@ import threading
 from pathlib import Path
 
 import numpy as np
+
+from ...errors import RunError
 from .toolchain import compile_shared, zig_available
 
 from ...core.controller import OBSERVER_KEYS
@@ -52,7 +54,7 @@ _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
 _REGRESSOR = {"measured": 1, "desired": 2}
 
 
-class NativeError(RuntimeError):
+class NativeError(RunError, RuntimeError):
     """The C library cannot be built or loaded."""
 
 

@@ -18,6 +18,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ...errors import RunError
+
 __all__ = ["CFLAGS", "ZIG_TARGETS", "NativeBuildError", "system_cc", "zig_available", "compile_shared",
            "compile_executable", "lipo"]
 
@@ -31,7 +33,7 @@ ZIG_TARGETS = {
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 
 
-class NativeBuildError(RuntimeError):
+class NativeBuildError(RunError, RuntimeError):
     """A compiler is missing or a compile failed (the message holds the command and its output)."""
 
 
