@@ -46,3 +46,15 @@ def assert_interrupted(rc, err):
     """Exit 130 and the single line ``fjedr: interrupted ...`` on stderr."""
     assert rc == 130, err
     assert len(err.strip().splitlines()) == 1 and err.startswith("fjedr: interrupted"), err
+
+
+def plant_variant(tmp_path, stem, edit, name="variant.toml") -> Path:
+    """models/<stem>.toml with ``edit(text)`` applied, written to tmp_path (URDFs copied along)."""
+    from fjedr.core.params import MODELS_DIR
+
+    text = (MODELS_DIR / f"{stem}.toml").read_text()
+    for urdf in MODELS_DIR.glob("*.urdf"):
+        (tmp_path / urdf.name).write_bytes(urdf.read_bytes())
+    p = tmp_path / name
+    p.write_text(edit(text))
+    return p

@@ -14,20 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, run_cli
+from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, plant_variant, run_cli
 from fjedr.core.params import MODELS_DIR
 
 SIM = ["simulate", "--stop-time", "0.1"]
-
-
-def plant_variant(tmp_path, stem, edit, name="variant.toml") -> Path:
-    """models/<stem>.toml with ``edit(text)`` applied, written to tmp_path (URDFs copied along)."""
-    text = (MODELS_DIR / f"{stem}.toml").read_text()
-    for urdf in MODELS_DIR.glob("*.urdf"):
-        (tmp_path / urdf.name).write_bytes(urdf.read_bytes())
-    p = tmp_path / name
-    p.write_text(edit(text))
-    return p
 
 
 def arm3_with_two_joints(text: str) -> str:
