@@ -50,6 +50,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .core.argtypes import flag_errors
+from .core.basis import basis_at
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
 from .core.params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
 from .analysis.foreign import ForeignPlant, add_arguments as add_foreign_arguments, linear_check_foreign, tune_cases
@@ -407,8 +408,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
             ctrl.step(0.0, th, thm)
         rec = {"t": 0.0, "state": ctrl.get_state(), "theta": th, "theta_m": thm, "dtheta": None}
         g = ctrl.gains
-        z = np.sin(g.kw * 0.0 + g.phase)
-        z[0] = 1.0
+        z = basis_at(0.0, g.kw, g.phase)
         M = sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights="adaptive", z=z, delay=delay)["M"]
         ev = np.linalg.eigvals(M)
         ev = ev[np.abs(ev) > 1e-9]

@@ -132,3 +132,21 @@ def test_fine_macro_step_takes_errors_at_the_controller_samples(fmu_dir):
     # what the summary used to report: larger, by the held reference (at most max|dtheta_d| * Ts = 6.3 mrad)
     # plus the true error between samples (5 mrad allowed)
     assert fine.summary["max_abs_error"][0] * 1.001 < every_row <= fine.summary["max_abs_error"][0] + 0.0063 + 0.005
+
+
+def test_controller_fmu_output_units_are_the_result_schema_units():
+    """The controller FMU declares its outputs' units in fmu_src; the result columns they become must agree."""
+    import importlib
+    import sys
+
+    sys.path.insert(0, str(REPO / "fmu_src"))
+    try:
+        outputs = importlib.import_module("fjedr_fmu_controller").OUTPUTS
+    finally:
+        sys.path.remove(str(REPO / "fmu_src"))
+    assert outputs
+    for name, _key, shape, unit, _doc in outputs:
+        var = {"vec": f"{name}[1]", "mat": f"{name}[1,1]", "scalar": name}[shape]
+        column = result_column("controller", var)
+        assert column is not None, name
+        assert column_spec(column).unit == (unit or "1"), (name, unit, column_spec(column).unit)

@@ -8,7 +8,8 @@ import numpy as np
 from ..core.params import PlantParams
 from ..core.plant import Plant, make_disturbance, sat
 from .models import reference_of
-from ..core.controller import p_matrix
+from ..core.basis import basis_at
+from ..core.controller import error_signals, p_matrix
 
 
 def _fit_time_basis(Z, F):
@@ -80,12 +81,8 @@ def paper_conditions(plant_params: PlantParams, ctrl, res, ts: float) -> dict:
     th_d = np.array([np.broadcast_to(r_[0], (n,)) for r_ in R])
     dth_d = np.array([np.broadcast_to(r_[1], (n,)) for r_ in R])
     ddth_d = np.array([np.broadcast_to(r_[2], (n,)) for r_ in R])
-    e = th - th_d
-    v = dth_d - g.Lambda * e
-    dv = ddth_d - g.Lambda * (dth - dth_d)
-    S = dth - v
-    Z = np.sin(np.outer(t, g.kw) + g.phase)
-    Z[:, 0] = 1.0
+    e, v, dv, S = error_signals(th, dth, th_d, dth_d, ddth_d, g.Lambda)
+    Z = basis_at(t, g.kw, g.phase)
     # eta of (16), from the plant: L dI_a + R I_a - (Kb_hat - Kb) dtheta_m + phi + dzn(u)
     u_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else res.joint("u", n)
     u_app = res.joint("u_applied", n)

@@ -49,7 +49,7 @@ from ..core.plant import Plant, sat
 from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered
 from ..fmi.portmap import PortMap, as_port_map, own_names_map
 from ..fmi.cosim import CosimError, ExposedPlant, Slave, cosim, no_match_message
-from ..sim.loop import Result, column_names, summarize
+from ..sim.loop import Result, column_names, sample_count, summarize
 from .linearize import Recorder
 from .margins import loop_margins
 from .run import to_jsonable
@@ -279,9 +279,7 @@ def run_loop(plant, ctrl, stop_time: float = 20.0, ts: float = 0.01, on_sample: 
     """
 
     n = plant.n
-    steps = int(round(stop_time / ts))
-    if steps < 1 or not math.isclose(steps * ts, stop_time, rel_tol=1e-9, abs_tol=1e-12):
-        raise ValueError(f"stop_time = {stop_time} s is not a whole positive number of samples ts = {ts} s")
+    steps = sample_count(stop_time, ts, "run_loop")
     measured = getattr(ctrl.params, "velocity", None) == "measured"
     ys, us, diags = [], [], []
     with np.errstate(all="ignore"):
@@ -417,7 +415,7 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         ctrl, _ = default_controller(n, ts)
     ctrl.reset()
     method = "state" if plant.can_get_state else "re-simulation"
-    steps = int(round(stop_time / ts))
+    steps = sample_count(stop_time, ts, "black-box analysis")
     count = 2 * ERA_ROWS + 1
     last = steps - count
     if last < 1:

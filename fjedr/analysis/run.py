@@ -20,7 +20,7 @@ from .sampled import ltv_growth
 from .verdict import (TRACK_MAX, TRACK_RMS, closest_to_zero, ltv_verdict, run_tracks, stayed_stable,
                       loop_verdict, verdict_reasons)
 from ..core.presets import make_controller
-from ..sim.loop import simulate
+from ..sim.loop import sample_count, simulate
 
 
 def _controller_from(spec_or_obj, plant_params: PlantParams, ts: float):
@@ -131,7 +131,7 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
     ctrl.reset()
     kind = controller_kind(ctrl)
     n = plant_params.n
-    steps = int(round(stop_time / ts))
+    steps = sample_count(stop_time, ts, "analyze")
     idx = np.unique(np.round(np.linspace(1, steps, points)).astype(int))
     rec = Recorder(ctrl, range(1, steps + 1) if ltv else idx)
     measured = kind == "fat" and ctrl.params.velocity == "measured"

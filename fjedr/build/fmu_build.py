@@ -40,6 +40,7 @@ from ..core.atomic import atomic_open, write_bytes, write_text
 from ..core.params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 from ..core.resources import PACKAGE_DIR, checkout_dir, shipped_dir
 from ..core.controller import load_controller
+from ..core.presets import PAPER_PRESET, preset_file
 from .native import SOURCE_DIR as NATIVE_DIR, bundle as bundle_native, source_files as native_files
 
 __all__ = ["build_all", "fmu_specs", "FmuSpec", "controller_defaults", "plant_defaults", "plant_models",
@@ -109,15 +110,14 @@ def controller_defaults(n: int):
     plant_name = _N_PLANT.get(n) or next(m for m in plant_models() if load_plant(m).n == n)
     plant = load_plant(plant_name)
     table, source, path = {}, "the paper's values (FatParams defaults)", None
-    for cand in (f"{plant_name}.fat.toml", "single_link_rig.fat.toml", "fat_paper.toml"):
-        p = MODELS_DIR / cand
-        if not p.exists():
+    for p in (preset_file(plant_name), preset_file("single_link_rig"), PAPER_PRESET):
+        if p is None or not p.exists():
             continue
         data = dict(load_toml(p))
         if data.pop("controller", "fat") != "fat":
             continue
-        table, source, path = data, f"models/{cand}", p
-        if not cand.startswith(plant_name + "."):
+        table, source, path = data, f"models/{p.name}", p
+        if not p.name.startswith(plant_name + "."):
             table.pop("r", None)
             table.pop("u_max", None)
         break

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["fourier_basis", "fourier_basis_dot", "harmonics", "DEFAULT_BETA", "DEFAULT_OMEGA"]
+__all__ = ["fourier_basis", "fourier_basis_dot", "basis_at", "harmonics", "DEFAULT_BETA", "DEFAULT_OMEGA"]
 
 DEFAULT_BETA = 5
 """Number of basis terms (paper, section 5)."""
@@ -67,9 +67,17 @@ def fourier_basis(t: float, beta: int = DEFAULT_BETA, omega: float = DEFAULT_OME
     z : ndarray, shape (beta,)
         [1, sin(w t), cos(w t), sin(2 w t), cos(2 w t), ...].
     """
-    kw, phase = harmonics(beta, float(omega))
-    z = np.sin(kw * t + phase)
-    z[0] = 1.0  # exact constant term
+    return basis_at(t, *harmonics(beta, float(omega)))
+
+
+def basis_at(t, kw: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """z(t) of eq. (11) from the :func:`harmonics` ``(kw, phase)`` a controller keeps (the one formula of z).
+
+    ``t`` in s, a number -> shape (beta,), or an array of shape (T,) -> shape (T, beta).
+    The constant term is exactly 1.
+    """
+    z = np.sin(np.multiply.outer(t, kw) + phase)
+    z[..., 0] = 1.0
     return z
 
 

@@ -54,7 +54,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .basis import DEFAULT_BETA, DEFAULT_OMEGA, harmonics
+from .basis import DEFAULT_BETA, DEFAULT_OMEGA, basis_at, harmonics
 from .differentiator import filtered_derivative
 from .params import ParamError, from_mapping, load_toml, param, resolve_model_file, table
 from .reference import ReferenceParams, make_reference
@@ -65,6 +65,7 @@ __all__ = [
     "FatController",
     "load_controller",
     "check_condition_28",
+    "error_signals",
     "p_matrix",
     "pack_weights",
     "unpack_weights",
@@ -321,6 +322,18 @@ def regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor: str = "measured"):
     return dv, v
 
 
+def error_signals(theta, dtheta, theta_d, dtheta_d, ddtheta_d, Lambda):
+    """The error signals of eq. (7): (e in rad, v in rad/s, dv in rad/s^2, S in rad/s).
+
+    e = theta - theta_d, v = dtheta_d - Lambda e, dv = ddtheta_d - Lambda (dtheta - dtheta_d),
+    S = dtheta - v.  Element-wise: a sample (n,), a batch (B, n) or a run (T, n) alike.
+    """
+    e = theta - theta_d
+    v = dtheta_d - Lambda * e
+    dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
+    return e, v, dv, dtheta - v
+
+
 def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat, K_D, Lambda, r_inv,
                        regressor: str = "measured"):
     """Desired motor angle theta_md of eq. (13) and the error signals of eq. (7).
@@ -336,10 +349,7 @@ def fictitious_control(theta, dtheta, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat
     -------
     theta_md (rad), e (rad), S (rad/s), v (rad/s), dv (rad/s^2), all shape (n,).
     """
-    e = theta - theta_d
-    v = dtheta_d - Lambda * e
-    dv = ddtheta_d - Lambda * (dtheta - dtheta_d)
-    S = dtheta - v
+    e, v, dv, S = error_signals(theta, dtheta, theta_d, dtheta_d, ddtheta_d, Lambda)
     a, w = regressor_signals(v, dv, dtheta_d, ddtheta_d, regressor)
     if D_hat.ndim == 2:
         theta_md = np.dot(D_hat, a) + np.dot(C_hat, w) + g_hat + r_inv * theta - K_D * S  # np.dot: @, faster
@@ -701,8 +711,7 @@ class FatController:
             dth = self._zeros if first else filtered_derivative(theta, self._theta_prev, self._dtheta_est,
                                                                  self._tau_v, self._ts_1)
 
-        z = np.sin(g.kw * t + g.phase)
-        z[0] = 1.0
+        z = basis_at(t, g.kw, g.phase)
         D_hat, C_hat, g_hat, eta_hat = estimates(self._W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat,
                                                    g_hat, g.K_D, g.Lambda, g.r_inv, self._regressor)

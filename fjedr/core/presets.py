@@ -18,23 +18,37 @@ from .params import MODELS_DIR, ParamError, PlantParams, load_toml
 from .baseline import BaselineController, load_baseline
 from .controller import FatController, load_controller
 
-__all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
+__all__ = ["controller_file", "make_controller", "preset_file", "PAPER_PRESET", "CONTROLLER_NAMES"]
 
 CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper")
+
+
+PAPER_PRESET = MODELS_DIR / "fat_paper.toml"
+"""The FAT preset with the paper's gains (eqs. 39-40)."""
+
+
+def preset_file(plant_name: str, kind: str = "fat") -> Path | None:
+    """The shipped preset ``models/<plant_name>.<kind>.toml`` (kind: fat, fat_priors, baseline), None if there is none.
+
+    The one place a plant's preset is looked up (the CLI's ``--controller``, the controller FMU's
+    defaults, the SSP loops).
+    """
+    p = MODELS_DIR / f"{plant_name}.{kind}.toml"
+    return p if p.exists() else None
 
 
 def controller_file(spec: str, plant: PlantParams) -> Path | None:
     """The preset file a controller spec refers to (None: built-in defaults)."""
     if spec == "baseline":
-        p = MODELS_DIR / f"{plant.name}.baseline.toml"
-        return p if p.exists() else None
+        return preset_file(plant.name, spec)
     if spec in ("fat", "fat_priors"):
-        p = MODELS_DIR / f"{plant.name}.{spec}.toml"
-        if not p.exists():
-            raise ParamError(p, "<file>", spec, f"no tuned FAT preset {spec!r} for plant {plant.name!r}")
+        p = preset_file(plant.name, spec)
+        if p is None:
+            raise ParamError(MODELS_DIR / f"{plant.name}.{spec}.toml", "<file>", spec,
+                             f"no tuned FAT preset {spec!r} for plant {plant.name!r}")
         return p
     if spec == "paper":
-        return MODELS_DIR / "fat_paper.toml"
+        return PAPER_PRESET
     p = Path(spec)
     if not p.exists():
         raise ParamError(spec, "--controller", spec,

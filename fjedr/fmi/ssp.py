@@ -37,6 +37,7 @@ from ..core.params import MODELS_DIR, ParamError
 from ..core.safezip import read_member, relative_name
 from ..build.fmu_build import controller_defaults
 from ..core.controller import load_controller
+from ..core.presets import preset_file
 from ..core.params import RIGID_KINDS, load_plant
 
 __all__ = [
@@ -547,8 +548,8 @@ def loop_controller_params(loop: str, ts: float = 0.01):
 
     loop_fmu_names(loop)
     plant = load_plant(loop)
-    own = MODELS_DIR / f"{loop}.fat.toml"
-    if own.exists():
+    own = preset_file(loop)
+    if own is not None:
         return load_controller(own, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
     params, _ = controller_defaults(plant.n)
     return dataclasses.replace(params, r=tuple(plant.joint.r), u_max=tuple(plant.joint.u_max))

@@ -46,7 +46,7 @@ from ..core.argtypes import flag_errors
 from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 from ..core.controller import FatController, load_controller
 from ..core.presets import controller_file, make_controller
-from ..sim.loop import simulate
+from ..sim.loop import sample_count, simulate
 from ..tuning import parse_delays
 
 __all__ = ["FROZEN_Q", "LEARNING", "DISTURBANCE", "disturbed", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
@@ -220,9 +220,8 @@ def cmd_ablate(args) -> int:
     table = load_toml(path)
     if table.get("controller", "fat") != "fat":
         raise ParamError(path, "controller", table.get("controller"), 'ablate takes "fat" presets only')
-    if not math.isclose(round(args.stop_time / args.ts) * args.ts, args.stop_time, rel_tol=1e-9):
-        raise ParamError("--stop-time", "--stop-time", args.stop_time, f"must be a whole number of samples "
-                         f"Ts = {args.ts:g} s")
+    with flag_errors({"stop_time": "--stop-time", "ts": "--ts"}):
+        sample_count(args.stop_time, args.ts, "ablate")
     run_variant(plant, table, 0, args.ts, args.ts)  # a bad preset fails here, with its own message
     rows = ablate(plant, table, delays, args.ts, args.stop_time)
     out = write_ablation(rows, args.out or Path("out") / "ablate" / plant.name,

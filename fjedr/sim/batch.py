@@ -35,13 +35,14 @@ import time
 import numpy as np
 
 from ..errors import RunError
+from ..core.basis import basis_at
 from ..core.controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control,
                                motor_lead, regressor_signals, voltage_control, weight_rates)
 from ..core.differentiator import filtered_derivative
 from ..core.integrate import Integrator
 from ..core.params import PlantParams
 from ..core.plant import Plant, make_disturbance, measure, sat
-from .loop import Result, summarize
+from .loop import Result, sample_count, summarize
 
 __all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
 
@@ -122,8 +123,7 @@ class FatBatch:
         else:
             dth = np.zeros_like(theta) if first else filtered_derivative(theta, self._theta_prev, self._dtheta_est,
                                                                          self._tau_v, self._ts_1)
-        z = np.sin(self.kw * t + self.phase)
-        z[0] = 1.0
+        z = basis_at(t, self.kw, self.phase)
         D_hat, C_hat, g_hat, eta_hat = estimates(self.W, z)
         theta_md, e, S, v, dv = fictitious_control(theta, dth, theta_d, dtheta_d, ddtheta_d, D_hat, C_hat, g_hat,
                                                    self.K_D, self.Lambda, self.r_inv, self._regressor)
@@ -278,7 +278,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     n = batch.n
     fat = isinstance(controllers[0], FatController)
     ctrl = FatBatch(controllers) if fat else _baseline_batch(controllers)
-    steps = int(round(stop_time / ts))
+    steps = sample_count(stop_time, ts, "simulate_batch")
     x0s = [None] * B if x0s is None else x0s
     x = np.stack([np.zeros(5 * n) if x0 is None else np.asarray(x0, float) for x0 in x0s])
     phi_of = _disturbance_batch([p.disturbance for p in plants], n)
