@@ -170,17 +170,8 @@ class Recorder:
 
 
 def segments_of(time, mask) -> list[list[float]]:
-    """[t_start, t_end] of the runs of True in ``mask`` (end = start of the next sample)."""
-    segs = []
+    """[t_start, t_end] (s) of the runs of True in ``mask`` (end = start of the next sample; one sample = one row)."""
+    time, mask = np.asarray(time, float), np.asarray(mask, bool)
     dt = float(time[1] - time[0]) if time.size > 1 else 0.0
-    k = 0
-    while k < mask.size:
-        if mask[k]:
-            j = k
-            while j + 1 < mask.size and mask[j + 1]:
-                j += 1
-            segs.append([float(time[k]), float(time[j] + dt)])
-            k = j + 1
-        else:
-            k += 1
-    return segs
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(int), [0]))))
+    return [[float(time[a]), float(time[b - 1] + dt)] for a, b in zip(edges[::2], edges[1::2])]

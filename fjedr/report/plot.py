@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.linearize import segments_of
 from ..core.params import ParamError
 from ..sim.loop import Result, controller_rows
 
@@ -89,14 +90,17 @@ def _controller_mask(res: Result) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------------ helpers
+def _finish_axes(ax, ylabel: str) -> None:
+    """The y label, a light grid and the legend of one panel of the overlay figures."""
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
 def saturated_segments(t: np.ndarray, u_unsat: np.ndarray, u_max: float) -> list[tuple[float, float]]:
     """Time intervals [t_a, t_b) over which the unclipped command exceeded u_max (one sample = one row)."""
     over = np.abs(np.asarray(u_unsat, float)) > u_max * (1 + 1e-12)
-    if not over.any():
-        return []
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], over.astype(int), [0]))))
-    return [(float(t[a]), float(t[b - 1]) + dt) for a, b in zip(edges[::2], edges[1::2])]
+    return [(a, b) for a, b in segments_of(t, over)]
 
 
 def shade_saturation(ax, segments, label: bool | str = True) -> None:
@@ -221,9 +225,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         for c, (label, r) in enumerate(runs):
             ax.plot(r.time, r.columns[f"theta[{j + 1}]"], color=f"C{c}", lw=1.0, label=f"{label}: theta[{j + 1}]")
         ax.plot(runs[0][1].time, runs[0][1].columns[f"theta_d[{j + 1}]"], "k--", lw=0.9, label=f"theta_d[{j + 1}]")
-        ax.set_ylabel("angle [rad]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        _finish_axes(ax, "angle [rad]")
     axs[0].set_title("Link angle theta (true) and reference theta_d")
     axs[-1].set_xlabel("time [s]")
     written += _finish(fig, out, "tracking", formats)
@@ -270,9 +272,7 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
                 off = " (off scale: clipped)" if md.min() < lo - pad or md.max() > hi + pad else ""
                 ax.plot(r.time, md, color=f"C{c}", ls="--", lw=0.8, label=f"{label}: theta_md[{j + 1}]{off}")
         ax.set_ylim(lo - pad, hi + pad)
-        ax.set_ylabel("motor angle [rad]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        _finish_axes(ax, "motor angle [rad]")
     axs[0].set_title("Motor angle theta_m (true, motor side) and its desired value theta_md, eq. (13)")
     axs[-1].set_xlabel("time [s]")
     written += _finish(fig, out, "motor", formats)
