@@ -53,7 +53,8 @@ from .core.argtypes import flag_errors
 from .core.basis import basis_at
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
 from .core.params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
-from .analysis.foreign import ForeignPlant, add_arguments as add_foreign_arguments, linear_check_foreign, tune_cases
+from .analysis.foreign import add_arguments as add_foreign_arguments, linear_check_foreign
+from .fmi.foreign import ForeignPlant, tune_cases
 from .core.controller import FatController, FatParams, load_controller
 from .core.params import MODELS_DIR, from_mapping
 from .core.plant import Plant
@@ -487,7 +488,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     The start is checked linearly too (``start_linear``), so that the written
     preset's margins can be shown next to the start's (:func:`compare_lines`).
     ``cases``: the plants to run on instead of :func:`make_cases` (e.g. a plant FMU's,
-    :func:`fjedr.analysis.foreign.tune_cases`).
+    :func:`fjedr.fmi.foreign.tune_cases`).
     """
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     start = dict(start)

@@ -1,7 +1,7 @@
 """Robustness campaigns on a plant FMU fjedr did not generate: its port map's parameters perturbed, run by cosim on dask.
 
-The black-box analysis and the FMU adapters are in :mod:`fjedr.analysis.foreign`; this module
-runs :func:`fjedr.analysis.foreign.perturbed_maps` through :func:`fjedr.fmi.cosim.cosim` on a
+The FMU adapters are in :mod:`fjedr.fmi.foreign`, the black-box analysis in :mod:`fjedr.analysis.foreign`; this module
+runs :func:`fjedr.fmi.foreign.perturbed_maps` through :func:`fjedr.fmi.cosim.cosim` on a
 dask cluster (:func:`fjedr.campaign.execute.cluster_client`) and writes the records.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import time as _time
 import traceback
 from pathlib import Path
 
-from ..analysis.foreign import perturbed_maps
+from ..fmi.foreign import perturbed_maps
 from ..core.acceptance import BOUNDS, violations
 from ..core.atomic import strict_json, write_json, write_text
 from ..errors import ParamError
