@@ -237,7 +237,7 @@ def test_cmd_cosim_reports_errors(fmu_dir, tmp_path, capsys):
 # --------------------------------------------------------------------------------------------- SSP files
 @pytest.mark.parametrize("loop", list(LOOPS))
 def test_shipped_ssd_matches_the_fmus(fmu_dir, loop):
-    """models/ssp/<loop>.ssd is what the built FMUs imply (regenerate: python -m fjedr.fmi.ssp --fmu-dir DIR)."""
+    """models/ssp/<loop>.ssd is what the built FMUs imply (regenerate: python -m fjedr.fmi.ssp_tool --fmu-dir DIR)."""
     assert shipped_ssd(loop).read_text() == ssd_text(default_loop_system(loop, fmu_dir))
 
 

@@ -157,7 +157,7 @@ def test_ssd_component_source_must_stay_inside(tmp_path):
 
 
 def test_ssd_file_size_limit_and_devices(tmp_path, monkeypatch):
-    import fjedr.fmi.ssp as ssp
+    import fjedr.fmi.ssd as ssp  # the SSD reader and its size limit
 
     monkeypatch.setattr(ssp, "MAX_SSD_BYTES", 100)
     with pytest.raises(ssp.SspError, match="larger than 100 bytes"):
