@@ -1,6 +1,6 @@
 """Gain assistant for the FAT controller: ``fjedr tune``.
 
-A tuned preset must meet the acceptance bounds of ``tests/test_presets.py`` (at
+A tuned preset must meet the acceptance bounds of ``tests/core/test_presets.py`` (at
 Ts = 10 ms, theta(0) = 0, 20 s, errors over 10-20 s): rms(e) <= 0.02 rad,
 max|e| <= 0.05 rad, command saturated in <= 5 % of the samples after 2 s, weights
 bounded; on perturbed plants (+-20 %) and with a constant disturbance of 10 % of

@@ -177,11 +177,11 @@ What the hosts do (each measured against `simulate` in the tests):
 
 | host | stepping order | loop delay | test |
 |---|---|---|---|
-| `fjedr cosim` (fmpy), default | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_cosim.py` |
-| `fjedr cosim --order jacobi` | Jacobi | one sample more: `simulate(delay=1)` | `tests/test_cosim.py` |
-| the C host of `tests/chost/` | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/test_c_host.py` |
-| libcosim (`libcosimpy`) | Jacobi (all FMUs step in parallel) | one sample more | `tests/test_independent_masters.py` |
-| `fmucontainer` container FMU | sequential or parallel, as built | as `simulate` / one sample more | `tests/test_independent_masters.py` |
+| `fjedr cosim` (fmpy), default | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/fmi/test_cosim.py` |
+| `fjedr cosim --order jacobi` | Jacobi | one sample more: `simulate(delay=1)` | `tests/fmi/test_cosim.py` |
+| the C host of `tests/chost/` | Gauss-Seidel, controller first | as `simulate` (bit for bit) | `tests/fmi/test_c_host.py` |
+| libcosim (`libcosimpy`) | Jacobi (all FMUs step in parallel) | one sample more | `tests/fmi/test_independent_masters.py` |
+| `fmucontainer` container FMU | sequential or parallel, as built | as `simulate` / one sample more | `tests/fmi/test_independent_masters.py` |
 | `ecos` | Jacobi | one sample more | not tested here (needs libtbb) |
 | Simulink / Dymola / OpenModelica | the block execution order | as `simulate` if the controller block runs first, else one sample more | not tested here |
 
@@ -235,7 +235,7 @@ by `FJEDR_LIBPYTHON`, the libpython of the interpreter that built the FMU, the s
 (`libpython3.X.so.1.0`) on the library search path.
 
 - **Python hosts** (fmpy, libcosimpy, `fjedr cosim`): nothing more; the host's interpreter
-  is used.  Tested by every FMU test (`tests/test_fmu_*.py`, `tests/test_cosim.py`).
+  is used.  Tested by every FMU test (`tests/build/test_fmu_*.py`, `tests/fmi/test_cosim.py`).
 - **C/C++ hosts on Linux** (OMSimulator, ecos, your own master): make numpy/scipy
   importable, nothing else:
 
@@ -245,7 +245,7 @@ by `FJEDR_LIBPYTHON`, the libpython of the interpreter that built the FMU, the s
   ```
 
   `.pth` files of that folder are read by the FMU (the `pin` wheel is found only through
-  `cmeel.pth`).  Tested by `tests/test_c_host.py`: a C99 host (`tests/chost/fjedr_host.c`,
+  `cmeel.pth`).  Tested by `tests/fmi/test_c_host.py`: a C99 host (`tests/chost/fjedr_host.c`,
   dlopen + the FMI 2.0 calls, every status checked) runs every shipped loop with exactly
   this environment, reproduces `fjedr.sim.loop.simulate` bit for bit, terminates, frees and
   exits 0, also with both FMUs freed and loaded again in one process.
@@ -300,8 +300,8 @@ A refused call leaves the instance usable (an FMI 2.0 host may retry from a save
 On Linux the loader gives these statuses: every call returns the worse of pythonfmu's
 status and the worst status the FMU logged during the call.  With logging off, messages
 are not kept: the Python-side queue is drained after every call and capped at
-`LOG_QUEUE_MAX` = 200 entries if a host never drains it.  `tests/test_fmu_status.py`
-checks every row from fmpy and from the C host; `tests/test_fuzz_fmi.py` runs random legal
+`LOG_QUEUE_MAX` = 200 entries if a host never drains it.  `tests/fmi/test_fmu_status.py`
+checks every row from fmpy and from the C host; `tests/fmi/test_fuzz_fmi.py` runs random legal
 and illegal call sequences on every FMU against this table (`FJEDR_FUZZ_EXAMPLES=500` for a
 longer run than CI's 12 per FMU).
 

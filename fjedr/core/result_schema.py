@@ -6,7 +6,7 @@ its unit and meaning.  :func:`fjedr.sim.loop.simulate`, the fmpy master
 :func:`fjedr.fmi.cosim.cosim`, libcosim (:func:`fjedr.fmi.cosim.run_libcosim`) and the
 container FMU (:func:`fjedr.fmi.cosim.run_container`) all write these names;
 ``summary.json`` carries the units (:func:`units_of`), and docs/cosim.md lists
-the table (``tests/test_result_schema.py`` checks that the docs and the table agree).
+the table (``tests/core/test_result_schema.py`` checks that the docs and the table agree).
 
 The FMUs name some quantities differently, for their own users:
 :data:`FMU_RENAMES` maps them to the result names, and :data:`FMU_DROPPED` lists

@@ -17,40 +17,19 @@ Sample k of each master's record is laid out as row k of ``simulate`` (see
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
+from masters import TS, libcosim, oracle
 
-from fjedr.core.controller import FatController
 from fjedr.fmi.cosim import build_container, run_container
-from fjedr.core.params import load_plant
-from fjedr.sim.loop import Result, simulate
+from fjedr.sim.loop import Result
 from fjedr.fmi.ssp import LOOPS, build_loop_ssp, loop_controller_params, loop_fmu_names, pack_ssp, read_ssd, shipped_ssd
 
-REPO = Path(__file__).resolve().parent.parent
-TS = 0.01
 TOL = 1e-9
 COMPARED = ("theta", "theta_m", "dtheta_m", "i_a", "u", "u_applied", "theta_d", "e", "eta_hat")
-
-
-def oracle(loop: str, stop_time: float, delay: int, params=None) -> Result:
-    plant = load_plant(loop)
-    params = params or loop_controller_params(loop)
-    return simulate(plant, FatController(params, plant.n, TS), stop_time=stop_time, ts=TS, delay=delay)
-
-
-def read_result(path: Path) -> Result:
-    with open(path / "result.csv", newline="") as fh:
-        rows = list(csv.reader(fh))
-    data = np.array([[float(x) for x in r] for r in rows[1:]])
-    return Result(data[:, 0], {name: data[:, j] for j, name in enumerate(rows[0][1:], start=1)})
 
 
 def diffs(res: Result, ref: Result, n: int) -> dict[str, float]:
@@ -64,17 +43,6 @@ def assert_matches(res: Result, ref: Result, n: int, label: str) -> None:
     assert d["theta"] <= TOL and d["theta_m"] <= TOL, d
     scale = {b: max(1.0, float(np.max(np.abs(ref.joint(b, n))))) for b in COMPARED}
     assert all(d[b] <= 1e-9 * scale[b] for b in COMPARED), d
-
-
-def libcosim(ssp: Path, stop_time: float, out: Path) -> Result:
-    """run_libcosim in a fresh Python process; the result comes back as result.csv."""
-    code = ("import sys; from fjedr.fmi.cosim import run_libcosim; from fjedr.sim.loop import write_result; "
-            "write_result(run_libcosim(sys.argv[1], float(sys.argv[2]), float(sys.argv[3])), sys.argv[4])")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-c", code, str(ssp), repr(stop_time), repr(TS), str(out)],
-                          capture_output=True, text=True, env=env)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return read_result(out)
 
 
 # --------------------------------------------------------------------------------------------- libcosim

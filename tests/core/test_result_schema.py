@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
-from test_independent_masters import libcosim, oracle, read_result
+from masters import libcosim, oracle, read_result
 
 from fjedr.fmi.cosim import build_container, cosim, run_container
 from fjedr.core.result_schema import COLUMNS, column_spec, markdown_table, ordered, result_column, units_of
 from fjedr.sim.loop import write_result
 from fjedr.fmi.ssp import build_loop_ssp, loop_fmu_names, shipped_ssd
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 LOOP, STOP, TS = "single_link_rig", 1.0, 0.01
 
 

@@ -16,7 +16,7 @@ from fjedr.core.params import MODELS_DIR, load_plant, load_toml
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "derivation.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "derivation.md"
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))
 OMEGA = 0.4 * math.pi
 

@@ -25,7 +25,7 @@ from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import fmu_parameter_values
 from observer_preset import observer_params
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 NS = (1, 2, 3)
 PLANT_OF_N = {1: "single_link_rig", 2: "two_link_planar", 3: "arm3"}
 _cache: dict = {}

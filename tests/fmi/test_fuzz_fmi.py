@@ -15,7 +15,7 @@ of the FMU's contract (docs/fmu.md, "FMU state, reset, errors"):
 - a state restores the mode and the inputs it was taken with.
 
 The host process survives every sequence.  CI runs ``FJEDR_FUZZ_EXAMPLES`` (default 12)
-sequences per FMU; a longer run: ``FJEDR_FUZZ_EXAMPLES=500 pytest tests/test_fuzz_fmi.py``.
+sequences per FMU; a longer run: ``FJEDR_FUZZ_EXAMPLES=500 pytest tests/fmi/test_fuzz_fmi.py``.
 """
 from __future__ import annotations
 
