@@ -60,8 +60,17 @@ def test_tuned_preset_is_model_free(model):
     assert all(np.all(np.asarray(getattr(p, k)) == 0.0) for k in ("D_hat0", "C_hat0", "g_hat0", "eta_hat0"))
 
 
-@pytest.mark.parametrize("delay", DELAYS)
-@pytest.mark.parametrize("model", TUNED)
+LONG = {"arm3"}
+"""Models whose 20 s loop is long (~5-10 s each here): in the fast suite only the nominal run at delay 0."""
+
+
+def fast_or_slow(models, delays, fast_delays=(0,)):
+    """(model, delay) pairs; the long models' pairs beyond ``fast_delays`` are marked slow (run with -m slow)."""
+    return [pytest.param(m, d, marks=pytest.mark.slow) if m in LONG and d not in fast_delays else (m, d)
+            for m in models for d in delays]
+
+
+@pytest.mark.parametrize("model, delay", fast_or_slow(TUNED, DELAYS))
 def test_tuned_preset_meets_the_tracking_bounds(model, delay):
     plant = load_plant(model)
     res = run(plant, "fat", delay)
@@ -69,8 +78,7 @@ def test_tuned_preset_meets_the_tracking_bounds(model, delay):
     assert violations(res.summary) == []
 
 
-@pytest.mark.parametrize("delay", DELAYS)
-@pytest.mark.parametrize("model", TUNED)
+@pytest.mark.parametrize("model, delay", fast_or_slow(TUNED, DELAYS, fast_delays=()))
 def test_tuned_preset_is_robust_bounded_sample(model, delay):
     """CI-sized sample, in this process: 4 (arm3: 2) perturbed plants and the disturbed nominal plant."""
     records = run_local(robustness_study(model, "fat", samples=CI_SAMPLE.get(model, 4), delay=delay))
