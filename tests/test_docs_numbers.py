@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -164,7 +164,7 @@ _THREE = ("rms {d0_j1_rms:.4f}/{d0_j2_rms:.4f}/{d0_j3_rms:.4f}, max {d0_j1_max:.
           "rms {d1_j1_rms:.4f}/{d1_j2_rms:.4f}/{d1_j3_rms:.4f}, max {d1_j1_max:.4f}/{d1_j2_max:.4f}/{d1_j3_max:.4f}")
 
 QUOTES = (
-    # README: the experiment of section 5 (fjedr reproduce)
+    # README (its results table) and docs/results.md: the experiment of section 5 (fjedr reproduce)
     Quote("README.md", "| tuned, model-free (`models/single_link_rig.fat.toml`) | zero | {j1_rms:.4f} | {j1_max:.4f} | "
           "{j1_umax:.2f} | {j1_sat:.1f} % | sampled loop at Ts = 10 ms stable along the trajectory (max spectral "
           "radius {rho:.4f}) |", "rig tuned"),
@@ -173,21 +173,21 @@ QUOTES = (
           "where the command saturates |", "rig paper"),
     Quote("README.md", "| g_hat0, eta_hat0 from the nominal model | {d0_j1_rms:.4f} | {d0_j1_max:.4f} | – | "
           "{d0_j1_sat:.1f} % | – |", "rig priors"),
-    Quote("README.md", "the S-loop pole K_D/D_i is about {ratio_sup} rad/s (D_i = D/(rK) = {D_i_sup} s² for the "
+    Quote("docs/results.md", "the S-loop pole K_D/D_i is about {ratio_sup} rad/s (D_i = D/(rK) = {D_i_sup} s² for the "
           "rig's plausible values), far above the Nyquist frequency π/Ts = {nyquist:.0f} rad/s", "rig paper S-loop"),
-    Quote("README.md", "(rms {j1_rms:.2f} rad)", "rig paper"),
-    # README: all tuned presets, nominal and robustness, delay 0 · delay 1
-    Quote("README.md", "| `single_link_rig` (paper's) | off | " + _D + " |", "rig nominal"),
-    Quote("README.md", "| `quanser_rotflex` (paper's) | on (`regressor = \"desired\"`) | " + _D + " |",
+    Quote("docs/results.md", "(rms {j1_rms:.2f} rad)", "rig paper"),
+    # docs/results.md (moved from the README): all tuned presets, nominal and robustness, delay 0 · delay 1
+    Quote("docs/results.md", "| `single_link_rig` (paper's) | off | " + _D + " |", "rig nominal"),
+    Quote("docs/results.md", "| `quanser_rotflex` (paper's) | on (`regressor = \"desired\"`) | " + _D + " |",
           "quanser nominal"),
-    Quote("README.md", "| joint 2 (`\"desired\"`) | " + _TWO + " |", "two_link nominal", slow=True),
-    Quote("README.md", "checked like the others) | off | " + _THREE + " |", "arm3 nominal", slow=True),
-    Quote("README.md", "| " + _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `quanser_rotflex`", "rig robustness",
+    Quote("docs/results.md", "| joint 2 (`\"desired\"`) | " + _TWO + " |", "two_link nominal", slow=True),
+    Quote("docs/results.md", "checked like the others) | off | " + _THREE + " |", "arm3 nominal", slow=True),
+    Quote("docs/results.md", "| " + _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `quanser_rotflex`", "rig robustness",
           slow=True),
-    Quote("README.md", _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `two_link_planar`", "quanser robustness",
+    Quote("docs/results.md", _D.replace("j1_", "all_") + " | {sat:.0f} % |\n| `two_link_planar`", "quanser robustness",
           slow=True),
-    Quote("README.md", "| " + _TWO_ROBUST + " | {sat:.0f} % |", "two_link robustness", slow=True),
-    Quote("README.md", "seeds 1–4 only: " + _THREE, "arm3 robustness, seeds 1-4", slow=True),
+    Quote("docs/results.md", "| " + _TWO_ROBUST + " | {sat:.0f} % |", "two_link robustness", slow=True),
+    Quote("docs/results.md", "seeds 1–4 only: " + _THREE, "arm3 robustness, seeds 1-4", slow=True),
     # docs/analysis.md
     Quote("docs/analysis.md", "{lines}", "rig paper verdict"),
     Quote("docs/analysis.md", "the verdict is \"{verdict}\", the continuous model's max Re(eig) is {max_re:.3g} 1/s, "
@@ -198,6 +198,8 @@ QUOTES = (
     # docs/cosim.md
     Quote("docs/cosim.md", "({j1_rms:.4f} / {j1_max:.4f} rad on the paper case)", "rig tuned"),
 )
+QUOTES += tuple(replace(q, file="docs/results.md") for q in QUOTES if q.file == "README.md")
+"""docs/results.md repeats the README's results table: both copies are checked."""
 
 
 def _norm(text: str) -> str:

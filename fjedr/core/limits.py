@@ -6,7 +6,7 @@ bounded here.  A request beyond a limit raises :class:`LimitError` (a
 :class:`fjedr.core.params.ParamError`: one line naming the input, the value, the limit
 and why; exit code 2 on the command line) before any work is done.
 
-The same numbers are listed in the README ("Limits and exit codes").
+The same numbers are listed in docs/limits.md.
 """
 from __future__ import annotations
 
