@@ -21,24 +21,38 @@ from .lqg import LqgController, load_lqg, nominal_plant
 from .baseline import BaselineController, load_baseline
 from .controller import FatController, load_controller
 
-__all__ = ["controller_file", "make_controller", "CONTROLLER_NAMES"]
+__all__ = ["controller_file", "make_controller", "preset_file", "PAPER_PRESET", "CONTROLLER_NAMES"]
 
 CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper", "lqg")
+
+
+PAPER_PRESET = MODELS_DIR / "fat_paper.toml"
+"""The FAT preset with the paper's gains (eqs. 39-40)."""
+
+
+def preset_file(plant_name: str, kind: str = "fat") -> Path | None:
+    """The shipped preset ``models/<plant_name>.<kind>.toml`` (kind: fat, fat_priors, baseline), None if there is none.
+
+    The one place a plant's preset is looked up (the CLI's ``--controller``, the controller FMU's
+    defaults, the SSP loops).
+    """
+    p = MODELS_DIR / f"{plant_name}.{kind}.toml"
+    return p if p.exists() else None
 
 
 def controller_file(spec: str, plant: PlantParams) -> Path | None:
     """The preset file a controller spec refers to (None: built-in defaults)."""
     if spec == "baseline":
-        p = MODELS_DIR / f"{plant.name}.baseline.toml"
-        return p if p.exists() else None
+        return preset_file(plant.name, spec)
     if spec in ("fat", "fat_priors", "lqg"):
-        p = MODELS_DIR / f"{plant.name}.{spec}.toml"
-        if not p.exists():
+        p = preset_file(plant.name, spec)
+        if p is None:
             what = "LQG preset" if spec == "lqg" else f"tuned FAT preset {spec!r}"
-            raise ParamError(p, "<file>", spec, f"no {what} for plant {plant.name!r}")
+            raise ParamError(MODELS_DIR / f"{plant.name}.{spec}.toml", "<file>", spec,
+                             f"no {what} for plant {plant.name!r}")
         return p
     if spec == "paper":
-        return MODELS_DIR / "fat_paper.toml"
+        return PAPER_PRESET
     p = Path(spec)
     if not p.exists():
         raise ParamError(spec, "--controller", spec,

@@ -14,20 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, run_cli
+from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, plant_variant, run_cli
 from fjedr.core.params import MODELS_DIR
 
 SIM = ["simulate", "--stop-time", "0.1"]
-
-
-def plant_variant(tmp_path, stem, edit, name="variant.toml") -> Path:
-    """models/<stem>.toml with ``edit(text)`` applied, written to tmp_path (URDFs copied along)."""
-    text = (MODELS_DIR / f"{stem}.toml").read_text()
-    for urdf in MODELS_DIR.glob("*.urdf"):
-        (tmp_path / urdf.name).write_bytes(urdf.read_bytes())
-    p = tmp_path / name
-    p.write_text(edit(text))
-    return p
 
 
 def arm3_with_two_joints(text: str) -> str:
@@ -141,7 +131,8 @@ def test_runaway_stops_the_run_with_time_state_and_reason(tmp_path, capsys):
                                                                   flags=re.M))
     rc, _, err = run_cli(["simulate", "--plant", str(p), "--controller", "paper", "--stop-time", "2",
                           "--out", str(tmp_path / "o")], capsys)
-    assert_one_line_error(rc, err, "run stopped at t =", "plausible bound", "state: theta[1]=")
+    # a runaway is a failed run (fjedr.errors.RunError): exit 1, one line
+    assert_one_line_error(rc, err, "run stopped at t =", "plausible bound", "state: theta[1]=", code=1)
     assert not (tmp_path / "o" / "summary.json").exists()
 
 
