@@ -256,7 +256,7 @@ def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, tmp_pa
     n = plant.n
     ctrl, _, _ = make_controller("fat", plant, 0.01)
     bound = bindings_for(fmus / f"fjedr_controller_native_n{n}.fmu", {"Ts": 0.01, **fmu_parameter_values(ctrl.params)})
-    exe = compile_executable([Path(__file__).parent / "chost" / "fjedr_host3.c"], tmp_path / "host3",
+    exe = compile_executable([Path(__file__).parents[1] / "chost" / "fjedr_host3.c"], tmp_path / "host3",
                              include=[fmi_headers_dir()], libs=("dl",))
     args, mds = [], {}
     for role, name in (("c", f"fjedr_controller_native3_n{n}"), ("p", f"fjedr_plant_native3_{model}")):

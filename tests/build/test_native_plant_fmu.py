@@ -24,7 +24,7 @@ from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 MODELS = native_plant_models()
 TOL_THETA = 1e-12
 _cache: dict = {}

@@ -20,7 +20,7 @@ from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 from fjedr.campaign.study import load_study
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CLOSED_FORM = [m for m in shipped_plant_models() if load_plant(m).kind != "urdf"]
 PRESETS = ("fat", "fat_priors", "paper")
 

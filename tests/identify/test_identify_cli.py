@@ -194,9 +194,9 @@ def test_the_foreign_c_plant_fmu_identified_from_its_log_tuned_and_cosimulated(f
     from fjedr.fmi.cosim import cosim
     from fjedr.core.params import MODELS_DIR
     from fjedr.core.presets import make_controller
-    from fjedr.ssp import fmu_parameter_values
+    from fjedr.fmi.ssp import fmu_parameter_values
 
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(Path(__file__).parents[1]))
     from foreign.build import build_c_rig
 
     c_fmu, c_map = build_c_rig(tmp_path / "c"), MODELS_DIR / "maps" / "c_rig.toml"
