@@ -757,9 +757,8 @@ class FatController:
         if first:
             return o["eta_obs"], dict(o, theta_m_prev=theta_m.copy())
         dthm = filtered_derivative(theta_m, o["theta_m_prev"], o["dtheta_m_est"], self._tau_m, self._ts_1)
-        # the first velocity estimate (k = 1) has no predecessor: its derivative starts at 0
-        ddthm = (filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta, self._ts_1)
-                 if self._k > 1 else np.zeros(self.n))
+        # the velocity estimate of sample 0 is 0 (y_0 = 0, as for every differentiator), so is its derivative
+        ddthm = filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta, self._ts_1)
         eta_obs, lowpass = eta_observer(o["u_prev"], dthm, ddthm, o["eta_hat_prev"], o["lowpass"],
                                         self.gains.Kb_hat, self._Tm_hat, self._tau_eta, self._ts_1)
         return eta_obs, dict(o, theta_m_prev=theta_m.copy(), dtheta_m_est=dthm, ddtheta_m_f=ddthm, lowpass=lowpass,

@@ -133,9 +133,8 @@ class FatBatch:
             o = self._obs
             if not first:
                 dthm = filtered_derivative(theta_m, o["theta_m_prev"], o["dtheta_m_est"], self._tau_m, self._ts_1)
-                if self._k > 1:
-                    o["ddtheta_m_f"] = filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta,
-                                                           self._ts_1)
+                o["ddtheta_m_f"] = filtered_derivative(dthm, o["dtheta_m_est"], o["ddtheta_m_f"], self._tau_eta,
+                                                       self._ts_1)
                 o["dtheta_m_est"] = dthm
                 o["eta_obs"], o["lowpass"] = eta_observer(o["u_prev"], dthm, o["ddtheta_m_f"], o["eta_hat_prev"],
                                                           o["lowpass"], self.Kb_hat, self._Tm_hat, self._tau_eta,

@@ -351,10 +351,9 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
             if (!first) {
                 const double dthm = filtered_derivative(theta_m[j], c->obs[FAT_O_THETA_M_PREV][j],
                                                         c->obs[FAT_O_DTHETA_M_EST][j], p->tau_m, p->ts);
-                /* the first velocity estimate (k = 1) has no predecessor: its derivative starts at 0 */
-                const double ddthm = c->k > 1 ? filtered_derivative(dthm, c->obs[FAT_O_DTHETA_M_EST][j],
-                                                                    c->obs[FAT_O_DDTHETA_M_F][j], p->tau_eta, p->ts)
-                                              : 0.0;
+                /* the velocity estimate of sample 0 is 0 (y_0 = 0, as for every differentiator) */
+                const double ddthm = filtered_derivative(dthm, c->obs[FAT_O_DTHETA_M_EST][j],
+                                                         c->obs[FAT_O_DDTHETA_M_F][j], p->tau_eta, p->ts);
                 const double eps = c->obs[FAT_O_U_PREV][j] - p->Kb_hat[j] * dthm - c->obs[FAT_O_ETA_HAT_PREV][j];
                 const double lowpass = (p->tau_eta * c->obs[FAT_O_LOWPASS][j] + p->ts * eps) / (p->tau_eta + p->ts);
                 obs[FAT_O_DTHETA_M_EST][j] = dthm;
