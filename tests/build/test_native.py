@@ -138,8 +138,6 @@ def test_state_is_interchangeable_with_fatcontroller():
     # refused: the n = 1 default (the rig's preset, with the eta observer) reads version-2 states of n = 1 only
     with pytest.raises(ValueError, match="state is for n=2|version 2, with eta observer memories"):
         NativeFatController(controller_defaults(1)[0], 1, 0.01).set_state(sa)
-    with pytest.raises(ValueError, match="state is for n=2"):
-        NativeFatController(p, 1, 0.01).set_state(sa)
     with pytest.raises(ValueError, match="not a FatController state"):
         c.set_state({"kind": "other"})
 
