@@ -16,7 +16,7 @@ import fjedr
 def test_from_a_model_name_to_the_margins_of_the_linearised_loop():
     a = fjedr.analyze("single_link_rig", stop_time=2.0, points=3)
     t = a.times[-1]
-    gm, pm, *_ = ct.stability_margins(a.loop_transfer(t))        # L = -K P at t, python-control's convention
+    gm, pm, *_ = ct.stability_margins(a.loop_transfer(t))  # L = -K P at t, python-control's convention
     point = a["points"][-1]
     assert gm == pytest.approx(point["gm"], rel=1e-6) and pm == pytest.approx(point["pm"], rel=1e-6)
     assert 1.5 < gm < 100 and 30 < pm < 90                        # the tuned preset has real margins (observer preset: gm 21.5)
@@ -34,7 +34,7 @@ def test_analysis_systems_agree_with_its_json(analysis):
         assert np.abs(np.linalg.eigvals(sd.A)).max() == pytest.approx(p["spectral_radius"], rel=1e-12)
         loop = analysis.loop(t)
         assert loop.isctime() and np.linalg.eigvals(loop.A).real.max() == pytest.approx(p["max_real_eig"], rel=1e-6)
-        gmd, pmd, *_ = ct.stability_margins(analysis.sampled_loop_transfer(t))
+        gmd, pmd, *_ = ct.stability_margins(analysis.sampled_loop_transfer(t), method="frd")
         assert gmd == pytest.approx(p["gm_sampled"], rel=1e-5) and pmd == pytest.approx(p["pm_sampled"], rel=1e-5)
 
 

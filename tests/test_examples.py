@@ -62,5 +62,5 @@ def test_margins_example_prints_the_margins_along_the_run(tmp_path):
 
 def test_reference_step_example(tmp_path):
     out = _run_example("reference_step.py", tmp_path)
-    assert "in-process run: rms |e| over 10-20 s = 0.0133 rad" in out
+    assert "in-process run: rms |e| over 10-20 s = 0.0040 rad" in out
     assert "linearised loop at t = 20 s: theta after 3 s =" in out

@@ -116,6 +116,33 @@ def _first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"[:300]
 
 
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""The fjedr package this process runs (the folder holding ``fjedr/__init__.py``)."""
+
+
+@contextlib.contextmanager
+def _workers_import_this_fjedr():
+    """While the block starts worker processes, ``sys.path`` holds no other copy of fjedr.
+
+    A pythonfmu FMU instantiated in this process (a co-simulation, an FMU check) puts its
+    extracted ``resources`` folder, which bundles a copy of fjedr, at the front of
+    ``sys.path``.  Spawned dask workers inherit ``sys.path``: they would unpickle the
+    campaign's tasks with that copy (it has no ``fmu_src/`` and is deleted with the FMU),
+    every task would fail to deserialize and the campaign would wait for ever.
+    """
+    before = list(sys.path)
+
+    def other_copy(entry: str) -> bool:
+        pkg = Path(entry or ".") / "fjedr"
+        return (pkg / "__init__.py").is_file() and pkg.resolve() != PACKAGE_DIR
+
+    sys.path[:] = [p for p in before if not other_copy(p)]
+    try:
+        yield
+    finally:
+        sys.path[:] = before
+
+
 def _client(scheduler: str | None, workers: int, scratch_parent: Path):
     """(client, cluster or None, private scratch folder or None); :class:`ClusterError` if there is none."""
     import dask
@@ -136,9 +163,10 @@ def _client(scheduler: str | None, workers: int, scratch_parent: Path):
         # no dashboard; the scheduler's HTTP endpoint on a free port rather than a shared fixed one
         # a run's failure is stored with its reason; what the workers log (e.g. a heartbeat lost while the
         # cluster shuts down) is kept to critical messages
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch),
-                               silence_logs=logging.CRITICAL)
+        with _workers_import_this_fjedr():
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   scheduler_kwargs={"dashboard_address": ":0"}, local_directory=str(scratch),
+                                   silence_logs=logging.CRITICAL)
         return Client(cluster), cluster, scratch
     except Exception as exc:  # noqa: BLE001 - whatever stopped a worker or the scheduler from starting
         if cluster is not None:

@@ -7,10 +7,10 @@ delay asked for (:func:`fjedr.sim.loop.simulate`'s ``delay``):
 
 ============================  ==========================================================
 as shipped                    the preset file itself
-frozen adaptation             every Q = 1e30: the weights stay at their start values
+frozen adaptation             every Q = 1e12: the weights stay at their start values
 zero priors                   D_hat0 = C_hat0 = g_hat0 = eta_hat0 = 0 (the paper's start)
-only g learns                 Q of the other three terms = 1e30 (likewise for eta, D/C)
-no D/C learning               Q_D = Q_C = 1e30, the rest as shipped
+only g learns                 Q of the other three terms = 1e12 (likewise for eta, D/C)
+no D/C learning               Q_D = Q_C = 1e12, the rest as shipped
 paper regressor               ``regressor = "measured"`` (dv, v of eq. (7)), the rest as shipped
                               (only when the preset uses ``"desired"``)
 no motor model                ``Tm_hat = 0``: the observer's nominal motor is its back-EMF alone and
@@ -24,8 +24,9 @@ lqg (model-based peer)        the LQG of ``models/<plant>.lqg.toml``, designed f
                               (only if it exists; docs/lqg.md)
 ============================  ==========================================================
 
-A Q of 1e30 makes the rate of every weight at least 1e28 times smaller than with
-the shipped Q, i.e. that term does not learn within a run.  Each variant is run on the
+A Q of 1e12 (the largest magnitude a parameter may have, :data:`fjedr.core.limits.MAX_MAGNITUDE`)
+makes the rate of every weight at least 1e6 times smaller than with the shipped Q (at most 1e6), i.e.
+that term does not learn within a run.  Each variant is run on the
 nominal plant and, beside it, with the time-varying voltage disturbance
 :data:`DISTURBANCE` (phi(t) = 10 % of u_max, sinusoid at 1 Hz, eq. (3)): the
 columns ``rms_error_phi``, ``max_abs_error_phi`` and ``meets_bounds_phi``.  The table has one row
@@ -47,6 +48,7 @@ from ..core.acceptance import violations
 from ..core.argtypes import flag_errors
 from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 from ..core.controller import FatController, load_controller
+from ..core.limits import MAX_MAGNITUDE
 from ..core.presets import controller_file, make_controller
 from ..sim.loop import sample_count, simulate
 from ..tuning import parse_delays
@@ -54,8 +56,8 @@ from ..tuning import parse_delays
 __all__ = ["FROZEN_Q", "LEARNING", "DISTURBANCE", "disturbed", "variants", "run_variant", "ablate", "markdown_table", "write_ablation",
            "add_ablate_arguments", "cmd_ablate"]
 
-FROZEN_Q = 1e30
-"""Learning weight that stands for "this term does not learn" (rates divided by 1e30)."""
+FROZEN_Q = MAX_MAGNITUDE
+"""Learning weight that stands for "this term does not learn" (rates divided by 1e12)."""
 LEARNING = {"g": ("Q_g",), "eta": ("Q_eta",), "D/C": ("Q_D", "Q_C")}
 """The learning terms of the FAT controller and their learning-weight keys."""
 PRIOR_KEYS = ("D_hat0", "C_hat0", "g_hat0", "eta_hat0")

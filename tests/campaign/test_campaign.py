@@ -174,3 +174,23 @@ def test_cli_exit_codes_0_all_within_bounds_1_violations(client, tmp_path, capsy
     assert "fat" in capsys.readouterr().out
     assert main([*run, "--relax", "1", "--out", str(tmp_path / "b")]) == 1
     assert "violation" in capsys.readouterr().out
+
+
+def test_workers_import_this_fjedr_not_a_copy_that_an_fmu_put_on_sys_path(tmp_path):
+    """A pythonfmu FMU instantiated in the host puts its resources (with a fjedr copy) first on sys.path."""
+    import csv
+    import subprocess
+    import sys
+
+    copy = tmp_path / "resources" / "fjedr"
+    copy.mkdir(parents=True)
+    (copy / "__init__.py").write_text('raise ImportError("a copy of fjedr bundled in an FMU\'s resources")\n')
+    argv = ["campaign", "--samples", "1", "--stop-time", "0.2", "--disturbance", "0", "--no-figures",
+            "--no-progress", "--workers", "1", "--out", str(tmp_path / "out")]
+    script = (f"import sys, fjedr.cli; sys.path.insert(0, {str(copy.parent)!r}); "
+              f"sys.exit(fjedr.cli.main({argv!r}))")
+    # before the fix the worker failed to unpickle every task and the campaign waited for ever
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert proc.returncode in (0, 1) and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    rows = list(csv.DictReader(open(tmp_path / "out" / "campaign.csv", newline="")))
+    assert len(rows) == 2 and all(r["status"] in ("ok", "violation") for r in rows), rows

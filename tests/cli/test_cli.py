@@ -169,7 +169,7 @@ def test_every_command_with_a_controller_defaults_to_fat():
     with_ctrl = [c for c in sub.choices if "controller" in _defaults(c) and c != "cosim"]   # cosim takes an FMU
     assert {"simulate", "analyze", "campaign"} <= set(with_ctrl)
     assert {c: _defaults(c)["controller"] for c in with_ctrl} == {c: "fat" for c in with_ctrl}
-    assert "default: fat" in sub.choices["simulate"].format_help().replace("\n", " ").replace("  ", " ")
+    assert "default: fat" in " ".join(sub.choices["simulate"].format_help().split())
 
 
 def test_version(capsys):

@@ -52,7 +52,7 @@ def test_ablate_on_the_rig_writes_the_table(tmp_path, capsys):
     assert shipped["meets_bounds"] == str(not violations(s))
     # frozen adaptation of a zero-prior preset: no weight moves measurably
     frozen = rows[labels.index("frozen adaptation")]
-    assert float(frozen["max_weight_norm"]) < 1e-20
+    assert float(frozen["max_weight_norm"]) < 1e-9    # Q = 1e12: rates ~1e-12 of a unit Q (learning: ~1)
     # the paper gains do not meet the bounds on the rig, and the table says so
     assert rows[labels.index("paper gains")]["meets_bounds"] == "False"
     # the model-based peer meets them nominally
