@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -33,13 +34,24 @@ def _declare_units(xml: str) -> str:
     return xml.replace("<LogCategories>", _UNIT_DEFINITIONS + "<LogCategories>", 1)
 
 
-def build_modelica_rig(out_dir: Path) -> Path:
-    """The pythonfmu plant with Modelica-style names (no state get/set), in ``out_dir``."""
-    from pythonfmu.builder import FmuBuilder
+def _pythonfmu_build(script: Path, out_dir: Path, project_files=()) -> Path:
+    """``FmuBuilder.build_FMU`` in a fresh Python, as an exporter runs it.
 
+    Not in the test process: a pythonfmu FMU instantiated there earlier put its resources
+    folder, with a pythonfmu copy that has no binaries, first on ``sys.path``.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fmu = Path(FmuBuilder.build_FMU(HERE / "modelica_rig_plant.py", dest=out_dir))
+    code = ("import sys; from pythonfmu.builder import FmuBuilder; "
+            "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=set(sys.argv[3:])))")
+    proc = subprocess.run([sys.executable, "-c", code, str(script), str(out_dir), *map(str, project_files)],
+                          capture_output=True, text=True, check=True)
+    return Path(proc.stdout.strip().splitlines()[-1])
+
+
+def build_modelica_rig(out_dir: Path) -> Path:
+    """The pythonfmu plant with Modelica-style names (no state get/set), in ``out_dir``."""
+    fmu = _pythonfmu_build(HERE / "modelica_rig_plant.py", out_dir)
     with zipfile.ZipFile(fmu) as z:
         entries = {i.filename: z.read(i.filename) for i in z.infolist()}
     entries["modelDescription.xml"] = _declare_units(entries["modelDescription.xml"].decode()).encode()
@@ -51,12 +63,7 @@ def build_modelica_rig(out_dir: Path) -> Path:
 
 def build_own_names_rig(out_dir: Path) -> Path:
     """The same pythonfmu rig with fjedr's own port names (u[1], theta[1], theta_m[1]), in ``out_dir``."""
-    from pythonfmu.builder import FmuBuilder
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return Path(FmuBuilder.build_FMU(HERE / "own_names_plant.py", dest=out_dir,
-                                     project_files={HERE / "modelica_rig_plant.py"}))
+    return _pythonfmu_build(HERE / "own_names_plant.py", out_dir, [HERE / "modelica_rig_plant.py"])
 
 
 def build_c_rig(out_dir: Path) -> Path:
