@@ -28,6 +28,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ..build.native.engine import native_supported, simulate_native
 from ..core.acceptance import BOUNDS
 from ..core.argtypes import flag_errors
 from ..core.controller import FatController, load_controller
@@ -38,7 +39,7 @@ from ..sim.loop import simulate
 from ..tuning import DEFAULT_KEYS, TUNE_FLAGS, format_preset, parse_delays, search
 from .study import check_sample_count, load_study, sample_plant, sample_x0
 
-__all__ = ["TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
+__all__ = ["ENGINES", "TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
            "TRANSIENT"]
 
 TRANSIENT = ((0.05, 3.0), (0.02, 6.0))
@@ -86,29 +87,44 @@ def transient_times(res, thresholds=TRANSIENT) -> list[float]:
     return out
 
 
-def run_ratios(table: dict, ts: TrainingSet, delay: int = 0):
+ENGINES = ("batch", "native")
+"""How :func:`run_ratios` runs the training plants: numpy (batched where it can) or the C loop engine."""
+
+
+def _one_run(engine: str, plant, ctrl, st, x0, delay: int):
+    """One loop of a training plant, None if it diverges or raises (the per-run path of :func:`run_ratios`)."""
+    native = engine == "native" and native_supported(plant, ctrl) is None
+    try:
+        if native:
+            return simulate_native(plant, ctrl, st.stop_time, st.ts, x0=x0, delay=delay)
+        return simulate(plant, ctrl, st.stop_time, st.ts, x0=x0, delay=delay)
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
+def run_ratios(table: dict, ts: TrainingSet, delay: int = 0, engine: str = "batch"):
     """Run ``table`` on every training plant at ``delay``: (ratios m_i, Result or None per plant).
 
-    Batched where :func:`fjedr.batch.batch_key` allows, else the per-run loop; a run
-    that diverges or raises has m_i = 10.  Gains the controller refuses raise ParamError.
+    ``engine = "batch"``: batched where :func:`fjedr.sim.batch.batch_key` allows, else the per-run
+    loop; ``"native"``: the C loop engine (:func:`fjedr.build.native.engine.simulate_native`,
+    equal to the in-process loop to 1e-12 rad) for every plant it runs, else the per-run loop.
+    A run that diverges or raises has m_i = 10.  Gains the controller refuses raise ParamError.
     """
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r}: must be one of {', '.join(ENGINES)}")
     st = ts.study
     data = {k: v for k, v in table.items() if k != "controller"}
     ctrls = [FatController(load_controller(data, p.n, r=p.joint.r, u_max=p.joint.u_max), p.n, st.ts)
              for p in ts.plants]
     groups: dict = {}
     for i, (p, c) in enumerate(zip(ts.plants, ctrls)):
-        groups.setdefault(batch_key(p, c, st.ts, delay), []).append(i)
+        groups.setdefault(batch_key(p, c, st.ts, delay) if engine == "batch" else None, []).append(i)
     results: list = [None] * len(ts.plants)
     with np.errstate(all="ignore"):
         for key, idx in groups.items():
             if key is None:
                 for i in idx:
-                    try:
-                        results[i] = simulate(ts.plants[i], ctrls[i], st.stop_time, st.ts, x0=ts.x0s[i],
-                                              delay=delay)
-                    except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-                        results[i] = None
+                    results[i] = _one_run(engine, ts.plants[i], ctrls[i], st, ts.x0s[i], delay)
                 continue
             out = simulate_batch([ts.plants[i] for i in idx], [ctrls[i] for i in idx], st.stop_time, st.ts,
                                  x0s=[ts.x0s[i] for i in idx], delay=delay)
@@ -118,7 +134,7 @@ def run_ratios(table: dict, ts: TrainingSet, delay: int = 0):
     return ratios, results
 
 
-def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1)) -> dict:
+def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1), engine: str = "batch") -> dict:
     """The cost J of the module docstring for ``table`` over the training set at every delay.
 
     Returns ``total`` (J), ``ratios`` (delays x plants), ``pass_rate`` (share of runs
@@ -126,7 +142,7 @@ def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1)) -> 
     delay, s), ``complete`` (True).  Refused gains cost 1e3.
     """
     try:
-        runs = [run_ratios(table, ts, d) for d in delays]
+        runs = [run_ratios(table, ts, d, engine) for d in delays]
     except ParamError:
         return {"total": 1e3, "ratios": None, "pass_rate": 0.0, "transient": None, "complete": True}
     m = np.stack([r[0] for r in runs])
@@ -140,10 +156,10 @@ def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1)) -> 
 
 def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100, train_seed: int | None = None,
                train_samples: int = 32, delays: Sequence[int] = (0, 1), step: float = 0.3,
-               validate: bool = True, log: Callable[[str], None] | None = None) -> dict:
+               validate: bool = True, log: Callable[[str], None] | None = None, engine: str = "batch") -> dict:
     """Nelder-Mead (:func:`fjedr.tuning.search`) over ``keys`` minimising :func:`study_cost` on a training sample.
 
-    ``train_seed`` defaults to the study's seed + 1000.  With ``validate`` the written
+    ``train_seed`` defaults to the study's seed + 1000; ``engine`` runs the loops (:data:`ENGINES`).  With ``validate`` the written
     gains and the start are run on the study as written (its own seed and sample
     count) at every delay: ``validation`` holds their pass rates per delay.
     """
@@ -157,13 +173,13 @@ def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100,
     log(f"tune: study {study.name}: {len(ts.plants)} training plants (seed {seed}) x delays "
         f"{','.join(map(str, delays))}, at most {max_evals} evaluations")
     s = search(start, (), keys, max_evals, study.ts, study.stop_time, step, log=log,
-               evaluator=lambda t: study_cost(t, ts, delays))
+               evaluator=lambda t: study_cost(t, ts, delays, engine))
     out = {"search": s, "table": s["table"], "result": s["result"], "start_result": s["start_result"],
            "train_seed": seed, "train_samples": len(ts.plants), "delays": tuple(delays), "validation": None}
     if validate:
         full = training_set(study, study.seed, study.samples_count) if study.samples_count else ts
         out["validation"] = {
-            label: {d: float(np.mean(run_ratios(t, full, d)[0] <= 1.0)) for d in delays}
+            label: {d: float(np.mean(run_ratios(t, full, d, engine)[0] <= 1.0)) for d in delays}
             for label, t in (("start", start), ("written", s["table"]))}
         out["validation_samples"] = len(full.plants)
     log(f"tune: done in {time.time() - t0:.0f} s")
