@@ -644,6 +644,9 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --study: plants drawn for the search (default: 32)")
     parser.add_argument("--train-seed", type=int, default=None,
                         help="with --study: seed of the training sample (default: the study's seed + 1000)")
+    parser.add_argument("--engine", choices=("batch", "native"), default="batch",
+                        help="with --study: batch (numpy, batched where it can) | native (the C loop engine, "
+                             "the same runs ~25x faster on two_link_planar) (default: batch)")
     parser.add_argument("--start", default=None,
                         help="start preset: fat | paper | TOML file (default: fat if the plant has a tuned "
                              "preset, else paper)")

@@ -220,7 +220,7 @@ def cmd_tune_study(args) -> int:
     with flag_errors(TUNE_FLAGS):
         delays = parse_delays(args.delay if args.delay != "0" else "0,1")
         out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
-                         train_samples=args.train_samples, delays=delays)
+                         train_samples=args.train_samples, delays=delays, engine=args.engine)
     table = dict(out["table"], name=f"{plant.name}_fat",
                  description=f"FAT preset for {plant.name}, tuned against the study {study.name} (fjedr tune --study)")
     out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
@@ -230,6 +230,8 @@ def cmd_tune_study(args) -> int:
         cmd += ["--train-seed", str(args.train_seed)]
     if args.keys != ",".join(DEFAULT_KEYS):
         cmd += ["--keys", args.keys]
+    if args.engine != "batch":
+        cmd += ["--engine", args.engine]
     cmd += ["--out", str(out_path)]
     text = format_preset(table, _header(out, study, shlex.join(cmd), spec))
     try:
