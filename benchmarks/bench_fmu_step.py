@@ -96,7 +96,7 @@ class Instance:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        from fjedr.fmi.cosim import guard_pythonfmu
+        from fjedr.fmi.slave import guard_pythonfmu
 
         self.md = read_model_description(str(path), validate=False)
         self.dir = extract(str(path))

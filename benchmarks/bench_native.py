@@ -52,7 +52,7 @@ def _instance_with(path: Path, start: dict) -> Instance:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from fjedr.fmi.cosim import guard_pythonfmu, is_pythonfmu
+    from fjedr.fmi.slave import guard_pythonfmu, is_pythonfmu
 
     inst = Instance.__new__(Instance)
     inst.md = read_model_description(str(path), validate=False)

@@ -33,7 +33,7 @@ def read_result(path: Path) -> Result:
 
 def libcosim(ssp: Path, stop_time: float, out: Path) -> Result:
     """run_libcosim in a fresh Python process; the result comes back as result.csv."""
-    code = ("import sys; from fjedr.fmi.cosim import run_libcosim; from fjedr.sim.loop import write_result; "
+    code = ("import sys; from fjedr.fmi.external import run_libcosim; from fjedr.sim.loop import write_result; "
             "write_result(run_libcosim(sys.argv[1], float(sys.argv[2]), float(sys.argv[3])), sys.argv[4])")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-c", code, str(ssp), repr(stop_time), repr(TS), str(out)],

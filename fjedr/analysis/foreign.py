@@ -42,7 +42,7 @@ import numpy as np
 from ..build.fmu_build import controller_defaults
 from ..core.atomic import write_json
 from ..core.controller import FatController, load_controller
-from ..fmi.cosim import CosimError
+from ..fmi.slave import CosimError
 from ..fmi.foreign import FmuPlant, ForeignPlant, InProcessPlant, perturbed_maps, run_loop, tune_cases
 from ..sim.loop import sample_count
 from .linearize import Recorder

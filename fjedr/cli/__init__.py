@@ -21,7 +21,7 @@ from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.extras import missing_extra_message
 from ..core.params import ParamError, load_plant
 from ..core.presets import make_controller
-from ..fmi.cosim import add_arguments as add_cosim_arguments, cmd_cosim, cosim
+from ..fmi.cosim import cosim
 from ..fmi.portmap import cmd_map_template
 from ..fmi.ssp import LOOPS, build_loop_ssp, fmu_parameter_values
 from ..report.ablate import add_ablate_arguments, cmd_ablate
@@ -33,6 +33,7 @@ from ..campaign.tuning import cmd_tune_study
 from ..tuning import add_tune_arguments, cmd_tune
 from ..identify.cli import add_excite_arguments, add_identify_arguments, cmd_excite, cmd_identify
 from ..core.console import NORMAL, QUIET, detail, info, quiet_stderr, set_verbosity
+from .cosim import add_arguments as add_cosim_arguments, cmd_cosim
 
 __all__ = ["main"]
 

@@ -1,6 +1,6 @@
 """Plant FMUs fjedr did not generate, stepped in volts and read in fjedr's units through a port map.
 
-:class:`FmuPlant` wraps such an FMU (fmpy, through :class:`fjedr.fmi.cosim.Slave`),
+:class:`FmuPlant` wraps such an FMU (fmpy, through :class:`fjedr.fmi.slave.Slave`),
 :class:`InProcessPlant` puts fjedr's own plant model behind the same interface, and
 :func:`run_loop` closes the sampled loop of an in-process fjedr controller around either.
 :class:`ForeignPlant` is the plant FMU as ``fjedr tune`` runs it, :func:`perturbed_maps`
@@ -22,7 +22,9 @@ from ..core.integrate import Integrator
 from ..core.plant import Plant, sat
 from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered
 from ..sim.loop import Result, column_names, sample_count, summarize
-from .cosim import CosimError, ExposedPlant, Slave, no_match_message
+from .result import ExposedPlant
+from .slave import CosimError, Slave
+from .wiring import no_match_message
 from .portmap import PortMap, as_port_map, own_names_map
 
 __all__ = ["FmuPlant", "InProcessPlant", "run_loop", "ForeignPlant", "tune_cases", "perturbed_maps"]

@@ -19,7 +19,8 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 from masters import libcosim, oracle, read_result
 
-from fjedr.fmi.cosim import build_container, cosim, run_container
+from fjedr.fmi.cosim import cosim
+from fjedr.fmi.external import build_container, run_container
 from fjedr.core.result_schema import COLUMNS, column_spec, markdown_table, ordered, result_column, units_of
 from fjedr.sim.loop import write_result
 from fjedr.fmi.ssp import build_loop_ssp, loop_fmu_names, shipped_ssd

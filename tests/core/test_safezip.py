@@ -1,7 +1,7 @@
 """fjedr.core.safezip: archives and referenced paths are checked before anything is unpacked or read.
 
 Regression tests of issue 11: an .ssp member ``../../tmp/x`` handed to
-``fjedr.fmi.cosim.run_libcosim`` was written outside the unpack folder with no error; a 4 MB
+``fjedr.fmi.external.run_libcosim`` was written outside the unpack folder with no error; a 4 MB
 zip bomb unpacked to 2 GB; a plant file or an SSD binding could point the URDF anywhere.
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ def test_safe_names_are_normalised(name, rel):
 
 
 def test_zip_slip_member_is_refused_before_libcosim_sees_the_archive(tmp_path):
-    from fjedr.fmi.cosim import run_libcosim
+    from fjedr.fmi.external import run_libcosim
 
     work = tmp_path / "work"
     work.mkdir()

@@ -20,7 +20,8 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 
 from fjedr.core.controller import FatController
-from fjedr.fmi.cosim import CosimError, cmd_cosim, cosim
+from fjedr.cli.cosim import cmd_cosim
+from fjedr.fmi.cosim import CosimError, cosim
 from fjedr.core.params import MODELS_DIR, load_plant
 from fjedr.sim.loop import simulate, write_result
 from fjedr.fmi.ssp import (LOOPS, Connection, SystemStructure, build_loop_ssp, default_loop_system, fmu_parameter_values,

@@ -3,7 +3,7 @@
 * **libcosim** (libcosimpy 0.0.6) loads the loop's ``.ssp`` archive itself, applies its
   parameter bindings and runs its fixed-step algorithm, which is Jacobi: every FMU
   steps with the values transferred after the previous step.  It must reproduce
-  ``simulate(delay=1)``.  Run in a fresh Python process (:func:`fjedr.fmi.cosim.run_libcosim`),
+  ``simulate(delay=1)``.  Run in a fresh Python process (:func:`fjedr.fmi.external.run_libcosim`),
   so that no FMU instance made by another test shares its interpreter.
 * **fmucontainer** (fmu-manipulation-toolbox 2.0) assembles controller + plant into one
   container FMU from a JSON description derived from the SSD (links, start values =
@@ -13,7 +13,7 @@
   just computed -> ``simulate(delay=0)``.
 
 Sample k of each master's record is laid out as row k of ``simulate`` (see
-``fjedr.fmi.cosim._external_result``); every row must agree to 1e-9 rad.
+``fjedr.fmi.external._external_result``); every row must agree to 1e-9 rad.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401
 from masters import TS, libcosim, oracle
 
-from fjedr.fmi.cosim import build_container, run_container
+from fjedr.fmi.external import build_container, run_container
 from fjedr.sim.loop import Result
 from fjedr.fmi.ssp import LOOPS, build_loop_ssp, loop_controller_params, loop_fmu_names, pack_ssp, read_ssd, shipped_ssd
 
