@@ -1,4 +1,4 @@
-"""Gain assistant for the FAT controller: ``fjedr tune``.
+"""Gain assistant for the FAT controller: ``fjedr tune`` (its command line: :mod:`fjedr.cli.tune`).
 
 A tuned preset must meet the acceptance bounds of ``tests/core/test_presets.py`` (at
 Ts = 10 ms, theta(0) = 0, 20 s, errors over 10-20 s): rms(e) <= 0.02 rad,
@@ -38,27 +38,21 @@ acceptance test is a check on plants the search has not seen.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import shlex
 import sys
 import time
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
-from .core.argtypes import flag_errors
 from .core.basis import basis_at
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
-from .core.params import ParamError, PlantParams, load_plant, load_toml, perturb_plant
-from .analysis.foreign import add_arguments as add_foreign_arguments, linear_check_foreign
-from .fmi.foreign import ForeignPlant, tune_cases
+from .core.params import ParamError, PlantParams, perturb_plant
+from .analysis.foreign import linear_check_foreign
 from .core.controller import FatController, FatParams, load_controller
-from .core.params import MODELS_DIR, from_mapping
+from .core.params import from_mapping
 from .core.plant import Plant
-from .core.presets import controller_file
 from .core.reference import ReferenceParams, make_reference
 from .core.rigid import make_rigid
 from .sim.loop import simulate
@@ -67,8 +61,8 @@ from .analysis import analyze, sampled_loop
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
     "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
-    "parse_delays", "TUNE_FLAGS", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty", "linear_check", "format_preset", "tune",
-    "add_tune_arguments", "cmd_tune",
+    "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "margin_penalty",
+    "linear_check", "format_preset", "tune", "tuned_controller", "format_summary", "worst_summary",
 ]
 
 RMS, MAX, SAT = BOUNDS["rms_error"], BOUNDS["max_abs_error"], BOUNDS["saturation_fraction_after_2s"]
@@ -138,7 +132,8 @@ def meets_bounds(summary: dict | None, relax: float = 1.0) -> bool:
     return bool(summary) and not violations(summary, relax)
 
 
-def _controller(table: dict, plant: PlantParams, ts: float):
+def tuned_controller(table: dict, plant: PlantParams, ts: float):
+    """The FAT controller of a preset table on ``plant`` at ``ts`` (ParamError if the gains are rejected)."""
     data = {k: v for k, v in table.items() if k != "controller"}
     p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
     return FatController(p, plant.n, ts)
@@ -148,7 +143,7 @@ def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0)
     """Run one case; returns (cost, summary).  Rejected gains or a numeric blow-up cost FAIL_COST."""
 
     try:
-        ctrl = _controller(table, case.plant, ts)
+        ctrl = tuned_controller(table, case.plant, ts)
     except ParamError:
         return FAIL_COST, None
     try:
@@ -336,11 +331,11 @@ def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: f
 
     if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.analysis.foreign
 
-        return linear_check_foreign(plant, _controller(table, plant, ts), ts, stop_time, points)
+        return linear_check_foreign(plant, tuned_controller(table, plant, ts), ts, stop_time, points)
 
     out = {}
     for weights in ("frozen", "adaptive"):
-        a = analyze(plant, _controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
+        a = analyze(plant, tuned_controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
                     weights=weights, bode_points=0)
         w = a["worst"]
         out[weights] = {"spectral_radius": float(w["spectral_radius"]),
@@ -402,7 +397,7 @@ def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, f
         t = dict(table)
         t["reference"] = {"kind": "sinusoid", "offset": th.tolist(), "amplitude": 0.0}
         try:
-            ctrl = _controller(t, plant, ts)
+            ctrl = tuned_controller(t, plant, ts)
         except ParamError:
             return -math.inf
         thm = x0[2 * n:3 * n]
@@ -447,7 +442,8 @@ def _fmt_value(v) -> str:
     raise TypeError(f"cannot write {v!r} to TOML")
 
 
-def _fmt_summary(s: dict | None) -> str:
+def format_summary(s: dict | None) -> str:
+    """One run summary as preset headers and ``fjedr tune`` print it: rms, max and saturated share per joint."""
     if not s:
         return "failed (not finite or gains rejected)"
     f = lambda xs, fmt="{:.4f}": "/".join(fmt.format(x) for x in xs)  # noqa: E731
@@ -455,7 +451,8 @@ def _fmt_summary(s: dict | None) -> str:
             f"saturated {f(s['saturation_fraction_after_2s'], '{:.1%}')} after 2 s")
 
 
-def _worst(summaries) -> dict | None:
+def worst_summary(summaries) -> dict | None:
+    """Per joint, the worst rms, max|e| and saturated share over ``summaries`` (None if any run failed)."""
     ok = [s for s in summaries if s]
     if len(ok) < len(summaries) or not ok:
         return None
@@ -484,7 +481,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
          stop_time: float = 20.0, use_prior: bool = False, analyze_points: int = 20, step: float = 0.3,
          progress_every: int = 5, log: Callable[[str], None] | None = None, margin: int = 0,
          min_decay: float = 1.0, delays: Sequence[int] = (0,), cases: Sequence[Case] | None = None) -> dict:
-    """Search, round, measure again, check linearly; returns everything :func:`cmd_tune` writes.
+    """Search, round, measure again, check linearly; returns everything :func:`fjedr.cli.tune.cmd_tune` writes.
 
     The start is checked linearly too (``start_linear``), so that the written
     preset's margins can be shown next to the start's (:func:`compare_lines`).
@@ -538,50 +535,6 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
             if mplants else None}
 
 
-def _header(out: dict, plant: PlantParams, command: str, start_spec: str) -> list[str]:
-    res, cases = out["result"], out["cases"]
-    rob = [s for c, s in zip(cases, res["summaries"]) if c.relax != 1.0]
-    w = _worst(rob) if rob else None
-    how = (f"values rounded to {out['digits']} significant digits and measured again after rounding "
-           "(the numbers below are those of the written values)." if out["digits"]
-           else "no rounded point beat the start, so the start values were kept.")
-    h = [f"FAT preset for {plant.name}, written by `fjedr tune`.",
-         "",
-         f"How it was tuned: Nelder-Mead in log-parameter space (v = v0 exp(x)) over "
-         f"{', '.join(out['search']['keys'])}"
-         + (" (Q_C = Q_D)" if out["search"]["tie_Q_C"] else "") + f", from `{start_spec}`,",
-         "minimising, over the cases below, the worst of",
-         "    rms(e)/(0.02 r) + max|e|/(0.05 r) + 10 max(0, sat/(0.05 r) - 1)   (r = 1 nominal, 2 otherwise)",
-         "plus a tenth of the mean; errors over 10-20 s of a 20 s run from theta(0) = 0;"
-         + (f" plus 2 max(0, 1 - d/{out['margin']['min_decay']:g}) with d the worst decay rate (1/s) of the"
-            f" sampled loop linearised at rest (fjedr.tuning.loop_decay) over the nominal plant and"
-            f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']}), at the loop delays"
-            f" of the cases;"
-            if out["margin"] else ""),
-         how,
-         f"Reproduce: {command}",
-         "",
-         f"Cost: start {out['start_total']:.4f}, written {res['total']:.4f} "
-         f"({out['search']['evaluations']} evaluations).",
-         f"Nominal: {_fmt_summary(res['summaries'][0])}."]
-    if "decay" in res:
-        h.append(f"Worst linear decay rate over the margin plants: {res['decay']:.3g} 1/s.")
-    for c, s, cost in zip(cases[1:], res["summaries"][1:], res["costs"][1:]):
-        h.append(f"{c.label}: {_fmt_summary(s)}.")
-    if w:
-        h.append(f"Worst over the {len(rob)} perturbed/disturbed cases (of {len(cases)} search cases): "
-                 f"{_fmt_summary(w)} (bounds x2: 0.04, 0.1, 10 %).")
-    lin = out["linear"]
-    if lin:
-        for k, L in lin.items():
-            how = "fjedr.foreign (black-box FMU analysis)" if "plant_linearisation" in L else "fjedr.analysis.analyze"
-            h.append(f"{how}, nominal, weights {k}: worst spectral radius {L['spectral_radius']:.4f} "
-                     f"(t = {L['t_max_spectral_radius']:.3g} s), worst sampled gm {L['gm_db_sampled']:.3g} dB, "
-                     f"pm {L['pm_sampled']:.3g} deg, dm {L['dm_sampled']:.3g} s.")
-    h += ["", "Start vs written (also printed by fjedr tune):"] + compare_lines(out)
-    return h
-
-
 def _verdict(res: dict, cases: Sequence[Case]) -> str:
     """"meets the bounds" or the labels of the cases that do not (relaxed bounds where relaxed)."""
     bad = [c.label for c, sm in zip(cases, res["summaries"]) if not meets_bounds(sm, c.relax)]
@@ -605,13 +558,13 @@ def compare_lines(out: dict) -> list[str]:
     """
     cases, a, b = out["cases"], out["start_result"], out["result"]
     rows = [("cost", f"{a['total']:.4f}", f"{b['total']:.4f}")]
-    rows.append(("nominal", _fmt_summary(a["summaries"][0]), _fmt_summary(b["summaries"][0])))
+    rows.append(("nominal", format_summary(a["summaries"][0]), format_summary(b["summaries"][0])))
     rob = [i for i, c in enumerate(cases) if c.relax != 1.0]
     if rob:
-        wa = _worst([a["summaries"][i] for i in rob]) if a["complete"] else None
-        wb = _worst([b["summaries"][i] for i in rob])
+        wa = worst_summary([a["summaries"][i] for i in rob]) if a["complete"] else None
+        wb = worst_summary([b["summaries"][i] for i in rob])
         rows.append((f"worst of {len(rob)} perturbed/disturbed",
-                     _fmt_summary(wa) if wa else "not run (search skipped the rest)", _fmt_summary(wb)))
+                     format_summary(wa) if wa else "not run (search skipped the rest)", format_summary(wb)))
     rows.append(("verdict", _verdict(a, cases) if a["complete"] else "-", _verdict(b, cases)))
     worse = []
     if "decay" in b and "decay" in a:
@@ -631,123 +584,3 @@ def compare_lines(out: dict) -> list[str]:
     lines += [f"WARNING: the written preset's {label} is worse than the start's: {va:.4g} -> {vb:.4g} {unit}".rstrip()
               for label, va, vb, unit in worse]
     return lines
-
-
-def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``fjedr tune``."""
-    parser.add_argument("--plant", default="single_link_rig",
-                        help="plant TOML file or shipped model name (default: single_link_rig)")
-    parser.add_argument("--study", default=None,
-                        help="tune against a study's distribution instead of --plant's cases (file or shipped name, "
-                             "models/studies/); validated on the study as written (fjedr.campaign.tuning)")
-    parser.add_argument("--train-samples", type=int, default=32,
-                        help="with --study: plants drawn for the search (default: 32)")
-    parser.add_argument("--train-seed", type=int, default=None,
-                        help="with --study: seed of the training sample (default: the study's seed + 1000)")
-    parser.add_argument("--start", default=None,
-                        help="start preset: fat | paper | TOML file (default: fat if the plant has a tuned "
-                             "preset, else paper)")
-    parser.add_argument("--robust", type=int, default=3,
-                        help="number of perturbed plants in the search (default: 3)")
-    parser.add_argument("--max-evals", type=int, default=100,
-                        help="evaluations of the objective, the start included (default: 100)")
-    parser.add_argument("--seed", type=int, default=1000,
-                        help="perturbed plants use seeds SEED+1..SEED+ROBUST (default: 1000)")
-    parser.add_argument("--rel", type=float, default=0.2, help="relative parameter spread (default: 0.2)")
-    parser.add_argument("--disturbance", type=float, default=0.1,
-                        help="constant disturbance case as a fraction of u_max, 0 = none (default: 0.1)")
-    parser.add_argument("--keys", default=",".join(DEFAULT_KEYS),
-                        help=f"comma-separated keys to search (default: {','.join(DEFAULT_KEYS)})")
-    parser.add_argument("--prior-weights", action="store_true",
-                        help="start g_hat0, eta_hat0 from the nominal model's gravity over the reference")
-    parser.add_argument("--margin", type=int, default=0,
-                        help="perturbed plants (seeds SEED+501..) whose worst linear decay rate enters the cost, "
-                             "0 = no margin term (default: 0)")
-    parser.add_argument("--min-decay", type=float, default=1.0,
-                        help="decay rate (1/s) of the linearised loop below which the cost rises (default: 1)")
-    parser.add_argument("--delay", default="0",
-                        help="loop delays (samples) each case is run with: 0, 1 or 0,1 (default: 0)")
-    parser.add_argument("--ts", type=float, default=0.01, help="sample time in s (default: 0.01)")
-    parser.add_argument("--stop-time", type=float, default=20.0, help="run length in s (default: 20)")
-    parser.add_argument("--analyze-points", type=int, default=20,
-                        help="points of the linear check, 0 = none (default: 20)")
-    parser.add_argument("--out", default=None, help="output preset (default: out/<plant>.fat.toml)")
-
-    add_foreign_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
-
-
-TUNE_FLAGS = {"delays": "--delay", "robust": "--robust", "rel": "--rel", "disturbance": "--disturbance",
-              "max_evals": "--max-evals", "keys": "--keys", "margin": "--margin", "min_decay": "--min-decay"}
-"""Parameter of the tuning functions -> the ``fjedr tune`` flag that sets it (for the CLI's messages)."""
-
-
-def cmd_tune(args) -> int:
-    """``fjedr tune``: search gains, write the preset with the measured numbers in its header."""
-
-    plant = load_plant(args.plant)
-    for name in ("ts", "stop_time"):
-        v = getattr(args, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ParamError("--" + name.replace("_", "-"), "--" + name.replace("_", "-"), v,
-                             "must be a positive finite number of seconds")
-    if args.analyze_points < 0:
-        raise ParamError("--analyze-points", "--analyze-points", args.analyze_points, "must be >= 0")
-    spec = args.start
-    if spec is None:
-        spec = "fat" if (MODELS_DIR / f"{plant.name}.fat.toml").exists() else "paper"
-    path = controller_file(spec, plant)
-    start = load_toml(path)
-    if start.get("controller", "fat") != "fat":
-        raise ParamError(path, "controller", start.get("controller"), 'the tuner tunes "fat" presets only')
-    keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
-    if not keys:
-        raise ParamError("--keys", "--keys", args.keys, "must name at least one key")
-    with flag_errors(TUNE_FLAGS):
-        delays = parse_delays(args.delay)
-    out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
-    cases = None
-    if getattr(args, "plant_fmu", None):  # on a plant FMU through its port map (docs/foreign_plants.md)
-
-        if args.prior_weights or args.margin:
-            raise ParamError("--plant-fmu", "--plant-fmu", args.plant_fmu, "--prior-weights and --margin need the "
-                             "plant's equations; a plant FMU is a black box")
-        plant = ForeignPlant.load(args.plant_fmu, args.map, like=plant)
-        with flag_errors(TUNE_FLAGS):
-            cases = tune_cases(plant, args.robust, args.seed, args.rel)
-        out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
-    _controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
-    with flag_errors(TUNE_FLAGS):
-        out = tune(plant, start, cases=cases, robust=args.robust, max_evals=args.max_evals, seed=args.seed,
-                   keys=keys, rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
-                   use_prior=args.prior_weights, analyze_points=args.analyze_points, margin=args.margin,
-                   min_decay=args.min_decay, delays=delays)
-    table = dict(out["table"])
-    table["name"] = f"{plant.name}_fat"
-    table["description"] = f"FAT preset tuned for {plant.name} at Ts = {args.ts * 1e3:g} ms (fjedr tune)"
-    cmd = ["fjedr", "tune", "--plant", str(args.plant), "--start", str(spec), "--robust", str(args.robust),
-           "--max-evals", str(args.max_evals), "--seed", str(args.seed)]
-    if cases is not None:
-        cmd += ["--plant-fmu", str(args.plant_fmu), "--map", str(args.map)]
-    if args.keys != ",".join(DEFAULT_KEYS):
-        cmd += ["--keys", args.keys]
-    if args.prior_weights:
-        cmd += ["--prior-weights"]
-    if delays != (0,):
-        cmd += ["--delay", ",".join(map(str, delays))]
-    for opt, val, dflt in (("--margin", args.margin, 0), ("--min-decay", args.min_decay, 1.0),
-                           ("--rel", args.rel, 0.2), ("--disturbance", args.disturbance, 0.1),
-                           ("--ts", args.ts, 0.01), ("--stop-time", args.stop_time, 20.0)):
-        if val != dflt:
-            cmd += [opt, f"{val:g}"]
-    cmd += ["--out", str(out_path)]
-    text = format_preset(table, _header(out, plant, shlex.join(cmd), str(spec)))
-    try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(text)
-    except OSError as exc:
-        raise ParamError(out_path, "--out", str(out_path), f"cannot write the preset: {exc.strerror}") from None
-    print(f"{plant.name}: start {spec} vs written {out_path}")
-    for line in compare_lines(out):
-        print(line)
-    print(f"wrote {out_path}")
-    return 0

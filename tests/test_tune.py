@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fjedr import tuning as T
+from fjedr.cli import tune as tune_cli
 from fjedr.core.params import ParamError, load_plant, load_toml
 from fjedr.core.presets import make_controller
 
@@ -78,8 +79,8 @@ def test_format_preset_round_trips_through_toml():
 def run_tune(*argv) -> int:
     """``fjedr tune`` with these options, in this process."""
     ap = argparse.ArgumentParser()
-    T.add_tune_arguments(ap)
-    return T.cmd_tune(ap.parse_args(list(argv)))
+    tune_cli.add_tune_arguments(ap)
+    return tune_cli.cmd_tune(ap.parse_args(list(argv)))
 
 
 def test_bad_inputs_raise_param_error(tmp_path):

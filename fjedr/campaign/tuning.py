@@ -1,4 +1,4 @@
-"""Robust tuning against a study: ``fjedr tune --study STUDY.toml``.
+"""Robust tuning against a study: ``fjedr tune --study STUDY.toml`` (its command line: :mod:`fjedr.cli.tune`).
 
 :mod:`fjedr.tuning` tunes on a handful of hand-picked cases.  Here the cases are a
 sample of a study's distribution (:mod:`fjedr.campaign.study`): every evaluation runs the
@@ -20,23 +20,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shlex
 import sys
 import time
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
 from ..core.acceptance import BOUNDS
-from ..core.argtypes import flag_errors
 from ..core.controller import FatController, load_controller
-from ..core.params import ParamError, load_toml
-from ..core.presets import controller_file
+from ..core.params import ParamError
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate
-from ..tuning import DEFAULT_KEYS, TUNE_FLAGS, format_preset, parse_delays, search
-from .study import check_sample_count, load_study, sample_plant, sample_x0
+from ..tuning import search
+from .study import check_sample_count, sample_plant, sample_x0
 
 __all__ = ["TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
            "TRANSIENT"]
@@ -168,60 +164,3 @@ def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100,
         out["validation_samples"] = len(full.plants)
     log(f"tune: done in {time.time() - t0:.0f} s")
     return out
-
-
-def _header(out: dict, study, command: str, start_spec: str) -> list[str]:
-    s, res = out["search"], out["result"]
-    lines = [f"FAT preset for {study.plant.name}, written by `fjedr tune --study` against the study {study.name}.",
-             "",
-             f"How it was tuned: Nelder-Mead in log-parameter space over {', '.join(s['keys'])} from `{start_spec}`,",
-             f"minimising J of fjedr.campaign.tuning over {out['train_samples']} plants drawn from the study's distribution",
-             f"with seed {out['train_seed']} (the study's own seed {study.seed} is not among them), at delay(s) "
-             f"{', '.join(map(str, out['delays']))}.",
-             f"Reproduce: {command}",
-             "",
-             f"Cost: start {out['start_result']['total']:.4f}, written {res['total']:.4f} ({s['evaluations']} evaluations).",
-             f"Training sample: {res['pass_rate']:.1%} of the runs within the bounds (start "
-             f"{out['start_result']['pass_rate']:.1%}).",
-             f"Nominal transient: |e| <= 0.05 rad from t = {res['transient'][0]:.2f} s, <= 0.02 rad from "
-             f"t = {res['transient'][1]:.2f} s."]
-    if out["validation"]:
-        for label, rates in out["validation"].items():
-            lines.append(f"Validation, the study as written ({out['validation_samples']} plants, seed {study.seed}), "
-                         f"{label}: " + ", ".join(f"delay {d}: {r:.1%}" for d, r in rates.items()) + " within the bounds.")
-    return lines
-
-
-def cmd_tune_study(args) -> int:
-    """``fjedr tune --study``: tune against a study's distribution, validate on the study as written."""
-    study = load_study(args.study)
-    plant = study.plant
-    spec = args.start or "fat"
-    start = load_toml(controller_file(spec, plant))
-    if start.get("controller", "fat") != "fat":
-        raise ParamError(spec, "controller", start.get("controller"), 'the tuner tunes "fat" presets only')
-    keys = [k.strip() for k in str(args.keys).split(",") if k.strip()]
-    with flag_errors(TUNE_FLAGS):
-        delays = parse_delays(args.delay if args.delay != "0" else "0,1")
-        out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
-                         train_samples=args.train_samples, delays=delays)
-    table = dict(out["table"], name=f"{plant.name}_fat",
-                 description=f"FAT preset for {plant.name}, tuned against the study {study.name} (fjedr tune --study)")
-    out_path = Path(args.out) if args.out else Path("out") / f"{plant.name}.fat.toml"
-    cmd = ["fjedr", "tune", "--study", str(args.study), "--start", spec, "--max-evals", str(args.max_evals),
-           "--train-samples", str(args.train_samples), "--delay", ",".join(map(str, delays))]
-    if args.train_seed is not None:
-        cmd += ["--train-seed", str(args.train_seed)]
-    if args.keys != ",".join(DEFAULT_KEYS):
-        cmd += ["--keys", args.keys]
-    cmd += ["--out", str(out_path)]
-    text = format_preset(table, _header(out, study, shlex.join(cmd), spec))
-    try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(text)
-    except OSError as exc:
-        raise ParamError(out_path, "--out", str(out_path), f"cannot write the preset: {exc.strerror}") from None
-    for line in _header(out, study, shlex.join(cmd), spec)[7:]:
-        print(line)
-    print(f"wrote {out_path}")
-    return 0

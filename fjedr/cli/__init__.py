@@ -29,11 +29,10 @@ from ..report.analysis_report import add_analyze_arguments, cmd_analyze, write_r
 from ..report.figures import paper_figures
 from ..report.plot import add_arguments as add_plot_arguments, cmd_plot
 from ..sim.loop import sample_count, simulate, write_result
-from ..campaign.tuning import cmd_tune_study
-from ..tuning import add_tune_arguments, cmd_tune
 from ..identify.cli import add_excite_arguments, add_identify_arguments, cmd_excite, cmd_identify
 from ..core.console import NORMAL, QUIET, detail, info, quiet_stderr, set_verbosity
 from .cosim import add_arguments as add_cosim_arguments, cmd_cosim
+from .tune import add_tune_arguments, cmd_tune_or_study
 
 __all__ = ["main"]
 
@@ -244,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp = sub.add_parser("tune", help="gain assistant: robust search of the FAT gains, checked by the linear "
                         "analysis; writes a preset")
     add_tune_arguments(tp)
-    tp.set_defaults(func=lambda args: cmd_tune_study(args) if args.study else cmd_tune(args))
+    tp.set_defaults(func=cmd_tune_or_study)
 
     bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
                         "learning term alone, paper gains, baseline, at delay 0 and 1")
