@@ -146,21 +146,96 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
     t_run = _time.perf_counter() - t_start
     say(f"run done in {t_run:.1f} s; linearising at {idx.size} points")
 
-    plant_sys = plant_nlsys(plant_params)
-    ctrl_sys = controller_nlsys(ctrl, weights=weights if kind == "fat" else "frozen")
-    loop_sys = closed_loop(plant_sys, ctrl_sys)
-    models = Models(plant_sys, ctrl_sys, loop_sys, weights)
+    models = _models(plant_params, ctrl, kind, weights)
     phi_f = make_disturbance(plant_params.disturbance, n)
     X = np.column_stack([res.joint(b, n) for b in ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")])
     UA = res.joint("u_applied", n)
     U_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else res.joint("u", n)
     u_max = np.asarray(plant_params.joint.u_max, float)
     over = np.any(np.abs(U_unsat) > u_max * (1 + 1e-12), axis=1)
+    saved = ctrl.get_state()
+    rows, bode, loops = _linearize_along(models, ctrl, rec, idx, X, UA, phi_f, over, ts, bode_points, delay, say)
+    ltv_weights = weights if kind == "fat" else "frozen"
+    ltv_out = _ltv(models, ctrl, rec, steps, X, UA, ts, idx, ltv_weights, say) if ltv else None
+    ctrl.set_state(saved)
+
+    rho = np.array([p["spectral_radius"] for p in rows])
+    mre = np.array([p["max_real_eig"] for p in rows])
+    tt = np.array([p["t"] for p in rows])
+    sat_pts = np.array([p["saturated"] for p in rows])
+    verdict, verdict_class, growth = loop_verdict(tt, rho, sat_pts, ts, sampled=True, delay=delay)
+    verdict_ct, verdict_ct_class, _ = loop_verdict(tt, mre, sat_pts, ts, sampled=False)
+    out = {
+        "plant": plant_params.name,
+        "n": n,
+        "controller": label,
+        "controller_kind": kind,
+        "ts": ts,
+        "stop_time": stop_time,
+        "delay": delay,
+        "model": _model_notes(models.ctrl_sys, kind, weights, ts, delay),
+        "points": rows,
+        "saturation": {"fraction": float(np.mean(over)), "segments": segments_of(res.time, over),
+                       "points_saturated": int(sat_pts.sum())},
+        "worst": _worst_of(rows, rho, mre, tt, sat_pts),
+        "bode": bode,
+        "verdict": verdict,
+        "verdict_class": verdict_class,
+        "frozen_time_growth": growth,
+        "verdict_continuous": verdict_ct,
+        "verdict_continuous_class": verdict_ct_class,
+        "ltv": ltv_out,
+        "verdict_ltv": (None if ltv_out is None else ltv_verdict(ltv_out)),
+        "run": _run_check(res.summary, verdict_class != "unstable"),
+    }
+    out["worst"]["delay_margin_vs_zoh"] = (None if not np.isfinite(out["worst"]["dm"])
+                                           else out["worst"]["dm"] / (ts / 2))
+    # state-space (A, B, C, D) of L = -K P at the point of the largest spectral radius (Nyquist, |S|, |T|)
+    out["worst_loop"] = {"t": float(tt[int(np.argmax(rho))]), "ts": ts, **loops[int(np.argmax(rho))]}
+    out["fmu_check"] = None
+    if fmu_dir is not None:
+        out["fmu_check"] = fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)
+    out.update(_paper_conditions_entry(plant_params, ctrl, kind, res, ts))
+    out["verdict_reasons"] = verdict_reasons(out, ctrl, kind, ts)
+    out["timing_s"] = {"run": t_run, "total": _time.perf_counter() - t_start, "points": len(rows)}
+    return out, res, RunContext(plant_params, ctrl, models, rec.records, X, UA, phi_f, ts)
+
+
+def _models(plant_params: PlantParams, ctrl, kind: str, weights: str) -> Models:
+    """The nonlinear plant, controller and closed-loop models the points are linearised on."""
+    plant_sys = plant_nlsys(plant_params)
+    ctrl_sys = controller_nlsys(ctrl, weights=weights if kind == "fat" else "frozen")
+    loop_sys = closed_loop(plant_sys, ctrl_sys)
+    return Models(plant_sys, ctrl_sys, loop_sys, weights)
+
+
+def _ltv(models: Models, ctrl, rec: Recorder, steps: int, X: np.ndarray, UA: np.ndarray, ts: float,
+         idx: np.ndarray, weights: str, say: Callable[[str], None]) -> dict:
+    """The LTV growth of the sampled loop linearised at every sample (the ``ltv`` entry), with its time."""
+    say(f"LTV growth: linearising the sampled loop at all {steps} samples")
+    t_ltv = _time.perf_counter()
+    ltv_out = ltv_growth(models, ctrl, {k_: v_ for k_, v_ in rec.records.items() if k_ < steps}, X, UA, ts,
+                         idx, weights=weights)
+    ltv_out["time_s"] = _time.perf_counter() - t_ltv
+    return ltv_out
+
+
+def _paper_conditions_entry(plant_params: PlantParams, ctrl, kind: str, res, ts: float) -> dict:
+    """:func:`paper_conditions` for a FAT controller; for another, None and why."""
+    if kind == "fat":
+        return {"paper_conditions": paper_conditions(plant_params, ctrl, res, ts)}
+    return {"paper_conditions": None,
+            "paper_conditions_note": "the paper's conditions (27)-(38) concern the FAT controller only"}
+
+
+def _linearize_along(models: Models, ctrl, rec: Recorder, idx: np.ndarray, X: np.ndarray, UA: np.ndarray,
+                     phi_f: Callable, over: np.ndarray, ts: float, bode_points: int, delay: int,
+                     say: Callable[[str], None]) -> tuple[list, list, list]:
+    """:func:`linearize_point` at the samples ``idx`` of the run: the points, the Bode data, the loops L = -K P."""
     bode_at = set(idx[np.unique(np.round(np.linspace(0, idx.size - 1, bode_points)).astype(int))].tolist()) \
         if bode_points else set()
     bode_omega = np.logspace(-1, math.log10(max(10 * math.pi / ts, 1e3)), 400)
     rows, bode, loops = [], [], []
-    saved = ctrl.get_state()
     t_lin = _time.perf_counter()
     for i_pt, k in enumerate(idx):
         if i_pt and (i_pt % 10 == 0):
@@ -178,21 +253,31 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
             bode.append(b)
         rows.append(pt)
     say(f"linearised {idx.size} points in {_time.perf_counter() - t_lin:.1f} s")
-    ltv_out = None
-    if ltv:
-        say(f"LTV growth: linearising the sampled loop at all {steps} samples")
-        t_ltv = _time.perf_counter()
-        ltv_out = ltv_growth(models, ctrl, {k_: v_ for k_, v_ in rec.records.items() if k_ < steps}, X, UA, ts,
-                             idx, weights=weights if kind == "fat" else "frozen")
-        ltv_out["time_s"] = _time.perf_counter() - t_ltv
-    ctrl.set_state(saved)
+    return rows, bode, loops
 
-    rho = np.array([p["spectral_radius"] for p in rows])
-    mre = np.array([p["max_real_eig"] for p in rows])
-    tt = np.array([p["t"] for p in rows])
-    sat_pts = np.array([p["saturated"] for p in rows])
-    verdict, verdict_class, growth = loop_verdict(tt, rho, sat_pts, ts, sampled=True, delay=delay)
-    verdict_ct, verdict_ct_class, _ = loop_verdict(tt, mre, sat_pts, ts, sampled=False)
+
+def _model_notes(ctrl_sys, kind: str, weights: str, ts: float, delay: int) -> dict:
+    """The modelling choices of the analysis, as its ``model`` entry."""
+    return {
+        "signal_names": "1-based FMI structured names: theta[1], u[1], ... (as the CSV columns)",
+        "saturation": "identity in the linear models; saturated samples flagged",
+        "differentiators": {k_: v_ for k_, v_ in ctrl_sys.fjedr_info["tau_eq"].items()},
+        "differentiator_note": "continuous s/(tau_eq s + 1), tau_eq = tau + Ts/2 (half-sample lag of the "
+                               "backward difference); the sampled check uses the exact discrete step map",
+        "weights": (weights if kind == "fat" else None),
+        "frozen_time": "eigenvalues and margins of the loop linearised at each time with time frozen "
+                       "(necessary, not sufficient, for the time-varying loop)",
+        "sampled_plant": "ZOH discretisation of the plant linearised at the sample (control.sample_system)",
+        "sampled_controller": "central finite differences of the controller's own step (get_state/set_state)",
+        "zoh_delay_s": ts / 2,
+        "loop_delay_samples": delay,
+        "loop_delay_note": ("the sampled loop holds the command one more sample (a state w_k = u_{k-1}); "
+                            "the continuous checks do not model it") if delay else "none",
+    }
+
+
+def _worst_of(rows: list, rho: np.ndarray, mre: np.ndarray, tt: np.ndarray, sat_pts: np.ndarray) -> dict:
+    """The worst eigenvalue, spectral radius and margins over the points (the ``worst`` entry)."""
 
     def worst(key, fn):
         # no finite value: infinite margins if the loop was stable somewhere, else none at all (NaN)
@@ -200,79 +285,31 @@ def analyze_with_run(plant_params, controller_spec_or_obj, stop_time: float = 20
         stable_flag = "loop_stable_sampled" if key.endswith("_sampled") else "loop_stable"
         return fn(vals) if vals else (math.inf if any(p[stable_flag] for p in rows) else math.nan)
 
-    run_stable = stayed_stable(res.summary)
-    verdict_stable = verdict_class != "unstable"
-    out = {
-        "plant": plant_params.name,
-        "n": n,
-        "controller": label,
-        "controller_kind": kind,
-        "ts": ts,
-        "stop_time": stop_time,
-        "delay": delay,
-        "model": {
-            "signal_names": "1-based FMI structured names: theta[1], u[1], ... (as the CSV columns)",
-            "saturation": "identity in the linear models; saturated samples flagged",
-            "differentiators": {k_: v_ for k_, v_ in ctrl_sys.fjedr_info["tau_eq"].items()},
-            "differentiator_note": "continuous s/(tau_eq s + 1), tau_eq = tau + Ts/2 (half-sample lag of the "
-                                   "backward difference); the sampled check uses the exact discrete step map",
-            "weights": (weights if kind == "fat" else None),
-            "frozen_time": "eigenvalues and margins of the loop linearised at each time with time frozen "
-                           "(necessary, not sufficient, for the time-varying loop)",
-            "sampled_plant": "ZOH discretisation of the plant linearised at the sample (control.sample_system)",
-            "sampled_controller": "central finite differences of the controller's own step (get_state/set_state)",
-            "zoh_delay_s": ts / 2,
-            "loop_delay_samples": delay,
-            "loop_delay_note": ("the sampled loop holds the command one more sample (a state w_k = u_{k-1}); "
-                                "the continuous checks do not model it") if delay else "none",
-        },
-        "points": rows,
-        "saturation": {"fraction": float(np.mean(over)), "segments": segments_of(res.time, over),
-                       "points_saturated": int(sat_pts.sum())},
-        "worst": {
-            "max_real_eig": float(mre.max()),
-            "spectral_radius": float(rho.max()),
-            "t_max_spectral_radius": float(tt[int(np.argmax(rho))]),
-            "gm_db": worst("gm_db", closest_to_zero), "pm": worst("pm", min), "dm": worst("dm", min),
-            "Ms": worst("Ms", max),
-            "gm_db_sampled": math.nan if not any(p["loop_stable_sampled"] for p in rows) else
-            closest_to_zero([20 * math.log10(p["gm_sampled"]) for p in rows
-                                               if np.isfinite(p["gm_sampled"]) and p["gm_sampled"] > 0]),
-            "pm_sampled": worst("pm_sampled", min), "dm_sampled": worst("dm_sampled", min),
-            "Ms_sampled": worst("Ms_sampled", max),
-            "unsaturated_spectral_radius": float(rho[~sat_pts].max()) if (~sat_pts).any() else None,
-        },
-        "bode": bode,
-        "verdict": verdict,
-        "verdict_class": verdict_class,
-        "frozen_time_growth": growth,
-        "verdict_continuous": verdict_ct,
-        "verdict_continuous_class": verdict_ct_class,
-        "ltv": ltv_out,
-        "verdict_ltv": (None if ltv_out is None else ltv_verdict(ltv_out)),
-        "run": {**{k_: res.summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
-                                                  "saturation_fraction")},
-                "stable": run_stable,
-                "agrees_with_verdict": bool(run_stable == verdict_stable),
-                "stable_rule": "finite and max |e| over the second half < 0.25 rad",
-                "tracks": run_tracks(res.summary),
-                "tracking_rule": f"rms|e| <= {TRACK_RMS:g} rad and max|e| <= {TRACK_MAX:g} rad over the second half"},
+    return {
+        "max_real_eig": float(mre.max()),
+        "spectral_radius": float(rho.max()),
+        "t_max_spectral_radius": float(tt[int(np.argmax(rho))]),
+        "gm_db": worst("gm_db", closest_to_zero), "pm": worst("pm", min), "dm": worst("dm", min),
+        "Ms": worst("Ms", max),
+        "gm_db_sampled": math.nan if not any(p["loop_stable_sampled"] for p in rows) else
+        closest_to_zero([20 * math.log10(p["gm_sampled"]) for p in rows
+                         if np.isfinite(p["gm_sampled"]) and p["gm_sampled"] > 0]),
+        "pm_sampled": worst("pm_sampled", min), "dm_sampled": worst("dm_sampled", min),
+        "Ms_sampled": worst("Ms_sampled", max),
+        "unsaturated_spectral_radius": float(rho[~sat_pts].max()) if (~sat_pts).any() else None,
     }
-    out["worst"]["delay_margin_vs_zoh"] = (None if not np.isfinite(out["worst"]["dm"])
-                                           else out["worst"]["dm"] / (ts / 2))
-    # state-space (A, B, C, D) of L = -K P at the point of the largest spectral radius (Nyquist, |S|, |T|)
-    out["worst_loop"] = {"t": float(tt[int(np.argmax(rho))]), "ts": ts, **loops[int(np.argmax(rho))]}
-    out["fmu_check"] = None
-    if fmu_dir is not None:
-        out["fmu_check"] = fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say)
-    if kind == "fat":
-        out["paper_conditions"] = paper_conditions(plant_params, ctrl, res, ts)
-    else:
-        out["paper_conditions"] = None
-        out["paper_conditions_note"] = "the paper's conditions (27)-(38) concern the FAT controller only"
-    out["verdict_reasons"] = verdict_reasons(out, ctrl, kind, ts)
-    out["timing_s"] = {"run": t_run, "total": _time.perf_counter() - t_start, "points": len(rows)}
-    return out, res, RunContext(plant_params, ctrl, models, rec.records, X, UA, phi_f, ts)
+
+
+def _run_check(summary: dict, verdict_stable: bool) -> dict:
+    """The run's own outcome next to the verdict (the ``run`` entry)."""
+    run_stable = stayed_stable(summary)
+    return {**{k_: summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
+                                          "saturation_fraction")},
+            "stable": run_stable,
+            "agrees_with_verdict": bool(run_stable == verdict_stable),
+            "stable_rule": "finite and max |e| over the second half < 0.25 rad",
+            "tracks": run_tracks(summary),
+            "tracking_rule": f"rms|e| <= {TRACK_RMS:g} rad and max|e| <= {TRACK_MAX:g} rad over the second half"}
 
 
 def to_jsonable(obj):
