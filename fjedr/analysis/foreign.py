@@ -190,19 +190,8 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
     method = "state" if plant.can_get_state else "re-simulation"
     steps = sample_count(stop_time, ts, "black-box analysis")
     count = 2 * ERA_ROWS + 1
-    last = steps - count
-    if last < 1:
-        raise ValueError(f"stop_time = {stop_time} s is too short for the pulse window of {count} samples")
-    if points is None or np.isscalar(points):
-        points = points or (20 if method == "state" else 5)
-        idx = np.unique(np.round(np.linspace(1, last, points)).astype(int))
-    else:
-        idx = np.unique(np.asarray(points, int))
-        if idx.size == 0 or idx[0] < 0 or idx[-1] > last:
-            raise ValueError(f"analysis samples {idx.tolist()}: must lie in 0..{last} (the pulse window needs "
-                             f"{count} samples after each)")
+    idx = _analysis_samples(points, method, steps, stop_time, count)
     rec = Recorder(ctrl, idx)
-    measured = ctrl.params.velocity == "measured"
     tokens = {}
     say(f"nominal run of {plant.label} for {stop_time:g} s")
     res = run_loop(plant, rec, stop_time, ts, on_sample=lambda k: tokens.__setitem__(k, plant.snapshot())
@@ -210,39 +199,14 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
     U, Uu = res.joint("u", n), res.joint("u_unsat", n)
     u_max = np.asarray(ctrl.params.u_max, float)
     saved = ctrl.get_state()
-    rows = []
     say(f"linearising at {idx.size} points by {method}")
-    for k in idx:
-        r_ = rec.records[int(k)]
-        saturated = bool(np.any(np.abs(Uu[k]) > u_max * (1 + 1e-12)) or np.any(np.abs(U[k]) + 2 * PULSE >= u_max))
-        pt = {"t": float(k * ts), "k": int(k), "saturated": saturated}
-        if not saturated:
-            h = markov_parameters(plant, int(k), U, ts, count, measured, tokens.get(int(k)))
-            Phi, Gam, C, sv = era(h)
-            jac = discrete_controller_jacobian(ctrl, r_["state"], float(r_["t"]), r_["theta"], r_["theta_m"],
-                                               r_.get("dtheta"))
-            rho, m = _loop(Phi, Gam, C, jac, ts)
-            pt.update(spectral_radius=rho, gm_db=m["gm_db"], pm=m["pm"], dm=m["dm"], Ms=m["Ms"],
-                      loop_stable=bool(m["closed_loop_stable"]), order=int(Phi.shape[0]),
-                      hankel_sv=[float(x) for x in sv[:8]])
-        rows.append(pt)
+    rows = [_foreign_point(plant, ctrl, rec.records[int(k)], int(k), U, Uu, u_max, ts, count, tokens.get(int(k)))
+            for k in idx]
     ctrl.set_state(saved)
     for tok in tokens.values():
         plant.release(tok)
     lin = [p for p in rows if not p["saturated"]]
-    rho = [p["spectral_radius"] for p in lin]
-    worst = {"spectral_radius": max(rho) if rho else math.nan,
-             "gm_db": min((p["gm_db"] for p in lin if np.isfinite(p["gm_db"])), default=math.nan, key=abs),
-             "pm": min((p["pm"] for p in lin if np.isfinite(p["pm"])), default=math.nan),
-             "dm": min((p["dm"] for p in lin), default=math.nan),
-             "Ms": max((p["Ms"] for p in lin if np.isfinite(p["Ms"])), default=math.nan)}
-    if not lin:
-        verdict = "no unsaturated point to linearise: no verdict"
-    elif worst["spectral_radius"] < 1.0:
-        verdict = (f"sampled loop stable at all {len(lin)} unsaturated points (max spectral radius "
-                   f"{worst['spectral_radius']:.4f} < 1)")
-    else:
-        verdict = f"sampled loop UNSTABLE at some points (max spectral radius {worst['spectral_radius']:.4f} >= 1)"
+    worst = _foreign_worst(lin)
     how = (f"through the FMU's own state (fmi2GetFMUstate at each point, fmi2SetFMUstate before each pulse)"
            if method == "state" else
            "by re-simulation from the start (the FMU cannot get/set its state): re-run with the recorded commands "
@@ -257,13 +221,65 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         "method": method,
         "points": rows,
         "worst": worst,
-        "verdict": verdict,
+        "verdict": _foreign_verdict(lin, worst),
         "saturation": {"points_saturated": int(sum(p["saturated"] for p in rows)),
                        "fraction": float(np.mean(np.any(np.abs(Uu) > u_max * (1 + 1e-12), axis=1)))},
         "run": {k_: res.summary[k_] for k_ in ("finite", "rms_error", "max_abs_error", "max_abs_u",
                                                 "saturation_fraction", "samples")},
         "timing_s": _time.perf_counter() - t0,
     }
+
+
+def _analysis_samples(points, method: str, steps: int, stop_time: float, count: int) -> np.ndarray:
+    """The samples k analysed: ``points`` spread over the run or given, each with its pulse window after it."""
+    last = steps - count
+    if last < 1:
+        raise ValueError(f"stop_time = {stop_time} s is too short for the pulse window of {count} samples")
+    if points is None or np.isscalar(points):
+        points = points or (20 if method == "state" else 5)
+        return np.unique(np.round(np.linspace(1, last, points)).astype(int))
+    idx = np.unique(np.asarray(points, int))
+    if idx.size == 0 or idx[0] < 0 or idx[-1] > last:
+        raise ValueError(f"analysis samples {idx.tolist()}: must lie in 0..{last} (the pulse window needs "
+                         f"{count} samples after each)")
+    return idx
+
+
+def _foreign_point(plant, ctrl, r_: dict, k: int, U: np.ndarray, Uu: np.ndarray, u_max: np.ndarray, ts: float,
+                   count: int, token) -> dict:
+    """One analysis point: saturated (not linearised), or the sampled loop of the plant's ERA model."""
+    saturated = bool(np.any(np.abs(Uu[k]) > u_max * (1 + 1e-12)) or np.any(np.abs(U[k]) + 2 * PULSE >= u_max))
+    pt = {"t": float(k * ts), "k": int(k), "saturated": saturated}
+    if not saturated:
+        h = markov_parameters(plant, k, U, ts, count, ctrl.params.velocity == "measured", token)
+        Phi, Gam, C, sv = era(h)
+        jac = discrete_controller_jacobian(ctrl, r_["state"], float(r_["t"]), r_["theta"], r_["theta_m"],
+                                           r_.get("dtheta"))
+        rho, m = _loop(Phi, Gam, C, jac, ts)
+        pt.update(spectral_radius=rho, gm_db=m["gm_db"], pm=m["pm"], dm=m["dm"], Ms=m["Ms"],
+                  loop_stable=bool(m["closed_loop_stable"]), order=int(Phi.shape[0]),
+                  hankel_sv=[float(x) for x in sv[:8]])
+    return pt
+
+
+def _foreign_worst(lin: list[dict]) -> dict:
+    """The worst spectral radius and margins over the linearised points (NaN without any)."""
+    rho = [p["spectral_radius"] for p in lin]
+    return {"spectral_radius": max(rho) if rho else math.nan,
+            "gm_db": min((p["gm_db"] for p in lin if np.isfinite(p["gm_db"])), default=math.nan, key=abs),
+            "pm": min((p["pm"] for p in lin if np.isfinite(p["pm"])), default=math.nan),
+            "dm": min((p["dm"] for p in lin), default=math.nan),
+            "Ms": max((p["Ms"] for p in lin if np.isfinite(p["Ms"])), default=math.nan)}
+
+
+def _foreign_verdict(lin: list[dict], worst: dict) -> str:
+    """The verdict of the sampled loop over the linearised points."""
+    if not lin:
+        return "no unsaturated point to linearise: no verdict"
+    if worst["spectral_radius"] < 1.0:
+        return (f"sampled loop stable at all {len(lin)} unsaturated points (max spectral radius "
+                f"{worst['spectral_radius']:.4f} < 1)")
+    return f"sampled loop UNSTABLE at some points (max spectral radius {worst['spectral_radius']:.4f} >= 1)"
 
 
 # --------------------------------------------------------------------------- command line

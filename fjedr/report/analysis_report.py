@@ -84,6 +84,21 @@ def figures(analysis: dict, run_result=None) -> dict:
                                "Sampled-data loop: ZOH plant with the discrete controller step", limit=1.0,
                                color="C3")
 
+    figs["margins"] = _margins_figure(plt, pts, t, segs, ts)
+    bode = analysis.get("bode") or []
+    if bode:
+        figs["bode"] = _bode_figure(plt, bode, ts)
+
+    figs.update(_pole_figures(plt, analysis))
+    figs.update(_frequency_figures(plt, analysis))
+
+    if run_result is not None:
+        figs["run"] = _run_figure(plt, run_result, analysis["n"], segs)
+    return figs
+
+
+def _margins_figure(plt, pts: list, t: np.ndarray, segs: list, ts: float):
+    """Gain, phase and delay margins and Ms along the run, continuous model and sampled loop."""
     fig, axs = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
     gm_ct = 20 * np.log10(_col(pts, "gm"))
     gm_dt = 20 * np.log10(_col(pts, "gm_sampled"))
@@ -107,71 +122,69 @@ def figures(analysis: dict, run_result=None) -> dict:
     axs[1, 0].legend(loc="best", fontsize=7)
     fig.suptitle("Loop broken at the plant voltage input (missing points: loop not stable there)", fontsize=10)
     fig.tight_layout()
-    figs["margins"] = fig
+    return fig
 
-    bode = analysis.get("bode") or []
-    if bode:
-        fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-        for i, b in enumerate(bode):
-            lab = f"t = {b['t']:.3g} s" + (" (saturated)" if b.get("saturated") else "")
-            for j in range(len(b["mag"])):
-                jl = f", joint {j + 1}" if len(b["mag"]) > 1 else ""
-                w = np.asarray(b["omega"])
-                axs[0].semilogx(w, 20 * np.log10(np.asarray(b["mag"][j])), color=f"C{i}",
-                                label=lab + jl + " continuous")
-                axs[1].semilogx(w, np.asarray(b["phase_deg"][j]), color=f"C{i}")
-                wd = np.asarray(b["omega_sampled"])
-                axs[0].semilogx(wd, 20 * np.log10(np.asarray(b["mag_sampled"][j])), color=f"C{i}", ls="--",
-                                label=lab + jl + " sampled")
-                axs[1].semilogx(wd, np.asarray(b["phase_deg_sampled"][j]), color=f"C{i}", ls="--")
-        axs[0].axhline(0.0, color="k", lw=0.8)
-        for k in range(-3, 3):
-            axs[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.5, ls=":")
-        axs[1].set_ylim(*_phase_limits(bode))
-        axs[0].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
-        axs[1].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
-        axs[0].set_ylabel("|L| [dB]")
-        axs[1].set_ylabel("arg L [deg]")
-        axs[1].set_xlabel("omega [rad/s]  (dotted: Nyquist frequency pi/Ts)")
-        axs[0].set_title("Loop transfer L = -K P at the plant voltage input (loop-at-a-time diagonal)")
-        axs[0].legend(loc="best", fontsize=7)
-        for ax in axs:
-            ax.grid(True, which="both", alpha=0.3)
-        fig.tight_layout()
-        figs["bode"] = fig
 
-    figs.update(_pole_figures(plt, analysis))
-    figs.update(_frequency_figures(plt, analysis))
+def _bode_figure(plt, bode: list, ts: float):
+    """L = -K P at the Bode points, continuous and sampled."""
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for i, b in enumerate(bode):
+        lab = f"t = {b['t']:.3g} s" + (" (saturated)" if b.get("saturated") else "")
+        for j in range(len(b["mag"])):
+            jl = f", joint {j + 1}" if len(b["mag"]) > 1 else ""
+            w = np.asarray(b["omega"])
+            axs[0].semilogx(w, 20 * np.log10(np.asarray(b["mag"][j])), color=f"C{i}",
+                            label=lab + jl + " continuous")
+            axs[1].semilogx(w, np.asarray(b["phase_deg"][j]), color=f"C{i}")
+            wd = np.asarray(b["omega_sampled"])
+            axs[0].semilogx(wd, 20 * np.log10(np.asarray(b["mag_sampled"][j])), color=f"C{i}", ls="--",
+                            label=lab + jl + " sampled")
+            axs[1].semilogx(wd, np.asarray(b["phase_deg_sampled"][j]), color=f"C{i}", ls="--")
+    axs[0].axhline(0.0, color="k", lw=0.8)
+    for k in range(-3, 3):
+        axs[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.5, ls=":")
+    axs[1].set_ylim(*_phase_limits(bode))
+    axs[0].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
+    axs[1].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
+    axs[0].set_ylabel("|L| [dB]")
+    axs[1].set_ylabel("arg L [deg]")
+    axs[1].set_xlabel("omega [rad/s]  (dotted: Nyquist frequency pi/Ts)")
+    axs[0].set_title("Loop transfer L = -K P at the plant voltage input (loop-at-a-time diagonal)")
+    axs[0].legend(loc="best", fontsize=7)
+    for ax in axs:
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return fig
 
-    if run_result is not None:
-        n = analysis["n"]
-        tr = run_result.time
-        fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        for j in range(n):
-            _shade(axs[0], segs, label=(j == 0))
-            axs[0].plot(tr, run_result.columns[f"theta[{j + 1}]"], color=f"C{j}", label=f"theta[{j + 1}]")
-            if f"theta_d[{j + 1}]" in run_result.columns:
-                axs[0].plot(tr, run_result.columns[f"theta_d[{j + 1}]"], color=f"C{j}", ls="--",
-                            label=f"theta_d[{j + 1}]")
-            _shade(axs[1], segs, label=False)
-            key = f"u_unsat[{j + 1}]" if f"u_unsat[{j + 1}]" in run_result.columns else f"u[{j + 1}]"
-            uu = run_result.columns[key]
-            axs[1].plot(tr, run_result.columns[f"u_applied[{j + 1}]"], color=f"C{j}", label=f"u_applied[{j + 1}]")
-            umax = float(np.max(np.abs(run_result.columns[f"u_applied[{j + 1}]"])))
-            lim = max(umax, 1e-9)
-            if np.max(np.abs(uu)) > lim * (1 + 1e-9):
-                axs[1].plot(tr, np.clip(uu, -3 * lim, 3 * lim), color=f"C{j}", ls=":", lw=0.8,
-                            label=f"{key} (clipped to +-3 u_max for display)")
-        axs[0].set_ylabel("angle [rad]")
-        axs[1].set_ylabel("voltage [V]")
-        axs[1].set_xlabel("t [s]")
-        axs[0].set_title("The analysed run")
-        for ax in axs:
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc="best", fontsize=7)
-        fig.tight_layout()
-        figs["run"] = fig
-    return figs
+
+def _run_figure(plt, run_result, n: int, segs: list):
+    """The analysed run: tracking and command, saturated segments shaded."""
+    tr = run_result.time
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j in range(n):
+        _shade(axs[0], segs, label=(j == 0))
+        axs[0].plot(tr, run_result.columns[f"theta[{j + 1}]"], color=f"C{j}", label=f"theta[{j + 1}]")
+        if f"theta_d[{j + 1}]" in run_result.columns:
+            axs[0].plot(tr, run_result.columns[f"theta_d[{j + 1}]"], color=f"C{j}", ls="--",
+                        label=f"theta_d[{j + 1}]")
+        _shade(axs[1], segs, label=False)
+        key = f"u_unsat[{j + 1}]" if f"u_unsat[{j + 1}]" in run_result.columns else f"u[{j + 1}]"
+        uu = run_result.columns[key]
+        axs[1].plot(tr, run_result.columns[f"u_applied[{j + 1}]"], color=f"C{j}", label=f"u_applied[{j + 1}]")
+        umax = float(np.max(np.abs(run_result.columns[f"u_applied[{j + 1}]"])))
+        lim = max(umax, 1e-9)
+        if np.max(np.abs(uu)) > lim * (1 + 1e-9):
+            axs[1].plot(tr, np.clip(uu, -3 * lim, 3 * lim), color=f"C{j}", ls=":", lw=0.8,
+                        label=f"{key} (clipped to +-3 u_max for display)")
+    axs[0].set_ylabel("angle [rad]")
+    axs[1].set_ylabel("voltage [V]")
+    axs[1].set_xlabel("t [s]")
+    axs[0].set_title("The analysed run")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def _pole_figures(plt, analysis: dict) -> dict:

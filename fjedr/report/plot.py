@@ -202,6 +202,22 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
     """
     if not runs:
         raise ValueError("plot_runs: no runs")
+    n = _joints_of(runs)
+    plt = pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for name, figure in (("tracking", _tracking_figure), ("error", _error_figure), ("voltage", _voltage_figure),
+                         ("motor", _motor_figure)):
+        written += _finish(figure(plt, runs, n), out, name, formats)
+    fig = _weights_figure(plt, runs)
+    if fig is not None:
+        written += _finish(fig, out, "weights", formats)
+    return written
+
+
+def _joints_of(runs: list[tuple[str, Result]]) -> int:
+    """The runs' common number of joints; a ParamError if it differs or the columns to plot are missing."""
     ns = {label: joints(r) for label, r in runs}
     n = max(ns.values())
     if n == 0 or len(set(ns.values())) != 1:
@@ -210,17 +226,18 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
            for need in [{f"{b}[1]" for b in ("theta_d", "u")} - set(r.columns)] if need]
     if bad:
         raise ParamError(bad[0].split(":")[0], "columns", bad[0].split(": ")[1], "missing in result.csv")
-    plt = pyplot()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
+    return n
 
-    def joint_figure(rows, height):
-        fig, axs = plt.subplots(rows, 1, figsize=(8, height * rows + 0.8), sharex=True, squeeze=False)
-        return fig, axs[:, 0]
 
-    # tracking
-    fig, axs = joint_figure(n, 2.4)
+def _joint_figure(plt, rows: int, height: float):
+    """A figure of ``rows`` panels one above the other, sharing the time axis."""
+    fig, axs = plt.subplots(rows, 1, figsize=(8, height * rows + 0.8), sharex=True, squeeze=False)
+    return fig, axs[:, 0]
+
+
+def _tracking_figure(plt, runs: list, n: int):
+    """Link angle theta (true) of every run and the reference theta_d, per joint."""
+    fig, axs = _joint_figure(plt, n, 2.4)
     for j, ax in enumerate(axs):
         for c, (label, r) in enumerate(runs):
             ax.plot(r.time, r.columns[f"theta[{j + 1}]"], color=f"C{c}", lw=1.0, label=f"{label}: theta[{j + 1}]")
@@ -228,10 +245,12 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         _finish_axes(ax, "angle [rad]")
     axs[0].set_title("Link angle theta (true) and reference theta_d")
     axs[-1].set_xlabel("time [s]")
-    written += _finish(fig, out, "tracking", formats)
+    return fig
 
-    # tracking error
-    fig, axs = joint_figure(2 * n, 2.2)
+
+def _error_figure(plt, runs: list, n: int):
+    """Tracking error of every run at the controller's samples, with its second-half statistics."""
+    fig, axs = _joint_figure(plt, 2 * n, 2.2)
     for j in range(n):
         for c, (label, r) in enumerate(runs):
             m = _controller_mask(r)
@@ -242,10 +261,12 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         axs[2 * j].set_title(f"Tracking error, joint {j + 1} (at the controller's samples)", fontsize=9)
         axs[2 * j].legend(fontsize=7, loc="best")
     axs[-1].set_xlabel("time [s]")
-    written += _finish(fig, out, "error", formats)
+    return fig
 
-    # voltage: one panel per run and joint (shading is per run)
-    fig, axs = joint_figure(len(runs) * n, 2.3)
+
+def _voltage_figure(plt, runs: list, n: int):
+    """The command u of every run, one panel per run and joint (shading is per run)."""
+    fig, axs = _joint_figure(plt, len(runs) * n, 2.3)
     for c, (label, r) in enumerate(runs):
         um = _u_max(r, n)
         for j in range(n):
@@ -257,10 +278,12 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
             ax.legend(fontsize=7, loc="upper left")
     axs[0].set_title("Command u to the amplifier")
     axs[-1].set_xlabel("time [s]")
-    written += _finish(fig, out, "voltage", formats)
+    return fig
 
-    # motor angle
-    fig, axs = joint_figure(n, 2.4)
+
+def _motor_figure(plt, runs: list, n: int):
+    """Motor angle theta_m of every run and its desired value theta_md, per joint."""
+    fig, axs = _joint_figure(plt, n, 2.4)
     for j, ax in enumerate(axs):
         th_m = np.concatenate([r.columns[f"theta_m[{j + 1}]"] for _, r in runs])
         lo, hi = float(th_m.min()), float(th_m.max())
@@ -275,25 +298,27 @@ def plot_runs(runs: list[tuple[str, Result]], out_dir: str | Path, formats=("png
         _finish_axes(ax, "motor angle [rad]")
     axs[0].set_title("Motor angle theta_m (true, motor side) and its desired value theta_md, eq. (13)")
     axs[-1].set_xlabel("time [s]")
-    written += _finish(fig, out, "motor", formats)
+    return fig
 
-    # weight norms
+
+def _weights_figure(plt, runs: list):
+    """Frobenius norms of the weights of the runs that have them (None if none has)."""
     names = ("norm_W_D", "norm_W_C", "norm_W_g", "norm_W_eta")
     with_w = [(label, r) for label, r in runs if all(k in r.columns for k in names)]
-    if with_w:
-        fig, axs = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
-        for ax, name in zip(axs.ravel(), names):
-            for c, (label, r) in enumerate(runs):
-                if name in r.columns:
-                    ax.plot(r.time, r.columns[name], color=f"C{c}", lw=1.0, label=label)
-            ax.set_title(f"|{name[5:]}|_F", fontsize=9)
-            ax.grid(True, alpha=0.3)
-        axs[0, 0].legend(fontsize=7, loc="best")
-        for ax in axs[1]:
-            ax.set_xlabel("time [s]")
-        fig.suptitle("Frobenius norms of the weights (after each sample's update)", fontsize=10)
-        written += _finish(fig, out, "weights", formats)
-    return written
+    if not with_w:
+        return None
+    fig, axs = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
+    for ax, name in zip(axs.ravel(), names):
+        for c, (label, r) in enumerate(runs):
+            if name in r.columns:
+                ax.plot(r.time, r.columns[name], color=f"C{c}", lw=1.0, label=label)
+        ax.set_title(f"|{name[5:]}|_F", fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axs[0, 0].legend(fontsize=7, loc="best")
+    for ax in axs[1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle("Frobenius norms of the weights (after each sample's update)", fontsize=10)
+    return fig
 
 
 # ------------------------------------------------------------------------------------------------ command line
