@@ -187,12 +187,7 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"fjedr: error: {sub + ': ' if sub else ''}{message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = _OneLineParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
-                                 "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-
-    sp = sub.add_parser("simulate", help="run the closed loop in-process and write result.csv + summary.json")
+def _add_simulate_arguments(sp) -> None:
     sp.add_argument("--plant", default=DEFAULT_PLANT, help="plant TOML file or shipped model name "
                     f"(default: {DEFAULT_PLANT})")
     sp.add_argument("--controller", default=DEFAULT_CONTROLLER, help=CONTROLLER_HELP)
@@ -202,10 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--engine", choices=("inprocess", "native"), default="inprocess",
                     help="inprocess: fjedr.sim (numpy, the reference); native: the C controller and C plant in one "
                          "call (FAT on single_link / planar_2link plants; same rows to 1e-12) (default: inprocess)")
-    sp.set_defaults(func=cmd_simulate)
 
-    rp = sub.add_parser("reproduce", help="the paper's experiment (section 5) with the tuned and the paper preset, "
-                        "through the FMUs, with the linear analysis report of each")
+
+def _add_reproduce_arguments(rp) -> None:
     rp.add_argument("--plant", default=DEFAULT_PLANT, help=f"plant (default: {DEFAULT_PLANT}, the paper's rig)")
     rp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
     rp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
@@ -215,60 +209,59 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--points", type=int_at_least(0), default=50,
                     help="linearisation points of the analysis report per run, 0 = no report (default: 50)")
     rp.add_argument("--out", type=out_dir, default="out", help="output directory (default: out/)")
-    rp.set_defaults(func=cmd_reproduce)
 
-    bp = sub.add_parser("build-fmu", help="build every FMU (controller per n, plant per model) "
-                        "and an SSP archive per default loop")
+
+def _add_build_fmu_arguments(bp) -> None:
     bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.add_argument("--native", action="store_true",
                     help="build the native C FMUs instead: controllers fjedr_controller_native_n<k>.fmu and the "
                          "closed-form plants fjedr_plant_native_<model>.fmu, and both as FMI 3.0 FMUs "
                          "fjedr_controller_native3_n<k>.fmu, fjedr_plant_native3_<model>.fmu (sources, "
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
-    bp.set_defaults(func=cmd_build_fmu)
 
-    cp = sub.add_parser("cosim", help="co-simulate a controller FMU and a plant FMU (fmpy, fixed step)")
-    add_cosim_arguments(cp)
-    cp.set_defaults(func=cmd_cosim)
 
-    mp = sub.add_parser("map-template", help="print a port map to fill in for a plant FMU with its own names "
-                        "(its ports and parameters, with units)")
+def _add_map_template_arguments(mp) -> None:
     mp.add_argument("fmu", help="the plant FMU")
-    mp.set_defaults(func=cmd_map_template)
-
-    ap_ = sub.add_parser("analyze", help="linearised checks of the loop along the run; report.html + analysis.json")
-    add_analyze_arguments(ap_)
-    ap_.set_defaults(func=cmd_analyze)
-
-    tp = sub.add_parser("tune", help="gain assistant: robust search of the FAT gains, checked by the linear "
-                        "analysis; writes a preset")
-    add_tune_arguments(tp)
-    tp.set_defaults(func=cmd_tune_or_study)
-
-    bl = sub.add_parser("ablate", help="ablation table of a FAT preset: frozen adaptation, zero priors, each "
-                        "learning term alone, paper gains, baseline, at delay 0 and 1")
-    add_ablate_arguments(bl)
-    bl.set_defaults(func=cmd_ablate)
-
-    kp = sub.add_parser("campaign", help="run a study (models/studies/*.toml) or the robustness study of the flags "
-                        "on dask workers; resumable; exit 0 all within bounds, 1 violations/failures, 2 bad input, "
-                        "130 interrupted")
-    add_campaign_arguments(kp)
-    kp.set_defaults(func=cmd_campaign)
-
-    pp = sub.add_parser("plot", help="overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights")
-    add_plot_arguments(pp)
-    pp.set_defaults(func=cmd_plot)
 
 
-    xp = sub.add_parser("excite", help="design an identification experiment (multisine, PRBS, chirp), checked on the "
-                        "nominal model; writes the voltage CSV, and with --run/--run-fmu a log")
-    add_excite_arguments(xp)
-    xp.set_defaults(func=cmd_excite)
-    ip = sub.add_parser("identify", help="grey-box identification of a rig's log: plant TOML with 95 %% intervals of "
-                        "the identifiable combinations, validation fit %%, report")
-    add_identify_arguments(ip)
-    ip.set_defaults(func=cmd_identify)
+COMMANDS = (
+    ("simulate", "run the closed loop in-process and write result.csv + summary.json",
+     _add_simulate_arguments, cmd_simulate),
+    ("reproduce", "the paper's experiment (section 5) with the tuned and the paper preset, through the FMUs, with "
+     "the linear analysis report of each", _add_reproduce_arguments, cmd_reproduce),
+    ("build-fmu", "build every FMU (controller per n, plant per model) and an SSP archive per default loop",
+     _add_build_fmu_arguments, cmd_build_fmu),
+    ("cosim", "co-simulate a controller FMU and a plant FMU (fmpy, fixed step)", add_cosim_arguments, cmd_cosim),
+    ("map-template", "print a port map to fill in for a plant FMU with its own names (its ports and parameters, "
+     "with units)", _add_map_template_arguments, cmd_map_template),
+    ("analyze", "linearised checks of the loop along the run; report.html + analysis.json",
+     add_analyze_arguments, cmd_analyze),
+    ("tune", "gain assistant: robust search of the FAT gains, checked by the linear analysis; writes a preset",
+     add_tune_arguments, cmd_tune_or_study),
+    ("ablate", "ablation table of a FAT preset: frozen adaptation, zero priors, each learning term alone, paper "
+     "gains, baseline, at delay 0 and 1", add_ablate_arguments, cmd_ablate),
+    ("campaign", "run a study (models/studies/*.toml) or the robustness study of the flags on dask workers; "
+     "resumable; exit 0 all within bounds, 1 violations/failures, 2 bad input, 130 interrupted",
+     add_campaign_arguments, cmd_campaign),
+    ("plot", "overlay runs: theta and theta_d, e(t), u with saturation, theta_m, weights",
+     add_plot_arguments, cmd_plot),
+    ("excite", "design an identification experiment (multisine, PRBS, chirp), checked on the nominal model; "
+     "writes the voltage CSV, and with --run/--run-fmu a log", add_excite_arguments, cmd_excite),
+    ("identify", "grey-box identification of a rig's log: plant TOML with 95 %% intervals of the identifiable "
+     "combinations, validation fit %%, report", add_identify_arguments, cmd_identify),
+)
+"""The commands of ``fjedr``, in the order of its help: (name, help, function adding its options, function running it)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``fjedr`` parser: one sub-command per entry of :data:`COMMANDS`, and the global flags."""
+    ap = _OneLineParser(prog="fjedr", description="Robust adaptive (FAT) control of voltage-saturated "
+                                 "flexible-joint electrically driven robots: simulation, FMUs, analysis.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text, add_arguments, run in COMMANDS:
+        sp = sub.add_parser(name, help=help_text)
+        add_arguments(sp)
+        sp.set_defaults(func=run)
     _add_global_flags(ap, sub)
     return ap
 
