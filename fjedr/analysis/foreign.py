@@ -34,25 +34,21 @@ from __future__ import annotations
 
 import math
 import time as _time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..build.fmu_build import controller_defaults
-from ..core.atomic import write_json
 from ..core.controller import FatController, load_controller
-from ..fmi.slave import CosimError
 from ..fmi.foreign import FmuPlant, ForeignPlant, InProcessPlant, perturbed_maps, run_loop, tune_cases
 from ..sim.loop import sample_count
 from .linearize import Recorder
 from .margins import loop_margins
-from .run import to_jsonable
 from .stepmap import discrete_controller_jacobian
 
 __all__ = ["FmuPlant", "InProcessPlant", "run_loop", "ForeignPlant", "tune_cases", "linear_check_foreign",
            "markov_parameters", "era", "analyze_foreign", "default_controller",
-           "perturbed_maps", "add_arguments", "cmd_analyze_foreign"]
+           "perturbed_maps"]
 
 PULSE = 1e-3
 """Voltage pulse delta (V) of the central differences (times max(1, |u_k|/u_max))."""
@@ -280,44 +276,3 @@ def _foreign_verdict(lin: list[dict], worst: dict) -> str:
         return (f"sampled loop stable at all {len(lin)} unsaturated points (max spectral radius "
                 f"{worst['spectral_radius']:.4f} < 1)")
     return f"sampled loop UNSTABLE at some points (max spectral radius {worst['spectral_radius']:.4f} >= 1)"
-
-
-# --------------------------------------------------------------------------- command line
-def add_arguments(ap) -> None:
-    """``--plant-fmu`` and ``--map`` for ``fjedr analyze`` and ``fjedr campaign``."""
-    ap.add_argument("--plant-fmu", default=None, metavar="FMU",
-                    help="a plant FMU with its own names (needs --map unless it uses fjedr's names): "
-                         "see docs/foreign_plants.md")
-    ap.add_argument("--map", default=None, metavar="FILE", help="port map TOML of --plant-fmu")
-
-
-def cmd_analyze_foreign(args) -> int:
-    """``fjedr analyze --plant-fmu PLANT.fmu --map MAP.toml``: analysis.json and the verdict lines."""
-    import sys
-
-    t0 = _time.perf_counter()
-
-    def progress(msg: str) -> None:
-        print(f"[{_time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-
-    spec = None if args.controller in ("fat", None) else args.controller
-    try:
-        with FmuPlant(args.plant_fmu, args.map) as plant:
-            ctrl, source = default_controller(plant.n, args.ts, spec)
-            points = None if args.points == 50 else args.points  # 50: analyze's default, too many for re-simulation
-            a = analyze_foreign(plant, ctrl, stop_time=args.stop_time, ts=args.ts, points=points, progress=progress)
-    except CosimError as exc:  # the FMU failed or cannot be connected: its message, exit 1
-        print(f"fjedr analyze: error: {exc}", file=sys.stderr)
-        return 1
-    a["controller"] = source
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "analysis.json", to_jsonable(a))
-    w, r = a["worst"], a["run"]
-    print(a["verdict"])
-    print(f"worst over the points: gm {w['gm_db']:.2f} dB, pm {w['pm']:.1f} deg, delay margin {w['dm'] * 1e3:.1f} ms, "
-          f"Ms {w['Ms']:.2f}; {a['saturation']['points_saturated']} of {len(a['points'])} points saturated")
-    print(f"run: rms|e| {max(r['rms_error']):.4g} rad, max|e| {max(r['max_abs_error']):.4g} rad over the second half")
-    print(f"plant linearised {a['plant_linearisation']}")
-    print(f"wrote {out / 'analysis.json'}")
-    return 0

@@ -9,12 +9,10 @@
 * :mod:`fjedr.core.acceptance` holds the tracking bounds a run is checked against;
 * :mod:`.foreign` runs a campaign on a plant FMU fjedr did not generate.
 
-Command line: ``fjedr campaign STUDY.toml`` or the robustness study of the flags,
+Command line (:mod:`fjedr.cli.campaign`): ``fjedr campaign STUDY.toml`` or the robustness study of the flags,
 ``fjedr campaign --plant single_link_rig --controller fat --samples 20``.
 """
-from .cli import add_arguments, cmd_campaign
 from .execute import CampaignOutcome, run_campaign, run_local
 from .summary import write_outputs
 
-__all__ = ["run_campaign", "run_local", "CampaignOutcome",
-           "write_outputs", "add_arguments", "cmd_campaign"]
+__all__ = ["run_campaign", "run_local", "CampaignOutcome", "write_outputs"]

@@ -16,13 +16,11 @@ from pathlib import Path
 from ..fmi.foreign import perturbed_maps
 from ..core.acceptance import BOUNDS, violations
 from ..core.atomic import strict_json, write_json, write_text
-from ..errors import ParamError
-from ..fmi.cosim import cosim, default_fmus
+from ..fmi.cosim import cosim
 from ..fmi.portmap import PortMap, as_port_map
 from .execute import cluster_client
-from .study import check_sample_count
 
-__all__ = ["foreign_campaign", "write_foreign_campaign", "cmd_campaign_foreign"]
+__all__ = ["foreign_campaign", "write_foreign_campaign"]
 
 
 def _run_fmu_case(name: str, controller_fmu: str, plant_fmu: str, pm: PortMap, values: dict, stop_time: float,
@@ -88,31 +86,3 @@ def write_foreign_campaign(records: list[dict], out_dir, relax: float = 1.0) -> 
     data, _ = strict_json({"relax": relax, "bounds": BOUNDS, "records": records})
     write_json(out / "campaign.json", data)
     return out
-
-
-def cmd_campaign_foreign(args) -> int:
-    """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
-
-    if args.map is None:
-        raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
-    check_sample_count("--samples", "--samples", args.samples)
-    pm = as_port_map(args.map)
-    controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
-    print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "
-          f"(+-{args.rel:.0%} on the {sum(isinstance(v, float) for v in pm.parameters.values())} Real parameters "
-          f"of {pm.source}) on {args.workers} dask workers", flush=True)
-    records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
-                               args.ts, args.workers)
-    out = write_foreign_campaign(records, args.out, args.relax)
-    ok = [r for r in records if r["status"] == "ok"]
-    bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
-    bad = {k: v for k, v in bad.items() if v}
-    failed = [r for r in records if r["status"] != "ok"]
-    for r in ok:
-        s = r["summary"]
-        print(f"  {r['name']}: rms|e| {max(s['rms_error']):.4f} rad, max|e| {max(s['max_abs_error']):.4f} rad"
-              + (f"  VIOLATES {'; '.join(bad[r['name']])}" if r["name"] in bad else ""))
-    for r in failed:
-        print(f"  {r['name']}: failed: {r['error']}")
-    print(f"{len(ok) - len(bad)}/{len(records)} runs meet the bounds x{args.relax:g} -> {out / 'campaign.csv'}")
-    return 0 if not bad and not failed else 1

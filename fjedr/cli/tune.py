@@ -7,7 +7,6 @@ import math
 import shlex
 from pathlib import Path
 
-from ..analysis.foreign import add_arguments as add_foreign_arguments
 from ..campaign.study import load_study
 from ..campaign.tuning import tune_study
 from ..core.argtypes import flag_errors
@@ -16,6 +15,7 @@ from ..core.presets import controller_file
 from ..fmi.foreign import ForeignPlant, tune_cases
 from ..tuning import (DEFAULT_KEYS, compare_lines, format_preset, format_summary, parse_delays, tune, tuned_controller,
                       worst_summary)
+from .options import add_plant_fmu_arguments
 
 __all__ = ["add_tune_arguments", "TUNE_FLAGS", "cmd_tune", "cmd_tune_study", "cmd_tune_or_study"]
 
@@ -60,7 +60,7 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help="points of the linear check, 0 = none (default: 20)")
     parser.add_argument("--out", default=None, help="output preset (default: out/<plant>.fat.toml)")
 
-    add_foreign_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
+    add_plant_fmu_arguments(parser)  # --plant-fmu, --map: tune on a plant FMU (--plant: whose preset, r, u_max)
 
 
 TUNE_FLAGS = {"delays": "--delay", "robust": "--robust", "rel": "--rel", "disturbance": "--disturbance",

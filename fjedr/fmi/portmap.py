@@ -36,7 +36,7 @@ from ..core.params import ParamError, load_toml
 
 __all__ = ["Sensor", "Command", "JointMap", "PortMap", "load_port_map", "port_map_from_dict", "as_port_map",
            "own_names_map", "template", "describe_ports", "ANGLE_UNITS", "RATE_UNITS", "VOLTAGE_UNITS",
-           "NORMALIZED", "read_description", "cmd_map_template"]
+           "NORMALIZED", "read_description"]
 
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0, "mrad": 1e-3, "rev": 2.0 * math.pi}
 """Angle units a map may name, in rad per unit."""
@@ -464,9 +464,3 @@ def read_description(fmu: str | Path):
         return read_model_description(str(fmu), validate=False)
     except Exception as exc:  # noqa: BLE001 - any unreadable archive or XML
         raise ParamError(fmu, "modelDescription.xml", str(fmu), f"cannot be read: {exc}") from None
-
-
-def cmd_map_template(args) -> int:
-    """``fjedr map-template PLANT.fmu``: print a port map to fill in (stdout)."""
-    print(template(read_description(args.fmu)))
-    return 0

@@ -22,16 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.argtypes import int_at_least, positive_float
 from ..analysis import to_jsonable
 from ..core.atomic import write_bytes, write_text
 from .plot import pyplot as _plt, shade_saturation
-from ..analysis.foreign import add_arguments as add_foreign_arguments, cmd_analyze_foreign
 from ..analysis.frequency import worst_point_responses
-from ..core.params import load_plant
-from ..analysis import analyze
 
-__all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines", "run_stability"]
+__all__ = ["write_report", "figures", "verdict_lines", "run_stability"]
 
 _SAT_LABEL = "|u| > u_max (linear model not valid)"
 
@@ -504,31 +500,6 @@ def _paper_html(a: dict) -> list[str]:
     return out
 
 
-# --------------------------------------------------------------------------- command line
-DEFAULT_OUT = "out/analysis"
-
-
-def add_analyze_arguments(parser) -> None:
-    """The options of ``fjedr analyze`` (see :func:`cmd_analyze`)."""
-    parser.add_argument("--plant", default="single_link_rig",
-                        help="shipped model name or plant TOML file (default: single_link_rig)")
-    parser.add_argument("--controller", default="fat",
-                        help="baseline | fat | paper | controller TOML file (default: fat, the tuned preset)")
-    parser.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    parser.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    parser.add_argument("--points", type=int_at_least(2), default=50,
-                        help="number of linearisation points along the run (default: 50)")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")
-    parser.add_argument("--delay", type=int, choices=(0, 1), default=0,
-                        help="samples between command and application, in the run and the sampled loop: 1 = the "
-                             "loop a Jacobi master or Simulink co-simulation runs (default: 0)")
-    parser.add_argument("--fmu-dir", default=None,
-                        help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
-                             "cross-check the plant linearisation against finite differences of the FMU")
-
-    add_foreign_arguments(parser)
-
-
 def run_stability(run: dict) -> str:
     """Whether the analysed run counts as stable, with the number that decides it against the rule.
 
@@ -544,7 +515,7 @@ def run_stability(run: dict) -> str:
 
 
 def verdict_lines(a: dict) -> list[str]:
-    """A few lines that say what the analysis found (printed by :func:`cmd_analyze`)."""
+    """A few lines that say what the analysis found (printed by :func:`fjedr.cli.analyze.cmd_analyze`)."""
     r = a["run"]
     lines = [a["verdict"], a["verdict_continuous"]]
     lines.append(f"run: rms|e| {max(r['rms_error']):.3g} rad, max|e| {max(r['max_abs_error']):.3g} rad over the "
@@ -562,32 +533,3 @@ def verdict_lines(a: dict) -> list[str]:
                          f"{'agrees' if fc['passes'] else 'DISAGREES'}; frozen-point ZOH vs one doStep "
                          f"{fc['frozen_point_max_rel']:.3g}")
     return lines
-
-
-def cmd_analyze(args) -> int:
-    """``fjedr analyze``: linearised analysis of one run, written as DIR/report.html and DIR/analysis.json.
-
-    Progress goes to stderr, the verdict lines to stdout.  Returns 0 (the exit
-    status does not depend on the verdict).
-    """
-    import sys
-    import time
-
-    if getattr(args, "plant_fmu", None):  # a plant FMU with its own names: black-box sampled analysis
-
-        return cmd_analyze_foreign(args)
-    t0 = time.perf_counter()
-
-    def progress(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-
-    plant = load_plant(args.plant)
-    analysis, run = analyze(plant, args.controller, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                            return_result=True, fmu_dir=args.fmu_dir, progress=progress,
-                            delay=getattr(args, "delay", 0))
-    progress("writing the report")
-    path = write_report(analysis, run, args.out)
-    for line in verdict_lines(analysis):
-        print(line)
-    print(f"wrote {path} and {Path(args.out) / 'analysis.json'}")
-    return 0

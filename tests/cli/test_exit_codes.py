@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-import fjedr.cli as cli
+import fjedr.cli.reproduce as reproduce
 from cli_run import assert_interrupted, assert_one_line_error, interrupted_run, plant_variant, run_cli
 from fjedr.build.fmu_build import build_all
 from fjedr.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, FjedrError, InputError, RunError
@@ -70,7 +70,7 @@ def test_exit_1_reproduce_with_a_broken_controller_fmu(tmp_path, capsys, monkeyp
         _break_controller(Path(ctrl))
         return ctrl, plant
 
-    monkeypatch.setattr(cli, "build_all", build_then_break)
+    monkeypatch.setattr(reproduce, "build_all", build_then_break)
     rc, _, err = run_cli(["reproduce", "--engine", "fmu", "--points", "0", "--stop-time", "0.2",
                           "--out", str(tmp_path / "o")], capsys)
     assert_one_line_error(rc, err, "fjedr_controller_n1", code=EXIT_FAILED)

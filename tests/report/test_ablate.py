@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from fjedr.cli import ablate as ablate_cli
 from fjedr.report import ablate as A
 from fjedr.core.acceptance import violations
 from fjedr.core.params import MODELS_DIR, ParamError, load_plant, load_toml
@@ -15,8 +16,8 @@ from fjedr.sim.loop import simulate
 
 def run_ablate(*argv) -> int:
     ap = argparse.ArgumentParser()
-    A.add_ablate_arguments(ap)
-    return A.cmd_ablate(ap.parse_args(list(argv)))
+    ablate_cli.add_ablate_arguments(ap)
+    return ablate_cli.cmd_ablate(ap.parse_args(list(argv)))
 
 
 def test_variants_change_only_what_their_label_says():

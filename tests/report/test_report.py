@@ -171,7 +171,7 @@ def test_report_renders_in_headless_chromium(baseline_report, tmp_path):
 def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
     import argparse
 
-    from fjedr.report.analysis_report import add_analyze_arguments, cmd_analyze
+    from fjedr.cli.analyze import add_analyze_arguments, cmd_analyze
 
     ap = argparse.ArgumentParser(prog="fjedr analyze")
     add_analyze_arguments(ap)
@@ -199,7 +199,7 @@ def test_cmd_analyze_writes_the_report_and_prints_the_verdict(tmp_path, capsys):
 def test_cmd_analyze_with_fmu_dir(fmu_dir, tmp_path, capsys):
     import argparse
 
-    from fjedr.report.analysis_report import add_analyze_arguments, cmd_analyze
+    from fjedr.cli.analyze import add_analyze_arguments, cmd_analyze
 
     fmus = fmu_dir                     # the session's FMUs (tests/fmu_fixtures.py), built once by build_fmu.py
     ap = argparse.ArgumentParser()

@@ -3,15 +3,20 @@ from __future__ import annotations
 
 import argparse
 
-from ..core.argtypes import int_at_least, positive_float
-from ..analysis.foreign import add_arguments as add_foreign_arguments
-from .foreign import cmd_campaign_foreign
-from ..core.params import ParamError
-from .execute import ClusterError, run_campaign
-from .study import check_sample_count, load_study, robustness_study
-from .summary import write_outputs
+from pathlib import Path
 
-__all__ = ["add_arguments", "cmd_campaign", "LEGACY_DEFAULTS"]
+from ..campaign.execute import ClusterError, run_campaign
+from ..campaign.foreign import foreign_campaign, write_foreign_campaign
+from ..campaign.study import check_sample_count, load_study, robustness_study
+from ..campaign.summary import write_outputs
+from ..core.acceptance import violations
+from ..core.argtypes import int_at_least, positive_float
+from ..core.params import ParamError
+from ..fmi.cosim import default_fmus
+from ..fmi.portmap import as_port_map
+from .options import add_plant_fmu_arguments
+
+__all__ = ["add_arguments", "cmd_campaign", "cmd_campaign_foreign", "LEGACY_DEFAULTS"]
 
 LEGACY_DEFAULTS = {"plant": "single_link_rig", "controller": "fat", "samples": 20, "rel": 0.2, "disturbance": 0.1,
                    "seed": 1, "stop_time": 20.0, "ts": 0.01, "relax": 2.0, "delay": 0}
@@ -71,7 +76,7 @@ def add_arguments(ap) -> None:
     ap.add_argument("--out", default="out/campaign", help="output folder; the same folder resumes (default: out/campaign/)")
 
     f = ap.add_argument_group("a plant FMU of your own (docs/foreign_plants.md): its map's [parameters] varied by --rel")
-    add_foreign_arguments(f)
+    add_plant_fmu_arguments(f)
     f.add_argument("--controller-fmu", default=None, metavar="FMU",
                    help="with --plant-fmu: the controller FMU (default: build/fmu/fjedr_controller_n1.fmu)")
 
@@ -114,7 +119,7 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args) -> int:
 
-    if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.analysis.foreign
+    if getattr(args, "plant_fmu", None):  # a plant FMU through its port map: fjedr.campaign.foreign
 
         return cmd_campaign_foreign(args)
     study = _study(args)
@@ -139,3 +144,31 @@ def _campaign(args) -> int:
         print(f"  ... {len(bad) - 10} more in {outcome.out / 'campaign.csv'}")
     print(f"-> {outcome.out / 'summary.json'}, campaign.csv, index.html, {outcome.out / 'results.sqlite'}")
     return 0 if not bad else 1
+
+
+def cmd_campaign_foreign(args) -> int:
+    """``fjedr campaign --plant-fmu PLANT.fmu --map MAP.toml``: perturb the map's parameters, run the FMUs."""
+
+    if args.map is None:
+        raise ParamError(None, "--map", None, "a campaign on a plant FMU needs its port map (its [parameters] are varied)")
+    check_sample_count("--samples", "--samples", args.samples)
+    pm = as_port_map(args.map)
+    controller = getattr(args, "controller_fmu", None) or default_fmus(build=True)[0]
+    print(f"campaign: {args.samples + 1} runs of {Path(controller).name} on {Path(args.plant_fmu).name} "
+          f"(+-{args.rel:.0%} on the {sum(isinstance(v, float) for v in pm.parameters.values())} Real parameters "
+          f"of {pm.source}) on {args.workers} dask workers", flush=True)
+    records = foreign_campaign(controller, args.plant_fmu, pm, args.samples, args.rel, args.seed, args.stop_time,
+                               args.ts, args.workers)
+    out = write_foreign_campaign(records, args.out, args.relax)
+    ok = [r for r in records if r["status"] == "ok"]
+    bad = {r["name"]: violations(r["summary"], args.relax) for r in ok}
+    bad = {k: v for k, v in bad.items() if v}
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in ok:
+        s = r["summary"]
+        print(f"  {r['name']}: rms|e| {max(s['rms_error']):.4f} rad, max|e| {max(s['max_abs_error']):.4f} rad"
+              + (f"  VIOLATES {'; '.join(bad[r['name']])}" if r["name"] in bad else ""))
+    for r in failed:
+        print(f"  {r['name']}: failed: {r['error']}")
+    print(f"{len(ok) - len(bad)}/{len(records)} runs meet the bounds x{args.relax:g} -> {out / 'campaign.csv'}")
+    return 0 if not bad and not failed else 1

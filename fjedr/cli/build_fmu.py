@@ -1,0 +1,35 @@
+"""``fjedr build-fmu``: every FMU, and an SSP archive per default loop (or the native C FMUs)."""
+from __future__ import annotations
+
+from ..build.fmu_build import build_all
+from ..build.native_fmi3 import build_native_controllers_fmi3, build_native_plants_fmi3
+from ..build.native_fmu import build_native
+from ..build.native_plant_fmu import build_native_plants
+from ..core.argtypes import out_dir
+from ..fmi.ssp import LOOPS, build_loop_ssp
+
+__all__ = ["add_arguments", "cmd_build_fmu"]
+
+
+def add_arguments(bp) -> None:
+    """The options of ``fjedr build-fmu``."""
+    bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
+    bp.add_argument("--native", action="store_true",
+                    help="build the native C FMUs instead: controllers fjedr_controller_native_n<k>.fmu and the "
+                         "closed-form plants fjedr_plant_native_<model>.fmu, and both as FMI 3.0 FMUs "
+                         "fjedr_controller_native3_n<k>.fmu, fjedr_plant_native3_<model>.fmu (sources, "
+                         "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
+
+
+def cmd_build_fmu(args) -> int:
+    """Every FMU, and one SSP archive per default loop (the shipped .ssd with its two FMUs)."""
+
+    if args.native:
+        paths = build_native(args.out) + build_native_plants(args.out)
+        paths += build_native_controllers_fmi3(args.out) + build_native_plants_fmi3(args.out)
+    else:
+        paths = build_all(args.out, docs=None)
+        paths += [build_loop_ssp(loop, args.out) for loop in LOOPS]
+    for p in paths:
+        print(p)
+    return 0
