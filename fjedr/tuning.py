@@ -214,14 +214,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     """
     from scipy.optimize import minimize
 
-    if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
-        raise ParamError("search()", "max_evals", max_evals, "must be an integer >= 1")
-
-    known = {f.name for f in dataclasses.fields(FatParams)}
-    for k in keys:
-        if k not in known or k in ("beta", "omega", "velocity", "name", "description", "reference", "r", "u_max"):
-            raise ParamError("search()", "keys", k, "must be a positive gain of the FAT controller "
-                             f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))})")
+    _check_search(max_evals, keys)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     v0 = {k: _values(start, k) for k in keys}
     keys = [k for k in keys if np.any(v0[k] != 0)]
@@ -257,10 +250,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
         if state["n"] == 1:
             state["start_res"] = r
         if state["n"] % progress_every == 0 or state["n"] == 1:
-            shown = ", ".join(f"{k} {_values(state['best'] or t, k)[0]:.4g}" for k in keys)
-            dec = f"  decay {r['decay']:.3g} 1/s" if "decay" in r else ""
-            log(f"tune: eval {state['n']:4d}  cost {r['total']:8.4f}{dec}  best {state['best_total']:8.4f}  "
-                f"({time.time() - state['t0']:.0f} s)  best: {shown}")
+            log(_progress_line(state, r, t, keys))
         cache[key] = r["total"]
         return r["total"]
 
@@ -274,6 +264,26 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     best_res = state["best_res"] if state["best_res"] is not None else state["start_res"]
     return {"table": best, "result": best_res, "start_result": state["start_res"], "evaluations": state["n"],
             "keys": keys, "tie_Q_C": tie_C, "history": state["history"]}
+
+
+def _check_search(max_evals, keys: Sequence[str]) -> None:
+    """``max_evals`` an integer >= 1 and every key a positive gain of the FAT controller, else a ParamError."""
+    if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
+        raise ParamError("search()", "max_evals", max_evals, "must be an integer >= 1")
+
+    known = {f.name for f in dataclasses.fields(FatParams)}
+    for k in keys:
+        if k not in known or k in ("beta", "omega", "velocity", "name", "description", "reference", "r", "u_max"):
+            raise ParamError("search()", "keys", k, "must be a positive gain of the FAT controller "
+                             f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))})")
+
+
+def _progress_line(state: dict, r: dict, t: dict, keys: Sequence[str]) -> str:
+    """The search's progress line after an evaluation: its cost, the best so far and the best point's values."""
+    shown = ", ".join(f"{k} {_values(state['best'] or t, k)[0]:.4g}" for k in keys)
+    dec = f"  decay {r['decay']:.3g} 1/s" if "decay" in r else ""
+    return (f"tune: eval {state['n']:4d}  cost {r['total']:8.4f}{dec}  best {state['best_total']:8.4f}  "
+            f"({time.time() - state['t0']:.0f} s)  best: {shown}")
 
 
 # --------------------------------------------------------------------------- rounding

@@ -301,32 +301,18 @@ def fmu_linearization_check(plant_params, plant_fmu, x, u, t: float = 0.0, dt: f
         phi_tot = phi_in + make_disturbance(plant_params.disturbance, n)(t)
         psys = plant_nlsys(plant_params)
 
-        def both(ref, other):
-            return {"Phi": entrywise_relative_error(ref[0], other[0]),
-                    "Gamma": entrywise_relative_error(ref[1], other[1])}
-
         J1 = fmu_step_jacobian(fm, x, u, dt, t, phi_in, 1, rel_step)
         frozen = zoh_step_matrices(psys, x, u, phi_tot, t, dt)
         out = {"fmu": fm.path.name, "t": float(t), "x": x.tolist(), "u": u.tolist(), "dt": dt,
                "params_mismatch": mismatch,
-               "frozen_vs_fmu": both(frozen, (J1["Phi"], J1["Gamma"]))}
+               "frozen_vs_fmu": _both(frozen, (J1["Phi"], J1["Gamma"]))}
         if frozen_only:
             check = out["frozen_vs_fmu"]
             out["criterion"] = (f"frozen-point ZOH vs one FMU doStep, entry-wise relative <= {FMU_CHECK_RTOL:g} "
                                 f"(floor {FMU_CHECK_FLOOR:g} max|J|; valid at an equilibrium)")
         else:
-            Jf = fmu_step_jacobian(fm, x, u, dt, t, phi_in, comm_steps, rel_step)
-            h = dt / segments
-            mids, xc = [], fm.step(x, u, t, 0.5 * h, 1, phi_in)
-            mids.append(xc)
-            for i in range(1, segments):
-                xc = fm.step(xc, u, t + (i - 0.5) * h, h, 1, phi_in)
-                mids.append(xc)
-            along = zoh_step_matrices(psys, x, u, phi_tot, t, dt, along=mids)
-            out["along_vs_fmu_fine"] = both(along, (Jf["Phi"], Jf["Gamma"]))
-            out["fmu_vs_fmu_fine"] = both((Jf["Phi"], Jf["Gamma"]), (J1["Phi"], J1["Gamma"]))
-            out["along_vs_fmu"] = both(along, (J1["Phi"], J1["Gamma"]))
-            out["segments"], out["comm_steps"] = segments, comm_steps
+            out.update(_along_comparisons(fm, psys, x, u, phi_in, phi_tot, t, dt, segments, comm_steps, rel_step,
+                                          J1))
             check = out["along_vs_fmu_fine"]
             out["criterion"] = (f"ZOH of the linearisation along the step ({segments} segments) vs the FMU step in "
                                 f"{comm_steps} doStep calls, entry-wise relative <= {FMU_CHECK_RTOL:g} "
@@ -339,6 +325,29 @@ def fmu_linearization_check(plant_params, plant_fmu, x, u, t: float = 0.0, dt: f
     finally:
         if own:
             fm.close()
+
+
+def _both(ref, other) -> dict:
+    """:func:`entrywise_relative_error` of Phi and of Gamma of two (Phi, Gamma) pairs."""
+    return {"Phi": entrywise_relative_error(ref[0], other[0]),
+            "Gamma": entrywise_relative_error(ref[1], other[1])}
+
+
+def _along_comparisons(fm, psys, x, u, phi_in, phi_tot, t: float, dt: float, segments: int, comm_steps: int,
+                       rel_step: float, J1: dict) -> dict:
+    """The ZOH of the linearisation along the step vs the FMU's fine step (the check) and vs its one doStep."""
+    Jf = fmu_step_jacobian(fm, x, u, dt, t, phi_in, comm_steps, rel_step)
+    h = dt / segments
+    mids, xc = [], fm.step(x, u, t, 0.5 * h, 1, phi_in)
+    mids.append(xc)
+    for i in range(1, segments):
+        xc = fm.step(xc, u, t + (i - 0.5) * h, h, 1, phi_in)
+        mids.append(xc)
+    along = zoh_step_matrices(psys, x, u, phi_tot, t, dt, along=mids)
+    return {"along_vs_fmu_fine": _both(along, (Jf["Phi"], Jf["Gamma"])),
+            "fmu_vs_fmu_fine": _both((Jf["Phi"], Jf["Gamma"]), (J1["Phi"], J1["Gamma"])),
+            "along_vs_fmu": _both(along, (J1["Phi"], J1["Gamma"])),
+            "segments": segments, "comm_steps": comm_steps}
 
 
 def fmu_check_along_run(plant_params, fmu_dir, rows, X, UA, ts, u_max, fmu_points, say) -> dict:

@@ -85,6 +85,26 @@ def loop_margins(A, B, C, D, dt: float | None = None, omega=None) -> dict:
     stable = bool(np.all(ecl.real < 0)) if dt is None else bool(np.all(np.abs(ecl) < 1))
     resp = _Response(A, B, C, D)
 
+    ms, wms = _sensitivity_peak(resp, s_of, n, omega)
+    out = {"Ms": ms, "wms": wms, "closed_loop_stable": stable}
+    chans = _channel_margins(resp, s_of, n, omega, stable)
+    worst = {
+        "gm": min(chans, key=lambda c: abs(math.log(c["gm"])) if np.isfinite(c["gm"]) and c["gm"] > 0
+                  else math.inf)["gm"],
+        "pm": min((c["pm"] for c in chans), key=abs),
+        "dm": min(c["dm"] for c in chans),
+    }
+    best = min(chans, key=lambda c: c["dm"])
+    out.update(worst)
+    out["gm_db"] = 20 * math.log10(out["gm"]) if np.isfinite(out["gm"]) and out["gm"] > 0 else math.inf
+    out["wgc"], out["wpc"] = best["wgc"], best["wpc"]
+    out["per_channel"] = chans
+    return out
+
+
+def _sensitivity_peak(resp, s_of, n: int, omega: np.ndarray) -> tuple[float, float]:
+    """Ms, the peak of the largest singular value of (I + L)^-1 on the grid, refined near it; and where it is."""
+
     def smax(w):
         Lx = resp(s_of(w))
         if n == 1:
@@ -102,8 +122,11 @@ def loop_margins(A, B, C, D, dt: float | None = None, omega=None) -> dict:
                             options={"xatol": 1e-10})
         if -r.fun > ms:
             ms, wms = float(-r.fun), float(10.0 ** r.x)
-    out = {"Ms": ms, "wms": wms, "closed_loop_stable": stable}
+    return ms, wms
 
+
+def _channel_margins(resp, s_of, n: int, omega: np.ndarray, stable: bool) -> list[dict]:
+    """Loop-at-a-time margins per channel, the other loops closed (SISO: the classical margins)."""
     chans = []
     for i in range(n):
         if n == 1:
@@ -116,18 +139,7 @@ def loop_margins(A, B, C, D, dt: float | None = None, omega=None) -> dict:
                 Lx = resp(s_of(w))
                 return (Lx @ np.linalg.inv(np.eye(n) + E @ Lx))[:, i, i]
         chans.append(_siso_margins(Li, omega, stable))
-    worst = {
-        "gm": min(chans, key=lambda c: abs(math.log(c["gm"])) if np.isfinite(c["gm"]) and c["gm"] > 0
-                  else math.inf)["gm"],
-        "pm": min((c["pm"] for c in chans), key=abs),
-        "dm": min(c["dm"] for c in chans),
-    }
-    best = min(chans, key=lambda c: c["dm"])
-    out.update(worst)
-    out["gm_db"] = 20 * math.log10(out["gm"]) if np.isfinite(out["gm"]) and out["gm"] > 0 else math.inf
-    out["wgc"], out["wpc"] = best["wgc"], best["wpc"]
-    out["per_channel"] = chans
-    return out
+    return chans
 
 
 def _bisect(f, a, b):

@@ -318,19 +318,24 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     def outfcn(t, x, u, params):
         return _law(t, x, u, params)["u"]
 
-    states = ([] if measured else signal_names("w_v", n)) + signal_names("w_md", n)
-    if observe:
-        states += sum((signal_names(b, n) for b in ("w_m", "w_a", "y_obs", "w_lead")), [])
-    if nw:
-        states += _weight_names(n, beta)
     inputs = theta_n + thetam_n + (signal_names("dtheta", n) if measured else []) \
         + (signal_names("r", n) if reference_input else [])
-    sys = ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=u_n, states=states,
-                   params={"ctrl_W": W_default})
+    sys = ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=u_n,
+                   states=_fat_states(n, beta, measured, observe, nw > 0), params={"ctrl_W": W_default})
     sys.fjedr_info = {"kind": "fat", "weights": weights, "n_filter": nf, "beta": beta,
                       "tau_eq": ({} if measured else {"theta": tv}) | {"theta_md": tm}
                       | ({"theta_m": t_m, "dtheta_m": t_a, "eta_obs_lowpass": t_lp, "v_m": t_l} if observe else {})}
     return sys
+
+
+def _fat_states(n: int, beta: int, measured: bool, observe: bool, adaptive: bool) -> list[str]:
+    """State names of the FAT controller model: the differentiators, the observer and lead filters, the weights."""
+    states = ([] if measured else signal_names("w_v", n)) + signal_names("w_md", n)
+    if observe:
+        states += sum((signal_names(b, n) for b in ("w_m", "w_a", "y_obs", "w_lead")), [])
+    if adaptive:
+        states += _weight_names(n, beta)
+    return states
 
 
 def closed_loop(plant_sys, ctrl_sys, name: str = "loop"):

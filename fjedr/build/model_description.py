@@ -104,9 +104,35 @@ def postprocess(fmu: Path, slave) -> None:
         for el in root.findall(tag):
             root.remove(el)
 
+    variables = root.find("ModelVariables")
+    units, index = _complete_variables(variables, slave)
+
+    pos = list(root).index(cosim) + 1
+    if units:
+        ud = ET.Element("UnitDefinitions")
+        for uname in sorted(units):
+            u = ET.SubElement(ud, "Unit", name=uname)
+            ET.SubElement(u, "BaseUnit", {b: str(e) for b, e in units[uname].items()})
+        root.insert(pos, ud)
+    root.insert(list(root).index(variables), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
+
+    _output_dependencies(root.find("ModelStructure"), slave, index)
+
+    ET.indent(root, space="  ")
+    files = {name: data for name, data in entries if name != "modelDescription.xml"}
+    guid = content_guid(root, files)
+    root.set("guid", guid)
+    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+    front_linux_binary(files, cosim.get("modelIdentifier"), guid)
+    write_fmu(fmu, xml, files)
+
+
+def _complete_variables(variables: ET.Element, slave) -> tuple[dict[str, dict], dict[str, int]]:
+    """Every ScalarVariable with fjedr's attributes (description, unit, min, max, start); the units used and the
+    1-based index of each variable."""
     by_name = {v.name: v for v in slave.vars.values()}
     units: dict[str, dict] = {}
-    variables = root.find("ModelVariables")
     index = {}
     for i, sv in enumerate(variables.findall("ScalarVariable")):
         name = sv.get("name")
@@ -132,17 +158,11 @@ def postprocess(fmu: Path, slave) -> None:
             if meta[key] is not None:
                 typ.set(key, _fmt(meta["type"], meta[key]))
         typ.set("start", _fmt(meta["type"], var.getter()))
+    return units, index
 
-    pos = list(root).index(cosim) + 1
-    if units:
-        ud = ET.Element("UnitDefinitions")
-        for uname in sorted(units):
-            u = ET.SubElement(ud, "Unit", name=uname)
-            ET.SubElement(u, "BaseUnit", {b: str(e) for b, e in units[uname].items()})
-        root.insert(pos, ud)
-    root.insert(list(root).index(variables), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
 
-    ms = root.find("ModelStructure")
+def _output_dependencies(ms: ET.Element, slave, index: dict[str, int]) -> None:
+    """The ModelStructure: every output with the indices of the variables it depends on."""
     for el in list(ms):
         ms.remove(el)
     outs = ET.SubElement(ms, "Outputs")
@@ -150,17 +170,6 @@ def postprocess(fmu: Path, slave) -> None:
         if meta["causality"] == "output":
             deps = " ".join(str(index[d]) for d in meta["depends"])
             ET.SubElement(outs, "Unknown", index=str(index[name]), dependencies=deps)
-
-    ET.indent(root, space="  ")
-    files = {name: data for name, data in entries if name != "modelDescription.xml"}
-    guid = content_guid(root, files)
-    root.set("guid", guid)
-    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
-
-    front_linux_binary(files, cosim.get("modelIdentifier"), guid)
-    write_fmu(fmu, xml, files)
-
-
 
 
 def content_guid(root: ET.Element, files: dict[str, bytes]) -> str:

@@ -541,7 +541,37 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
     plant_raw = _table(file, "plant", data.get("plant", {}))
     plant_table, plant_file = _plant_source(file, base, plant_raw)
     plant = plant_from_dict(plant_table, file=plant_file)
-    run = _table(file, "run", data.get("run", {}))
+    settings = _run_settings(file, _table(file, "run", data.get("run", {})))
+    sampling = data.get("sampling", "montecarlo")
+    if sampling not in SAMPLINGS:
+        raise ParamError(file, "sampling", sampling, f"must be one of {list(SAMPLINGS)}")
+    seed = _integer(file, "seed", data.get("seed", 1), 0)
+    nominal = data.get("nominal", True)
+    if not isinstance(nominal, bool):
+        raise ParamError(file, "nominal", nominal, "must be true or false")
+    dims, i_of = _uncertain(file, data.get("uncertain", []), plant)
+    count = _study_sample_count(file, data, sampling, dims, i_of)
+    cases = _cases(file, data.get("case", []), plant)
+    desc = data.get("description", "")
+    name = data.get("name", Path(file).stem)
+    if not isinstance(name, str) or not isinstance(desc, str):
+        raise ParamError(file, "name", name, "name and description must be strings")
+    study = Study(name=name, source=file, plant_table=plant_table, plant_file=plant_file,
+                  controllers=_controllers(file, base, data.get("controllers", ["fat"]), plant), dims=tuple(dims),
+                  cases=tuple(cases), sampling=sampling, samples_count=count, seed=seed, nominal=nominal,
+                  description=desc, plant_fmu=plant_raw.get("fmu"), controller_fmu=plant_raw.get("controller_fmu"),
+                  port_map=plant_raw.get("port_map"), **settings)
+    _check_support(file, study, i_of)
+    for i, (cname, values) in enumerate(cases):
+        try:
+            sample_plant(study, Sample(0, cname, values))
+        except ParamError as exc:
+            raise ParamError(file, f"case[{i}].set", values, f"gives {exc.key} = {exc.value!r}: {exc.rule}") from None
+    return study
+
+
+def _run_settings(file: str, run: dict) -> dict:
+    """The ``[run]`` table checked: delay, engine and the numbers; stop_time a whole number of samples."""
     _unknown(file, "run.", run, _RUN_KEYS)
     settings: dict = {}
     for k, rule in _RUN_KEYS.items():
@@ -562,14 +592,11 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
     steps = round(stop / ts)
     if steps < 1 or not math.isclose(steps * ts, stop, rel_tol=1e-9, abs_tol=1e-12):
         raise ParamError(file, "run.stop_time", stop, f"must be a whole number of samples ts = {ts} s")
-    sampling = data.get("sampling", "montecarlo")
-    if sampling not in SAMPLINGS:
-        raise ParamError(file, "sampling", sampling, f"must be one of {list(SAMPLINGS)}")
-    seed = _integer(file, "seed", data.get("seed", 1), 0)
-    nominal = data.get("nominal", True)
-    if not isinstance(nominal, bool):
-        raise ParamError(file, "nominal", nominal, "must be true or false")
-    raw_dims = data.get("uncertain", [])
+    return settings
+
+
+def _uncertain(file: str, raw_dims, plant) -> tuple[list, dict]:
+    """The uncertain quantities of the ``[[uncertain]]`` entries, and the entry each comes from."""
     if not isinstance(raw_dims, list):
         raise ParamError(file, "uncertain", raw_dims, "must be an array of tables ([[uncertain]])")
     dims, i_of = [], {}
@@ -579,26 +606,36 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
                 raise ParamError(file, f"uncertain[{i}].quantity", d.name, "is already uncertain in an earlier entry")
             dims.append(d)
             i_of[d.name] = i
-    if sampling == "grid":
-        if "samples" in data:
-            raise ParamError(file, "samples", data["samples"], "must not be set with sampling = 'grid' "
-                             "(the grid's size is the product of the levels)")
-        for d in dims:
-            if not d.values and d.points is None:
-                raise ParamError(file, f"uncertain[{i_of[d.name]}].points", None,
-                                 "sampling = 'grid' needs points (or values) for every uncertain quantity")
-        for d in dims:
-            if not d.values:
-                check_at_most(file, f"uncertain[{i_of[d.name]}].points", d.points, MAX_STUDY_SAMPLES, SAMPLES_REASON)
-        count = math.prod(len(d.values) or d.points for d in dims) if dims else 0
-        check_at_most(file, "samples", count, MAX_STUDY_SAMPLES, "the grid's size, the product of its levels; "
-                      + SAMPLES_REASON)
-    else:
+    return dims, i_of
+
+
+def _study_sample_count(file: str, data: dict, sampling: str, dims: list, i_of: dict) -> int:
+    """The number of samples: the grid's size (every quantity with levels) or ``samples`` (Monte Carlo, LHS)."""
+    if sampling != "grid":
         count = check_sample_count(file, "samples", _integer(file, "samples", data.get("samples", 0), 0))
         if count and not dims:
             raise ParamError(file, "samples", count, "needs at least one [[uncertain]] quantity to sample")
+        return count
+    if "samples" in data:
+        raise ParamError(file, "samples", data["samples"], "must not be set with sampling = 'grid' "
+                         "(the grid's size is the product of the levels)")
+    for d in dims:
+        if not d.values and d.points is None:
+            raise ParamError(file, f"uncertain[{i_of[d.name]}].points", None,
+                             "sampling = 'grid' needs points (or values) for every uncertain quantity")
+    for d in dims:
+        if not d.values:
+            check_at_most(file, f"uncertain[{i_of[d.name]}].points", d.points, MAX_STUDY_SAMPLES, SAMPLES_REASON)
+    count = math.prod(len(d.values) or d.points for d in dims) if dims else 0
+    check_at_most(file, "samples", count, MAX_STUDY_SAMPLES, "the grid's size, the product of its levels; "
+                  + SAMPLES_REASON)
+    return count
+
+
+def _cases(file: str, raw_cases, plant) -> list[tuple[str, dict]]:
+    """The named ``[[case]]`` entries: (name, the quantities they set)."""
     cases = []
-    for i, case in enumerate(data.get("case", [])):
+    for i, case in enumerate(raw_cases):
         case = _table(file, f"case[{i}]", case)
         _unknown(file, f"case[{i}].", case, {"name", "set"})
         name = case.get("name")
@@ -608,22 +645,7 @@ def study_from_table(data: Mapping, file=None, base: Path | None = None) -> Stud
         for q in values:
             _check_quantity(file, f"case[{i}].set", _split_joint(q)[0], plant)
         cases.append((name, values))
-    desc = data.get("description", "")
-    name = data.get("name", Path(file).stem)
-    if not isinstance(name, str) or not isinstance(desc, str):
-        raise ParamError(file, "name", name, "name and description must be strings")
-    study = Study(name=name, source=file, plant_table=plant_table, plant_file=plant_file,
-                  controllers=_controllers(file, base, data.get("controllers", ["fat"]), plant), dims=tuple(dims),
-                  cases=tuple(cases), sampling=sampling, samples_count=count, seed=seed, nominal=nominal,
-                  description=desc, plant_fmu=plant_raw.get("fmu"), controller_fmu=plant_raw.get("controller_fmu"),
-                  port_map=plant_raw.get("port_map"), **settings)
-    _check_support(file, study, i_of)
-    for i, (cname, values) in enumerate(cases):
-        try:
-            sample_plant(study, Sample(0, cname, values))
-        except ParamError as exc:
-            raise ParamError(file, f"case[{i}].set", values, f"gives {exc.key} = {exc.value!r}: {exc.rule}") from None
-    return study
+    return cases
 
 
 def robustness_study(plant_spec: str = "single_link_rig", controller: str = "fat", samples: int = 20,
