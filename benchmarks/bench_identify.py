@@ -8,7 +8,7 @@ this run, side by side:
   with the playback controller: what producing the log cost);
 * the grey-box fit (:func:`fjedr.identify.greybox.fit`, multiple shooting, two passes,
   the whole log) and the whole ``identify`` computation with validation on the held-out
-  last 25 % (:func:`fjedr.identify.cli.run_identify`).
+  last 25 % (:func:`fjedr.identify.run.run_identify`).
 
 The target of the identification issue is <= 30 s for the whole identification; the
 ratio to one simulation says how many simulations' worth of work the fit is, which is
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from fjedr.identify import greybox as gb
-from fjedr.identify.cli import run_identify
+from fjedr.identify.run import run_identify
 from fjedr.identify.experiment import Experiment, excitation, log_of_result, run_in_process, write_log
 from fjedr.identify.log import Log
 from fjedr.identify.structure import structure_of

@@ -10,13 +10,14 @@ from .._version import __version__
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, FjedrError
 from ..core.console import NORMAL, QUIET, quiet_stderr, set_verbosity
 from ..core.extras import missing_extra_message
-from ..identify.cli import add_excite_arguments, add_identify_arguments, cmd_excite, cmd_identify
 from ..sim.loop import sample_count
 from .ablate import add_ablate_arguments, cmd_ablate
 from .analyze import add_analyze_arguments, cmd_analyze
 from .build_fmu import add_arguments as add_build_fmu_arguments, cmd_build_fmu
 from .campaign import add_arguments as add_campaign_arguments, cmd_campaign
 from .cosim import add_arguments as add_cosim_arguments, cmd_cosim
+from .excite import add_excite_arguments, cmd_excite
+from .identify import add_identify_arguments, cmd_identify
 from .map_template import add_arguments as add_map_template_arguments, cmd_map_template
 from .plot import add_arguments as add_plot_arguments, cmd_plot
 from .reproduce import add_arguments as add_reproduce_arguments, cmd_reproduce

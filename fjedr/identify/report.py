@@ -70,7 +70,7 @@ def _figures(val: dict, n: int) -> dict[str, str]:
 def write_report(result: dict, out_dir) -> Path:
     """Write ``identification.json`` (everything but the time series) and ``report.html`` into ``out_dir``.
 
-    ``result``: the dictionary of :func:`fjedr.identify.cli.run_identify`; its ``validation``
+    ``result``: the dictionary of :func:`fjedr.identify.run.run_identify`; its ``validation``
     entry holds the time series plotted (``time``, ``y``, ``yhat``).
     """
     out = Path(out_dir)
