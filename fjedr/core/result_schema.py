@@ -3,8 +3,8 @@
 One table, :data:`COLUMNS`, names every column a result may hold (``time`` first,
 then per-joint columns ``name[i]``, matrix columns ``name[i,j]`` and scalars), with
 its unit and meaning.  :func:`fjedr.sim.loop.simulate`, the fmpy master
-:func:`fjedr.fmi.cosim.cosim`, libcosim (:func:`fjedr.fmi.cosim.run_libcosim`) and the
-container FMU (:func:`fjedr.fmi.cosim.run_container`) all write these names;
+:func:`fjedr.fmi.cosim.cosim`, libcosim (:func:`fjedr.fmi.external.run_libcosim`) and the
+container FMU (:func:`fjedr.fmi.external.run_container`) all write these names;
 ``summary.json`` carries the units (:func:`units_of`), and docs/cosim.md lists
 the table (``tests/core/test_result_schema.py`` checks that the docs and the table agree).
 

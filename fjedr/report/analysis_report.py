@@ -22,16 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.argtypes import int_at_least, positive_float
 from ..analysis import to_jsonable
 from ..core.atomic import write_bytes, write_text
 from .plot import pyplot as _plt, shade_saturation
-from ..analysis.foreign import add_arguments as add_foreign_arguments, cmd_analyze_foreign
 from ..analysis.frequency import worst_point_responses
-from ..core.params import load_plant
-from ..analysis import analyze
 
-__all__ = ["write_report", "figures", "add_analyze_arguments", "cmd_analyze", "verdict_lines", "run_stability"]
+__all__ = ["write_report", "figures", "verdict_lines", "run_stability"]
 
 _SAT_LABEL = "|u| > u_max (linear model not valid)"
 
@@ -84,6 +80,21 @@ def figures(analysis: dict, run_result=None) -> dict:
                                "Sampled-data loop: ZOH plant with the discrete controller step", limit=1.0,
                                color="C3")
 
+    figs["margins"] = _margins_figure(plt, pts, t, segs, ts)
+    bode = analysis.get("bode") or []
+    if bode:
+        figs["bode"] = _bode_figure(plt, bode, ts)
+
+    figs.update(_pole_figures(plt, analysis))
+    figs.update(_frequency_figures(plt, analysis))
+
+    if run_result is not None:
+        figs["run"] = _run_figure(plt, run_result, analysis["n"], segs)
+    return figs
+
+
+def _margins_figure(plt, pts: list, t: np.ndarray, segs: list, ts: float):
+    """Gain, phase and delay margins and Ms along the run, continuous model and sampled loop."""
     fig, axs = plt.subplots(2, 2, figsize=(9, 5.5), sharex=True)
     gm_ct = 20 * np.log10(_col(pts, "gm"))
     gm_dt = 20 * np.log10(_col(pts, "gm_sampled"))
@@ -107,71 +118,69 @@ def figures(analysis: dict, run_result=None) -> dict:
     axs[1, 0].legend(loc="best", fontsize=7)
     fig.suptitle("Loop broken at the plant voltage input (missing points: loop not stable there)", fontsize=10)
     fig.tight_layout()
-    figs["margins"] = fig
+    return fig
 
-    bode = analysis.get("bode") or []
-    if bode:
-        fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-        for i, b in enumerate(bode):
-            lab = f"t = {b['t']:.3g} s" + (" (saturated)" if b.get("saturated") else "")
-            for j in range(len(b["mag"])):
-                jl = f", joint {j + 1}" if len(b["mag"]) > 1 else ""
-                w = np.asarray(b["omega"])
-                axs[0].semilogx(w, 20 * np.log10(np.asarray(b["mag"][j])), color=f"C{i}",
-                                label=lab + jl + " continuous")
-                axs[1].semilogx(w, np.asarray(b["phase_deg"][j]), color=f"C{i}")
-                wd = np.asarray(b["omega_sampled"])
-                axs[0].semilogx(wd, 20 * np.log10(np.asarray(b["mag_sampled"][j])), color=f"C{i}", ls="--",
-                                label=lab + jl + " sampled")
-                axs[1].semilogx(wd, np.asarray(b["phase_deg_sampled"][j]), color=f"C{i}", ls="--")
-        axs[0].axhline(0.0, color="k", lw=0.8)
-        for k in range(-3, 3):
-            axs[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.5, ls=":")
-        axs[1].set_ylim(*_phase_limits(bode))
-        axs[0].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
-        axs[1].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
-        axs[0].set_ylabel("|L| [dB]")
-        axs[1].set_ylabel("arg L [deg]")
-        axs[1].set_xlabel("omega [rad/s]  (dotted: Nyquist frequency pi/Ts)")
-        axs[0].set_title("Loop transfer L = -K P at the plant voltage input (loop-at-a-time diagonal)")
-        axs[0].legend(loc="best", fontsize=7)
-        for ax in axs:
-            ax.grid(True, which="both", alpha=0.3)
-        fig.tight_layout()
-        figs["bode"] = fig
 
-    figs.update(_pole_figures(plt, analysis))
-    figs.update(_frequency_figures(plt, analysis))
+def _bode_figure(plt, bode: list, ts: float):
+    """L = -K P at the Bode points, continuous and sampled."""
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for i, b in enumerate(bode):
+        lab = f"t = {b['t']:.3g} s" + (" (saturated)" if b.get("saturated") else "")
+        for j in range(len(b["mag"])):
+            jl = f", joint {j + 1}" if len(b["mag"]) > 1 else ""
+            w = np.asarray(b["omega"])
+            axs[0].semilogx(w, 20 * np.log10(np.asarray(b["mag"][j])), color=f"C{i}",
+                            label=lab + jl + " continuous")
+            axs[1].semilogx(w, np.asarray(b["phase_deg"][j]), color=f"C{i}")
+            wd = np.asarray(b["omega_sampled"])
+            axs[0].semilogx(wd, 20 * np.log10(np.asarray(b["mag_sampled"][j])), color=f"C{i}", ls="--",
+                            label=lab + jl + " sampled")
+            axs[1].semilogx(wd, np.asarray(b["phase_deg_sampled"][j]), color=f"C{i}", ls="--")
+    axs[0].axhline(0.0, color="k", lw=0.8)
+    for k in range(-3, 3):
+        axs[1].axhline(-180.0 + 360.0 * k, color="k", lw=0.5, ls=":")
+    axs[1].set_ylim(*_phase_limits(bode))
+    axs[0].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
+    axs[1].axvline(math.pi / ts, color="grey", lw=0.8, ls=":")
+    axs[0].set_ylabel("|L| [dB]")
+    axs[1].set_ylabel("arg L [deg]")
+    axs[1].set_xlabel("omega [rad/s]  (dotted: Nyquist frequency pi/Ts)")
+    axs[0].set_title("Loop transfer L = -K P at the plant voltage input (loop-at-a-time diagonal)")
+    axs[0].legend(loc="best", fontsize=7)
+    for ax in axs:
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return fig
 
-    if run_result is not None:
-        n = analysis["n"]
-        tr = run_result.time
-        fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        for j in range(n):
-            _shade(axs[0], segs, label=(j == 0))
-            axs[0].plot(tr, run_result.columns[f"theta[{j + 1}]"], color=f"C{j}", label=f"theta[{j + 1}]")
-            if f"theta_d[{j + 1}]" in run_result.columns:
-                axs[0].plot(tr, run_result.columns[f"theta_d[{j + 1}]"], color=f"C{j}", ls="--",
-                            label=f"theta_d[{j + 1}]")
-            _shade(axs[1], segs, label=False)
-            key = f"u_unsat[{j + 1}]" if f"u_unsat[{j + 1}]" in run_result.columns else f"u[{j + 1}]"
-            uu = run_result.columns[key]
-            axs[1].plot(tr, run_result.columns[f"u_applied[{j + 1}]"], color=f"C{j}", label=f"u_applied[{j + 1}]")
-            umax = float(np.max(np.abs(run_result.columns[f"u_applied[{j + 1}]"])))
-            lim = max(umax, 1e-9)
-            if np.max(np.abs(uu)) > lim * (1 + 1e-9):
-                axs[1].plot(tr, np.clip(uu, -3 * lim, 3 * lim), color=f"C{j}", ls=":", lw=0.8,
-                            label=f"{key} (clipped to +-3 u_max for display)")
-        axs[0].set_ylabel("angle [rad]")
-        axs[1].set_ylabel("voltage [V]")
-        axs[1].set_xlabel("t [s]")
-        axs[0].set_title("The analysed run")
-        for ax in axs:
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc="best", fontsize=7)
-        fig.tight_layout()
-        figs["run"] = fig
-    return figs
+
+def _run_figure(plt, run_result, n: int, segs: list):
+    """The analysed run: tracking and command, saturated segments shaded."""
+    tr = run_result.time
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j in range(n):
+        _shade(axs[0], segs, label=(j == 0))
+        axs[0].plot(tr, run_result.columns[f"theta[{j + 1}]"], color=f"C{j}", label=f"theta[{j + 1}]")
+        if f"theta_d[{j + 1}]" in run_result.columns:
+            axs[0].plot(tr, run_result.columns[f"theta_d[{j + 1}]"], color=f"C{j}", ls="--",
+                        label=f"theta_d[{j + 1}]")
+        _shade(axs[1], segs, label=False)
+        key = f"u_unsat[{j + 1}]" if f"u_unsat[{j + 1}]" in run_result.columns else f"u[{j + 1}]"
+        uu = run_result.columns[key]
+        axs[1].plot(tr, run_result.columns[f"u_applied[{j + 1}]"], color=f"C{j}", label=f"u_applied[{j + 1}]")
+        umax = float(np.max(np.abs(run_result.columns[f"u_applied[{j + 1}]"])))
+        lim = max(umax, 1e-9)
+        if np.max(np.abs(uu)) > lim * (1 + 1e-9):
+            axs[1].plot(tr, np.clip(uu, -3 * lim, 3 * lim), color=f"C{j}", ls=":", lw=0.8,
+                        label=f"{key} (clipped to +-3 u_max for display)")
+    axs[0].set_ylabel("angle [rad]")
+    axs[1].set_ylabel("voltage [V]")
+    axs[1].set_xlabel("t [s]")
+    axs[0].set_title("The analysed run")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def _pole_figures(plt, analysis: dict) -> dict:
@@ -491,31 +500,6 @@ def _paper_html(a: dict) -> list[str]:
     return out
 
 
-# --------------------------------------------------------------------------- command line
-DEFAULT_OUT = "out/analysis"
-
-
-def add_analyze_arguments(parser) -> None:
-    """The options of ``fjedr analyze`` (see :func:`cmd_analyze`)."""
-    parser.add_argument("--plant", default="single_link_rig",
-                        help="shipped model name or plant TOML file (default: single_link_rig)")
-    parser.add_argument("--controller", default="fat",
-                        help="baseline | fat | paper | controller TOML file (default: fat, the tuned preset)")
-    parser.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    parser.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
-    parser.add_argument("--points", type=int_at_least(2), default=50,
-                        help="number of linearisation points along the run (default: 50)")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")
-    parser.add_argument("--delay", type=int, choices=(0, 1), default=0,
-                        help="samples between command and application, in the run and the sampled loop: 1 = the "
-                             "loop a Jacobi master or Simulink co-simulation runs (default: 0)")
-    parser.add_argument("--fmu-dir", default=None,
-                        help="directory with the plant FMU fjedr_plant_<plant>.fmu (as built by build_fmu.py): "
-                             "cross-check the plant linearisation against finite differences of the FMU")
-
-    add_foreign_arguments(parser)
-
-
 def run_stability(run: dict) -> str:
     """Whether the analysed run counts as stable, with the number that decides it against the rule.
 
@@ -531,7 +515,7 @@ def run_stability(run: dict) -> str:
 
 
 def verdict_lines(a: dict) -> list[str]:
-    """A few lines that say what the analysis found (printed by :func:`cmd_analyze`)."""
+    """A few lines that say what the analysis found (printed by :func:`fjedr.cli.analyze.cmd_analyze`)."""
     r = a["run"]
     lines = [a["verdict"], a["verdict_continuous"]]
     lines.append(f"run: rms|e| {max(r['rms_error']):.3g} rad, max|e| {max(r['max_abs_error']):.3g} rad over the "
@@ -549,32 +533,3 @@ def verdict_lines(a: dict) -> list[str]:
                          f"{'agrees' if fc['passes'] else 'DISAGREES'}; frozen-point ZOH vs one doStep "
                          f"{fc['frozen_point_max_rel']:.3g}")
     return lines
-
-
-def cmd_analyze(args) -> int:
-    """``fjedr analyze``: linearised analysis of one run, written as DIR/report.html and DIR/analysis.json.
-
-    Progress goes to stderr, the verdict lines to stdout.  Returns 0 (the exit
-    status does not depend on the verdict).
-    """
-    import sys
-    import time
-
-    if getattr(args, "plant_fmu", None):  # a plant FMU with its own names: black-box sampled analysis
-
-        return cmd_analyze_foreign(args)
-    t0 = time.perf_counter()
-
-    def progress(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-
-    plant = load_plant(args.plant)
-    analysis, run = analyze(plant, args.controller, stop_time=args.stop_time, ts=args.ts, points=args.points,
-                            return_result=True, fmu_dir=args.fmu_dir, progress=progress,
-                            delay=getattr(args, "delay", 0))
-    progress("writing the report")
-    path = write_report(analysis, run, args.out)
-    for line in verdict_lines(analysis):
-        print(line)
-    print(f"wrote {path} and {Path(args.out) / 'analysis.json'}")
-    return 0
