@@ -122,8 +122,13 @@ def test_paper_preset_on_the_rig_is_reported_as_it_is():
 
 
 # --------------------------------------------------------------------------- time-varying disturbances
-OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
-"""Presets with the eta observer (docs/derivation.md section 9): the ones the compare-study claims are made for."""
+OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex", "two_link_planar")
+"""Presets with the eta observer (docs/derivation.md section 9)."""
+COMPARE_MET = ("single_link_rig", "quanser_rotflex")
+"""The observer presets that reject phi(t) within the bounds and meet :data:`COMPARE_PASS` on their compare study;
+two_link_planar's observer preset does neither (5 % of u_max at 2.2 and 3 Hz is beyond it), its share is measured below."""
+COMPARE_MEASURED = {"two_link_planar": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719}}
+"""Share within the bounds, (delay, seed) -> share, of the presets below :data:`COMPARE_PASS` (docs/robustness.md)."""
 COMPARE_PASS = 0.95
 """Share of a compare study's samples the model-free preset must keep within the bounds, at delay 0 and 1."""
 
@@ -137,7 +142,7 @@ def test_observer_presets_are_the_ones_with_tau_eta():
 
 @pytest.mark.parametrize("delay", DELAYS)
 @pytest.mark.parametrize("freq", [0.3, 1.0, 2.2, 3.0])
-@pytest.mark.parametrize("model", OBSERVER_PRESETS)
+@pytest.mark.parametrize("model", COMPARE_MET)
 def test_observer_preset_rejects_a_sinusoidal_disturbance(model, freq, delay):
     """phi(t) = 5 % of u_max at 0.3-3 Hz (the compare studies' band, the flexible mode near 2.2 Hz included),
     with the bounds as stated (not relaxed)."""
@@ -150,12 +155,8 @@ def test_observer_preset_rejects_a_sinusoidal_disturbance(model, freq, delay):
     assert violations(res.summary) == []
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2])
-@pytest.mark.parametrize("delay", DELAYS)
-@pytest.mark.parametrize("model", OBSERVER_PRESETS)
-def test_observer_preset_passes_the_compare_study(model, delay, seed):
-    """>= 95 % of the compare study within the bounds (seed 1: the study as shipped; seed 2: a second sample)."""
+def compare_share(model, delay, seed) -> float:
+    """Share of the compare study of ``model`` (its samples drawn with ``seed``) within the bounds at ``delay``."""
     import dataclasses
 
     from fjedr.campaign.study import load_study
@@ -163,8 +164,29 @@ def test_observer_preset_passes_the_compare_study(model, delay, seed):
 
     study = load_study(f"{model}_compare")
     ts = training_set(dataclasses.replace(study, controllers=(("fat", "fat"),)), seed, study.samples_count)
-    ratios, _ = run_ratios(load_toml_preset(model), ts, delay)
-    assert np.mean(ratios <= 1.0) >= COMPARE_PASS, f"{np.mean(ratios <= 1.0):.1%}"
+    ratios, _ = run_ratios(load_toml_preset(model), ts, delay, "native")
+    return float(np.mean(ratios <= 1.0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("model", COMPARE_MET)
+def test_observer_preset_passes_the_compare_study(model, delay, seed):
+    """>= 95 % of the compare study within the bounds (seed 1: the study as shipped; seed 2: a second sample)."""
+    share = compare_share(model, delay, seed)
+    assert share >= COMPARE_PASS, f"{share:.1%}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("model", sorted(COMPARE_MEASURED))
+def test_compare_study_share_below_the_target_is_as_documented(model, delay, seed):
+    """The presets that miss the target: the share the docs state, to the sample (not a pass)."""
+    share = compare_share(model, delay, seed)
+    assert share == pytest.approx(COMPARE_MEASURED[model][(delay, seed)], abs=0.5 / 121)
+    assert share < COMPARE_PASS
 
 
 def load_toml_preset(model):
