@@ -8,7 +8,7 @@ The C table of variables, ``fjv_vars.h``, is generated from that XML.  Parameter
 name the C code does not map (:data:`PARAM_FIELDS`) are refused at
 ``fmi2ExitInitializationMode`` unless they keep their start value.
 
-The FMU holds ``sources/`` (``fmi2_fat.c``, which includes ``fat.c``; compile that one file
+The FMU holds ``sources/`` (``fmi2_fat.c``, which includes ``fmi2_common.h`` and ``fat.c``; compile that one file
 with the FMI 2.0 headers, also shipped) and ``binaries/linux64`` (host C compiler),
 ``binaries/win64`` and ``binaries/darwin64`` (universal x86_64 + arm64) cross-compiled with
 ``python -m ziglang cc`` when the ``ziglang`` package is installed (extra ``native``).
@@ -37,7 +37,7 @@ from .native.toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo, zig_ava
 
 __all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
 
-FMU_SOURCES = ("fmi2_fat.c", "fat.c", "fat.h")
+FMU_SOURCES = ("fmi2_fat.c", "fmi2_common.h", "fat.c", "fat.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
 PARAM_FIELDS = {

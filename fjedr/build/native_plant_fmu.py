@@ -41,7 +41,7 @@ from ..core.plant import Plant
 __all__ = ["build_native_plants", "plant_model_description", "plant_vars_header", "native_plant_models",
            "PLANT_FMU_SOURCES"]
 
-PLANT_FMU_SOURCES = ("fmi2_plant.c", "plant.c", "plant.h")
+PLANT_FMU_SOURCES = ("fmi2_plant.c", "fmi2_common.h", "plant.c", "plant.h")
 _X0 = ("theta", "dtheta", "theta_m", "dtheta_m", "i_a")
 _REAL_PARAMS = {
     # FMU parameter base name -> plant_params field (vector fields get [j])

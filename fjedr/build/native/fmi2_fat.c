@@ -11,7 +11,6 @@
  *   - the FMU state is versioned and checksummed; a foreign or corrupt one gives fmi2Error.
  * The only allocations are the instance (fmi2Instantiate) and FMU state copies. */
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -24,8 +23,24 @@
 #pragma STDC FP_CONTRACT OFF
 #endif
 
-enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED };
-static const char *MODE_NAME[] = {"instantiated", "initialization", "step", "terminated"};
+/* what fmi2_common.h needs of this FMU (see there) */
+#define FMI2C_VAR fjv_var
+#define FMI2C_VARS FJV_VARS
+#define FMI2C_NVARS FJV_NVARS
+#define FMI2C_MODEL_NAME FJV_MODEL_NAME
+#define FMI2C_GUID FJV_GUID
+#define FMI2C_REAL FJV_REAL
+#define FMI2C_INT FJV_INT
+#define FMI2C_BOOL FJV_BOOL
+#define FMI2C_PAR FJV_PAR
+#define FMI2C_IN FJV_IN
+#define FMI2C_OUT FJV_OUT
+#define FMI2C_FINITE_START_TIME 0
+#define FMI2C_STATE_MAGIC "FJDRSTAT"
+#define FMI2C_STATE_WHAT "not a state of a native fjedr controller FMU"
+/* FMU state: the doubles [mode, t_start, valid, warned_multi, rpar, ipar, in, out, fat state] */
+#define STATE_FORMAT 2 /* 2: the controller state holds the eta observer memories */
+#define STATE_ND (4 + FJV_NRPAR + FJV_NIPAR + FJV_NIN + FJV_NOUT + FJV_FAT_STATE)
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -42,27 +57,13 @@ typedef struct {
     fat_ctrl ctrl;
 } Comp;
 
-/* ------------------------------------------------------------------ logging */
-static void logf_(Comp *c, fmi2Status st, const char *fmt, ...)
-{
-    static const char *CAT[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
-                                "logStatusFatal", "logAll"};
-    char msg[1024];
-    va_list ap;
-    if (!c || !c->logging || !c->cb.logger)
-        return;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    c->cb.logger(c->cb.componentEnvironment, c->name, st, CAT[st <= fmi2Pending ? st : 0], "%s", msg);
-}
-
-#define ERR(c, ...) (logf_((c), fmi2Error, __VA_ARGS__), fmi2Error)
+#include "fmi2_common.h" /* the FMI 2.0 code shared with the plant FMU */
 
 /* ------------------------------------------------------------------ parameters */
 static void start_values(Comp *c)
 {
     size_t i;
+    c->warned_multi = 0;
     memset(c->in, 0, sizeof c->in);
     memset(c->out, 0, sizeof c->out);
     for (i = 0; i < FJV_NVARS; ++i) {
@@ -152,24 +153,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     Comp *c;
     (void)fmuResourceLocation;
     (void)visible;
-    if (!functions || !functions->logger)
-        return NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, FJV_GUID) != 0) {
-        functions->logger(functions->componentEnvironment, instanceName ? instanceName : "?", fmi2Error,
-                          "logStatusError", "%s: %s", FJV_MODEL_NAME,
-                          fmuType != fmi2CoSimulation ? "only co-simulation is supported"
-                                                      : "GUID does not match this binary's modelDescription");
-        return NULL;
-    }
-    c = (Comp *)calloc(1, sizeof *c);
-    if (!c)
-        return NULL;
-    c->cb = *functions;
-    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "");
-    c->logging = loggingOn ? 1 : 0;
-    c->mode = M_INSTANTIATED;
-    start_values(c);
-    if (!live_add(c)) {
+    c = instantiate(instanceName, fmuType, fmuGUID, functions, loggingOn);
+    if (c && !live_add(c)) {
         functions->logger(functions->componentEnvironment, c->name, fmi2Error, "logStatusError",
                           "%s: fmi2Instantiate: more than 1024 live instances", FJV_MODEL_NAME);
         free(c);
@@ -184,214 +169,13 @@ void fmi2FreeInstance(fmi2Component comp)
         free(comp);
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+/* ------------------------------------------------------------------ get */
+static double real_value(const Comp *c, const fjv_var *v)
 {
-    Comp *c = (Comp *)comp;
-    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INSTANTIATED)
-        return ERR(c, "fmi2SetupExperiment called in mode %s", MODE_NAME[c->mode]);
-    c->t_start = startTime;
-    return fmi2OK;
+    return v->kind == FJV_PAR ? c->rpar[v->index] : v->kind == FJV_IN ? c->in[v->index] : c->out[v->index];
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INSTANTIATED)
-        return ERR(c, "fmi2EnterInitializationMode called in mode %s", MODE_NAME[c->mode]);
-    c->mode = M_INIT;
-    return fmi2OK;
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INIT)
-        return ERR(c, "fmi2ExitInitializationMode called in mode %s", MODE_NAME[c->mode]);
-    c->mode = M_STEP;
-    c->valid = build(c);
-    return c->valid ? fmi2OK : fmi2Error;
-}
-
-fmi2Status fmi2Terminate(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    c->mode = M_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    c->mode = M_INSTANTIATED;
-    c->valid = 0;
-    c->warned_multi = 0;
-    c->t_start = 0.0;
-    start_values(c);
-    return fmi2OK;
-}
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[])
-{
-    Comp *c = (Comp *)comp;
-    (void)nCategories; (void)categories;
-    if (!c)
-        return fmi2Error;
-    c->logging = loggingOn ? 1 : 0;
-    return fmi2OK;
-}
-
-/* ------------------------------------------------------------------ get / set */
-static const fjv_var *lookup(Comp *c, fmi2ValueReference vr, int type, const char *what)
-{
-    if (vr >= FJV_NVARS) {
-        logf_(c, fmi2Error, "%s: fmi2%s: unknown value reference %u", FJV_MODEL_NAME, what, (unsigned)vr);
-        return NULL;
-    }
-    if (FJV_VARS[vr].type != type) {
-        logf_(c, fmi2Error, "%s: fmi2%s: value reference %u (%s) has another type", FJV_MODEL_NAME, what,
-              (unsigned)vr, FJV_VARS[vr].name);
-        return NULL;
-    }
-    return &FJV_VARS[vr];
-}
-
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_REAL, "GetReal");
-        if (!v)
-            return fmi2Error;
-        value[i] = v->kind == FJV_PAR ? c->rpar[v->index] : v->kind == FJV_IN ? c->in[v->index] : c->out[v->index];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_INT, "GetInteger");
-        if (!v)
-            return fmi2Error;
-        value[i] = c->ipar[v->index];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_BOOL, "GetBoolean");
-        if (!v)
-            return fmi2Error;
-        value[i] = c->ipar[v->index] ? fmi2True : fmi2False;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetString"), fmi2Error);
-}
-
-/* May variable v be set now?  Logs and returns 0 if not. */
-static int settable(Comp *c, const fjv_var *v, double x)
-{
-    if (v->kind == FJV_IN)
-        return 1;
-    if (v->kind == FJV_PAR) {
-        if (c->mode == M_INSTANTIATED || c->mode == M_INIT)
-            return 1;
-        logf_(c, fmi2Error, "parameter %s is fixed: the new value %.17g set after initialisation is ignored",
-              v->name, x);
-        return 0;
-    }
-    logf_(c, fmi2Error, "variable %s has causality %s and cannot be set (value %.17g ignored)", v->name,
-          v->kind == FJV_OUT ? "output" : "local", x);
-    return 0;
-}
-
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_REAL, "SetReal");
-        if (!v || !settable(c, v, value[i]))
-            return fmi2Error;
-        if (v->kind == FJV_PAR)
-            c->rpar[v->index] = value[i];
-        else
-            c->in[v->index] = value[i];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_INT, "SetInteger");
-        if (!v || !settable(c, v, value[i]))
-            return fmi2Error;
-        c->ipar[v->index] = value[i];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjv_var *v = lookup(c, vr[i], FJV_BOOL, "SetBoolean");
-        if (!v || !settable(c, v, value[i]))
-            return fmi2Error;
-        c->ipar[v->index] = value[i] ? 1 : 0;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetString"), fmi2Error);
-}
+static int int_value(const Comp *c, const fjv_var *v) { return c->ipar[v->index]; }
 
 /* ------------------------------------------------------------------ step */
 static const char *INPUT_BASE[] = {"theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d"};
@@ -436,85 +220,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean n
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component comp) { return ERR((Comp *)comp, "fmi2CancelStep: steps are synchronous"); }
-
-fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStatus is not provided (steps are synchronous)");
-}
-fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetRealStatus is not provided");
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetIntegerStatus is not provided");
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetBooleanStatus is not provided");
-}
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStringStatus is not provided");
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return ERR((Comp *)comp, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return ERR((Comp *)comp, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vU[], size_t nU,
-                                        const fmi2ValueReference vK[], size_t nK, const fmi2Real dvK[],
-                                        fmi2Real dvU[])
-{
-    (void)vU; (void)nU; (void)vK; (void)nK; (void)dvK; (void)dvU;
-    return ERR((Comp *)comp, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
-}
-
-/* ------------------------------------------------------------------ FMU state
- * Serialized layout (native byte order): "FJDRSTAT" | u32 format version | u32 number of doubles |
- * u64 hash of the GUID | doubles [mode, t_start, valid, warned_multi, rpar, ipar, in, out, fat state] |
- * u64 FNV-1a checksum of everything before it. */
-#define STATE_FORMAT 2 /* 2: the controller state holds the eta observer memories */
-#define STATE_ND (4 + FJV_NRPAR + FJV_NIPAR + FJV_NIN + FJV_NOUT + FJV_FAT_STATE)
-#define STATE_BYTES (8 + 4 + 4 + 8 + 8 * STATE_ND + 8)
-
-typedef struct { unsigned char bytes[STATE_BYTES]; } State;
-
-static unsigned long long fnv1a(const unsigned char *p, size_t n)
-{
-    unsigned long long h = 1469598103934665603ULL;
-    size_t i;
-    for (i = 0; i < n; ++i) {
-        h ^= p[i];
-        h *= 1099511628211ULL;
-    }
-    return h;
-}
-
-static void put(unsigned char **p, const void *x, size_t n)
-{
-    memcpy(*p, x, n);
-    *p += n;
-}
-
+/* ------------------------------------------------------------------ FMU state (layout: fmi2_common.h) */
 static void save(const Comp *c, State *s)
 {
-    unsigned char *p = s->bytes;
-    unsigned int fmt = STATE_FORMAT, nd = STATE_ND;
-    unsigned long long g = fnv1a((const unsigned char *)FJV_GUID, strlen(FJV_GUID)), sum;
     double d[STATE_ND];
     int i, m = 0;
     d[m++] = c->mode;
@@ -529,43 +237,17 @@ static void save(const Comp *c, State *s)
         fat_get_state(&c->ctrl, d + m);
     else
         memset(d + m, 0, sizeof(double) * FJV_FAT_STATE);
-    put(&p, "FJDRSTAT", 8);
-    put(&p, &fmt, 4);
-    put(&p, &nd, 4);
-    put(&p, &g, 8);
-    put(&p, d, sizeof d);
-    sum = fnv1a(s->bytes, (size_t)(p - s->bytes));
-    put(&p, &sum, 8);
+    state_pack(s, d);
 }
 
-/* Restore c from s; on any mismatch c is unchanged and 0 is returned with the reason in why. */
+/* Restore c from b; on any mismatch c is unchanged and 0 is returned with the reason in why. */
 static int load(Comp *c, const unsigned char *b, size_t n, const char **why)
 {
-    unsigned int fmt, nd;
-    unsigned long long g, sum;
     double d[STATE_ND];
     Comp tmp;
     int i, m = 0;
-    if (n != STATE_BYTES || memcmp(b, "FJDRSTAT", 8) != 0) {
-        *why = "not a state of a native fjedr controller FMU";
+    if (!state_check(b, n, why))
         return 0;
-    }
-    memcpy(&fmt, b + 8, 4);
-    memcpy(&nd, b + 12, 4);
-    memcpy(&g, b + 16, 8);
-    memcpy(&sum, b + STATE_BYTES - 8, 8);
-    if (fmt != STATE_FORMAT || nd != STATE_ND) {
-        *why = "state of another format version";
-        return 0;
-    }
-    if (g != fnv1a((const unsigned char *)FJV_GUID, strlen(FJV_GUID))) {
-        *why = "state of another FMU (GUID differs)";
-        return 0;
-    }
-    if (sum != fnv1a(b, STATE_BYTES - 8)) {
-        *why = "checksum mismatch (corrupt state)";
-        return 0;
-    }
     memcpy(d, b + 24, sizeof d);
     tmp = *c;
     tmp.mode = (int)d[m++];
@@ -597,76 +279,14 @@ static int load(Comp *c, const unsigned char *b, size_t n, const char **why)
     return 1;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state)
+/* Restore the state in bytes into c (apply) or only check that it would restore (c unchanged). */
+static fmi2Status restore(Comp *c, const unsigned char *bytes, size_t size, int apply, const char *what)
 {
-    Comp *c = (Comp *)comp;
-    State *s;
-    if (!c || !state)
-        return fmi2Error;
-    s = *state ? (State *)*state : (State *)calloc(1, sizeof(State));
-    if (!s)
-        return ERR(c, "fmi2GetFMUstate: out of memory");
-    save(c, s);
-    *state = s;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
-{
-    Comp *c = (Comp *)comp;
     const char *why = "";
-    if (!c || !state)
-        return c ? ERR(c, "fmi2SetFMUstate: no state given") : fmi2Error;
-    if (!load(c, ((State *)state)->bytes, STATE_BYTES, &why))
-        return ERR(c, "%s: cannot restore the FMU state: %s", FJV_MODEL_NAME, why);
-    return fmi2OK;
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state)
-{
-    (void)comp;
-    if (state) {
-        free(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size)
-{
-    (void)comp; (void)state;
-    if (!size)
-        return fmi2Error;
-    *size = STATE_BYTES;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
-{
-    Comp *c = (Comp *)comp;
-    if (!c || !state || !bytes)
-        return fmi2Error;
-    if (size < STATE_BYTES)
-        return ERR(c, "fmi2SerializeFMUstate: buffer of %u bytes, need %u", (unsigned)size, (unsigned)STATE_BYTES);
-    memcpy(bytes, ((State *)state)->bytes, STATE_BYTES);
-    return fmi2OK;
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
-{
-    Comp *c = (Comp *)comp;
     Comp probe;
-    const char *why = "";
-    State *s;
-    if (!c || !bytes || !state)
-        return fmi2Error;
-    probe = *c;
-    if (!load(&probe, (const unsigned char *)bytes, size, &why))
-        return ERR(c, "%s: cannot deserialize the FMU state: %s", FJV_MODEL_NAME, why);
-    s = *state ? (State *)*state : (State *)calloc(1, sizeof(State));
-    if (!s)
-        return ERR(c, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(s->bytes, bytes, STATE_BYTES);
-    *state = s;
+    if (!apply)
+        probe = *c;
+    if (!load(apply ? c : &probe, bytes, size, &why))
+        return ERR(c, "%s: %s: %s", FJV_MODEL_NAME, what, why);
     return fmi2OK;
 }

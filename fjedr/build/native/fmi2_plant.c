@@ -16,7 +16,6 @@
  * computed at build time (the Python plant FMU's numbers); otherwise plant.c computes them.
  * The only allocations are the instance (fmi2Instantiate) and FMU state copies. */
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,8 +33,26 @@
 #endif
 
 #define MAX_SAMPLES_PER_STEP 100000.0
-enum { M_INSTANTIATED, M_INIT, M_STEP, M_TERMINATED };
-static const char *MODE_NAME[] = {"instantiated", "initialization", "step", "terminated"};
+
+/* what fmi2_common.h needs of this FMU (see there); no Boolean variables */
+#define FMI2C_API FJP_API
+#define FMI2C_VAR fjp_var
+#define FMI2C_VARS FJP_VARS
+#define FMI2C_NVARS FJP_NVARS
+#define FMI2C_MODEL_NAME FJP_MODEL_NAME
+#define FMI2C_GUID FJP_GUID
+#define FMI2C_REAL FJP_REAL
+#define FMI2C_INT FJP_INT
+#define FMI2C_PAR FJP_PAR
+#define FMI2C_IN FJP_IN
+#define FMI2C_OUT FJP_OUT
+#define FMI2C_FINITE_START_TIME 1
+#define FMI2C_STATE_MAGIC "FJDRPLNT"
+#define FMI2C_STATE_WHAT "not a state of a native fjedr plant FMU"
+/* FMU state: the doubles [mode, t_start, valid, warned_time, t, k, rpar, ipar, in, out, x]; the plant
+ * itself is rebuilt from the parameters */
+#define STATE_FORMAT 1
+#define STATE_ND (6 + FJP_NRPAR + FJP_NIPAR + FJP_NIN + FJP_NOUT + 5 * FJP_N)
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -55,22 +72,7 @@ typedef struct {
     plant_model plant;
 } Comp;
 
-/* ------------------------------------------------------------------ logging */
-static void logf_(Comp *c, fmi2Status st, const char *fmt, ...)
-{
-    static const char *CAT[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
-                                "logStatusFatal", "logAll"};
-    char msg[1024];
-    va_list ap;
-    if (!c || !c->logging || !c->cb.logger)
-        return;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    c->cb.logger(c->cb.componentEnvironment, c->name, st, CAT[st <= fmi2Pending ? st : 0], "%s", msg);
-}
-
-#define ERR(c, ...) (logf_((c), fmi2Error, __VA_ARGS__), fmi2Error)
+#include "fmi2_common.h" /* the FMI 2.0 code shared with the controller FMU */
 
 /* ------------------------------------------------------------------ outputs */
 static void set_outputs(Comp *c, int built)
@@ -109,6 +111,7 @@ static double u_applied(const Comp *c, int i)
 static void start_values(Comp *c)
 {
     size_t i;
+    c->warned_time = 0;
     memset(c->in, 0, sizeof c->in);
     memset(c->out, 0, sizeof c->out);
     for (i = 0; i < FJP_NVARS; ++i) {
@@ -172,228 +175,28 @@ FJP_API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    Comp *c;
     (void)fmuResourceLocation;
     (void)visible;
-    if (!functions || !functions->logger)
-        return NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, FJP_GUID) != 0) {
-        functions->logger(functions->componentEnvironment, instanceName ? instanceName : "?", fmi2Error,
-                          "logStatusError", "%s: %s", FJP_MODEL_NAME,
-                          fmuType != fmi2CoSimulation ? "only co-simulation is supported"
-                                                      : "GUID does not match this binary's modelDescription");
-        return NULL;
-    }
-    c = (Comp *)calloc(1, sizeof *c);
-    if (!c)
-        return NULL;
-    c->cb = *functions;
-    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "");
-    c->logging = loggingOn ? 1 : 0;
-    c->mode = M_INSTANTIATED;
-    start_values(c);
-    return c;
+    return instantiate(instanceName, fmuType, fmuGUID, functions, loggingOn);
 }
 
 FJP_API void fmi2FreeInstance(fmi2Component comp) { free(comp); }
 
-FJP_API fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+/* ------------------------------------------------------------------ get */
+static double real_value(const Comp *c, const fjp_var *v)
 {
-    Comp *c = (Comp *)comp;
-    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INSTANTIATED)
-        return ERR(c, "fmi2SetupExperiment called in mode %s", MODE_NAME[c->mode]);
-    if (!isfinite(startTime))
-        return ERR(c, "%s: fmi2SetupExperiment: startTime = %g is not finite", FJP_MODEL_NAME, startTime);
-    c->t_start = startTime;
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INSTANTIATED)
-        return ERR(c, "fmi2EnterInitializationMode called in mode %s", MODE_NAME[c->mode]);
-    c->mode = M_INIT;
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    if (c->mode != M_INIT)
-        return ERR(c, "fmi2ExitInitializationMode called in mode %s", MODE_NAME[c->mode]);
-    c->mode = M_STEP;
-    c->valid = build(c);
-    return c->valid ? fmi2OK : fmi2Error;
-}
-
-FJP_API fmi2Status fmi2Terminate(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    c->mode = M_TERMINATED;
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2Reset(fmi2Component comp)
-{
-    Comp *c = (Comp *)comp;
-    if (!c)
-        return fmi2Error;
-    c->mode = M_INSTANTIATED;
-    c->valid = 0;
-    c->warned_time = 0;
-    c->t_start = 0.0;
-    start_values(c);
-    return fmi2OK;
-}
-
-FJP_API const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-FJP_API const char *fmi2GetVersion(void) { return fmi2Version; }
-
-FJP_API fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[])
-{
-    Comp *c = (Comp *)comp;
-    (void)nCategories; (void)categories;
-    if (!c)
-        return fmi2Error;
-    c->logging = loggingOn ? 1 : 0;
-    return fmi2OK;
-}
-
-/* ------------------------------------------------------------------ get / set */
-static const fjp_var *lookup(Comp *c, fmi2ValueReference vr, int type, const char *what)
-{
-    if (vr >= FJP_NVARS) {
-        logf_(c, fmi2Error, "%s: fmi2%s: unknown value reference %u", FJP_MODEL_NAME, what, (unsigned)vr);
-        return NULL;
-    }
-    if (FJP_VARS[vr].type != type) {
-        logf_(c, fmi2Error, "%s: fmi2%s: value reference %u (%s) has another type", FJP_MODEL_NAME, what,
-              (unsigned)vr, FJP_VARS[vr].name);
-        return NULL;
-    }
-    return &FJP_VARS[vr];
-}
-
-FJP_API fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjp_var *v = lookup(c, vr[i], FJP_REAL, "GetReal");
-        if (!v)
-            return fmi2Error;
-        if (v->kind == FJP_PAR)
-            value[i] = c->rpar[v->index];
-        else if (v->kind == FJP_IN)
-            value[i] = c->in[v->index];
-        else if (v->index >= FJP_OUT_UAPPLIED && v->index < FJP_OUT_UAPPLIED + FJP_N)
-            value[i] = u_applied(c, v->index - FJP_OUT_UAPPLIED);
-        else
-            value[i] = c->out[v->index];
-    }
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjp_var *v = lookup(c, vr[i], FJP_INT, "GetInteger");
-        if (!v)
-            return fmi2Error;
-        value[i] = v->kind == FJP_OUT ? (fmi2Integer)c->k : c->ipar[v->index];
-    }
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetBoolean"), fmi2Error);
-}
-
-FJP_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "GetString"), fmi2Error);
-}
-
-static int settable(Comp *c, const fjp_var *v, double x)
-{
+    if (v->kind == FJP_PAR)
+        return c->rpar[v->index];
     if (v->kind == FJP_IN)
-        return 1;
-    if (v->kind == FJP_PAR) {
-        if (c->mode == M_INSTANTIATED || c->mode == M_INIT)
-            return 1;
-        logf_(c, fmi2Error, "parameter %s is fixed: the new value %.17g set after initialisation is ignored",
-              v->name, x);
-        return 0;
-    }
-    logf_(c, fmi2Error, "variable %s has causality %s and cannot be set (value %.17g ignored)", v->name,
-          v->kind == FJP_OUT ? "output" : "local", x);
-    return 0;
+        return c->in[v->index];
+    if (v->index >= FJP_OUT_UAPPLIED && v->index < FJP_OUT_UAPPLIED + FJP_N)
+        return u_applied(c, v->index - FJP_OUT_UAPPLIED);
+    return c->out[v->index];
 }
 
-FJP_API fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+static int int_value(const Comp *c, const fjp_var *v)
 {
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjp_var *v = lookup(c, vr[i], FJP_REAL, "SetReal");
-        if (!v || !settable(c, v, value[i]))
-            return fmi2Error;
-        if (v->kind == FJP_PAR)
-            c->rpar[v->index] = value[i];
-        else
-            c->in[v->index] = value[i];
-    }
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{
-    Comp *c = (Comp *)comp;
-    size_t i;
-    if (!c || (nvr && (!vr || !value)))
-        return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const fjp_var *v = lookup(c, vr[i], FJP_INT, "SetInteger");
-        if (!v || !settable(c, v, value[i]))
-            return fmi2Error;
-        c->ipar[v->index] = value[i];
-    }
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetBoolean"), fmi2Error);
-}
-
-FJP_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
-{
-    (void)value;
-    return nvr == 0 ? fmi2OK : (lookup((Comp *)comp, vr[0], -1, "SetString"), fmi2Error);
+    return v->kind == FJP_OUT ? (fmi2Integer)c->k : c->ipar[v->index];
 }
 
 /* ------------------------------------------------------------------ step */
@@ -454,85 +257,9 @@ FJP_API fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2B
     return fmi2OK;
 }
 
-FJP_API fmi2Status fmi2CancelStep(fmi2Component comp) { return ERR((Comp *)comp, "fmi2CancelStep: steps are synchronous"); }
-
-FJP_API fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStatus is not provided (steps are synchronous)");
-}
-FJP_API fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetRealStatus is not provided");
-}
-FJP_API fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetIntegerStatus is not provided");
-}
-FJP_API fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetBooleanStatus is not provided");
-}
-FJP_API fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStringStatus is not provided");
-}
-FJP_API fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return ERR((Comp *)comp, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
-}
-FJP_API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return ERR((Comp *)comp, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
-}
-FJP_API fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vU[], size_t nU,
-                                        const fmi2ValueReference vK[], size_t nK, const fmi2Real dvK[],
-                                        fmi2Real dvU[])
-{
-    (void)vU; (void)nU; (void)vK; (void)nK; (void)dvK; (void)dvU;
-    return ERR((Comp *)comp, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
-}
-
-/* ------------------------------------------------------------------ FMU state
- * Serialized layout (native byte order): "FJDRPLNT" | u32 format version | u32 number of doubles |
- * u64 hash of the GUID | doubles [mode, t_start, valid, warned_time, t, k, rpar, ipar, in, out, x] |
- * u64 FNV-1a checksum of everything before it.  The plant itself is rebuilt from the parameters. */
-#define STATE_FORMAT 1
-#define STATE_ND (6 + FJP_NRPAR + FJP_NIPAR + FJP_NIN + FJP_NOUT + 5 * FJP_N)
-#define STATE_BYTES (8 + 4 + 4 + 8 + 8 * STATE_ND + 8)
-
-typedef struct { unsigned char bytes[STATE_BYTES]; } State;
-
-static unsigned long long fnv1a(const unsigned char *p, size_t n)
-{
-    unsigned long long h = 1469598103934665603ULL;
-    size_t i;
-    for (i = 0; i < n; ++i) {
-        h ^= p[i];
-        h *= 1099511628211ULL;
-    }
-    return h;
-}
-
-static void put(unsigned char **p, const void *x, size_t n)
-{
-    memcpy(*p, x, n);
-    *p += n;
-}
-
+/* ------------------------------------------------------------------ FMU state (layout: fmi2_common.h) */
 static void save(const Comp *c, State *s)
 {
-    unsigned char *p = s->bytes;
-    unsigned int fmt = STATE_FORMAT, nd = STATE_ND;
-    unsigned long long g = fnv1a((const unsigned char *)FJP_GUID, strlen(FJP_GUID)), sum;
     double d[STATE_ND];
     int i, m = 0;
     d[m++] = c->mode;
@@ -546,43 +273,17 @@ static void save(const Comp *c, State *s)
     for (i = 0; i < FJP_NIN; ++i) d[m++] = c->in[i];
     for (i = 0; i < FJP_NOUT; ++i) d[m++] = c->out[i];
     for (i = 0; i < 5 * FJP_N; ++i) d[m++] = c->x[i];
-    put(&p, "FJDRPLNT", 8);
-    put(&p, &fmt, 4);
-    put(&p, &nd, 4);
-    put(&p, &g, 8);
-    put(&p, d, sizeof d);
-    sum = fnv1a(s->bytes, (size_t)(p - s->bytes));
-    put(&p, &sum, 8);
+    state_pack(s, d);
 }
 
 /* Restore c from b; on any mismatch c is unchanged and 0 is returned with the reason in why.
  * tmp: a scratch instance (large: it holds a plant_model). */
 static int load(Comp *c, Comp *tmp, const unsigned char *b, size_t n, const char **why)
 {
-    unsigned int fmt, nd;
-    unsigned long long g, sum;
     double d[STATE_ND];
     int i, m = 0;
-    if (n != STATE_BYTES || memcmp(b, "FJDRPLNT", 8) != 0) {
-        *why = "not a state of a native fjedr plant FMU";
+    if (!state_check(b, n, why))
         return 0;
-    }
-    memcpy(&fmt, b + 8, 4);
-    memcpy(&nd, b + 12, 4);
-    memcpy(&g, b + 16, 8);
-    memcpy(&sum, b + STATE_BYTES - 8, 8);
-    if (fmt != STATE_FORMAT || nd != STATE_ND) {
-        *why = "state of another format version";
-        return 0;
-    }
-    if (g != fnv1a((const unsigned char *)FJP_GUID, strlen(FJP_GUID))) {
-        *why = "state of another FMU (GUID differs)";
-        return 0;
-    }
-    if (sum != fnv1a(b, STATE_BYTES - 8)) {
-        *why = "checksum mismatch (corrupt state)";
-        return 0;
-    }
     memcpy(d, b + 24, sizeof d);
     memcpy(tmp, c, sizeof *tmp);
     tmp->mode = (int)d[m++];
@@ -612,20 +313,7 @@ static int load(Comp *c, Comp *tmp, const unsigned char *b, size_t n, const char
     return 1;
 }
 
-FJP_API fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state)
-{
-    Comp *c = (Comp *)comp;
-    State *s;
-    if (!c || !state)
-        return fmi2Error;
-    s = *state ? (State *)*state : (State *)calloc(1, sizeof(State));
-    if (!s)
-        return ERR(c, "fmi2GetFMUstate: out of memory");
-    save(c, s);
-    *state = s;
-    return fmi2OK;
-}
-
+/* Restore the state in bytes into c (apply) or only check that it would restore (c unchanged). */
 static fmi2Status restore(Comp *c, const unsigned char *bytes, size_t size, int apply, const char *what)
 {
     const char *why = "";
@@ -646,61 +334,5 @@ static fmi2Status restore(Comp *c, const unsigned char *bytes, size_t size, int 
     free(probe);
     if (!ok)
         return ERR(c, "%s: %s: %s", FJP_MODEL_NAME, what, why);
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state)
-{
-    Comp *c = (Comp *)comp;
-    if (!c || !state)
-        return c ? ERR(c, "fmi2SetFMUstate: no state given") : fmi2Error;
-    return restore(c, ((State *)state)->bytes, STATE_BYTES, 1, "cannot restore the FMU state");
-}
-
-FJP_API fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state)
-{
-    (void)comp;
-    if (state) {
-        free(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size)
-{
-    (void)comp; (void)state;
-    if (!size)
-        return fmi2Error;
-    *size = STATE_BYTES;
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
-{
-    Comp *c = (Comp *)comp;
-    if (!c || !state || !bytes)
-        return fmi2Error;
-    if (size < STATE_BYTES)
-        return ERR(c, "fmi2SerializeFMUstate: buffer of %u bytes, need %u", (unsigned)size, (unsigned)STATE_BYTES);
-    memcpy(bytes, ((State *)state)->bytes, STATE_BYTES);
-    return fmi2OK;
-}
-
-FJP_API fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
-{
-    Comp *c = (Comp *)comp;
-    State *s;
-    fmi2Status st;
-    if (!c || !bytes || !state)
-        return fmi2Error;
-    st = restore(c, (const unsigned char *)bytes, size, 0, "cannot deserialize the FMU state");
-    if (st != fmi2OK)
-        return st;
-    s = *state ? (State *)*state : (State *)calloc(1, sizeof(State));
-    if (!s)
-        return ERR(c, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(s->bytes, bytes, STATE_BYTES);
-    *state = s;
     return fmi2OK;
 }
