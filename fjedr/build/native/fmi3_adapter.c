@@ -178,90 +178,91 @@ static int fj3_count(fmi3Instance instance, const fmi3ValueReference vrs[], size
 
 #define FJ3_ELEMENTS(v, vr2) do { int j_; for (j_ = 0; j_ < (v)->count; ++j_) (vr2)[j_] = (fmi2ValueReference)((v)->first + j_); } while (0)
 
+/* The body of an fmi3Get<T>: for each variable, fmi2 GET2 of its run of FMI 2.0 scalars into a
+ * buffer of T2, then values[k] = CONV(element j). */
+#define FJ3_GET(T2, GET2, TYPE3, what, CONV) do { \
+        size_t i, k = 0; \
+        NEED(instance); \
+        if (!fj3_count(instance, vrs, nvr, nValues, TYPE3, what)) \
+            return fmi3Error; \
+        for (i = 0; i < nvr; ++i) { \
+            const fj3_var *v = &FJ3_VARS[vrs[i]]; \
+            fmi2ValueReference vr2[FJ3_MAXCOUNT]; \
+            T2 tmp[FJ3_MAXCOUNT]; \
+            fmi2Status s; \
+            int j; \
+            FJ3_ELEMENTS(v, vr2); \
+            s = GET2(C2(instance), vr2, (size_t)v->count, tmp); \
+            if (s != fmi2OK) \
+                return fj3_status(s); \
+            for (j = 0; j < v->count; ++j) \
+                values[k++] = CONV(tmp[j]); \
+        } \
+        return fmi3OK; \
+    } while (0)
+
+/* The body of an fmi3Set<T>: for each variable, its values converted (CONV) to T2, then fmi2 SET2. */
+#define FJ3_SET(T2, SET2, TYPE3, what, CONV) do { \
+        size_t i, k = 0; \
+        NEED(instance); \
+        if (!fj3_count(instance, vrs, nvr, nValues, TYPE3, what)) \
+            return fmi3Error; \
+        for (i = 0; i < nvr; ++i) { \
+            const fj3_var *v = &FJ3_VARS[vrs[i]]; \
+            fmi2ValueReference vr2[FJ3_MAXCOUNT]; \
+            T2 tmp[FJ3_MAXCOUNT]; \
+            fmi2Status s; \
+            int j; \
+            FJ3_ELEMENTS(v, vr2); \
+            for (j = 0; j < v->count; ++j) \
+                tmp[j] = CONV(values[k++]); \
+            s = SET2(C2(instance), vr2, (size_t)v->count, tmp); \
+            if (s != fmi2OK) \
+                return fj3_status(s); \
+        } \
+        return fmi3OK; \
+    } while (0)
+
+#define FJ3_SAME(x) (x)
+#define FJ3_TO_INT32(x) ((fmi3Int32)(x))
+#define FJ3_TO_INT2(x) ((fmi2Integer)(x))
+#define FJ3_TO_BOOL3(x) ((x) ? fmi3True : fmi3False)
+#define FJ3_TO_BOOL2(x) ((x) ? fmi2True : fmi2False)
+
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Float64 values[],
                           size_t nValues)
 {
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_FLOAT64, "fmi3GetFloat64"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Status s;
-        FJ3_ELEMENTS(v, vr2);
-        s = fmi2GetReal(C2(instance), vr2, (size_t)v->count, values + k);
-        if (s != fmi2OK)
-            return fj3_status(s);
-        k += (size_t)v->count;
-    }
-    return fmi3OK;
+    FJ3_GET(fmi2Real, fmi2GetReal, FJ3_FLOAT64, "fmi3GetFloat64", FJ3_SAME);
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
                           const fmi3Float64 values[], size_t nValues)
 {
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_FLOAT64, "fmi3SetFloat64"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Status s;
-        FJ3_ELEMENTS(v, vr2);
-        s = fmi2SetReal(C2(instance), vr2, (size_t)v->count, values + k);
-        if (s != fmi2OK)
-            return fj3_status(s);
-        k += (size_t)v->count;
-    }
-    return fmi3OK;
+    FJ3_SET(fmi2Real, fmi2SetReal, FJ3_FLOAT64, "fmi3SetFloat64", FJ3_SAME);
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Int32 values[],
                         size_t nValues)
 {
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_INT32, "fmi3GetInt32"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Integer tmp[FJ3_MAXCOUNT];
-        fmi2Status s;
-        int j;
-        FJ3_ELEMENTS(v, vr2);
-        s = fmi2GetInteger(C2(instance), vr2, (size_t)v->count, tmp);
-        if (s != fmi2OK)
-            return fj3_status(s);
-        for (j = 0; j < v->count; ++j)
-            values[k++] = (fmi3Int32)tmp[j];
-    }
-    return fmi3OK;
+    FJ3_GET(fmi2Integer, fmi2GetInteger, FJ3_INT32, "fmi3GetInt32", FJ3_TO_INT32);
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, const fmi3Int32 values[],
                         size_t nValues)
 {
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_INT32, "fmi3SetInt32"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Integer tmp[FJ3_MAXCOUNT];
-        fmi2Status s;
-        int j;
-        FJ3_ELEMENTS(v, vr2);
-        for (j = 0; j < v->count; ++j)
-            tmp[j] = (fmi2Integer)values[k++];
-        s = fmi2SetInteger(C2(instance), vr2, (size_t)v->count, tmp);
-        if (s != fmi2OK)
-            return fj3_status(s);
-    }
-    return fmi3OK;
+    FJ3_SET(fmi2Integer, fmi2SetInteger, FJ3_INT32, "fmi3SetInt32", FJ3_TO_INT2);
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Boolean values[],
+                          size_t nValues)
+{
+    FJ3_GET(fmi2Boolean, fmi2GetBoolean, FJ3_BOOLEAN, "fmi3GetBoolean", FJ3_TO_BOOL3);
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
+                          const fmi3Boolean values[], size_t nValues)
+{
+    FJ3_SET(fmi2Boolean, fmi2SetBoolean, FJ3_BOOLEAN, "fmi3SetBoolean", FJ3_TO_BOOL2);
 }
 
 /* ------------------------------------------------------------------ FMU state: the FMI 2.0 state */
@@ -301,50 +302,4 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     NEED(instance);
     return fj3_status(fmi2DeSerializeFMUstate(C2(instance), (const fmi2Byte *)serializedState, size,
                                               (fmi2FMUstate *)FMUState));
-}
-
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Boolean values[],
-                          size_t nValues)
-{
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_BOOLEAN, "fmi3GetBoolean"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Boolean tmp[FJ3_MAXCOUNT];
-        fmi2Status s;
-        int j;
-        FJ3_ELEMENTS(v, vr2);
-        s = fmi2GetBoolean(C2(instance), vr2, (size_t)v->count, tmp);
-        if (s != fmi2OK)
-            return fj3_status(s);
-        for (j = 0; j < v->count; ++j)
-            values[k++] = tmp[j] ? fmi3True : fmi3False;
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
-                          const fmi3Boolean values[], size_t nValues)
-{
-    size_t i, k = 0;
-    NEED(instance);
-    if (!fj3_count(instance, vrs, nvr, nValues, FJ3_BOOLEAN, "fmi3SetBoolean"))
-        return fmi3Error;
-    for (i = 0; i < nvr; ++i) {
-        const fj3_var *v = &FJ3_VARS[vrs[i]];
-        fmi2ValueReference vr2[FJ3_MAXCOUNT];
-        fmi2Boolean tmp[FJ3_MAXCOUNT];
-        fmi2Status s;
-        int j;
-        FJ3_ELEMENTS(v, vr2);
-        for (j = 0; j < v->count; ++j)
-            tmp[j] = values[k++] ? fmi2True : fmi2False;
-        s = fmi2SetBoolean(C2(instance), vr2, (size_t)v->count, tmp);
-        if (s != fmi2OK)
-            return fj3_status(s);
-    }
-    return fmi3OK;
 }
