@@ -16,19 +16,15 @@ them, and the plant needs neither.
 """
 from __future__ import annotations
 
-import hashlib
 import re
-import shutil
 import tempfile
-import uuid
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 from .._version import __version__
-from ..core.atomic import atomic_open
-from .native import SOURCE_DIR
-from .native_fmu import FMI_FUNCTIONS, FMI_HEADERS, NAME_GROUP, c_str, fmi_headers_dir
+from .native_common import FMI_HEADERS, NAME_GROUP, c_str, content_guid, fmi_headers_dir, source_hash, \
+    stage_sources, write_fmu
+from .native_fmu import FMI_FUNCTIONS
 from .native.toolchain import compile_shared, zig_available
 from .native_fmu import FMU_SOURCES, model_description, vars_header
 from ..core.params import load_plant
@@ -204,43 +200,18 @@ _BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def _source_hash(files) -> str:
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f.encode() + b"\0" + (SOURCE_DIR / f).read_bytes())
-    return h.hexdigest()
-
-
-def _token(root2: ET.Element, source_hash: str) -> str:
-    body = ET.tostring(root2.find("ModelVariables")) + b"fmi3" + source_hash.encode()
-    return "{" + str(uuid.UUID(hashlib.sha256(body).hexdigest()[:32])) + "}"
-
-
 def _package(out_dir: Path, name: str, xml: bytes, sources, generated: dict, main: str, platforms) -> Path:
     """Write ``<name>.fmu``: modelDescription, sources/ (copied + generated files, headers), binaries/."""
+    generated = {**generated, "fmi3_stubs.h": stubs_header(),
+                 "buildDescription.xml": _BUILD_DESCRIPTION.format(name=name, main=main)}
     with tempfile.TemporaryDirectory(prefix="fjedr_native3_") as tmp:
         work = Path(tmp)
-        src = work / "sources"
-        src.mkdir()
-        for f in sources:
-            shutil.copy2(SOURCE_DIR / f, src / f)
-        for f in FMI_HEADERS + FMI3_HEADERS:
-            shutil.copy2(fmi_headers_dir() / f, src / f)
-        for f, text in {**generated, "fmi3_stubs.h": stubs_header(),
-                        "buildDescription.xml": _BUILD_DESCRIPTION.format(name=name, main=main)}.items():
-            (src / f).write_text(text)
+        src = stage_sources(work, sources, FMI_HEADERS + FMI3_HEADERS, generated)
         binaries = {}
         for platform in platforms:
             out = work / "bin" / platform / f"{name}{LIB_SUFFIX[platform]}"
             binaries[platform] = compile_shared([src / main], out, target=FMI3_PLATFORMS[platform], include=[src])
-        fmu = out_dir / f"{name}.fmu"
-        with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", xml)
-            for f in sorted(src.iterdir()):
-                z.write(f, f"sources/{f.name}")
-            for platform, path in binaries.items():
-                z.write(path, f"binaries/{platform}/{path.name}")
-    return fmu
+        return write_fmu(out_dir / f"{name}.fmu", xml, src, binaries)
 
 
 def _platforms(platforms):
@@ -255,13 +226,13 @@ def build_native_controllers_fmi3(out_dir, n_values=(1, 2, 3), platforms=None) -
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = FMU_SOURCES + ("fmi3_fat.c", "fmi3_adapter.c")
-    sh = _source_hash(sources)
+    sh = source_hash(sources)
     paths = []
     for n in n_values:
         _, _, root2 = model_description(n, sh)
         beta = int(next(sv for sv in root2.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
         name = f"fjedr_controller_native3_n{n}"
-        token = _token(root2, sh)
+        token = content_guid(root2, sh, b"fmi3")
         root2.set("modelName", name)
         xml, table = fmi3_description(root2, name, token)
         generated = {"fjv_vars.h": vars_header(root2, n, beta, token), "fj3_vars.h": _table_header(table, name),
@@ -280,13 +251,13 @@ def build_native_plants_fmi3(out_dir, models=None, platforms=None) -> list[Path]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = PLANT_FMU_SOURCES + ("fmi3_plant.c", "fmi3_adapter.c")
-    sh = _source_hash(sources)
+    sh = source_hash(sources)
     paths = []
     for model in (native_plant_models() if models is None else models):
         params = load_plant(model)
         _, _, root2, spec = plant_model_description(model, sh)
         name = f"fjedr_plant_native3_{model}"
-        token = _token(root2, sh)
+        token = content_guid(root2, sh, b"fmi3")
         root2.set("modelName", name)
         xml, table = fmi3_description(root2, name, token)
         generated = {"fjp_vars.h": plant_vars_header(root2, model, params.n, params.kind, token,

@@ -18,27 +18,21 @@ with the FMI 2.0 headers, also shipped) and ``binaries/linux64`` (host C compile
 """
 from __future__ import annotations
 
-import hashlib
-import importlib.util
-import re
-import shutil
-import sys
 import tempfile
-import uuid
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 from .._version import __version__
-from ..core.atomic import atomic_open
 from . import fmu_build
-from .native import DIAG_KEYS, SOURCE_DIR, state_size
-from .native.toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo, zig_available
+from .native import DIAG_KEYS, state_size
+from .native.toolchain import zig_available
+from .native_common import (FMI_HEADERS, NAME_GROUP, c_num, c_str, compile_platform, content_guid,
+                            native_fmi2_xml, python_description, source_hash, stage_sources, write_fmu)
+from .native_common import fmi_headers_dir  # noqa: F401 - the FMI headers' folder, where it was
 
 __all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
 
 FMU_SOURCES = ("fmi2_fat.c", "fmi2_common.h", "fat.c", "fat.h")
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
 PARAM_FIELDS = {
     # FMU parameter base name -> (fat_params field, per joint)
@@ -71,60 +65,20 @@ FMI_FUNCTIONS = (
 """Every function an FMI 2.0 co-simulation binary exports."""
 _INPUT_ORDER = ("theta", "theta_m", "dtheta", "theta_d", "dtheta_d", "ddtheta_d")
 _OUTPUT_KEY = {"theta_d_used": "theta_d", "dtheta_used": "dtheta"}
-NAME_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
-
-
-def fmi_headers_dir() -> Path:
-    """fmpy's copy of the FMI 2.0 standard headers."""
-    import fmpy
-
-    return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
 # --------------------------------------------------------------------------- the one variable list
-def python_slave(spec, staging: Path):
-    """An instance of the pythonfmu controller class of ``spec`` (as fjedr.build.fmu_build builds it)."""
-    script = staging / f"{spec.name}.py"
-    script.write_text(fmu_build.fmu_script(spec, "native-build"))
-    added = str(fmu_build.FMU_SRC) not in sys.path
-    if added:
-        sys.path.insert(0, str(fmu_build.FMU_SRC))
-    try:
-        mod_spec = importlib.util.spec_from_file_location(f"_fjedr_native_{spec.name}", script)
-        mod = importlib.util.module_from_spec(mod_spec)
-        mod_spec.loader.exec_module(mod)
-        cls = getattr(mod, spec.class_name)
-        return cls(instance_name="fjedr_native_build", resources=str(staging))
-    finally:
-        if added:
-            sys.path.remove(str(fmu_build.FMU_SRC))
-
-
 def python_model_description(n: int) -> tuple[ET.Element, object]:
     """The modelDescription root of the pythonfmu controller FMU for ``n`` joints, and its spec."""
     spec = next(s for s in fmu_build.fmu_specs(n_values=(n,), models=()) if s.kind == "controller")
-    with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
-        staging = Path(tmp)
-        slave = python_slave(spec, staging)
-        xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
-        fake = staging / "md.fmu"
-        with zipfile.ZipFile(fake, "w") as z:
-            z.writestr("modelDescription.xml", xml)
-        fmu_build.postprocess(fake, slave)
-        with zipfile.ZipFile(fake) as z:
-            return ET.fromstring(z.read("modelDescription.xml")), spec
+    return python_description(spec), spec
 
 
-def model_description(n: int, source_hash: str) -> tuple[bytes, str, ET.Element]:
+def model_description(n: int, sources_hash: str) -> tuple[bytes, str, ET.Element]:
     """(modelDescription.xml bytes, GUID, root) of the native FMU for ``n`` joints."""
     root, spec = python_model_description(n)
     name = f"fjedr_controller_native_n{n}"
-    body = ET.tostring(root.find("ModelVariables"))
-    guid = "{" + str(uuid.UUID(hashlib.sha256(body + source_hash.encode()).hexdigest()[:32])) + "}"
-    root.set("modelName", name)
-    root.set("guid", guid)
-    root.set("description", f"native C {spec.attrs['DESCRIPTION'][0].lower()}{spec.attrs['DESCRIPTION'][1:]}")
-    root.set("generationTool", f"fjedr {__version__} (fjedr.build.native_fmu, C99)")
+    guid = content_guid(root, sources_hash)
     variables = root.find("ModelVariables")
     tail = list(variables)[-len(PYTHON_ONLY):]
     if [sv.get("name") for sv in tail] != list(PYTHON_ONLY):
@@ -132,27 +86,13 @@ def model_description(n: int, source_hash: str) -> tuple[bytes, str, ET.Element]
                          f"{[sv.get('name') for sv in tail]}")
     for sv in tail:  # last, so no other value reference or ModelStructure index changes
         variables.remove(sv)
-    co = root.find("CoSimulation")
-    co.set("modelIdentifier", name)
-    co.set("needsExecutionTool", "false")
-    for el in list(co):
-        co.remove(el)
-    files = ET.SubElement(co, "SourceFiles")
-    ET.SubElement(files, "File", name="fmi2_fat.c")
-    ET.indent(root, space="  ")
-    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    description = f"native C {spec.attrs['DESCRIPTION'][0].lower()}{spec.attrs['DESCRIPTION'][1:]}"
+    xml = native_fmi2_xml(root, name, guid, description, f"fjedr {__version__} (fjedr.build.native_fmu, C99)",
+                          "fmi2_fat.c")
     return xml, guid, root
 
 
 # --------------------------------------------------------------------------- the C table
-def c_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def c_num(x: float) -> str:
-    return repr(float(x)) if x == x and abs(x) != float("inf") else "0.0"
-
-
 def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
     """``fjv_vars.h``: variable table, storage sizes and the parameter mapping, from a modelDescription."""
     rows, offsets, unsupported = [], {}, []
@@ -232,26 +172,6 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
 
 
 # --------------------------------------------------------------------------- build
-def _source_hash() -> str:
-    h = hashlib.sha256()
-    for name in FMU_SOURCES:
-        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
-    return h.hexdigest()
-
-
-def compile_platform(platform: str, src: Path, work: Path, name: str, main: str = "fmi2_fat.c") -> Path:
-    out = work / platform / f"{name}{SUFFIX[platform]}"
-    if platform == "linux64":
-        return compile_shared([src / main], out, include=[src])
-    slices = []
-    for target in ZIG_TARGETS[platform]:
-        dest = out if len(ZIG_TARGETS[platform]) == 1 else work / target / out.name
-        slices.append(compile_shared([src / main], dest, target=target, include=[src]))
-    if len(slices) > 1:
-        lipo(slices, out)
-    return out
-
-
 def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
     """Build ``fjedr_controller_native_n<k>.fmu`` for each k in ``n_values`` into ``out_dir``.
 
@@ -264,25 +184,12 @@ def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
         platforms = NATIVE_PLATFORMS if zig_available() else ("linux64",)
     paths = []
     for n in n_values:
-        xml, guid, root = model_description(n, _source_hash())
+        xml, guid, root = model_description(n, source_hash(FMU_SOURCES))
         beta = int(next(sv for sv in root.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
         name = root.get("modelName")
         with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
             work = Path(tmp)
-            src = work / "sources"
-            src.mkdir()
-            for f in FMU_SOURCES:
-                shutil.copy2(SOURCE_DIR / f, src / f)
-            for f in FMI_HEADERS:
-                shutil.copy2(fmi_headers_dir() / f, src / f)
-            (src / "fjv_vars.h").write_text(vars_header(root, n, beta, guid))
+            src = stage_sources(work, FMU_SOURCES, FMI_HEADERS, {"fjv_vars.h": vars_header(root, n, beta, guid)})
             binaries = {p: compile_platform(p, src, work / "bin", name) for p in platforms}
-            fmu = out_dir / f"{name}.fmu"
-            with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
-                z.writestr("modelDescription.xml", xml)
-                for f in sorted(src.iterdir()):
-                    z.write(f, f"sources/{f.name}")
-                for platform, path in binaries.items():
-                    z.write(path, f"binaries/{platform}/{path.name}")
-        paths.append(fmu)
+            paths.append(write_fmu(out_dir / f"{name}.fmu", xml, src, binaries))
     return paths

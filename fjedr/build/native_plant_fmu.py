@@ -15,21 +15,16 @@ Closed-form models only (``single_link``, ``planar_2link``): a URDF arm stays a 
 """
 from __future__ import annotations
 
-import hashlib
-import shutil
 import tempfile
-import uuid
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
-from ..core.atomic import atomic_open
-from .native import SOURCE_DIR
-from .native_fmu import FMI_HEADERS, NATIVE_PLATFORMS, NAME_GROUP, c_num, c_str, compile_platform, python_slave, \
-    fmi_headers_dir
+from .native_common import (FMI_HEADERS, NAME_GROUP, c_num, c_str, compile_platform, content_guid, native_fmi2_xml,
+                            python_description, source_hash, stage_sources, write_fmu)
+from .native_fmu import NATIVE_PLATFORMS
 from .native.plant_lib import PLANT_KINDS
 from .native.toolchain import zig_available
 from .fmu_build import plant_models
@@ -66,36 +61,16 @@ def _plant_spec(model: str):
     return next(s for s in fmu_build.fmu_specs(n_values=(), models=[model]) if s.kind == "plant")
 
 
-def plant_model_description(model: str, source_hash: str) -> tuple[bytes, str, ET.Element, object]:
+def plant_model_description(model: str, sources_hash: str) -> tuple[bytes, str, ET.Element, object]:
     """(modelDescription.xml bytes, GUID, root, spec) of the native plant FMU of ``model``."""
 
     spec = _plant_spec(model)
-    with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
-        staging = Path(tmp)
-        slave = python_slave(spec, staging)
-        xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
-        fake = staging / "md.fmu"
-        with zipfile.ZipFile(fake, "w") as z:
-            z.writestr("modelDescription.xml", xml)
-        fmu_build.postprocess(fake, slave)
-        with zipfile.ZipFile(fake) as z:
-            root = ET.fromstring(z.read("modelDescription.xml"))
+    root = python_description(spec)
     name = f"fjedr_plant_native_{model}"
-    body = ET.tostring(root.find("ModelVariables"))
-    guid = "{" + str(uuid.UUID(hashlib.sha256(body + source_hash.encode()).hexdigest()[:32])) + "}"
-    root.set("modelName", name)
-    root.set("guid", guid)
-    root.set("description", "native C " + root.get("description", "")[0].lower() + root.get("description", "")[1:])
-    root.set("generationTool", f"fjedr {__version__} (fjedr.native.plant_fmu, C99)")
-    co = root.find("CoSimulation")
-    co.set("modelIdentifier", name)
-    co.set("needsExecutionTool", "false")
-    for el in list(co):
-        co.remove(el)
-    files = ET.SubElement(co, "SourceFiles")
-    ET.SubElement(files, "File", name="fmi2_plant.c")
-    ET.indent(root, space="  ")
-    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    guid = content_guid(root, sources_hash)
+    description = "native C " + root.get("description", "")[0].lower() + root.get("description", "")[1:]
+    xml = native_fmi2_xml(root, name, guid, description, f"fjedr {__version__} (fjedr.native.plant_fmu, C99)",
+                          "fmi2_plant.c")
     return xml, guid, root, spec
 
 
@@ -193,13 +168,6 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
     return "\n".join(lines)
 
 
-def _source_hash() -> str:
-    h = hashlib.sha256()
-    for name in PLANT_FMU_SOURCES:
-        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
-    return h.hexdigest()
-
-
 def build_native_plants(out_dir, models=None, platforms=None) -> list[Path]:
     """Build ``fjedr_plant_native_<model>.fmu`` for each closed-form model (default: every shipped one).
 
@@ -214,25 +182,12 @@ def build_native_plants(out_dir, models=None, platforms=None) -> list[Path]:
     paths = []
     for model in (native_plant_models() if models is None else models):
         params = load_plant(model)
-        xml, guid, root, spec = plant_model_description(model, _source_hash())
+        xml, guid, root, spec = plant_model_description(model, source_hash(PLANT_FMU_SOURCES))
         name = root.get("modelName")
+        generated = {"fjp_vars.h": plant_vars_header(root, model, params.n, params.kind, guid, float(spec.attrs["TS"]))}
         with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
             work = Path(tmp)
-            src = work / "sources"
-            src.mkdir()
-            for f in PLANT_FMU_SOURCES:
-                shutil.copy2(SOURCE_DIR / f, src / f)
-            for f in FMI_HEADERS:
-                shutil.copy2(fmi_headers_dir() / f, src / f)
-            (src / "fjp_vars.h").write_text(plant_vars_header(root, model, params.n, params.kind, guid,
-                                                              float(spec.attrs["TS"])))
+            src = stage_sources(work, PLANT_FMU_SOURCES, FMI_HEADERS, generated)
             binaries = {p: compile_platform(p, src, work / "bin", name, main="fmi2_plant.c") for p in platforms}
-            fmu = out_dir / f"{name}.fmu"
-            with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
-                z.writestr("modelDescription.xml", xml)
-                for f in sorted(src.iterdir()):
-                    z.write(f, f"sources/{f.name}")
-                for platform, path in binaries.items():
-                    z.write(path, f"binaries/{platform}/{path.name}")
-        paths.append(fmu)
+            paths.append(write_fmu(out_dir / f"{name}.fmu", xml, src, binaries))
     return paths

@@ -1,0 +1,152 @@
+"""What the builders of the native FMUs share (:mod:`fjedr.build.native_fmu`, :mod:`fjedr.build.native_plant_fmu`,
+:mod:`fjedr.build.native_fmi3`).
+
+The modelDescription of a native FMU starts from the pythonfmu FMU's (:func:`python_description`), gets its
+identity from the C sources and the variables (:func:`content_guid`, :func:`native_fmi2_xml`); the FMU is a
+folder ``sources/`` (C files of :data:`fjedr.build.native.SOURCE_DIR`, the FMI headers fmpy ships and the
+generated headers, :func:`stage_sources`), the binaries compiled from it (:func:`compile_platform`) and the
+description, zipped by :func:`write_fmu`.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import re
+import shutil
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from ..core.atomic import atomic_open
+from . import fmu_build
+from .native import SOURCE_DIR
+from .native.toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo
+
+__all__ = ["FMI_HEADERS", "NAME_GROUP", "fmi_headers_dir", "python_slave", "python_description", "source_hash",
+           "content_guid", "native_fmi2_xml", "c_str", "c_num", "stage_sources", "compile_platform", "write_fmu"]
+
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+NAME_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
+
+
+def fmi_headers_dir() -> Path:
+    """fmpy's copy of the FMI 2.0 standard headers."""
+    import fmpy
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+# --------------------------------------------------------------------------- the one variable list
+def python_slave(spec, staging: Path):
+    """An instance of the pythonfmu class of ``spec`` (as fjedr.build.fmu_build builds it)."""
+    script = staging / f"{spec.name}.py"
+    script.write_text(fmu_build.fmu_script(spec, "native-build"))
+    added = str(fmu_build.FMU_SRC) not in sys.path
+    if added:
+        sys.path.insert(0, str(fmu_build.FMU_SRC))
+    try:
+        mod_spec = importlib.util.spec_from_file_location(f"_fjedr_native_{spec.name}", script)
+        mod = importlib.util.module_from_spec(mod_spec)
+        mod_spec.loader.exec_module(mod)
+        cls = getattr(mod, spec.class_name)
+        return cls(instance_name="fjedr_native_build", resources=str(staging))
+    finally:
+        if added:
+            sys.path.remove(str(fmu_build.FMU_SRC))
+
+
+def python_description(spec) -> ET.Element:
+    """The modelDescription root the pythonfmu FMU of ``spec`` gets (after :func:`fjedr.build.fmu_build.postprocess`)."""
+    with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
+        staging = Path(tmp)
+        slave = python_slave(spec, staging)
+        xml = ET.tostring(slave.to_xml({"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}))
+        fake = staging / "md.fmu"
+        with zipfile.ZipFile(fake, "w") as z:
+            z.writestr("modelDescription.xml", xml)
+        fmu_build.postprocess(fake, slave)
+        with zipfile.ZipFile(fake) as z:
+            return ET.fromstring(z.read("modelDescription.xml"))
+
+
+# --------------------------------------------------------------------------- identity
+def source_hash(files) -> str:
+    """sha256 (hex) of the named C files of :data:`SOURCE_DIR`, names included."""
+    h = hashlib.sha256()
+    for name in files:
+        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
+    return h.hexdigest()
+
+
+def content_guid(root: ET.Element, sources_hash: str, salt: bytes = b"") -> str:
+    """``{uuid}`` from the ModelVariables of ``root``, ``salt`` and the hash of the C sources."""
+    body = ET.tostring(root.find("ModelVariables")) + salt + sources_hash.encode()
+    return "{" + str(uuid.UUID(hashlib.sha256(body).hexdigest()[:32])) + "}"
+
+
+def native_fmi2_xml(root: ET.Element, name: str, guid: str, description: str, tool: str, main: str) -> bytes:
+    """Give ``root`` the identity of the native FMI 2.0 FMU ``name`` (compiled from ``main``); its bytes."""
+    root.set("modelName", name)
+    root.set("guid", guid)
+    root.set("description", description)
+    root.set("generationTool", tool)
+    co = root.find("CoSimulation")
+    co.set("modelIdentifier", name)
+    co.set("needsExecutionTool", "false")
+    for el in list(co):
+        co.remove(el)
+    files = ET.SubElement(co, "SourceFiles")
+    ET.SubElement(files, "File", name=main)
+    ET.indent(root, space="  ")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+
+# --------------------------------------------------------------------------- C text
+def c_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def c_num(x: float) -> str:
+    return repr(float(x)) if x == x and abs(x) != float("inf") else "0.0"
+
+
+# --------------------------------------------------------------------------- build
+def stage_sources(work: Path, files, headers, generated: dict) -> Path:
+    """``work/sources``: ``files`` from :data:`SOURCE_DIR`, fmpy's FMI ``headers``, the ``generated`` texts."""
+    src = work / "sources"
+    src.mkdir()
+    for f in files:
+        shutil.copy2(SOURCE_DIR / f, src / f)
+    for f in headers:
+        shutil.copy2(fmi_headers_dir() / f, src / f)
+    for f, text in generated.items():
+        (src / f).write_text(text)
+    return src
+
+
+def compile_platform(platform: str, src: Path, work: Path, name: str, main: str = "fmi2_fat.c") -> Path:
+    """The FMI 2.0 binary of ``platform`` compiled from ``src/main`` (darwin64: a universal binary)."""
+    out = work / platform / f"{name}{SUFFIX[platform]}"
+    if platform == "linux64":
+        return compile_shared([src / main], out, include=[src])
+    slices = []
+    for target in ZIG_TARGETS[platform]:
+        dest = out if len(ZIG_TARGETS[platform]) == 1 else work / target / out.name
+        slices.append(compile_shared([src / main], dest, target=target, include=[src]))
+    if len(slices) > 1:
+        lipo(slices, out)
+    return out
+
+
+def write_fmu(fmu: Path, xml: bytes, src: Path, binaries: dict) -> Path:
+    """Zip the FMU: modelDescription.xml, every file of ``src`` under sources/, ``binaries`` (platform -> path)."""
+    with atomic_open(fmu, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", xml)
+        for f in sorted(src.iterdir()):
+            z.write(f, f"sources/{f.name}")
+        for platform, path in binaries.items():
+            z.write(path, f"binaries/{platform}/{path.name}")
+    return fmu
