@@ -59,7 +59,7 @@ def python_slave(spec, staging: Path):
 
 
 def python_description(spec) -> ET.Element:
-    """The modelDescription root the pythonfmu FMU of ``spec`` gets (after :func:`fjedr.build.fmu_build.postprocess`)."""
+    """The modelDescription root of the pythonfmu FMU of ``spec`` (after :func:`fmu_build.postprocess`)."""
     with tempfile.TemporaryDirectory(prefix="fjedr_native_md_") as tmp:
         staging = Path(tmp)
         slave = python_slave(spec, staging)
