@@ -12,6 +12,8 @@ import itertools
 import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -159,3 +161,29 @@ def clean_env() -> dict:
     """Environment without PYTHONPATH: a subprocess then sees only what the FMU bundles."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     return env
+
+
+# --------------------------------------------------------------------------- the native FMUs
+def build_native_fmus(out: Path) -> Path:
+    """Every native FMU (``fjedr build-fmu --native``, through the CLI) into ``out``."""
+    proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
+                          capture_output=True, text=True, cwd=str(REPO))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def model_description(path: Path):
+    """The root of the modelDescription.xml of the FMU at ``path``."""
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def assert_validators_report_nothing(path: Path) -> None:
+    """fmpy's validation and FMU Check (``fmutool -check``) find no error in the FMU at ``path``."""
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(path)) == []
+    proc = subprocess.run([str(Path(sys.executable).with_name("fmutool")), "-input", str(path), "-check"],
+                          capture_output=True, text=True)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "ERROR" not in out and "No semantic error" in out, out

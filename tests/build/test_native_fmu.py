@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import ctypes
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -11,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, clean_env, fmu_dir, loaded  # noqa: F401
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, build_native_fmus, clean_env, fmu_dir, \
+    loaded, model_description  # noqa: F401
 
 from fjedr.core.controller import FatController
 from fjedr.fmi.cosim import cosim
@@ -36,10 +36,7 @@ def native_dir(tmp_path_factory) -> Path:
     """The three native FMUs, built through the CLI (every platform when ziglang is installed)."""
     if "dir" not in _cache:
         out = tmp_path_factory.mktemp("native_fmu")
-        proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
-                              capture_output=True, text=True, cwd=str(REPO))
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        _cache["dir"] = out
+        _cache["dir"] = build_native_fmus(out)
     return _cache["dir"]
 
 
@@ -47,22 +44,10 @@ def native(native_dir, n) -> LoadedFmu:
     return loaded(native_dir, f"fjedr_controller_native_n{n}")
 
 
-def _md(path: Path) -> ET.Element:
-    with zipfile.ZipFile(path) as z:
-        return ET.fromstring(z.read("modelDescription.xml"))
-
-
 # --------------------------------------------------------------------------- description and binaries
 @pytest.mark.parametrize("n", NS)
 def test_validators_report_nothing(native_dir, n):
-    from fmpy.validation import validate_fmu
-
-    path = native_dir / f"fjedr_controller_native_n{n}.fmu"
-    assert validate_fmu(str(path)) == []
-    proc = subprocess.run([str(Path(sys.executable).with_name("fmutool")), "-input", str(path), "-check"],
-                          capture_output=True, text=True)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0 and "ERROR" not in out and "No semantic error" in out, out
+    assert_validators_report_nothing(native_dir / f"fjedr_controller_native_n{n}.fmu")
 
 
 @pytest.mark.parametrize("n", NS)
@@ -71,7 +56,7 @@ def test_variables_are_the_python_fmus(native_dir, fmu_dir, n):
 
     Except ``step_impl`` (numpy or C step), registered last by the pythonfmu FMU: the native FMU is the C step.
     """
-    nat, py = _md(native_dir / f"fjedr_controller_native_n{n}.fmu"), _md(fmu_dir / f"fjedr_controller_n{n}.fmu")
+    nat, py = model_description(native_dir / f"fjedr_controller_native_n{n}.fmu"), model_description(fmu_dir / f"fjedr_controller_n{n}.fmu")
     py_vars = py.find("ModelVariables")
     assert list(py_vars)[-1].get("name") == "step_impl"  # the one variable the C-only FMU leaves out
     py_vars.remove(list(py_vars)[-1])
@@ -456,7 +441,7 @@ def test_unmapped_parameter_is_refused_unless_at_its_start_value(native_dir, tmp
     header = vars_header(root, 1, 5, "{guid}")
     assert '{"new_option", FJV_REAL, FJV_PAR' in header
     assert f"static const int FJV_UNSUPPORTED[1] = {{{len(variables) - 1}}};" in header
-    native_md = _md(native_dir / "fjedr_controller_native_n1.fmu")
+    native_md = model_description(native_dir / "fjedr_controller_native_n1.fmu")
     assert "step_impl" not in {sv.get("name") for sv in native_md.find("ModelVariables")}
 
 

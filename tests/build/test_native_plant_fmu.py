@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -11,7 +10,8 @@ import numpy as np
 import pytest
 from chost import EXIT_OK, compile_host, run_host
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, fmu_dir, loaded  # noqa: F401
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, build_native_fmus, fmu_dir, loaded, \
+    model_description  # noqa: F401
 
 from fjedr.fmi.cosim import cosim
 from fjedr.build.native.engine import simulate_native
@@ -35,16 +35,8 @@ def native_dir(tmp_path_factory) -> Path:
     """Every native FMU (controllers and plants), built through the CLI."""
     if "dir" not in _cache:
         out = tmp_path_factory.mktemp("native_plant_fmu")
-        proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
-                              capture_output=True, text=True, cwd=str(REPO))
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        _cache["dir"] = out
+        _cache["dir"] = build_native_fmus(out)
     return _cache["dir"]
-
-
-def _md(path: Path) -> ET.Element:
-    with zipfile.ZipFile(path) as z:
-        return ET.fromstring(z.read("modelDescription.xml"))
 
 
 def test_closed_form_models_get_a_native_plant():
@@ -53,20 +45,13 @@ def test_closed_form_models_get_a_native_plant():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_validators_report_nothing(native_dir, model):
-    from fmpy.validation import validate_fmu
-
-    path = native_dir / f"fjedr_plant_native_{model}.fmu"
-    assert validate_fmu(str(path)) == []
-    proc = subprocess.run([str(Path(sys.executable).with_name("fmutool")), "-input", str(path), "-check"],
-                          capture_output=True, text=True)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0 and "ERROR" not in out and "No semantic error" in out, out
+    assert_validators_report_nothing(native_dir / f"fjedr_plant_native_{model}.fmu")
 
 
 @pytest.mark.parametrize("model", MODELS)
 def test_variables_are_the_python_fmus(native_dir, fmu_dir, model):
     """Every ScalarVariable (name, vr, causality, unit, min, max, start), the units and the structure are the same."""
-    nat, py = _md(native_dir / f"fjedr_plant_native_{model}.fmu"), _md(fmu_dir / f"fjedr_plant_{model}.fmu")
+    nat, py = model_description(native_dir / f"fjedr_plant_native_{model}.fmu"), model_description(fmu_dir / f"fjedr_plant_{model}.fmu")
 
     def variables(el):
         return [ET.tostring(sv).strip() for sv in el]
