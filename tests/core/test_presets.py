@@ -122,13 +122,15 @@ def test_paper_preset_on_the_rig_is_reported_as_it_is():
 
 
 # --------------------------------------------------------------------------- time-varying disturbances
-OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex", "two_link_planar")
-"""Presets with the eta observer (docs/derivation.md section 9)."""
-COMPARE_MET = ("single_link_rig", "quanser_rotflex")
-"""The observer presets that reject phi(t) within the bounds and meet :data:`COMPARE_PASS` on their compare study;
-two_link_planar's observer preset does neither (5 % of u_max at 2.2 and 3 Hz is beyond it), its share is measured below."""
-COMPARE_MEASURED = {"two_link_planar": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719}}
-"""Share within the bounds, (delay, seed) -> share, of the presets below :data:`COMPARE_PASS` (docs/robustness.md)."""
+OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
+"""Shipped presets with the eta observer (docs/derivation.md section 9): the ones the compare-study claims are made for."""
+COMPARE_MET = OBSERVER_PRESETS
+COMPARE_MEASURED = {
+    "two_link_planar": {(0, 1): 0.603, (1, 1): 0.587, (0, 2): 0.603, (1, 2): 0.595},
+    "tuning/two_link_planar.observer": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719},
+}
+"""(delay, seed) -> share within the bounds of presets below :data:`COMPARE_PASS` (docs/robustness.md): the shipped
+two_link_planar preset and the observer variant that is not shipped (models/tuning/two_link_planar.observer.fat.toml)."""
 COMPARE_PASS = 0.95
 """Share of a compare study's samples the model-free preset must keep within the bounds, at delay 0 and 1."""
 
@@ -155,16 +157,20 @@ def test_observer_preset_rejects_a_sinusoidal_disturbance(model, freq, delay):
     assert violations(res.summary) == []
 
 
-def compare_share(model, delay, seed) -> float:
-    """Share of the compare study of ``model`` (its samples drawn with ``seed``) within the bounds at ``delay``."""
+def compare_share(preset, delay, seed) -> float:
+    """Share of its plant's compare study (samples drawn with ``seed``) within the bounds at ``delay``.
+
+    ``preset``: a model name (its shipped ``fat`` preset) or ``tuning/<model>.<variant>`` (a file in models/tuning).
+    """
     import dataclasses
 
     from fjedr.campaign.study import load_study
     from fjedr.campaign.tuning import run_ratios, training_set
 
+    model = preset.split("/")[-1].split(".")[0]
     study = load_study(f"{model}_compare")
     ts = training_set(dataclasses.replace(study, controllers=(("fat", "fat"),)), seed, study.samples_count)
-    ratios, _ = run_ratios(load_toml_preset(model), ts, delay, "native")
+    ratios, _ = run_ratios(load_toml_preset(preset), ts, delay, "native")
     return float(np.mean(ratios <= 1.0))
 
 
@@ -181,11 +187,11 @@ def test_observer_preset_passes_the_compare_study(model, delay, seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 @pytest.mark.parametrize("delay", DELAYS)
-@pytest.mark.parametrize("model", sorted(COMPARE_MEASURED))
-def test_compare_study_share_below_the_target_is_as_documented(model, delay, seed):
+@pytest.mark.parametrize("preset", sorted(COMPARE_MEASURED))
+def test_compare_study_share_below_the_target_is_as_documented(preset, delay, seed):
     """The presets that miss the target: the share the docs state, to the sample (not a pass)."""
-    share = compare_share(model, delay, seed)
-    assert share == pytest.approx(COMPARE_MEASURED[model][(delay, seed)], abs=0.5 / 121)
+    share = compare_share(preset, delay, seed)
+    assert share == pytest.approx(COMPARE_MEASURED[preset][(delay, seed)], abs=0.5 / 121)
     assert share < COMPARE_PASS
 
 
