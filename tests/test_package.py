@@ -116,3 +116,22 @@ def test_require_names_the_extra(monkeypatch):
     with pytest.raises(MissingExtra, match=r"install fjedr\[urdf\]"):
         require("pinocchio")
     assert require("math").sqrt(4.0) == 2.0
+
+
+def test_every_test_folder_is_collected():
+    """pytest skips folders matching norecursedirs (its default holds "build"): each test folder must be outside it."""
+    import fnmatch
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    opts = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    patterns = opts.get("norecursedirs", ["*.egg", ".*", "_darcs", "build", "CVS", "dist", "node_modules", "venv",
+                                          "{arch}"])
+    folders = {p.parent for p in (root / "tests").rglob("test_*.py")}
+    skipped = [str(f.relative_to(root)) for f in folders for part in f.relative_to(root / "tests").parts
+               if any(fnmatch.fnmatch(part, pat) for pat in patterns)]
+    assert skipped == [], f"pytest would not collect {skipped}"

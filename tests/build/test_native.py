@@ -227,7 +227,7 @@ def _check(p) -> str:
     ("Kb_hat", 1e-6, "K_D*Kb_hat*alpha"), ("tau_eta", -0.01, "tau_eta = -0.01: must be >= 0"),
     ("tau_m", float("inf"), "tau_m = inf: must be a finite number"), ("Tm_hat", -0.5, "Tm_hat[1] = -0.5: must be >= 0"),
     ("tau_lead", -1.0, "tau_lead = -1: must be >= 0"),
-    ("Tm_hat", 0.25, "Tm_hat[1] = 0.25: needs the eta observer (tau_eta > 0)"),
+    ("tau_eta", 0.0, "Tm_hat[1] = 0.0715999"),   # the default has the observer (Tm_hat 0.0716, printed %.17g)
 ])
 def test_fat_check_names_the_parameter(field, value, expect):
     """fat_check (what the native FMU runs at exitInitializationMode) applies the FatParams rules."""
@@ -238,6 +238,8 @@ def test_fat_check_names_the_parameter(field, value, expect):
     else:
         setattr(p, field, value)
     assert _check(p).startswith(expect), _check(p)
+    if field == "tau_eta" and value == 0.0:
+        assert "needs the eta observer (tau_eta > 0)" in _check(p)
 
 
 def test_python_rules_agree_with_fat_check():
