@@ -234,7 +234,7 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
     ({"tau_eta": -0.01}, ["tau_eta = -0.01", "must be >= 0"]),
     ({"tau_lead": -1.0}, ["tau_lead = -1.0", "must be >= 0"]),
     ({"tau_eta": 0.03, "Tm_hat[1]": -0.5}, ["Tm_hat[1] = -0.5", "must be >= 0"]),
-    ({"Tm_hat[1]": 0.08}, ["Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)"]),
+    ({"tau_eta": 0.0, "Tm_hat[1]": 0.08}, ["Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)"]),  # default: observer on
 ])
 def test_invalid_parameter_is_reported_by_name(c1, params, names):
     c1.clear_messages()

@@ -390,14 +390,14 @@ def test_eta_observer_state_continues_identically(native_dir):
     other = lf.instance("other", params=obs)
     other.setFMUstate(other.deSerializeFMUstate(blob))
     assert run(other, 50, 80) == after
-    plain = lf.instance("plain")  # without the observer: another command, eta_obs = 0
+    plain = lf.instance("plain", params={"tau_eta": 0.0, "Tm_hat[1]": 0.0, "tau_lead": 0.0})  # no observer: eta_obs = 0
     assert all(a[0] != b[0] and a[1] == 0.0 for a, b in zip(run(plain, 0, 80)[50:], after))
     for f in (fmu, other, plain):
         f.freeInstance()
 
 
 @pytest.mark.parametrize("params,expect", [
-    ({"Tm_hat[1]": 0.08}, ("Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)")),
+    ({"tau_eta": 0.0, "Tm_hat[1]": 0.08}, ("Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)")),  # default: on
     ({"tau_eta": -0.01}, ("tau_eta = -0.01", "must be >= 0")),
     ({"tau_eta": 0.03, "tau_m": -1.0}, ("tau_m = -1", "must be >= 0")),
 ])
