@@ -1,6 +1,7 @@
 """Shared test fixtures: the shipped plant models and the ``slow`` marker."""
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,11 @@ SHIPPED_MODELS = shipped_plant_models()
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: long acceptance runs, deselect with -m 'not slow'")
+    # KNOWN DEFECT, worked around here only: this process instantiates hundreds of pythonfmu 0.7.0 FMUs, whose
+    # binary mis-counts references (fjedr.fmi.slave.guard_pythonfmu compensates the one that is understood).  In
+    # about one full run in three the cyclic garbage collector then met a freed object and the process died with
+    # SIGSEGV ("Garbage-collecting", in a pythonfmu get_real).  Reference counting still frees everything else.
+    gc.disable()
 
 
 def pytest_generate_tests(metafunc):
