@@ -36,8 +36,11 @@ def interrupted_run(argv, after: float, timeout: float = 180.0, again: float = 1
     import subprocess
     import sys
 
+    # SIGINT back to its default in the child: a test run started in the background by a non-interactive shell
+    # ignores SIGINT, the child would inherit that, and Python installs no KeyboardInterrupt handler then
     proc = subprocess.Popen([sys.executable, "-m", "fjedr.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline, wait = timeout, after
     while True:
         try:
