@@ -124,7 +124,6 @@ def test_paper_preset_on_the_rig_is_reported_as_it_is():
 # --------------------------------------------------------------------------- time-varying disturbances
 OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
 """Shipped presets with the eta observer (docs/derivation.md section 9): the ones the compare-study claims are made for."""
-COMPARE_MET = OBSERVER_PRESETS
 COMPARE_MEASURED = {
     "two_link_planar": {(0, 1): 0.603, (1, 1): 0.587, (0, 2): 0.603, (1, 2): 0.595},
     "tuning/two_link_planar.observer": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719},
@@ -144,7 +143,7 @@ def test_observer_presets_are_the_ones_with_tau_eta():
 
 @pytest.mark.parametrize("delay", DELAYS)
 @pytest.mark.parametrize("freq", [0.3, 1.0, 2.2, 3.0])
-@pytest.mark.parametrize("model", COMPARE_MET)
+@pytest.mark.parametrize("model", OBSERVER_PRESETS)
 def test_observer_preset_rejects_a_sinusoidal_disturbance(model, freq, delay):
     """phi(t) = 5 % of u_max at 0.3-3 Hz (the compare studies' band, the flexible mode near 2.2 Hz included),
     with the bounds as stated (not relaxed)."""
@@ -177,7 +176,7 @@ def compare_share(preset, delay, seed) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 @pytest.mark.parametrize("delay", DELAYS)
-@pytest.mark.parametrize("model", COMPARE_MET)
+@pytest.mark.parametrize("model", OBSERVER_PRESETS)
 def test_observer_preset_passes_the_compare_study(model, delay, seed):
     """>= 95 % of the compare study within the bounds (seed 1: the study as shipped; seed 2: a second sample)."""
     share = compare_share(model, delay, seed)
