@@ -22,7 +22,7 @@ from pathlib import Path
 
 
 def study(samples: int, engine: str, fmu_dir: Path | None = None, stop_time: float = 20.0):
-    from fjedr.campaign.study import study_from_table
+    from fjedr.campaign.study_file import study_from_table
 
     plant = {"model": "single_link_rig"}
     if fmu_dir is not None:

@@ -15,7 +15,8 @@ from pathlib import Path
 from .analysis import analysis_of
 from .build.fmu_build import CONTROLLER_N, build_all
 from .campaign.execute import run_campaign as execute_campaign
-from .campaign.study import Study, load_study, robustness_study
+from .campaign.study import Study
+from .campaign.study_file import load_study, robustness_study
 from .core.extras import require
 from .core.params import MODELS_DIR, PlantParams, load_plant as load_plant_file, load_toml
 from .core.presets import controller_file, make_controller

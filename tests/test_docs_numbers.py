@@ -127,7 +127,7 @@ def _robustness(plant: str, count: int = 20) -> dict:
     """``fjedr campaign --plant P --delay 0|1``: the worst of the nominal plant, ``count`` seeded +-20 % plants
     and the nominal plant with a constant phi = 10 % u_max (fields d0_..., d1_...)."""
     from fjedr.campaign import run_local
-    from fjedr.campaign.study import robustness_study
+    from fjedr.campaign.study_file import robustness_study
 
     out = {}
     for delay in (0, 1):
@@ -143,7 +143,7 @@ def _compare_counts(plant: str) -> dict:
     """``fjedr campaign <plant>_compare [--delay 1] [--seed 2]``: the model-free preset's runs within the bounds."""
     import dataclasses as dc
 
-    from fjedr.campaign.study import load_study
+    from fjedr.campaign.study_file import load_study
     from fjedr.campaign.tuning import run_ratios, training_set
     from fjedr.core.params import MODELS_DIR, load_toml
 

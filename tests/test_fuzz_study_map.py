@@ -16,7 +16,8 @@ from fmu_fixtures import fmu_dir  # noqa: F401
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fjedr.campaign.study import load_study, sample_plant, sample_x0
+from fjedr.campaign.study import sample_plant, sample_x0
+from fjedr.campaign.study_file import load_study
 from fjedr.core.params import MODELS_DIR, ParamError, load_toml
 from fjedr.fmi.cosim import CosimError, cosim
 from fjedr.fmi.portmap import port_map_from_dict, read_description

@@ -140,7 +140,7 @@ def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     nominally and, relaxed 2x, on acceptance plants the search never saw (seeds 1-4) and the disturbance."""
     from fjedr.campaign import run_local
     from fjedr.core.acceptance import violations
-    from fjedr.campaign.study import robustness_study
+    from fjedr.campaign.study_file import robustness_study
 
     out = tmp_path / "rig.fat.toml"
     assert run_tune("--plant", "single_link_rig", "--start", "fat", "--robust", "2", "--max-evals", "12",

@@ -33,7 +33,8 @@ from ..core.params import ParamError
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate
 from ..tuning import search
-from .study import check_sample_count, sample_plant, sample_x0
+from .study import sample_plant, sample_x0
+from .study_file import check_sample_count
 
 __all__ = ["ENGINES", "TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
            "TRANSIENT"]

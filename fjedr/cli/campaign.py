@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..campaign.execute import ClusterError, run_campaign
 from ..campaign.foreign import foreign_campaign, write_foreign_campaign
-from ..campaign.study import check_sample_count, load_study, robustness_study
+from ..campaign.study_file import check_sample_count, load_study, robustness_study
 from ..campaign.summary import write_outputs
 from ..core.acceptance import violations
 from ..core.argtypes import int_at_least, positive_float

@@ -7,7 +7,7 @@ import math
 import shlex
 from pathlib import Path
 
-from ..campaign.study import load_study
+from ..campaign.study_file import load_study
 from ..campaign.tuning import ENGINES, tune_study
 from ..core.argtypes import flag_errors
 from ..core.params import MODELS_DIR, ParamError, load_plant, load_toml

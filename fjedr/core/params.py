@@ -29,6 +29,7 @@ from .safezip import inside
 
 __all__ = [
     "ParamError",
+    "joint_vector",
     "param",
     "table",
     "from_mapping",
@@ -339,6 +340,11 @@ class PlantParams:
     def vec(self, key: str) -> np.ndarray:
         """Per-joint parameter ``key`` of :class:`JointParams` as an array."""
         return np.asarray(getattr(self.joint, key), dtype=float)
+
+
+def joint_vector(x, n: int) -> np.ndarray:
+    """A per-joint value (scalar or sequence) as a new float array of shape (n,), a scalar broadcast."""
+    return np.array(np.broadcast_to(np.asarray(x, float), (n,)))
 
 
 def plant_from_dict(data: Mapping[str, Any], file=None) -> PlantParams:

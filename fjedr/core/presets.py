@@ -17,7 +17,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .params import MODELS_DIR, ParamError, PlantParams, load_toml
-from .lqg import LqgController, load_lqg, nominal_plant
+from .lqg import load_lqg, nominal_plant
+from .lqg_controller import LqgController
 from .baseline import BaselineController, load_baseline
 from .controller import FatController, load_controller
 

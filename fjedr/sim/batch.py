@@ -281,11 +281,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
     x0s = [None] * B if x0s is None else x0s
     x = np.stack([np.zeros(5 * n) if x0 is None else np.asarray(x0, float) for x0 in x0s])
     phi_of = _disturbance_batch([p.disturbance for p in plants], n)
-    # members with the same sensor model are measured together (fjedr.core.plant.measure per group)
-    by_meas: dict = {}
-    for b, p in enumerate(plants):
-        by_meas.setdefault(p.measurement, []).append(b)
-    meas_groups = [(p, np.array(idx)) for p, idx in by_meas.items()]
+    meas_groups = _sensor_groups(plants)
     time_ = np.arange(steps + 1) * ts
     TH = np.empty((steps + 1, B, n))
     THD = np.empty((steps + 1, B, n))
@@ -301,13 +297,7 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
                 raise BatchTimeout(f"batch of {B} runs passed its deadline at t = {time_[k]:g} s")
             t = time_[k]
             th, thm = x[:, :n], x[:, 2 * n:3 * n]
-            if len(meas_groups) == 1:
-                th_meas, thm_meas = measure(th, thm, meas_groups[0][0], k)
-            else:
-                th_meas, thm_meas = np.empty_like(th), np.empty_like(thm)
-                for p, idx in meas_groups:
-                    th_meas[idx], thm_meas[idx] = measure(th[idx], thm[idx], p, k)
-            u = ctrl.step(t, th_meas, thm_meas)
+            u = ctrl.step(t, *_measure_members(th, thm, meas_groups, k))
             u_now = u if delay == 0 else u_held
             d = ctrl.diagnostics()
             TH[k], THD[k], U[k], UU[k] = th, d["theta_d"], u, d["u_unsat"]
@@ -319,21 +309,35 @@ def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: floa
                 x = batch.step(x, u_now, phi_of(t))
                 runaway |= ~np.all(np.abs(x) <= batch.state_bound, axis=1)
             u_held = u
-    out: list[Result | None] = []
+    series = {"theta": TH, "theta_d": THD, "u": U, "u_applied": UA, "u_unsat": UU}
+    return [None if runaway[b] or not (np.all(np.isfinite(U[:, b])) and np.all(np.isfinite(UU[:, b])))
+            else _member_result(time_, series, norms, b, p, ts, stop_time) for b, p in enumerate(plants)]
+
+
+def _sensor_groups(plants: list[PlantParams]) -> list[tuple]:
+    """[(MeasurementParams, member indices)]: members with the same sensor model are measured together."""
+    by_meas: dict = {}
     for b, p in enumerate(plants):
-        if runaway[b] or not (np.all(np.isfinite(U[:, b])) and np.all(np.isfinite(UU[:, b]))):
-            out.append(None)
-            continue
-        cols = {}
-        for i in range(n):
-            cols[f"theta[{i + 1}]"] = TH[:, b, i]
-            cols[f"theta_d[{i + 1}]"] = THD[:, b, i]
-            cols[f"u[{i + 1}]"] = U[:, b, i]
-            cols[f"u_applied[{i + 1}]"] = UA[:, b, i]
-            cols[f"u_unsat[{i + 1}]"] = UU[:, b, i]
-        for name, arr in norms.items():
-            cols[name] = arr[:, b]
-        res = Result(time_, cols)
-        res.summary = summarize(res, p, ts, stop_time)
-        out.append(res)
-    return out
+        by_meas.setdefault(p.measurement, []).append(b)
+    return [(m, np.array(idx)) for m, idx in by_meas.items()]
+
+
+def _measure_members(th, thm, groups: list[tuple], k: int):
+    """Measured (theta, theta_m) of every member at sample k: :func:`fjedr.core.plant.measure` per sensor group."""
+    if len(groups) == 1:
+        return measure(th, thm, groups[0][0], k)
+    th_meas, thm_meas = np.empty_like(th), np.empty_like(thm)
+    for m, idx in groups:
+        th_meas[idx], thm_meas[idx] = measure(th[idx], thm[idx], m, k)
+    return th_meas, thm_meas
+
+
+def _member_result(time_, series: dict, norms: dict, b: int, plant: PlantParams, ts: float,
+                   stop_time: float) -> Result:
+    """Member b's :class:`Result`: the per-joint columns of ``series`` ((steps+1, B, n) arrays), the norms, the summary."""
+    n = next(iter(series.values())).shape[2]
+    cols = {f"{name}[{i + 1}]": arr[:, b, i] for i in range(n) for name, arr in series.items()}
+    cols.update({name: arr[:, b] for name, arr in norms.items()})
+    res = Result(time_, cols)
+    res.summary = summarize(res, plant, ts, stop_time)
+    return res

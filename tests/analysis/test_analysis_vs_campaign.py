@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fjedr.core.params import MODELS_DIR, load_toml
-from fjedr.campaign.study import load_study
+from fjedr.campaign.study_file import load_study
 from fjedr.tuning import loop_decay
 from fjedr.campaign.tuning import run_ratios, training_set
 

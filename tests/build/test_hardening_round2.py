@@ -16,7 +16,7 @@ from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from cli_run import assert_one_line_error, run_cli
 from test_native_fmu import native_dir  # noqa: F401
-from fjedr.campaign.study import load_study
+from fjedr.campaign.study_file import load_study
 from fjedr.core.limits import MAX_STUDY_SAMPLES
 from fjedr.core.params import MODELS_DIR
 from fjedr.fmi.cosim import cosim

@@ -18,7 +18,7 @@ from fjedr.core.params import DisturbanceParams, MeasurementParams, ParamError, 
 from fjedr.core.plant import RunawayError
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
-from fjedr.campaign.study import load_study
+from fjedr.campaign.study_file import load_study
 
 REPO = Path(__file__).resolve().parents[2]
 CLOSED_FORM = [m for m in shipped_plant_models() if load_plant(m).kind != "urdf"]

@@ -11,7 +11,7 @@ from fjedr.campaign.runs import run_chunk
 from fjedr.campaign.store import ResultStore
 from fjedr.cli import main
 from fjedr.core.params import ParamError
-from fjedr.campaign.study import study_from_table
+from fjedr.campaign.study_file import study_from_table
 
 MEASURED = 'velocity = "measured"\nK_D = 0.459\nKb_hat = 0.26\nalpha = 4.7\nLambda = 10.3\n'
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from fjedr.campaign import run_campaign
-from fjedr.campaign.study import study_from_table
+from fjedr.campaign.study_file import study_from_table
 
 BIN = Path(sys.executable).parent
 STUDY = """name = "cluster"

@@ -4,7 +4,7 @@ import pytest
 from fmu_fixtures import fmu_dir  # noqa: F401  (session fixture: every FMU built once)
 
 from fjedr.campaign.runs import run_chunk
-from fjedr.campaign.study import study_from_table
+from fjedr.campaign.study_file import study_from_table
 
 
 def test_fmu_engine_rows_equal_the_in_process_rows(fmu_dir):  # noqa: F811

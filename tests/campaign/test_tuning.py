@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fjedr.campaign.study import load_study
+from fjedr.campaign.study_file import load_study
 from fjedr.campaign.tuning import (ENGINES, run_ratios, study_cost, training_set, transient_times,
                                    tune_study)
 from fjedr.core.params import MODELS_DIR, ParamError, load_toml

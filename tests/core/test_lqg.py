@@ -1,4 +1,4 @@
-"""The model-based peer fjedr.core.lqg: design (python-control), loop behaviour, presets, state."""
+"""The model-based peer fjedr.core.lqg / lqg_controller: design (python-control), loop behaviour, presets, state."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from fjedr.core.lqg import (LqgController, closed_loop_matrix, design, disturbance_gain, feedforward, linearize, load_lqg, nominal_plant,
-                       plant_model)
+from fjedr.core.lqg import closed_loop_matrix, design, disturbance_gain, linearize, load_lqg, nominal_plant, plant_model
+from fjedr.core.lqg_controller import LqgController, feedforward
 from fjedr.core.params import MODELS_DIR, ParamError, DisturbanceParams, load_plant, load_toml, perturb_plant
 from fjedr.core.plant import Plant
 from fjedr.core.presets import CONTROLLER_NAMES, make_controller
@@ -209,7 +209,7 @@ def test_nominal_tracking_other_plants(name):
 
 @pytest.mark.parametrize("name", PLANTS)
 def test_compare_studies_name_lqg(name):
-    from fjedr.campaign.study import load_study
+    from fjedr.campaign.study_file import load_study
 
     study = load_study(MODELS_DIR / "studies" / f"{name}_compare.toml")
     assert ("lqg", "lqg") in study.controllers
@@ -224,7 +224,7 @@ def test_analyze_refuses_lqg_with_one_line():
 
 def test_campaign_builds_lqg_for_the_study_delay():
     from fjedr.campaign.runs import build_controller
-    from fjedr.campaign.study import load_study
+    from fjedr.campaign.study_file import load_study
 
     study = dataclasses.replace(load_study(MODELS_DIR / "studies" / "single_link_rig_compare.toml"), delay=1)
     sample = study.samples()[3]

@@ -17,7 +17,7 @@ from fjedr.core.controller import FatController
 from fjedr.core.params import MODELS_DIR, load_plant
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
-from fjedr.campaign.study import robustness_study
+from fjedr.campaign.study_file import robustness_study
 
 TUNED = sorted(p.name.removesuffix(".fat.toml") for p in MODELS_DIR.glob("*.fat.toml"))
 
@@ -163,7 +163,7 @@ def compare_share(preset, delay, seed) -> float:
     """
     import dataclasses
 
-    from fjedr.campaign.study import load_study
+    from fjedr.campaign.study_file import load_study
     from fjedr.campaign.tuning import run_ratios, training_set
 
     model = preset.split("/")[-1].split(".")[0]
