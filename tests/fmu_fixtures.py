@@ -96,23 +96,32 @@ _COUNTER = itertools.count()
 
 
 def _callbacks():
-    """One fmi2CallbackFunctions for every instance: fmpy's logger proxy is a single global."""
+    """One fmi2CallbackFunctions for every instance, with this module's logger behind fmpy's proxy.
+
+    fmpy's logger proxy (``addLoggerProxy``, which formats the variadic message in C) forwards to one
+    process-wide logger: the one registered last. Any other fmpy instantiation in the process (e.g. an
+    ``fmpy.simulate_fmu`` in an earlier test) registers its own and takes the messages. So the proxy is
+    pointed at this module's logger again before each instance is made.
+    """
+    from fmpy.logging import addLoggerProxy
+
     if "callbacks" not in _cache:
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                                fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
 
         def logger(env, instance, status, category, message):
             _LOG.append((instance.decode("utf-8", "replace"), int(status), message.decode("utf-8", "replace")))
 
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
         _cache["callbacks"] = cb  # keeps the ctypes callbacks alive for the session
-    return _cache["callbacks"]
+        _cache["logger"] = fmi2CallbackLoggerTYPE(logger)
+    cb = _cache["callbacks"]
+    cb.logger = _cache["logger"]  # the proxy forwards to what it replaces: this logger, not itself
+    addLoggerProxy(ctypes.byref(cb))
+    return cb
 
 
 def set_values(lf: LoadedFmu, fmu, values: dict) -> None:

@@ -34,15 +34,17 @@ _CALLBACKS: list = []
 
 
 def _callbacks():
-    """The fmi2CallbackFunctions of every instance this module creates (made once).
+    """The fmi2CallbackFunctions of every instance this module creates, its logger in front.
 
-    fmpy's C logger proxy (which formats the variadic message) keeps one Python
-    logger per process, so one logger serves all instances and routes each
-    message by instance name.
+    fmpy's C logger proxy (which formats the variadic message) forwards to one logger per process:
+    the one registered last. One logger serves all instances here and routes each message by
+    instance name. Any other fmpy instantiation in the host process registers its own logger and
+    would take the messages of instances made later, so the proxy is pointed back at this one
+    each time an instance is made.
     """
-    if not _CALLBACKS:
-        from ctypes import byref
+    from ctypes import byref
 
+    if not _CALLBACKS:
         from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 
@@ -53,17 +55,18 @@ def _callbacks():
             _LOG_SINKS.get(name, []).append((label, text))
 
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
+        _CALLBACKS.append((cb, fmi2CallbackLoggerTYPE(log)))  # both kept alive for the process
+    cb, logger = _CALLBACKS[0]
+    cb.logger = logger  # the proxy forwards to what it replaces: this logger, not the proxy itself
+    try:
+        from fmpy.logging import addLoggerProxy
 
-            addLoggerProxy(byref(cb))
-        except Exception:  # noqa: BLE001 - without the proxy the raw format string is logged
-            pass
-        _CALLBACKS.append((cb, log))
-    return _CALLBACKS[0][0]
+        addLoggerProxy(byref(cb))
+    except Exception:  # noqa: BLE001 - without the proxy the raw format string is logged
+        pass
+    return cb
 
 
 class Slave:

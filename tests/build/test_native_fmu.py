@@ -1,7 +1,6 @@
 """The native controller FMUs (fjedr build-fmu --native): description, binaries, FMI behaviour, equivalence."""
 from __future__ import annotations
 
-import ctypes
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
@@ -254,22 +253,6 @@ def test_c_library_example_matches_fatcontroller(tmp_path):
 
 
 # --------------------------------------------------------------------------- FMI behaviour
-@pytest.fixture(autouse=True)
-def _fixture_logger():
-    """fmpy keeps one logger proxy per process and fjedr.fmi.cosim installs its own: take it back for the checks."""
-    import fmu_fixtures
-    from fmpy.fmi2 import fmi2CallbackLoggerTYPE
-    from fmpy.logging import addLoggerProxy
-
-    def logger(env, instance, status, category, message):
-        fmu_fixtures._LOG.append((instance.decode("utf-8", "replace"), int(status), message.decode("utf-8", "replace")))
-
-    cb = fmu_fixtures._callbacks()
-    _cache["logger"] = fmi2CallbackLoggerTYPE(logger)  # kept alive; the proxy wraps the struct's current logger
-    cb.logger = _cache["logger"]
-    addLoggerProxy(ctypes.byref(cb))
-
-
 def _status(fn, *args):
     try:
         fn(*args)
@@ -449,4 +432,3 @@ def test_build_without_zig_gives_linux_only(tmp_path):
     paths = build_native(tmp_path, n_values=(1,), platforms=("linux64",))
     with zipfile.ZipFile(paths[0]) as z:
         assert {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")} == {"linux64"}
-    assert ctypes.CDLL  # the library module itself stays importable without zig
