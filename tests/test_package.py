@@ -118,10 +118,6 @@ def test_require_names_the_extra(monkeypatch):
     assert require("math").sqrt(4.0) == 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="known: pytest's default norecursedirs holds 'build', so the README's test "
-                   "command does not collect tests/build (285 non-slow tests). Collected, 21 of them fail, "
-                   "order-dependent (FMU log messages missing after the earlier FMU tests of the same process; "
-                   "they pass alone): to be fixed before norecursedirs is set in pyproject.toml")
 def test_every_test_folder_is_collected():
     """pytest skips folders matching norecursedirs (its default holds "build"): each test folder must be outside it."""
     import fnmatch
