@@ -181,6 +181,15 @@ def build_native_fmus(out: Path) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def native_dir(tmp_path_factory) -> Path:
+    """Every native FMU (controllers and plants, FMI 2.0 and 3.0), built once per session through the CLI
+    (every platform when ziglang is installed)."""
+    if "native_dir" not in _cache:
+        _cache["native_dir"] = build_native_fmus(tmp_path_factory.mktemp("native_fmu"))
+    return _cache["native_dir"]
+
+
 def model_description(path: Path):
     """The root of the modelDescription.xml of the FMU at ``path``."""
     with zipfile.ZipFile(path) as z:

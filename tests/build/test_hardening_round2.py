@@ -15,7 +15,7 @@ from fmu_fixtures import fmu_dir, loaded, plant_model_names, refused  # noqa: F4
 from foreign.build import build_c_rig, build_modelica_rig, build_own_names_rig
 
 from cli_run import assert_one_line_error, run_cli
-from test_native_fmu import native_dir  # noqa: F401
+from fmu_fixtures import native_dir  # noqa: F401
 from fjedr.campaign.study_file import load_study
 from fjedr.core.limits import MAX_STUDY_SAMPLES
 from fjedr.core.params import MODELS_DIR

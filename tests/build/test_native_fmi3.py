@@ -10,10 +10,10 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
+from fmu_fixtures import native_dir  # noqa: F401
 from fjedr.build.native.exports import exported_symbols
-from fjedr.build.native_fmi3 import FMI3_PLATFORMS, function_types, build_native_controllers_fmi3, build_native_plants_fmi3
-from fjedr.build.native_fmu import build_native
-from fjedr.build.native_plant_fmu import build_native_plants, native_plant_models
+from fjedr.build.native_fmi3 import FMI3_PLATFORMS, function_types
+from fjedr.build.native_plant_fmu import native_plant_models
 from fjedr.build.native.toolchain import zig_available
 from fjedr.core.params import load_plant
 from fjedr.core.presets import make_controller
@@ -21,20 +21,12 @@ from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
 
 MODELS = native_plant_models()
-_cache: dict = {}
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory) -> Path:
-    """FMI 3.0 plants (every platform with ziglang), FMI 2.0 plants and controllers (linux64) in one folder."""
-    if "dir" not in _cache:
-        out = tmp_path_factory.mktemp("native_fmi3")
-        build_native_plants_fmi3(out)
-        build_native_controllers_fmi3(out, n_values=(1, 2))
-        build_native_plants(out, platforms=("linux64",))
-        build_native(out, n_values=(1, 2), platforms=("linux64",))
-        _cache["dir"] = out
-    return _cache["dir"]
+def fmus(native_dir) -> Path:
+    """FMI 3.0 and FMI 2.0 native plants and controllers in one folder (``fjedr build-fmu --native``)."""
+    return native_dir
 
 
 class Fmu3:

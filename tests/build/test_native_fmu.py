@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, build_native_fmus, clean_env, fmu_dir, \
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, clean_env, fmu_dir, native_dir, \
     loaded, model_description  # noqa: F401
 
 from fjedr.core.controller import FatController
@@ -27,16 +27,6 @@ from observer_preset import observer_params
 REPO = Path(__file__).resolve().parents[2]
 NS = (1, 2, 3)
 PLANT_OF_N = {1: "single_link_rig", 2: "two_link_planar", 3: "arm3"}
-_cache: dict = {}
-
-
-@pytest.fixture(scope="module")
-def native_dir(tmp_path_factory) -> Path:
-    """The three native FMUs, built through the CLI (every platform when ziglang is installed)."""
-    if "dir" not in _cache:
-        out = tmp_path_factory.mktemp("native_fmu")
-        _cache["dir"] = build_native_fmus(out)
-    return _cache["dir"]
 
 
 def native(native_dir, n) -> LoadedFmu:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from chost import EXIT_OK, compile_host, run_host
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, build_native_fmus, fmu_dir, loaded, \
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, fmu_dir, loaded, native_dir, \
     model_description  # noqa: F401
 
 from fjedr.fmi.cosim import cosim
@@ -27,16 +27,6 @@ from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
 REPO = Path(__file__).resolve().parents[2]
 MODELS = native_plant_models()
 TOL_THETA = 1e-12
-_cache: dict = {}
-
-
-@pytest.fixture(scope="module")
-def native_dir(tmp_path_factory) -> Path:
-    """Every native FMU (controllers and plants), built through the CLI."""
-    if "dir" not in _cache:
-        out = tmp_path_factory.mktemp("native_plant_fmu")
-        _cache["dir"] = build_native_fmus(out)
-    return _cache["dir"]
 
 
 def test_closed_form_models_get_a_native_plant():
