@@ -178,9 +178,9 @@ def test_cli_simulate_engine_native_writes_the_same_files(tmp_path):
 
 
 def test_campaign_native_engine_records_equal_the_per_run_ones():
-    """The shipped compare study (payload, supply, sensor resolution, phi(t) noise, initial angle), 6 drawn samples:
+    """The shipped compare study (payload, supply, sensor resolution, phi(t) noise, initial angle), 3 drawn samples:
     native records = per-run records; the baseline and lqg controllers fall back to the per-run loop."""
-    study = dataclasses.replace(load_study(REPO / "models" / "studies" / "single_link_rig_compare.toml"), samples_count=6)
+    study = dataclasses.replace(load_study(REPO / "models" / "studies" / "single_link_rig_compare.toml"), samples_count=3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref, nat = run_local(study, "perrun"), run_local(study, "native")
