@@ -48,7 +48,7 @@ PARAM_FIELDS = {
     "reference.q1": ("ref_q1", True), "reference.t0": ("ref_t0", False), "reference.t1": ("ref_t1", False),
     "regressor": ("regressor", False), "hold_saturated": ("hold_saturated", False),
     "tau_eta": ("tau_eta", False), "tau_m": ("tau_m", False), "Tm_hat": ("Tm_hat", True),
-    "tau_lead": ("tau_lead", False),
+    "tau_lead": ("tau_lead", False), "Q_g_order_power": ("Q_g_order_power", False),
 }
 """The parameters the C code implements: FMU base name -> fat_params field (and whether per joint)."""
 PYTHON_ONLY = ("step_impl",)

@@ -79,6 +79,7 @@ __all__ = [
     "update_rates",
     "lyapunov",
     "filtered_derivative_response",
+    "g_term_weights",
 ]
 
 
@@ -117,6 +118,10 @@ class FatParams:
                        default=1.0)
     Q_eta: tuple = param("rad*s/V", "learning weight q of Q_eta = q I_beta", rule="positive",
                          vector="broadcast", default=10.0)
+    Q_g_order_power: float = param("", "the learning weight of the W_g terms of harmonic order k >= 1 of the basis "
+                                   "(sin, cos k omega t) is Q_g / k^p: p = 0 is the paper's Q_g = q I_beta; p > 0 "
+                                   "learns the higher harmonics faster (docs/derivation.md section 10)",
+                                   rule="nonnegative", default=0.0)
     sigma_D: tuple = param("rad^2/s^5", "sigma-modification (leakage) of W_D, eq. (25)", rule="nonnegative",
                            vector="broadcast", default=0.0)
     sigma_C: tuple = param("rad^2/s^3", "sigma-modification (leakage) of W_C, eq. (25)", rule="nonnegative",
@@ -273,10 +278,26 @@ class FatGains:
         s[:, 2 * n, 0] = pj(p.sigma_g)
         s[:, 2 * n + 1, 0] = pj(p.sigma_eta)
         kw, phase = harmonics(int(p.beta), float(p.omega))
+        inv_q = 1.0 / q
+        if p.Q_g_order_power > 0.0:  # one weight per basis term in the g column (else (n, 2n+2, 1), bit-identical)
+            inv_q = np.repeat(inv_q, int(p.beta), axis=2)
+            inv_q[:, 2 * n, :] = 1.0 / g_term_weights(p, n)
         return cls(n=n, beta=int(p.beta), K_D=pj(p.K_D), Kb_hat=pj(p.Kb_hat), alpha=pj(p.alpha),
                    Lambda=pj(p.Lambda), r_inv=1.0 / pj(p.r), u_max=pj(p.u_max), q_D=pj(p.Q_D),
-                   q_C=pj(p.Q_C), q_g=pj(p.Q_g), q_eta=pj(p.Q_eta), inv_q=1.0 / q, sigma=s, kw=kw,
+                   q_C=pj(p.Q_C), q_g=pj(p.Q_g), q_eta=pj(p.Q_eta), inv_q=inv_q, sigma=s, kw=kw,
                    phase=phase)
+
+
+def g_term_weights(p: FatParams, n: int) -> np.ndarray:
+    """Learning weight of every W_g term, (n, beta): Q_g[j] / k^p for the term of harmonic order k >= 1.
+
+    Term i of the basis has order k = (i + 1) // 2 (:func:`fjedr.core.basis.harmonics`); the
+    constant term (k = 0) and k = 1 keep Q_g.  p = ``Q_g_order_power`` = 0 gives Q_g for
+    every term, the paper's Q_g = q I_beta.  Q_g = diag(q_i) stays positive definite, so the
+    Lyapunov function (21) and the update law keep their form (docs/derivation.md section 10).
+    """
+    k = np.maximum((np.arange(int(p.beta)) + 1) // 2, 1).astype(float)
+    return _per_joint(p.Q_g, n)[:, None] / k ** float(p.Q_g_order_power)
 
 
 # --------------------------------------------------------------------------- pure laws
@@ -501,12 +522,14 @@ def lyapunov(S, e_theta, D_i, Kb_hat, W_tilde_D, W_tilde_C, W_tilde_g, W_tilde_e
     m = np.ones(n) if rK is None else _per_joint(rK, n)
     D_i = np.asarray(D_i, float).reshape(n, n)
     kb = _per_joint(Kb_hat, n)
-    qD, qC, qg, qe = (_per_joint(x, n) for x in (params.Q_D, params.Q_C, params.Q_g, params.Q_eta))
+    qD, qC, qe = (_per_joint(x, n) for x in (params.Q_D, params.Q_C, params.Q_eta))
     def sq(W):  # squared norm of each row j
         return np.sum(np.asarray(W, float).reshape((n, -1)) ** 2, axis=1)
 
     V = 0.5 * S @ (m[:, None] * D_i) @ S + 0.5 * gamma * np.sum(m * kb * e_theta ** 2)
-    V += 0.5 * np.sum(m * (qD * sq(W_tilde_D) + qC * sq(W_tilde_C) + qg * sq(W_tilde_g)
+    qg_terms = g_term_weights(params, n)  # (n, beta): Q_g / k^p per term (Q_g for p = 0)
+    g_part = np.sum(qg_terms * np.asarray(W_tilde_g, float).reshape((n, -1)) ** 2, axis=1)
+    V += 0.5 * np.sum(m * (qD * sq(W_tilde_D) + qC * sq(W_tilde_C) + g_part
                            + gamma * qe * sq(W_tilde_eta)))
     return float(V)
 

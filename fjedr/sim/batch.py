@@ -88,7 +88,9 @@ class FatBatch:
         g = [c.gains for c in ctrls]
         stack = lambda name: np.stack([getattr(x, name) for x in g])  # noqa: E731
         self.K_D, self.Kb_hat, self.alpha, self.Lambda = (stack(k) for k in ("K_D", "Kb_hat", "alpha", "Lambda"))
-        self.r_inv, self.u_max, self.inv_q = stack("r_inv"), stack("u_max"), stack("inv_q")
+        self.r_inv, self.u_max = stack("r_inv"), stack("u_max")
+        wide = max(x.inv_q.shape[-1] for x in g)  # beta if a member has one g weight per term (Q_g_order_power)
+        self.inv_q = np.stack([np.broadcast_to(x.inv_q, x.inv_q.shape[:-1] + (wide,)) for x in g])
         sig = stack("sigma")
         self.sigma = sig if np.any(sig) else None
         self.kw, self.phase = g[0].kw, g[0].phase

@@ -80,7 +80,7 @@ class fat_params(ctypes.Structure):
         [(k, _V) for k in ("ref_offset", "ref_amplitude", "ref_frequency", "ref_q0", "ref_q1")] + \
         [("ref_t0", ctypes.c_double), ("ref_t1", ctypes.c_double), ("regressor", ctypes.c_int),
          ("hold_saturated", ctypes.c_int), ("tau_eta", ctypes.c_double), ("tau_m", ctypes.c_double),
-         ("Tm_hat", _V), ("tau_lead", ctypes.c_double)]
+         ("Tm_hat", _V), ("tau_lead", ctypes.c_double), ("Q_g_order_power", ctypes.c_double)]
 
 
 def _source_hash() -> str:
@@ -186,7 +186,7 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
                 "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0", "Tm_hat"):
         setattr(p, key, vec(getattr(params, key)))
-    for key in ("omega", "tau_v", "tau_md", "tau_eta", "tau_m", "tau_lead"):
+    for key in ("omega", "tau_v", "tau_md", "tau_eta", "tau_m", "tau_lead", "Q_g_order_power"):
         setattr(p, key, float(getattr(params, key)))
     p.velocity = _VELOCITY[params.velocity]
     ref = params.reference

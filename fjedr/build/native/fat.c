@@ -131,6 +131,7 @@ int fat_check(const fat_params *p, char *msg, size_t len)
     CHECK_SCALAR(tau_m, "tau_m", R_NONNEGATIVE)
     CHECK_VEC(Tm_hat, "Tm_hat", R_NONNEGATIVE)
     CHECK_SCALAR(tau_lead, "tau_lead", R_NONNEGATIVE)
+    CHECK_SCALAR(Q_g_order_power, "Q_g_order_power", R_NONNEGATIVE)
     CHECK_VEC(D_hat0, "D_hat0", R_FINITE)
     CHECK_VEC(C_hat0, "C_hat0", R_FINITE)
     CHECK_VEC(g_hat0, "g_hat0", R_FINITE)
@@ -191,6 +192,12 @@ void fat_init(fat_ctrl *c, const fat_params *p)
             c->sigma[j][col] = s;
             if (s != 0.0)
                 c->has_sigma = 1;
+        }
+        for (b = 0; b < p->beta; ++b) {  /* Q_g / k^p, k = (b + 1) / 2 the harmonic order (k = 0 keeps Q_g) */
+            int order = (b + 1) / 2;
+            double kk = order > 1 ? (double)order : 1.0;
+            c->inv_q_g[j][b] = p->Q_g_order_power > 0.0 ? 1.0 / (p->Q_g[j] / pow(kk, p->Q_g_order_power))
+                                                        : c->inv_q[j][2 * n];
         }
         c->ref_w[j] = 2.0 * PI * p->ref_frequency[j];
         c->ref_neg_a_w[j] = -p->ref_amplitude[j] * c->ref_w[j];
@@ -411,7 +418,7 @@ int fat_step(fat_ctrl *c, double t, const double *theta, const double *theta_m, 
                 double r = phi * z[b];
                 if (c->has_sigma)
                     r += sg * w[b];
-                r *= iq;
+                r *= k == 2 * n ? c->inv_q_g[j][b] : iq;
                 r = -r;
                 w[b] += r * p->ts;
             }

@@ -85,6 +85,7 @@ typedef struct fat_params {
     double tau_m;                /* filter time constant on the estimated motor velocity of the observer, s */
     double Tm_hat[FAT_NMAX];     /* nominal motor time constant of the observer and the lead, s (> 0 needs tau_eta > 0) */
     double tau_lead;             /* filter time constant on dv_m/dt in the lead Kb_hat Tm_hat dv_m/dt, s */
+    double Q_g_order_power;      /* p: the W_g terms of harmonic order k >= 1 learn with Q_g / k^p (0 = Q_g, the paper) */
 } fat_params;
 
 /* Diagnostics written by fat_diagnostics(), in this order (the FMU's output order):
@@ -102,6 +103,7 @@ typedef struct fat_ctrl {
     int has_sigma;
     double r_inv[FAT_NMAX];
     double inv_q[FAT_NMAX][FAT_NCOL], sigma[FAT_NMAX][FAT_NCOL];
+    double inv_q_g[FAT_NMAX][FAT_BETA_MAX];        /* 1 / (Q_g / k^p) per term of the g column */
     double kw[FAT_BETA_MAX], phase[FAT_BETA_MAX];
     double ref_w[FAT_NMAX], ref_neg_a_w[FAT_NMAX], ref_a_w_w[FAT_NMAX];
     /* state */
