@@ -41,6 +41,7 @@ def variants(n: int):
                                                    tau_lead=0.01)
     yield "eta-observer+hold+measured", dataclasses.replace(base, tau_eta=0.02, Tm_hat=(0.0,) * n, tau_lead=0.0,
                                                             velocity="measured", hold_saturated=True, u_max=(2.0,) * n)
+    yield "Q_g-per-order+sigma", dataclasses.replace(base, Q_g_order_power=1.7, beta=7, sigma_g=(0.05,) * n)
 
 
 def run_open_loop(p, n, steps=400, seed=0):
@@ -227,6 +228,7 @@ def _check(p) -> str:
     ("Kb_hat", 1e-6, "K_D*Kb_hat*alpha"), ("tau_eta", -0.01, "tau_eta = -0.01: must be >= 0"),
     ("tau_m", float("inf"), "tau_m = inf: must be a finite number"), ("Tm_hat", -0.5, "Tm_hat[1] = -0.5: must be >= 0"),
     ("tau_lead", -1.0, "tau_lead = -1: must be >= 0"),
+    ("Q_g_order_power", -2.0, "Q_g_order_power = -2: must be >= 0"),
     ("tau_eta", 0.0, "Tm_hat[1] = 0.0715999"),   # the default has the observer (Tm_hat 0.0716, printed %.17g)
 ])
 def test_fat_check_names_the_parameter(field, value, expect):

@@ -537,3 +537,22 @@ def test_desired_regressor_V_dot_of_section_8():
 def test_default_options_are_the_papers_form():
     p = FatParams(r=(2.0,), u_max=(12.0,))
     assert p.regressor == "measured" and p.hold_saturated is False
+
+
+def test_Q_g_order_power_divides_the_weight_of_harmonic_order_k_by_k_to_the_p():
+    """Q_g_order_power = p: the W_g term of harmonic order k >= 1 learns with Q_g / k^p (docs/derivation.md 10)."""
+    n, beta, p = 1, 7, 1.5
+    base = load_controller({**HAND, "beta": beta}, n, r=1.0, u_max=10.0)
+    fast = load_controller({**HAND, "beta": beta, "Q_g_order_power": p}, n, r=1.0, u_max=10.0)
+    assert FatGains.from_params(base, n).inv_q.shape == (n, 2 * n + 2, 1)  # p = 0: one weight per row, the paper
+    order = np.array([0, 1, 1, 2, 2, 3, 3], float)
+    z, S = fourier_basis(0.37, beta, HAND["omega"]), np.array([0.2])
+    args = (z, S, np.array([0.1]), np.array([0.3]), np.array([0.05]),
+            np.zeros((n, n, beta)), np.zeros((n, n, beta)), np.zeros((n, beta)), np.zeros((n, beta)))
+    g0, g1 = update_rates(*args, base)[2], update_rates(*args, fast)[2]
+    want = -(np.maximum(order, 1.0) ** p / HAND["Q_g"]) * z * S[0]
+    assert np.allclose(g1[0], want, rtol=1e-14, atol=0) and np.allclose(g0[0], -z * S[0] / HAND["Q_g"], rtol=1e-14)
+    # the other columns are not touched
+    assert np.array_equal(update_rates(*args, base)[3], update_rates(*args, fast)[3])
+    with pytest.raises(ParamError, match="Q_g_order_power"):
+        load_controller({"Q_g_order_power": -1.0}, n, r=1.0, u_max=10.0)
