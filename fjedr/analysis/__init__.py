@@ -12,6 +12,7 @@
 :mod:`.run`               :func:`analyze`: all of the above along one run
 :mod:`.systems`           :class:`Analysis`: the same as python-control systems at each time
 :mod:`.frequency`         L, |S| and |T| at the worst point of an analysis (Nyquist, sensitivities)
+:mod:`.learning`          the W_g law as a linear internal model: its learning poles (derivation 10)
 ========================  ===============================================================
 """
 from .conditions import paper_conditions
