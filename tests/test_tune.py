@@ -135,6 +135,7 @@ def test_tune_run_writes_a_loadable_preset_no_worse_than_its_start(tmp_path, cap
     assert f"rms {written['summaries'][0]['rms_error'][0]:.4f} rad" in header_nominal
 
 
+@pytest.mark.slow
 def test_tuned_output_meets_the_acceptance_bounds_on_its_model(tmp_path):
     """`fjedr tune` from the shipped rig preset: the preset it writes meets the controller issue's bounds
     nominally and, relaxed 2x, on acceptance plants the search never saw (seeds 1-4) and the disturbance."""
