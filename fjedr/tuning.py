@@ -50,7 +50,8 @@ from .core.basis import basis_at
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
 from .core.params import ParamError, PlantParams, perturb_plant
 from .analysis.foreign import linear_check_foreign
-from .core.controller import FatController, FatParams, load_controller
+from .core.controller import FatController
+from .core.fat_params import FatParams, load_controller
 from .core.params import from_mapping
 from .core.plant import Plant
 from .core.reference import ReferenceParams, make_reference
@@ -196,7 +197,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
 
     Parameters
     ----------
-    start : controller table (top-level keys of :class:`fjedr.core.controller.FatParams`)
+    start : controller table (top-level keys of :class:`fjedr.core.fat_params.FatParams`)
     cases : plants to run on (:func:`make_cases`)
     keys : keys to scale; keys whose start values are all 0 are left out.  If Q_D
         is searched and Q_C starts equal to it, Q_C follows Q_D.

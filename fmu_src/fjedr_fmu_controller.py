@@ -22,7 +22,7 @@ because u_k depends on y_k which only exists after the plant's step ending at t_
 Inputs: theta[i], theta_m[i] (measured angles), dtheta[i] (measured link
 velocity, used when ``velocity`` = 1), theta_d[i], dtheta_d[i], ddtheta_d[i]
 (external reference, used when ``reference.kind`` = 3).  Outputs: u[i] and the
-controller diagnostics.  Every setting of :class:`fjedr.core.controller.FatParams`
+controller diagnostics.  Every setting of :class:`fjedr.core.fat_params.FatParams`
 except n and beta (fixed per built FMU) is a parameter.
 
 Parameter ``step_impl`` selects the implementation of the step: 1 = the numpy reference
@@ -37,7 +37,8 @@ import math
 
 import numpy as np
 
-from fjedr.core.controller import FatController, FatParams, load_controller
+from fjedr.core.controller import FatController
+from fjedr.core.fat_params import FatParams, load_controller
 from fjedr.core.params import ParamError
 from fjedr_fmu_base import ParamSpec, SlaveBase, Ts_SPEC, specs_from_dataclass
 

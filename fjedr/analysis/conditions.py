@@ -9,7 +9,7 @@ from ..core.params import PlantParams
 from ..core.plant import Plant, make_disturbance, sat
 from .models import reference_of
 from ..core.basis import basis_at
-from ..core.controller import error_signals, p_matrix
+from ..core.fat_laws import error_signals, p_matrix
 
 
 def _fit_time_basis(Z, F):

@@ -39,7 +39,8 @@ from typing import Callable
 import numpy as np
 
 from ..build.fmu_build import controller_defaults
-from ..core.controller import FatController, load_controller
+from ..core.controller import FatController
+from ..core.fat_params import load_controller
 from ..fmi.foreign import FmuPlant, ForeignPlant, InProcessPlant, perturbed_maps, run_loop, tune_cases
 from ..sim.loop import sample_count
 from .linearize import Recorder

@@ -41,7 +41,7 @@ FAT weights
 the values the run reached at each analysis point; the controller is then linear in
 its states and inputs at frozen time (the basis z(t) and the reference are
 evaluated at the point's time).  ``weights="adaptive"``: the weights are states with
-the update laws of :func:`fjedr.core.controller.weight_rates`.  At frozen time only the
+the update laws of :func:`fjedr.core.fat_laws.weight_rates`.  At frozen time only the
 component of each weight row along z(t) affects the loop; the beta - 1 orthogonal
 components of every row are decoupled modes at ``-sigma/q`` (continuous) or
 ``1 - Ts sigma/q`` (sampled), i.e. at 0 / 1 with the paper's sigma = 0.  They are
@@ -58,7 +58,7 @@ import numpy as np
 
 from ..core.params import PlantParams, load_plant
 from ..core.plant import Plant, sat, unpack
-from ..core.controller import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
+from ..core.fat_laws import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
 
 def signal_names(base: str, n: int) -> list[str]:

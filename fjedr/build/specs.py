@@ -11,7 +11,7 @@ import re
 
 from ..core.params import MODELS_DIR, ParamError, load_plant, load_toml, shipped_plant_models
 from ..core.resources import shipped_dir
-from ..core.controller import load_controller
+from ..core.fat_params import load_controller
 from ..core.presets import PAPER_PRESET, preset_file
 
 __all__ = ["FmuSpec", "fmu_specs", "controller_defaults", "plant_defaults", "plant_models", "FMU_SRC",

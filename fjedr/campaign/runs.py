@@ -24,7 +24,8 @@ from ..errors import RunError
 from ..core.params import ParamError, load_toml
 from .study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
 from ..core.acceptance import violations
-from ..core.controller import FatController, FatParams, load_controller
+from ..core.controller import FatController
+from ..core.fat_params import FatParams, load_controller
 from ..core.integrate import Integrator
 from ..core.plant import Plant, RunawayError
 from ..core.presets import controller_file, make_controller

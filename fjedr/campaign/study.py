@@ -44,7 +44,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..core.controller import FatParams
+from ..core.fat_params import FatParams
 from ..core.params import MODELS_DIR, plant_from_dict
 
 __all__ = ["Dimension", "Study", "Sample", "sample_plant", "sample_controller_overrides", "sample_x0",

@@ -28,7 +28,8 @@ import numpy as np
 
 from ..build.native.engine import native_supported, simulate_native
 from ..core.acceptance import BOUNDS
-from ..core.controller import FatController, load_controller
+from ..core.controller import FatController
+from ..core.fat_params import load_controller
 from ..core.params import ParamError
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate

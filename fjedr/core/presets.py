@@ -20,7 +20,8 @@ from .params import MODELS_DIR, ParamError, PlantParams, load_toml
 from .lqg import load_lqg, nominal_plant
 from .lqg_controller import LqgController
 from .baseline import BaselineController, load_baseline
-from .controller import FatController, load_controller
+from .controller import FatController
+from .fat_params import load_controller
 
 __all__ = ["controller_file", "make_controller", "preset_file", "PAPER_PRESET", "CONTROLLER_NAMES"]
 

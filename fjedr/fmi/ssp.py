@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Mapping
 
 from ..build.fmu_build import controller_defaults
-from ..core.controller import load_controller
+from ..core.fat_params import load_controller
 from ..core.params import MODELS_DIR, load_plant
 from ..core.presets import preset_file
 from .container import container_description  # re-exported: the loop as one container FMU

@@ -46,7 +46,8 @@ import numpy as np
 
 from ..core.acceptance import violations
 from ..core.params import MODELS_DIR, PlantParams
-from ..core.controller import FatController, load_controller
+from ..core.controller import FatController
+from ..core.fat_params import load_controller
 from ..core.limits import MAX_MAGNITUDE
 from ..core.presets import make_controller
 from ..sim.loop import simulate

@@ -36,8 +36,9 @@ import numpy as np
 
 from ..errors import RunError
 from ..core.basis import basis_at
-from ..core.controller import (OBSERVER_KEYS, FatController, estimates, eta_observer, fictitious_control,
-                               motor_lead, regressor_signals, voltage_control, weight_rates)
+from ..core.controller import FatController, OBSERVER_KEYS
+from ..core.fat_laws import (estimates, eta_observer, fictitious_control, motor_lead, regressor_signals,
+                             voltage_control, weight_rates)
 from ..core.differentiator import filtered_derivative
 from ..core.integrate import Integrator
 from ..core.params import PlantParams

@@ -183,7 +183,7 @@ def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat, inerti
     """Add column ``V_tracking`` (J) to a FAT run: the S/e_theta part of V of eq. (21), true D(theta).
 
     V_tracking = 1/2 S^T D(theta) S + 1/2 e_theta^T (rK) Kb_hat e_theta, i.e.
-    :func:`fjedr.core.controller.lyapunov` with the row weighting M = rK (M D_i = D) and the
+    :func:`fjedr.core.fat_laws.lyapunov` with the row weighting M = rK (M D_i = D) and the
     weight errors W~ set to zero: the true weights W of the Fourier approximation are
     not defined on a real plant (only on the ideal plant of the tests, where the full
     V is checked).  ``Kb_hat``: the controller's per-joint Kb_hat (V*s/rad).  Needs the

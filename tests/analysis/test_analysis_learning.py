@@ -4,7 +4,8 @@ import pytest
 
 from fjedr.analysis.learning import learning_poles, slowest_learning_decay
 from fjedr.core.basis import fourier_basis
-from fjedr.core.controller import load_controller, update_rates
+from fjedr.core.fat_laws import update_rates
+from fjedr.core.fat_params import load_controller
 
 
 def test_a_sin_cos_pair_of_the_law_is_a_convolution_with_cos():

@@ -158,7 +158,8 @@ def test_reference_input_enters_like_the_reference():
 
 def test_continuous_controller_reproduces_the_discrete_command_at_the_point():
     p = load_plant("single_link_rig")
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
 
     fat = FatController(load_controller({"tau_v": 0.02, "tau_md": 0.01, "K_D": 2.0, "alpha": 5.0},
                                         1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
@@ -178,7 +179,8 @@ def test_continuous_controller_reproduces_the_discrete_command_at_the_point():
 def test_continuous_fat_model_follows_the_regressor_option(regressor):
     """With D/C learnt, the continuous controller's command at a point equals the discrete one for either regressor."""
     p = load_plant("single_link_rig")
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
 
     table = {"tau_v": 0.02, "tau_md": 0.01, "K_D": 2.0, "alpha": 5.0, "Q_D": 0.3, "Q_C": 0.3, "regressor": regressor}
     fat = FatController(load_controller(table, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)
@@ -197,7 +199,8 @@ def test_continuous_fat_model_with_the_eta_observer_reproduces_the_discrete_comm
     at a recorded sample the model's output is the discrete step's unclipped command."""
     import dataclasses
 
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
     from fjedr.sim.loop import simulate
 
     p = load_plant("single_link_rig")

@@ -39,7 +39,8 @@ def test_analyze_baseline_single_link_rig(baseline_rig_analysis):
 
 def test_analyze_reports_saturation_and_paper_conditions():
     """FAT with the paper's gains (defaults of FatParams): paper block and saturation marking."""
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
 
     p = load_plant("single_link_rig")
     ctrl = FatController(load_controller({}, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01)

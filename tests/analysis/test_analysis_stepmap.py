@@ -43,7 +43,8 @@ def test_discrete_baseline_step_map_matches_its_equations():
 
 def test_weight_modes_removed_exactly():
     """With sigma > 0 the removed sampled modes sit at 1 - Ts sigma / q; the rest is unchanged."""
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
 
     p = load_plant("single_link_rig")
     prm = load_controller({"K_D": 2.0, "alpha": 5.0, "sigma_D": 0.5, "sigma_C": 0.5, "sigma_g": 0.2,

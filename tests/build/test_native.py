@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fjedr.core.controller import FatController, load_controller
+from fjedr.core.controller import FatController
+from fjedr.core.fat_params import load_controller
 from fjedr.build.fmu_build import controller_defaults
 from fjedr.build.native import DIAG_KEYS, NativeFatController, load_library, params_struct
 from fjedr.core.params import MODELS_DIR, load_plant, load_toml, shipped_plant_models

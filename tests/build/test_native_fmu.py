@@ -225,7 +225,7 @@ def test_c_host_without_python_matches_the_python_loop(native_dir, tmp_path):
 
 def test_c_library_example_matches_fatcontroller(tmp_path):
     """docs/examples/fat_loop.c: the C step as a library in a sampled loop, no FMI, no Python."""
-    from fjedr.core.controller import load_controller
+    from fjedr.core.fat_params import load_controller
 
     exe = compile_executable([REPO / "docs" / "examples" / "fat_loop.c", SOURCE_DIR / "fat.c"],
                              tmp_path / "fat_loop", include=[SOURCE_DIR], libs=("m",))

@@ -9,10 +9,10 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from fjedr.core.basis import fourier_basis
-from fjedr.core.controller import (FatController, FatGains, FatParams, check_condition_28, estimates,
-                              fictitious_control, load_controller, lyapunov, p_matrix, pack_weights,
-                              regressor_signals,
-                              unpack_weights, update_rates, voltage_control, weight_rates)
+from fjedr.core.controller import FatController
+from fjedr.core.fat_laws import (estimates, fictitious_control, lyapunov, p_matrix, pack_weights, regressor_signals,
+                                 unpack_weights, update_rates, voltage_control, weight_rates)
+from fjedr.core.fat_params import FatGains, FatParams, check_condition_28, load_controller
 from fjedr.core.params import MODELS_DIR, ParamError
 from fjedr.core.reference import paper_sinusoid
 

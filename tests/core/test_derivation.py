@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjedr.core.controller import filtered_derivative_response
+from fjedr.core.fat_laws import filtered_derivative_response
 from fjedr.core.params import MODELS_DIR, load_plant, load_toml
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate

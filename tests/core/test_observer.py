@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from fjedr.sim.batch import simulate_batch
-from fjedr.core.controller import FatController, eta_observer, load_controller, motor_lead
+from fjedr.core.controller import FatController
+from fjedr.core.fat_laws import eta_observer, motor_lead
+from fjedr.core.fat_params import load_controller
 from fjedr.core.params import MODELS_DIR, ParamError, load_plant, load_toml, perturb_plant
 from fjedr.sim.loop import simulate
 from fjedr.tuning import loop_decay

@@ -281,7 +281,7 @@ def test_tune_command_line_on_a_plant_fmu(plants, tmp_path, capsys):
     text = out.read_text()
     assert "FAT preset for c_rig" in text and "--plant-fmu" in text and "black-box FMU analysis" in text
     assert "Start vs written" in text
-    from fjedr.core.controller import load_controller
+    from fjedr.core.fat_params import load_controller
     from fjedr.core.params import load_toml
 
     load_controller(load_toml(out), 1, r=1.0, u_max=12.0, file=out)  # a valid preset

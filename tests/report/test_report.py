@@ -99,7 +99,8 @@ def test_analysis_json_is_strict_and_complete(baseline_report):
 
 
 def test_saturated_segments_are_shaded_on_every_time_plot(tmp_path):
-    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.controller import FatController
+    from fjedr.core.fat_params import load_controller
     from fjedr.core.params import load_plant
 
     p = load_plant("single_link_rig")

@@ -58,7 +58,7 @@ def test_column_names_follow_fmi_structured_naming():
 
 
 def test_fat_run_records_the_tracking_part_of_V():
-    from fjedr.core.controller import lyapunov
+    from fjedr.core.fat_laws import lyapunov
     from fjedr.core.plant import Plant
     from fjedr.core.presets import make_controller
 

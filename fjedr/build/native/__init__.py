@@ -175,7 +175,7 @@ def state_size(n: int, beta: int) -> int:
 
 
 def params_struct(params, n: int, ts: float) -> fat_params:
-    """The fat_params of validated :class:`fjedr.core.controller.FatParams` for ``n`` joints."""
+    """The fat_params of validated :class:`fjedr.core.fat_params.FatParams` for ``n`` joints."""
     p = fat_params()
     p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
 
@@ -209,7 +209,7 @@ class NativeFatController:
     Parameters
     ----------
     params : FatParams
-        Validated parameters (:func:`fjedr.core.controller.load_controller`).
+        Validated parameters (:func:`fjedr.core.fat_params.load_controller`).
     n : int
         Number of joints (1..6 in the default build).
     ts : float
