@@ -21,20 +21,20 @@ import time
 from pathlib import Path
 
 from ..errors import RunError
-from ..core.params import ParamError, load_toml
+from ..core.params import ParamError
 from .study import Sample, Study, sample_controller_overrides, sample_plant, sample_x0
 from ..core.acceptance import violations
 from ..core.controller import FatController, FatParams, load_controller
 from ..core.integrate import Integrator
 from ..core.plant import Plant, RunawayError
-from ..core.presets import controller_file, make_controller
+from ..core.presets import make_controller, preset_table
 from ..fmi.cosim import cosim
 from ..fmi.ssp import fmu_parameter_values
 from ..sim.batch import BatchTimeout, batch_key, simulate_batch
 from ..sim.loop import simulate
-from ..build.native.engine import native_supported, simulate_native
+from ..build.native.engine import native_summary, params_supported
 
-__all__ = ["run_chunk", "build_controller", "RunTimeout"]
+__all__ = ["run_chunk", "build_controller", "Presets", "RunTimeout"]
 
 
 class RunTimeout(RunError, TimeoutError):
@@ -56,23 +56,53 @@ class _Deadline:
         return getattr(self._ctrl, name)
 
 
-def build_controller(study: Study, label: str, plant, sample: Sample):
-    """The controller ``label`` of the study for one sample's plant, with the sample's gain overrides."""
+class Presets:
+    """The controllers of one chunk: each preset file read once, each FAT parameter set built once.
 
-    spec = dict(study.controllers)[label]
-    if not any(d.quantity.startswith("controller.") for d in study.dims) and not any(
-            q.startswith("controller.") for _, vals in study.cases for q in vals):
-        return make_controller(spec, plant, study.ts, delay=study.delay)[0]
+    A set is shared by the runs whose plant has the same ``r`` and ``u_max`` (what a FAT preset takes
+    from the plant) and whose sampled gains are the same; :class:`FatParams` is immutable.
+    """
 
-    path = controller_file(spec, plant)
-    data = load_toml(path) if path else {}
-    if data.pop("controller", "baseline" if spec == "baseline" else "fat") != "fat":
-        raise ParamError(study.source, "uncertain.quantity", "controller.*",
-                         f"controller quantities apply to FAT controllers; {label!r} is not one")
-    defaults = {f.name: f.default for f in FatParams.__dataclass_fields__.values()}
-    base = {**defaults, **data}
-    overrides = sample_controller_overrides(study, sample, base)
-    p = load_controller({**data, **overrides}, plant.n, r=plant.joint.r, u_max=plant.joint.u_max, file=path)
+    def __init__(self, study: Study):
+        self.study = study
+        self._tables: dict = {}
+        self._fat: dict = {}
+        self._gains_sampled = any(d.quantity.startswith("controller.") for d in study.dims) or any(
+            q.startswith("controller.") for _, vals in study.cases for q in vals)
+
+    def fat_params(self, label: str, plant, sample: Sample) -> FatParams | None:
+        """The FAT parameters of controller ``label`` for one sample's plant and gains; None: not a FAT controller."""
+        study = self.study
+        spec = dict(study.controllers)[label]
+        key = (spec, plant.name)
+        if key not in self._tables:
+            self._tables[key] = preset_table(spec, plant)
+        path, data, kind = self._tables[key]
+        if self._gains_sampled and kind != "fat":
+            raise ParamError(study.source, "uncertain.quantity", "controller.*",
+                             f"controller quantities apply to FAT controllers; {label!r} is not one")
+        if kind != "fat":
+            return None
+        overrides = {}
+        if self._gains_sampled:
+            defaults = {f.name: f.default for f in FatParams.__dataclass_fields__.values()}
+            overrides = sample_controller_overrides(study, sample, {**defaults, **data})
+        fat_key = (key, plant.n, repr(plant.joint.r), repr(plant.joint.u_max), repr(overrides))
+        p = self._fat.get(fat_key)
+        if p is None:
+            p = self._fat[fat_key] = load_controller({**data, **overrides}, plant.n, r=plant.joint.r,
+                                                     u_max=plant.joint.u_max, file=path)
+        return p
+
+
+def build_controller(study: Study, label: str, plant, sample: Sample, presets: Presets | None = None):
+    """The controller ``label`` of the study for one sample's plant, with the sample's gain overrides.
+
+    ``presets``: the chunk's :class:`Presets` (default: a new one, reading the preset file).
+    """
+    p = (presets or Presets(study)).fat_params(label, plant, sample)
+    if p is None:   # baseline, lqg: built by their preset as in fjedr simulate
+        return make_controller(dict(study.controllers)[label], plant, study.ts, delay=study.delay)[0]
     return FatController(p, plant.n, study.ts)
 
 
@@ -98,25 +128,32 @@ def _failed(rec: dict, exc: BaseException, t0: float) -> dict:
     return rec
 
 
-def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun") -> dict:
+def _run_perrun(study: Study, sample: Sample, label: str, engine: str = "perrun",
+                presets: Presets | None = None) -> dict:
     t0 = time.perf_counter()
     rec = _record(study, sample, label, engine)
+    presets = presets or Presets(study)
     try:
         plant = sample_plant(study, sample)
-        ctrl = _Deadline(build_controller(study, label, plant, sample), t0 + study.timeout, study.timeout)
-        if engine == "fmu":
-            res = _cosim(study, plant, ctrl, sample_x0(study, sample))
-        elif engine == "native" and native_supported(plant, ctrl) is None:
-            # one C call per run: the per-run timeout cannot interrupt it (a 20 s run takes milliseconds)
-            res = simulate_native(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
-                                  delay=study.delay)
+        params = presets.fat_params(label, plant, sample) if engine == "native" else None
+        if params is not None and params_supported(plant, params) is None:
+            # one C call per run: the per-run timeout cannot interrupt it (a 20 s run takes milliseconds);
+            # no controller object and no result table, only the summary a record keeps
+            summary = native_summary(plant, params, stop_time=study.stop_time, ts=study.ts,
+                                     x0=sample_x0(study, sample), delay=study.delay)
         else:
-            rec["engine"] = "perrun"
-            res = simulate(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
-                           delay=study.delay)
+            ctrl = _Deadline(build_controller(study, label, plant, sample, presets), t0 + study.timeout,
+                             study.timeout)
+            if engine == "fmu":
+                res = _cosim(study, plant, ctrl, sample_x0(study, sample))
+            else:
+                rec["engine"] = "perrun"
+                res = simulate(plant, ctrl, stop_time=study.stop_time, ts=study.ts, x0=sample_x0(study, sample),
+                               delay=study.delay)
+            summary = res.summary
     except Exception as exc:  # recorded, not fatal: the campaign goes on
         return _failed(rec, exc, t0)
-    return _finish(study, rec, res.summary, t0)
+    return _finish(study, rec, summary, t0)
 
 
 _FMU_CHECKED: set = set()
@@ -149,19 +186,19 @@ def _cosim(study: Study, plant, ctrl, x0):
                  parameters={"controller": ctrl_p, "plant": plant_p}, plant_params=plant, **kwargs)
 
 
-def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
+def _run_batched(study: Study, jobs: list, deadline: float, presets: Presets) -> list[dict]:
     records: dict[int, dict] = {}
     groups: dict = {}
     for i, (sample, label) in enumerate(jobs):
         try:
             plant = sample_plant(study, sample)
-            ctrl = build_controller(study, label, plant, sample)
+            ctrl = build_controller(study, label, plant, sample, presets)
             integ = Integrator(Plant(plant)) if plant.kind == "single_link" else None
             key = batch_key(plant, ctrl, study.ts, study.delay, integ)
         except Exception:
             key = None
         if key is None:
-            records[i] = _run_perrun(study, sample, label)
+            records[i] = _run_perrun(study, sample, label, presets=presets)
         else:
             groups.setdefault(key, []).append((i, plant, ctrl, sample_x0(study, sample), integ))
     for members in groups.values():
@@ -178,7 +215,7 @@ def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
         per_run = (time.perf_counter() - t0) / len(members)
         for i, res in zip(idx, results):
             if res is None:                 # diverged: the per-run loop gives its exact record
-                records[i] = _run_perrun(study, *jobs[i])
+                records[i] = _run_perrun(study, *jobs[i], presets=presets)
             else:
                 rec = _finish(study, _record(study, *jobs[i], "batch"), res.summary, time.perf_counter())
                 rec["wall_time_s"] = per_run
@@ -188,6 +225,7 @@ def _run_batched(study: Study, jobs: list, deadline: float) -> list[dict]:
 
 def run_chunk(study: Study, jobs: list[tuple[Sample, str]], engine: str) -> list[dict]:
     """Run a chunk of (sample, controller label) jobs with ``engine``; one record per job, in order."""
+    presets = Presets(study)
     if engine in ("batch", "auto"):
-        return _run_batched(study, jobs, time.perf_counter() + study.timeout)
-    return [_run_perrun(study, sample, label, engine) for sample, label in jobs]
+        return _run_batched(study, jobs, time.perf_counter() + study.timeout, presets)
+    return [_run_perrun(study, sample, label, engine, presets) for sample, label in jobs]

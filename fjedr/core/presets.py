@@ -21,7 +21,7 @@ from .lqg import LqgController, load_lqg, nominal_plant
 from .baseline import BaselineController, load_baseline
 from .controller import FatController, load_controller
 
-__all__ = ["controller_file", "make_controller", "preset_file", "PAPER_PRESET", "CONTROLLER_NAMES"]
+__all__ = ["controller_file", "make_controller", "preset_table", "preset_file", "PAPER_PRESET", "CONTROLLER_NAMES"]
 
 CONTROLLER_NAMES = ("baseline", "fat", "fat_priors", "paper", "lqg")
 
@@ -60,6 +60,16 @@ def controller_file(spec: str, plant: PlantParams) -> Path | None:
     return p
 
 
+def preset_table(spec: str, plant: PlantParams) -> tuple[Path | None, dict, str]:
+    """(file, its table without the ``controller`` key, kind) of a controller spec; kind: "fat", "baseline", "lqg".
+
+    The one place a spec's kind is decided: the file's ``controller`` key, else the spec's name.
+    """
+    path = controller_file(spec, plant)
+    data = load_toml(path) if path else {}
+    return path, data, data.pop("controller", {"baseline": "baseline", "lqg": "lqg"}.get(spec, "fat"))
+
+
 def make_controller(spec: str, plant: PlantParams, ts: float, delay: int | None = None):
     """Build the controller named by ``spec`` for ``plant`` at sample time ``ts``.
 
@@ -67,9 +77,7 @@ def make_controller(spec: str, plant: PlantParams, ts: float, delay: int | None 
     designs for it (its preset's ``delay`` otherwise), the other controllers ignore it.
     Returns ``(controller, label, kind)`` where kind is "fat", "baseline" or "lqg".
     """
-    path = controller_file(spec, plant)
-    data = load_toml(path) if path else {}
-    kind = data.pop("controller", {"baseline": "baseline", "lqg": "lqg"}.get(spec, "fat"))
+    path, data, kind = preset_table(spec, plant)
     label = spec if spec in CONTROLLER_NAMES else Path(spec).stem
     if kind == "baseline":
         p = load_baseline(data, plant.n, file=path)

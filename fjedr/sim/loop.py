@@ -33,8 +33,9 @@ from ..core.params import ParamError, PlantParams
 from ..core.plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
 from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
 
-__all__ = ["Result", "simulate", "assemble_result", "sample_count", "summarize", "write_result", "column_names",
-           "add_tracking_lyapunov", "controller_rows"]
+__all__ = ["Result", "simulate", "assemble_result", "sample_count", "summarize", "summary_of", "write_result", "column_names",
+           "add_tracking_lyapunov", "controller_rows", "check_controller_inputs",
+           "check_params_inputs"]
 
 
 @dataclass
@@ -62,7 +63,11 @@ def column_names(name: str, value) -> list[str]:
 
 def check_controller_inputs(controller, velocity_measured: bool) -> None:
     """Refuse, before the run, a controller that needs an input this loop does not provide."""
-    params = getattr(controller, "params", None)
+    check_params_inputs(getattr(controller, "params", None), velocity_measured)
+
+
+def check_params_inputs(params, velocity_measured: bool) -> None:
+    """:func:`check_controller_inputs` of a controller's parameters (None: nothing to check)."""
     if getattr(params, "velocity", None) == "measured" and not velocity_measured:
         raise ParamError("controller", "velocity", "measured", "needs a measured link velocity, which this run does "
                          'not provide (use velocity = "estimated", or simulate(velocity_measured=True))')
@@ -221,14 +226,27 @@ def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: floa
     ``ts`` is the row spacing (the macro step of a co-simulation), s.
     """
     n = plant_params.n
+    u_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else None
+    norms = {k: v for k, v in res.columns.items() if k.startswith("norm_W")}
+    return summary_of(res.time, res.joint("theta", n), res.joint("theta_d", n), res.joint("u", n), u_unsat, norms,
+                      plant_params, ts, stop_time, controller_ts)
+
+
+def summary_of(time, theta, theta_d, u, u_unsat, norms: dict, plant_params: PlantParams, ts: float,
+               stop_time: float, controller_ts: float | None = None) -> dict:
+    """:func:`summarize` from the rows themselves: ``theta``, ``theta_d``, ``u`` and ``u_unsat`` (rows, n)
+    (``u_unsat`` None: the command was never clipped), ``norms``: column name -> rows of the ``norm_W*``
+    columns, in the result's column order.  For a loop that needs the summary and not the result table.
+    """
+    n = plant_params.n
     cts = ts if controller_ts is None else controller_ts
-    rows = controller_rows(res.time, cts)
-    t = res.time[rows]
+    rows = controller_rows(time, cts)
+    t = time[rows]
     u_max = np.asarray(plant_params.joint.u_max)
-    e = (res.joint("theta", n) - res.joint("theta_d", n))[rows]
+    e = (theta - theta_d)[rows]
     half = t >= 0.5 * stop_time - 1e-12
-    u = res.joint("u", n)[rows]
-    u_unsat = res.joint("u_unsat", n)[rows] if "u_unsat[1]" in res.columns else u
+    u = u[rows]
+    u_unsat = u if u_unsat is None else u_unsat[rows]
     over = np.abs(u_unsat) > u_max * (1 + 1e-12)
     after2 = t > 2.0
     finite = bool(np.all(np.isfinite(e)))
@@ -237,7 +255,7 @@ def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: floa
         "ts": ts,
         "controller_ts": cts,
         "stop_time": stop_time,
-        "samples": int(res.time.size),
+        "samples": int(time.size),
         "controller_samples": int(t.size),
         "finite": finite,
         "rms_error": np.sqrt(np.mean(e[half] ** 2, axis=0)).tolist(),
@@ -247,9 +265,8 @@ def summarize(res: Result, plant_params: PlantParams, ts: float, stop_time: floa
         "saturation_fraction": np.mean(over, axis=0).tolist(),
         "saturation_fraction_after_2s": np.mean(over[after2], axis=0).tolist() if after2.any() else [0.0] * n,
     }
-    norms = {k: float(np.max(np.abs(v))) for k, v in res.columns.items() if k.startswith("norm_W")}
     if norms:
-        s["max_weight_norm"] = norms
+        s["max_weight_norm"] = {k: float(np.max(np.abs(v))) for k, v in norms.items()}
     return s
 
 
