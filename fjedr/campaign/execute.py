@@ -55,9 +55,15 @@ def resolve_engine(study: Study, engine: str | None = None) -> str:
     return engine
 
 
+CHUNKED_ENGINES = ("batch", "native")
+"""Engines whose tasks hold up to ``batch_size`` jobs: the batched engine integrates them together; a native
+run takes milliseconds, less than dask's cost of one task."""
+
+
 def plan_chunks(jobs: list, engine: str, batch_size: int) -> list[list]:
-    """Tasks: one job each (per-run engines) or up to ``batch_size`` jobs of one controller (batch)."""
-    if engine != "batch":
+    """Tasks: one job each (the other per-run engines) or up to ``batch_size`` jobs of one controller
+    (:data:`CHUNKED_ENGINES`)."""
+    if engine not in CHUNKED_ENGINES:
         return [[j] for j in jobs]
     by_ctrl: dict[str, list] = {}
     for job in jobs:
@@ -224,10 +230,10 @@ def run_campaign(study: Study, out: str | Path, *, scheduler: str | None = None,
         Address of a running dask scheduler; default: dask's configuration, else a LocalCluster.
     workers : int
         Worker processes of the LocalCluster.
-    engine : {"auto", "batch", "perrun", "fmu"}, optional
+    engine : {"auto", "batch", "perrun", "native", "fmu"}, optional
         Default: the study's ``run.engine``.
     batch_size : int
-        Jobs per task for the batched engine.
+        Jobs per task for the batched and the native engine.
     client : dask.distributed.Client, optional
         Use this client (and its cluster) as it is.
     """

@@ -9,6 +9,10 @@ Engines:
 * ``auto``: ``batch`` (the same rows, faster where it applies);
 * ``fmu``: :func:`fjedr.fmi.cosim.cosim` of the study's controller and plant FMUs per
   job, the sampled plant and controller parameters set as FMU start values.
+* ``native``: :func:`fjedr.build.native.engine.native_summary` per job (the C loop engine,
+  summary only); a job it does not run (not a FAT controller, a URDF arm) runs per job.
+
+The chunk's :class:`Presets` read each preset file once and build each FAT parameter set once.
 
 A record: sample id and name, controller label, the sampled values, status
 (``ok``/``violation``/``failed``/``timeout``), reason, the run's summary, engine,

@@ -70,7 +70,7 @@ def add_arguments(ap) -> None:
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="LocalCluster worker processes (default: 2)")
     ap.add_argument("--scheduler", help="address of a running dask scheduler (default: dask's configuration "
                     "'scheduler-address', else a LocalCluster)")
-    ap.add_argument("--batch-size", type=int_at_least(1), default=64, help="runs per task, batched engine (default: 64)")
+    ap.add_argument("--batch-size", type=int_at_least(1), default=64, help="runs per task, batched and native engines (default: 64)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-figures", action="store_true", help="summary.json, campaign.csv and index.html only")
     ap.add_argument("--out", default="out/campaign", help="output folder; the same folder resumes (default: out/campaign/)")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fjedr.campaign.execute import run_local
-from fjedr.build.native.engine import native_supported, simulate_native
+from fjedr.build.native.engine import native_summary, native_supported, simulate_native
 from fjedr.core.params import DisturbanceParams, MeasurementParams, ParamError, load_plant, shipped_plant_models
 from fjedr.core.plant import RunawayError
 from fjedr.core.presets import make_controller
@@ -65,7 +65,9 @@ def test_every_model_and_preset_equals_the_in_process_loop(model, spec):
         warnings.simplefilter("ignore")  # the paper's gains on two_link_planar warn in both engines
         ref = simulate(p, make_controller(spec, p, 0.01)[0], 20.0, 0.01)
         res = simulate_native(p, make_controller(spec, p, 0.01)[0], 20.0, 0.01)
+        summary = native_summary(p, make_controller(spec, p, 0.01)[0].params, 20.0, 0.01)
     assert_same(ref, res, p.n)
+    assert summary == res.summary   # a campaign's summary: from the same C rows, without the table
 
 
 def _options_case(model, velocity, noise=True):
@@ -87,6 +89,7 @@ def test_delay_measured_velocity_initial_state_noise_and_disturbance(delay, velo
     ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=velocity, delay=delay)
     ctrl.reset()
     res = simulate_native(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=velocity, delay=delay)
+    assert native_summary(p, ctrl.params, 10.0, 0.01, x0=x0, velocity_measured=velocity, delay=delay) == res.summary
     d = float(np.max(np.abs(res.joint("theta", 1) - ref.joint("theta", 1))))
     if d <= 1e-12:
         assert_same(ref, res, 1)

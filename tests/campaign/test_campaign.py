@@ -143,8 +143,9 @@ def test_chunks_engines_and_progress_line(tmp_path):
     assert resolve_engine(study) == "batch" and resolve_engine(study, "perrun") == "perrun"
     jobs = [(i, c) for i in range(5) for c in ("a", "b")]
     assert plan_chunks(jobs, "perrun", 4) == [[j] for j in jobs]
-    assert plan_chunks(jobs, "batch", 4) == [[(0, "a"), (1, "a"), (2, "a"), (3, "a")], [(4, "a")],
-                                              [(0, "b"), (1, "b"), (2, "b"), (3, "b")], [(4, "b")]]
+    for engine in ("batch", "native"):
+        assert plan_chunks(jobs, engine, 4) == [[(0, "a"), (1, "a"), (2, "a"), (3, "a")], [(4, "a")],
+                                                [(0, "b"), (1, "b"), (2, "b"), (3, "b")], [(4, "b")]]
     bar = _Progress(10, 2, enabled=False)
     bar.update([{"status": "ok"}, {"status": "violation"}])
     line = bar.line(bar.t0 + 2.0)

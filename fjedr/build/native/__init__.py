@@ -179,9 +179,11 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     p = fat_params()
     p.n, p.beta, p.ts = int(n), int(params.beta), float(ts)
 
-    def vec(x):
-        a = np.asarray(x, float).ravel()
-        return _V(*(a if a.size == n else np.broadcast_to(a, (n,))))  # broadcast_to: slow, only for a scalar
+    def vec(x):  # Python floats: a ctypes array fills from them several times faster than from numpy's
+        v = [float(e) for e in (x if isinstance(x, (tuple, list)) else np.ravel(x))]
+        if len(v) not in (1, n):
+            raise ValueError(f"{len(v)} values for {n} joints")
+        return _V(*(v * n if len(v) == 1 else v))
 
     for key in ("r", "u_max", "K_D", "Kb_hat", "alpha", "Lambda", "Q_D", "Q_C", "Q_g", "Q_eta", "sigma_D",
                 "sigma_C", "sigma_g", "sigma_eta", "D_hat0", "C_hat0", "g_hat0", "eta_hat0", "Tm_hat"):
