@@ -11,7 +11,8 @@ disturbed one, for both sides alike); the load average is printed before and aft
   of the medians;
 * a campaign chunk (``fjedr.campaign.runs.run_chunk``, one process = one core) of ``--campaign-samples``
   perturbed rigs (the plants of ``benchmarks/bench_campaign.py``): the ``native`` engine against the
-  ``batch`` engine (fjedr.batch, numpy over all plants at once), rounds alternating;
+  ``batch`` engine (fjedr.batch, numpy over all plants at once), rounds alternating; wall time and
+  the process's CPU time (the time of the core, less disturbed by other processes on a shared machine);
 * under fmpy, the plant step with the loop I/O (``setReal(u) + doStep + getReal(theta, theta_m,
   dtheta)``): ``fjedr_plant_native_<model>.fmu`` against the pythonfmu ``fjedr_plant_<model>.fmu``
   and the empty pass-through pythonfmu FMU with the same I/O (the floor of any pythonfmu FMU).
@@ -76,19 +77,21 @@ def campaign_times(samples: int, rounds: int) -> dict:
     s = study(samples, "batch")
     jobs = jobs_of(s)
     times = {"batch": [], "native": []}
+    cpu = {"batch": [], "native": []}
     recs = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run_chunk(s, jobs[:2], "native")
         for _ in range(rounds):
             for engine in times:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 recs[engine] = run_chunk(s, jobs, engine)
                 times[engine].append((time.perf_counter() - t0) / len(jobs))
+                cpu[engine].append((time.process_time() - c0) / len(jobs))
     assert all(r["engine"] == "native" for r in recs["native"])
     diff = max(abs(max(a["summary"]["rms_error"]) - max(b["summary"]["rms_error"]))
                for a, b in zip(recs["batch"], recs["native"]) if a["summary"] and b["summary"])
-    return {k: min(v) for k, v in times.items()} | {"diff": diff}
+    return {k: min(v) for k, v in times.items()} | {f"cpu_{k}": min(v) for k, v in cpu.items()} | {"diff": diff}
 
 
 def _plant_io(inst: Instance, n: int):
@@ -148,6 +151,9 @@ def main(argv=None) -> int:
         print(f"\ncampaign chunk of {args.campaign_samples} perturbed single_link_rig runs of 20 s, one process: "
               f"batch {1e3 * c['batch']:.2f} ms/run, native {1e3 * c['native']:.2f} ms/run -> "
               f"{c['batch'] / c['native']:.1f}x; max |rms difference| {c['diff']:.1e} rad")
+        print(f"the same rounds in CPU time of this process (what the core spent, whatever else ran on the machine): "
+              f"batch {1e3 * c['cpu_batch']:.2f} ms/run, native {1e3 * c['cpu_native']:.2f} ms/run -> "
+              f"{c['cpu_batch'] / c['cpu_native']:.1f}x")
     if args.no_fmu:
         print(f"load average after: {os.getloadavg()[0]:.1f} (1 min)")
         return 0
