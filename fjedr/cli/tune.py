@@ -10,7 +10,7 @@ from pathlib import Path
 from ..campaign.study_file import load_study
 from ..campaign.tuning import ENGINES, tune_study
 from ..core.argtypes import flag_errors
-from ..core.params import MODELS_DIR, ParamError, load_plant, load_toml
+from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 from ..core.presets import controller_file
 from ..fmi.foreign import ForeignPlant, tune_cases
 from ..tuning import (DEFAULT_KEYS, compare_lines, format_preset, format_summary, parse_delays, tune, tuned_controller,
