@@ -11,7 +11,13 @@ delay asked, and the cost is a smooth stand-in for the pass rate::
 
 m_i <= 1 is a run within the bounds; q90 is the 90 % quantile over the runs; T is
 the transient of the nominal plant, max(0, t_0.05 - 3 s) + max(0, t_0.02 - 6 s)
-with t_x the last time |e| exceeds x rad (0 if it never does).  The training sample is drawn
+with t_x the last time |e| exceeds x rad (0 if it never does).  With ``acceptance = N``
+the cost adds the same J (without T) over N plants of the preset acceptance sample's
+distribution (:func:`fjedr.campaign.study.robustness_study`: every uncertain parameter,
+rigid body included, off by up to +-20 %, and the nominal plant with a constant 10 %
+u_max disturbance; bounds x2), drawn with ``acceptance_seed`` (default 1001: the
+acceptance tests use perturb_plant seeds 1-20), so a search against the compare study
+does not lose what tests/core/test_presets.py checks.  The training sample is drawn
 from the study's distribution with another seed (``train_seed``) than the study's
 own, so the study as written, and any further seed of it, is a validation sample
 the search has not seen: :func:`tune_study` reports the pass rate on it.
@@ -33,10 +39,10 @@ from ..core.params import ParamError
 from ..sim.batch import batch_key, simulate_batch
 from ..sim.loop import simulate
 from ..tuning import search
-from .study import check_sample_count, sample_plant, sample_x0
+from .study import check_sample_count, robustness_study, sample_plant, sample_x0
 
-__all__ = ["ENGINES", "TrainingSet", "training_set", "run_ratios", "study_cost", "transient_times", "tune_study",
-           "TRANSIENT"]
+__all__ = ["ENGINES", "TrainingSet", "training_set", "acceptance_set", "run_ratios", "study_cost", "transient_times",
+           "tune_study", "TRANSIENT"]
 
 TRANSIENT = ((0.05, 3.0), (0.02, 6.0))
 """(|e| threshold in rad, time in s after which |e| must stay below it) of the nominal transient."""
@@ -130,32 +136,55 @@ def run_ratios(table: dict, ts: TrainingSet, delay: int = 0, engine: str = "batc
     return ratios, results
 
 
-def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1), engine: str = "batch") -> dict:
+def study_cost(table: dict, ts: TrainingSet, delays: Sequence[int] = (0, 1), engine: str = "batch",
+               extra: TrainingSet | None = None) -> dict:
     """The cost J of the module docstring for ``table`` over the training set at every delay.
 
     Returns ``total`` (J), ``ratios`` (delays x plants), ``pass_rate`` (share of runs
     with m_i <= 1), ``transient`` (t_0.05, t_0.02 of the nominal plant at the first
-    delay, s), ``complete`` (True).  Refused gains cost 1e3.
+    delay, s), ``complete`` (True).  Refused gains cost 1e3.  ``extra``: a second
+    training set (the acceptance sample of :func:`acceptance_set`) whose J without the
+    transient term is added to ``total``; its pass rate is ``extra_pass_rate``.
     """
+    if extra is not None:
+        out = study_cost(table, ts, delays, engine)
+        more = study_cost(table, extra, delays, engine)
+        return dict(out, total=out["total"] + more["total"] - more["transient_cost"],
+                    extra_pass_rate=more["pass_rate"])
     try:
         runs = [run_ratios(table, ts, d, engine) for d in delays]
     except ParamError:
-        return {"total": 1e3, "ratios": None, "pass_rate": 0.0, "transient": None, "complete": True}
+        return {"total": 1e3, "ratios": None, "pass_rate": 0.0, "transient": None, "transient_cost": 0.0,
+                "complete": True}
     m = np.stack([r[0] for r in runs])
     nominal = runs[0][1][ts.names.index("nominal")] if "nominal" in ts.names else None
     times = transient_times(nominal) if nominal is not None else [math.inf, math.inf]
     T = sum(max(0.0, t - limit) for t, (_, limit) in zip(times, TRANSIENT))
     J = (float(np.mean(np.minimum(m, 3.0))) + 0.5 * float(np.quantile(np.minimum(m, 10.0), 0.9))
          + 2.0 * float(np.mean(m > 1.0)) + 0.3 * min(T, 40.0))
-    return {"total": J, "ratios": m, "pass_rate": float(np.mean(m <= 1.0)), "transient": times, "complete": True}
+    return {"total": J, "ratios": m, "pass_rate": float(np.mean(m <= 1.0)), "transient": times,
+            "transient_cost": 0.3 * min(T, 40.0), "complete": True}
+
+
+def acceptance_set(study, samples: int, seed: int = 1001) -> TrainingSet:
+    """``samples`` plants of the preset acceptance sample's distribution for ``study``'s plant, drawn with ``seed``.
+
+    :func:`fjedr.campaign.study.robustness_study` (+-20 % on every uncertain parameter, a
+    constant 10 % u_max disturbance on the nominal plant, bounds x2) with the study's run length and sample time.
+    """
+    src = study.plant.source or study.plant.name
+    st = robustness_study(str(src), "fat", samples=samples, seed=seed, stop_time=study.stop_time, ts=study.ts)
+    return training_set(st, seed, samples)
 
 
 def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100, train_seed: int | None = None,
                train_samples: int = 32, delays: Sequence[int] = (0, 1), step: float = 0.3,
-               validate: bool = True, log: Callable[[str], None] | None = None, engine: str = "batch") -> dict:
+               validate: bool = True, log: Callable[[str], None] | None = None, engine: str = "batch",
+               acceptance: int = 0, acceptance_seed: int = 1001) -> dict:
     """Nelder-Mead (:func:`fjedr.tuning.search`) over ``keys`` minimising :func:`study_cost` on a training sample.
 
-    ``train_seed`` defaults to the study's seed + 1000; ``engine`` runs the loops (:data:`ENGINES`).  With ``validate`` the written
+    ``train_seed`` defaults to the study's seed + 1000; ``engine`` runs the loops (:data:`ENGINES`);
+    ``acceptance`` > 0 adds that many plants of :func:`acceptance_set` (``acceptance_seed``) to the cost.  With ``validate`` the written
     gains and the start are run on the study as written (its own seed and sample
     count) at every delay: ``validation`` holds their pass rates per delay.
     """
@@ -168,10 +197,17 @@ def tune_study(study, start: dict, *, keys: Sequence[str], max_evals: int = 100,
     ts = training_set(study, seed, train_samples)
     log(f"tune: study {study.name}: {len(ts.plants)} training plants (seed {seed}) x delays "
         f"{','.join(map(str, delays))}, at most {max_evals} evaluations")
+    if isinstance(acceptance, bool) or not isinstance(acceptance, int) or acceptance < 0:
+        raise ParamError(study.source, "acceptance", acceptance, "must be an integer >= 0 (plants of the acceptance "
+                         "sample added to the training cost)")
+    extra = acceptance_set(study, acceptance, acceptance_seed) if acceptance else None
+    if extra is not None:
+        log(f"tune: and {len(extra.plants)} plants of the acceptance sample (seed {acceptance_seed}, bounds x2)")
     s = search(start, (), keys, max_evals, study.ts, study.stop_time, step, log=log,
-               evaluator=lambda t: study_cost(t, ts, delays, engine))
+               evaluator=lambda t: study_cost(t, ts, delays, engine, extra))
     out = {"search": s, "table": s["table"], "result": s["result"], "start_result": s["start_result"],
-           "train_seed": seed, "train_samples": len(ts.plants), "delays": tuple(delays), "validation": None}
+           "train_seed": seed, "train_samples": len(ts.plants), "delays": tuple(delays), "validation": None,
+           "acceptance": len(extra.plants) if extra is not None else 0, "acceptance_seed": acceptance_seed}
     if validate:
         full = training_set(study, study.seed, study.samples_count) if study.samples_count else ts
         out["validation"] = {

@@ -31,6 +31,11 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --study: plants drawn for the search (default: 32)")
     parser.add_argument("--train-seed", type=int, default=None,
                         help="with --study: seed of the training sample (default: the study's seed + 1000)")
+    parser.add_argument("--acceptance", type=int, default=0,
+                        help="with --study: also score N plants of the preset acceptance sample's distribution "
+                             "(+-20 %% on every parameter, constant 10 %% u_max disturbance, bounds x2; default: 0)")
+    parser.add_argument("--acceptance-seed", type=int, default=1001,
+                        help="with --acceptance: seed of those plants (default: 1001; the acceptance tests use 1-20)")
     parser.add_argument("--engine", choices=ENGINES, default="batch",
                         help="with --study: batch (numpy, batched where it can) | native (the C loop engine, "
                              "the same runs ~25x faster on two_link_planar) (default: batch)")
@@ -67,7 +72,7 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 TUNE_FLAGS = {"delays": "--delay", "robust": "--robust", "rel": "--rel", "disturbance": "--disturbance",
-              "max_evals": "--max-evals", "keys": "--keys", "margin": "--margin", "min_decay": "--min-decay"}
+              "max_evals": "--max-evals", "keys": "--keys", "acceptance": "--acceptance", "margin": "--margin", "min_decay": "--min-decay"}
 """Parameter of the tuning functions -> the ``fjedr tune`` flag that sets it (for the CLI's messages)."""
 
 
@@ -232,7 +237,8 @@ def cmd_tune_study(args) -> int:
     with flag_errors(TUNE_FLAGS):
         delays = parse_delays(args.delay if args.delay != "0" else "0,1")
         out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
-                         train_samples=args.train_samples, delays=delays, engine=args.engine)
+                         train_samples=args.train_samples, delays=delays, engine=args.engine,
+                         acceptance=args.acceptance, acceptance_seed=args.acceptance_seed)
     table = dict(out["table"], name=f"{plant.name}_fat",
                  description=f"FAT preset for {plant.name}, tuned against the study {study.name} (fjedr tune --study)")
     out_path = _out_path(args, plant.name)
@@ -244,6 +250,8 @@ def cmd_tune_study(args) -> int:
         cmd += ["--keys", args.keys]
     if args.engine != "batch":
         cmd += ["--engine", args.engine]
+    if args.acceptance:
+        cmd += ["--acceptance", str(args.acceptance), "--acceptance-seed", str(args.acceptance_seed)]
     cmd += ["--out", str(out_path)]
     _write_preset(out_path, format_preset(table, _study_header(out, study, shlex.join(cmd), spec)))
     for line in _study_header(out, study, shlex.join(cmd), spec)[7:]:
@@ -260,12 +268,16 @@ def _study_header(out: dict, study, command: str, start_spec: str) -> list[str]:
              f"How it was tuned: Nelder-Mead in log-parameter space over {', '.join(s['keys'])} from `{start_spec}`,",
              f"minimising J of fjedr.campaign.tuning over {out['train_samples']} plants drawn from the study's distribution",
              f"with seed {out['train_seed']} (the study's own seed {study.seed} is not among them), at delay(s) "
-             f"{', '.join(map(str, out['delays']))}.",
+             f"{', '.join(map(str, out['delays']))}"
+             + (f", and over {out['acceptance']} plants of the preset acceptance sample's distribution (seed "
+                f"{out['acceptance_seed']}, bounds x2)." if out.get("acceptance") else "."),
              f"Reproduce: {command}",
              "",
              f"Cost: start {out['start_result']['total']:.4f}, written {res['total']:.4f} ({s['evaluations']} evaluations).",
              f"Training sample: {res['pass_rate']:.1%} of the runs within the bounds (start "
-             f"{out['start_result']['pass_rate']:.1%}).",
+             f"{out['start_result']['pass_rate']:.1%})"
+             + (f"; acceptance plants: {res['extra_pass_rate']:.1%} (start {out['start_result']['extra_pass_rate']:.1%})."
+                if "extra_pass_rate" in res else "."),
              f"Nominal transient: |e| <= 0.05 rad from t = {res['transient'][0]:.2f} s, <= 0.02 rad from "
              f"t = {res['transient'][1]:.2f} s."]
     if out["validation"]:
