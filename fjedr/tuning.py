@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 import time
 from typing import Callable, Sequence
@@ -175,16 +176,38 @@ def evaluate(table: dict, cases: Sequence[Case], ts: float = 0.01, stop_time: fl
 
 
 # --------------------------------------------------------------------------- search
+_JOINT_KEY = re.compile(r"^(\w+)\[([0-9]+)\]$")
+
+
+def joint_key(key: str) -> tuple[str, int | None]:
+    """``"K_D[2]"`` -> ("K_D", 1): a search key for one joint's entry (1-based, as theta[j]); ``"K_D"`` -> ("K_D", None)."""
+    m = _JOINT_KEY.match(key)
+    return (m.group(1), int(m.group(2)) - 1) if m else (key, None)
+
+
 def _values(table: dict, key: str) -> np.ndarray:
-    if key in table:
-        return np.atleast_1d(np.asarray(table[key], float))
-    f = {f.name: f for f in dataclasses.fields(FatParams)}[key]
-    return np.atleast_1d(np.asarray(f.default, float))
+    base, j = joint_key(key)
+    if base in table:
+        full = np.atleast_1d(np.asarray(table[base], float))
+    else:
+        f = {f.name: f for f in dataclasses.fields(FatParams)}[base]
+        full = np.atleast_1d(np.asarray(f.default, float))
+    if j is None:
+        return full
+    if not 0 <= j < full.size:
+        raise ParamError("search()", "keys", key, f"needs a start value of {base} with at least {j + 1} entries "
+                         f"(one per joint), got {full.tolist()}")
+    return full[j:j + 1]
 
 
 def _set(table: dict, key: str, vals: np.ndarray) -> None:
+    base, j = joint_key(key)
     vals = np.asarray(vals, float)
-    table[key] = float(vals[0]) if vals.size == 1 else [float(v) for v in vals]
+    if j is not None:
+        full = _values(table, base).copy()
+        full[j] = vals[0]
+        vals = full
+    table[base] = float(vals[0]) if vals.size == 1 else [float(v) for v in vals]
 
 
 def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEYS, max_evals: int = 100,
@@ -198,7 +221,8 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     ----------
     start : controller table (top-level keys of :class:`fjedr.core.controller.FatParams`)
     cases : plants to run on (:func:`make_cases`)
-    keys : keys to scale; keys whose start values are all 0 are left out.  If Q_D
+    keys : keys to scale (``"K_D[2]"``: joint 2's entry of a per-joint gain alone, :func:`joint_key`); keys
+        whose start values are all 0 are left out.  If Q_D
         is searched and Q_C starts equal to it, Q_C follows Q_D.
     max_evals : evaluations of the objective, the start included
     step : initial simplex size in log space (0.3: +-35 %)
@@ -272,10 +296,12 @@ def _check_search(max_evals, keys: Sequence[str]) -> None:
         raise ParamError("search()", "max_evals", max_evals, "must be an integer >= 1")
 
     known = {f.name for f in dataclasses.fields(FatParams)}
-    for k in keys:
+    for key in keys:
+        k, _ = joint_key(key)
         if k not in known or k in ("beta", "omega", "velocity", "name", "description", "reference", "r", "u_max"):
-            raise ParamError("search()", "keys", k, "must be a positive gain of the FAT controller "
-                             f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))})")
+            raise ParamError("search()", "keys", key, "must be a positive gain of the FAT controller "
+                             f"({', '.join(DEFAULT_KEYS + SIGMA_KEYS + ('Kb_hat', 'Q_C'))}), or one joint's "
+                             "entry of a per-joint gain, e.g. K_D[2]")
 
 
 def _progress_line(state: dict, r: dict, t: dict, keys: Sequence[str]) -> str:
@@ -299,9 +325,8 @@ def round_table(table: dict, keys: Sequence[str], digits: int = 3) -> dict:
     """A copy of ``table`` with ``keys`` rounded to ``digits`` significant digits."""
     t = dict(table)
     for k in keys:
-        if k in t:
-            v = np.atleast_1d(np.asarray(t[k], float))
-            _set(t, k, np.array([round_sig(a, digits) for a in v]))
+        if joint_key(k)[0] in t:
+            _set(t, k, np.array([round_sig(a, digits) for a in _values(t, k)]))
     return t
 
 
