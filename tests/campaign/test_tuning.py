@@ -86,3 +86,45 @@ def test_a_bounded_search_with_the_native_engine_writes_gains_no_worse_than_its_
     assert set(out["validation"]) == {"start", "written"} and all(
         0.0 <= r <= 1.0 and math.isfinite(r) for v in out["validation"].values() for r in v.values())
     assert out["table"]["K_D"] != start["K_D"] or out["table"]["alpha"] != start["alpha"]
+
+
+def test_the_acceptance_set_is_the_acceptance_samples_distribution_with_another_seed():
+    """Plants of robustness_study (rigid body perturbed too, the disturbed nominal plant), bounds x2, not seeds 1-20."""
+    from fjedr.campaign.tuning import acceptance_set
+    from fjedr.core.params import perturb_plant
+
+    study = short("two_link_planar")
+    acc = acceptance_set(study, 3, seed=1001)
+    assert acc.study.relax == 2.0 and acc.study.stop_time == study.stop_time
+    assert acc.names == ("nominal", "disturbance_2.4V", "mc_1001", "mc_1002", "mc_1003")
+    assert [p.disturbance.kind for p in acc.plants] == ["none", "constant", "none", "none", "none"]
+    nominal = acc.plants[0]
+    assert acc.plants[2].rigid == perturb_plant(nominal, 0.2, 1001).rigid != nominal.rigid
+
+
+def test_the_acceptance_term_adds_its_cost_without_a_second_transient():
+    from fjedr.campaign.tuning import acceptance_set
+
+    study = short("single_link_rig", 4.0)
+    ts, acc = training_set(study, 1001, 2), acceptance_set(study, 2)
+    t = preset("single_link_rig")
+    a, b, both = study_cost(t, ts, (0,)), study_cost(t, acc, (0,)), study_cost(t, ts, (0,), extra=acc)
+    assert both["total"] == pytest.approx(a["total"] + b["total"] - b["transient_cost"])
+    assert both["extra_pass_rate"] == b["pass_rate"] and both["pass_rate"] == a["pass_rate"]
+    with pytest.raises(ParamError, match="acceptance"):
+        tune_study(study, t, keys=["K_D"], max_evals=1, acceptance=-1)
+
+
+def test_a_per_joint_key_scales_one_entry():
+    from fjedr.tuning import _check_search, _set, _values, joint_key, round_table
+
+    t = {"K_D": [2.0, 4.0]}
+    assert joint_key("K_D[2]") == ("K_D", 1) and joint_key("K_D") == ("K_D", None)
+    assert _values(t, "K_D[2]").tolist() == [4.0]
+    _set(t, "K_D[2]", np.array([5.0]))
+    assert t == {"K_D": [2.0, 5.0]}
+    assert round_table({"K_D": [1.23456, 2.34567]}, ["K_D[2]"]) == {"K_D": [1.23456, 2.35]}
+    with pytest.raises(ParamError, match="at least 2 entries"):
+        _values({"alpha": 3.0}, "alpha[2]")
+    with pytest.raises(ParamError, match="K_D\\[2\\]"):
+        _check_search(3, ["nope[2]"])
