@@ -182,3 +182,28 @@ def test_compare_lines_shows_start_and_written_and_warns_on_a_worse_margin():
     assert "WARNING: the written preset's worst sampled gain margin is worse than the start's: 6.07 -> 3.08 dB" in text
     assert "WARNING" not in "\n".join(T.compare_lines(_fake_out(3.0, 6.0)))
     assert "worst linear decay rate is worse" in "\n".join(T.compare_lines(_fake_out(6.0, 6.0, 2.0, 1.0)))
+
+
+def test_disturbance_gain_is_the_sampled_loops_response_and_predicts_a_run():
+    """|theta/phi| of the loop at rest against a simulated sinusoidal phi on the nominal rig (the linear regime)."""
+    import dataclasses
+
+    import numpy as np
+
+    from fjedr.core.controller import FatController, load_controller
+    from fjedr.core.params import MODELS_DIR
+    from fjedr.sim.loop import simulate
+    from fjedr.tuning import disturbance_gain
+
+    plant = load_plant("single_link_rig")
+    table = dict(load_toml(MODELS_DIR / "single_link_rig.fat.toml"))
+    g = disturbance_gain(plant, table, [1.0], thetas=[np.array([1.0])])
+    assert g.shape == (1, 1) and 0 < g[0, 0] < 0.05
+    d = dataclasses.replace(plant.disturbance, kind="sinusoid", frequency=1.0, amplitude=1.0)
+    phi = dataclasses.replace(plant, disturbance=d)
+    table["reference"] = {"kind": "sinusoid", "offset": 1.0, "amplitude": 0.0}
+    runs = [simulate(p, FatController(load_controller(table, 1, r=p.joint.r, u_max=p.joint.u_max), 1, 0.01),
+                     stop_time=20.0, ts=0.01) for p in (plant, phi)]
+    t = runs[0].time
+    diff = (runs[1].columns["theta[1]"] - runs[0].columns["theta[1]"])[t >= 10.0]
+    assert np.max(np.abs(diff)) == pytest.approx(g[0, 0], rel=0.15)
