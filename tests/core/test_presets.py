@@ -198,3 +198,18 @@ def load_toml_preset(model):
     from fjedr.core.params import load_toml
 
     return load_toml(MODELS_DIR / f"{model}.fat.toml")
+
+
+def test_the_two_link_observer_variant_loses_the_acceptance_sample_where_its_sampled_loop_is_unstable():
+    """docs/robustness.md: at delay 1 the observer variant fails perturbed seeds 6 and 9 of the acceptance sample;
+    its loop linearised at rest is clearly unstable there (decay < -1.5 1/s; at delay 0, where those runs pass, it
+    is -0.4 to -0.8 1/s), the shipped preset's is stable."""
+    from fjedr.core.params import perturb_plant
+    from fjedr.tuning import loop_decay
+
+    nominal = load_plant("two_link_planar")
+    variant, shipped = (load_toml_preset(m) for m in ("tuning/two_link_planar.observer", "two_link_planar"))
+    for seed in (6, 9):
+        plant = perturb_plant(nominal, 0.2, seed)
+        assert loop_decay(plant, variant, delay=1) < -1.5 < loop_decay(plant, variant, delay=0) < 0.0
+        assert loop_decay(plant, shipped, delay=1) > 0.0
