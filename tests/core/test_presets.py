@@ -127,9 +127,11 @@ OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
 COMPARE_MEASURED = {
     "two_link_planar": {(0, 1): 0.603, (1, 1): 0.587, (0, 2): 0.603, (1, 2): 0.595},
     "tuning/two_link_planar.observer": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719},
+    "tuning/two_link_planar.observer_joint": {(0, 1): 0.843, (1, 1): 0.835, (0, 2): 0.769, (1, 2): 0.769},
 }
 """(delay, seed) -> share within the bounds of presets below :data:`COMPARE_PASS` (docs/robustness.md): the shipped
-two_link_planar preset and the observer variant that is not shipped (models/tuning/two_link_planar.observer.fat.toml)."""
+two_link_planar preset and the observer variants that are not shipped (models/tuning/two_link_planar.observer.fat.toml,
+models/tuning/two_link_planar.observer_joint.fat.toml)."""
 COMPARE_PASS = 0.95
 """Share of a compare study's samples the model-free preset must keep within the bounds, at delay 0 and 1."""
 
@@ -213,3 +215,16 @@ def test_the_two_link_observer_variant_loses_the_acceptance_sample_where_its_sam
         plant = perturb_plant(nominal, 0.2, seed)
         assert loop_decay(plant, variant, delay=1) < -1.5 < loop_decay(plant, variant, delay=0) < 0.0
         assert loop_decay(plant, shipped, delay=1) > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", DELAYS)
+def test_the_two_link_per_joint_observer_variant_passes_the_acceptance_sample(delay):
+    """models/tuning/two_link_planar.observer_joint.fat.toml: every run of the acceptance sample (perturb_plant seeds
+    1-20, the constant 10 % u_max disturbance; bounds x2) within, where the first observer variant loses seeds 6, 9."""
+    from fjedr.campaign.study import load_study
+    from fjedr.campaign.tuning import acceptance_set, run_ratios
+
+    sample = acceptance_set(load_study("two_link_planar_compare"), 20, seed=1)
+    ratios, _ = run_ratios(load_toml_preset("tuning/two_link_planar.observer_joint"), sample, delay, "native")
+    assert len(ratios) == 22 and np.all(ratios <= 1.0), dict(zip(sample.names, ratios.round(2)))
