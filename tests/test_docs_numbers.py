@@ -122,6 +122,30 @@ def _nominal(plant: str, controller: str = "fat") -> dict:
     return out
 
 
+TWO_LINK_PRESETS = {"shipped": "two_link_planar", "observer": "tuning/two_link_planar.observer",
+                    "joint": "tuning/two_link_planar.observer_joint"}
+"""The two_link_planar presets of docs/robustness.md's |theta/phi| table (file stems under models/)."""
+
+
+@functools.lru_cache(maxsize=None)
+def _two_link_disturbance_gain() -> dict:
+    """``fjedr.tuning.disturbance_gain`` at 0.3, 1, 2.2, 3 Hz and ``loop_decay`` at delay 0 / 1, nominal two-link arm."""
+    from fjedr.core.params import MODELS_DIR, load_plant, load_toml
+    from fjedr.tuning import disturbance_gain, loop_decay
+
+    plant = load_plant("two_link_planar")
+    out = {}
+    for key, stem in TWO_LINK_PRESETS.items():
+        table = dict(load_toml(MODELS_DIR / f"{stem}.fat.toml"))
+        g = disturbance_gain(plant, table, [0.3, 1.0, 2.2, 3.0])
+        for i, f in enumerate(("f03", "f1", "f22", "f3")):
+            for j in range(2):
+                out[f"{key}_{f}_j{j + 1}"] = float(g[i, j])
+        for d in (0, 1):
+            out[f"{key}_decay{d}"] = loop_decay(plant, table, delay=d)
+    return out
+
+
 @functools.lru_cache(maxsize=None)
 def _robustness(plant: str, count: int = 20) -> dict:
     """``fjedr campaign --plant P --delay 0|1``: the worst of the nominal plant, ``count`` seeded +-20 % plants
@@ -191,6 +215,7 @@ SOURCES = {
     "rig robustness": lambda: _robustness("single_link_rig"),
     "quanser robustness": lambda: _robustness("quanser_rotflex"),
     "two_link robustness": lambda: _robustness("two_link_planar"),
+    "two_link disturbance gain": _two_link_disturbance_gain,
     "arm3 robustness, seeds 1-4": lambda: _robustness("arm3", count=4),
 }
 
@@ -248,6 +273,15 @@ QUOTES = (
           "{nm_phi_rms:.4f} / {nm_phi_max:.4f} | no |", "rig ablate"),
     Quote("docs/robustness.md", "| no η observer (`tau_eta = 0`) | 0 | {no_rms:.4f} / {no_max:.4f} | yes | "
           "{no_phi_rms:.4f} / {no_phi_max:.4f} | no |", "rig ablate"),
+    Quote("docs/robustness.md", "| shipped, no observer | {shipped_f03_j1:.4f} / {shipped_f03_j2:.4f} | {shipped_f1_j1:.4f} / {shipped_f1_j2:.4f} | {shipped_f22_j1:.4f} / {shipped_f22_j2:.4f} | {shipped_f3_j1:.4f} / {shipped_f3_j2:.4f} |", "two_link disturbance gain", slow=True),
+    Quote("docs/robustness.md", "| η observer | {observer_f03_j1:.4f} / {observer_f03_j2:.4f} | {observer_f1_j1:.4f} / {observer_f1_j2:.4f} | {observer_f22_j1:.4f} / {observer_f22_j2:.4f} | {observer_f3_j1:.4f} / {observer_f3_j2:.4f} |", "two_link disturbance gain", slow=True),
+    Quote("docs/robustness.md", "| η observer, per-joint gains | {joint_f03_j1:.4f} / {joint_f03_j2:.4f} | {joint_f1_j1:.4f} / {joint_f1_j2:.4f} | {joint_f22_j1:.4f} / {joint_f22_j2:.4f} | {joint_f3_j1:.4f} / {joint_f3_j2:.4f} |", "two_link disturbance gain", slow=True),
+    Quote("docs/robustness.md", "| all within | {shipped_decay0:.2f} / {shipped_decay1:.2f} |", "two_link disturbance gain",
+          slow=True),
+    Quote("docs/robustness.md", "| seeds 6, 9 fail at delay 1 | {observer_decay0:.2f} / {observer_decay1:.2f} |",
+          "two_link disturbance gain", slow=True),
+    Quote("docs/robustness.md", "| all within | {joint_decay0:.2f} / {joint_decay1:.2f} |", "two_link disturbance gain",
+          slow=True),
     # docs/cosim.md
     Quote("docs/cosim.md", "({j1_rms:.4f} / {j1_max:.4f} rad on the paper case)", "rig tuned"),
 )
