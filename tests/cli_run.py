@@ -1,6 +1,8 @@
 """Shared helper of the hardening tests: run ``fjedr`` in this process and check its one-line errors."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from fjedr.cli import main
 
 
