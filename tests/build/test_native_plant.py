@@ -150,8 +150,6 @@ def test_errors_name_the_key():
     bad = dataclasses.replace(p, joint=dataclasses.replace(p.joint, La=(-1.0,)))
     with pytest.raises(ParamError, match=r"joint\.La\[1\] = -1.0: must be > 0"):
         NativePlant(bad)
-    with pytest.raises(ParamError, match="rigid.kind"):
-        NativePlant(load_plant("arm3"))
     nat = NativePlant(p)
     with pytest.raises(ValueError, match="not finite"):
         nat.step(np.zeros(5), 0.01, [np.nan])

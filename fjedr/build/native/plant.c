@@ -32,6 +32,14 @@ void plant_default_params(plant_params *p, int kind)
     p->lc = p->lc1 = p->lc2 = 0.5;
     p->I = p->I1 = p->I2 = 0.1;
     p->g0 = 9.81;
+    for (j = 0; j < NM; ++j) {   /* URDF chain: a rod of 1 kg hanging 0.5 m below each joint, axes along y */
+        p->urdf_R[j][0] = p->urdf_R[j][4] = p->urdf_R[j][8] = 1.0;
+        p->urdf_p[j][2] = j ? -1.0 : 0.0;
+        p->urdf_axis[j][1] = 1.0;
+        p->urdf_mass[j] = 1.0;
+        p->urdf_com[j][2] = -0.5;
+        p->urdf_I[j][0] = p->urdf_I[j][4] = p->urdf_I[j][8] = 0.1;
+    }
     for (j = 0; j < NM; ++j) {
         p->K[j] = p->J[j] = p->B[j] = p->r[j] = p->Km[j] = p->Kb[j] = p->La[j] = p->Ra[j] = 1.0;
         p->u_max[j] = 10.0;
@@ -77,8 +85,27 @@ int plant_check(const plant_params *p, char *msg, size_t len)
         RULE_NONNEG("rigid.lc2", p->lc2);
         RULE_POS("rigid.I1", p->I1);
         RULE_POS("rigid.I2", p->I2);
+    } else if (p->kind == PLANT_URDF) {
+        int k;
+        if (p->n < 1 || p->n > NM)
+            return fail(msg, len, "n", p->n, "a URDF chain of this build has 1 to PLANT_NMAX joints");
+        for (j = 0; j < p->n; ++j) {
+            double an = 0.0;
+#define TABLE(name, count) do { for (k = 0; k < count; ++k) { snprintf(key, sizeof key, "rigid." #name "[%d][%d]", \
+                                j + 1, k + 1); RULE_FIN(key, p->name[j][k]); } } while (0)
+            TABLE(urdf_R, 9); TABLE(urdf_p, 3); TABLE(urdf_axis, 3); TABLE(urdf_com, 3); TABLE(urdf_I, 9);
+#undef TABLE
+            snprintf(key, sizeof key, "rigid.urdf_mass[%d]", j + 1);
+            RULE_NONNEG(key, p->urdf_mass[j]);
+            for (k = 0; k < 3; ++k)
+                an += p->urdf_axis[j][k] * p->urdf_axis[j][k];
+            if (!(fabs(an - 1.0) <= 1e-12)) {
+                snprintf(key, sizeof key, "rigid.urdf_axis[%d]", j + 1);
+                return fail(msg, len, key, sqrt(an), "the joint axis must be a unit vector (this is its length)");
+            }
+        }
     } else {
-        return fail(msg, len, "rigid.kind", p->kind, "must be 1 (single_link) or 2 (planar_2link)");
+        return fail(msg, len, "rigid.kind", p->kind, "must be 1 (single_link), 2 (planar_2link) or 3 (urdf)");
     }
     RULE_NONNEG("rigid.g0", p->g0);
     for (j = 0; j < p->n; ++j) {
@@ -104,6 +131,311 @@ int plant_check(const plant_params *p, char *msg, size_t len)
     return PLANT_OK;
 }
 
+/* ------------------------------------------------------------------ URDF serial chain, eq. (1) */
+/* Spatial vectors in the world frame at the world origin, Pinocchio's order: motion (linear v,
+ * angular w), force (linear f, moment n about the origin).  A link's spatial inertia is held as its
+ * mass, first moment mc = mass * centre of mass and rotational inertia Io about the origin; the
+ * inertias of links i..n-1 (the composite, CRBA) add entry by entry. */
+typedef struct chain_inertia { double mass, mc[3], Io[9]; } chain_inertia;
+
+typedef struct chain_state {
+    int n;
+    double S[NM][6];          /* joint axes as motion vectors */
+    chain_inertia Y[NM];      /* link inertias */
+    chain_inertia Yc[NM];     /* composite inertias of links i..n-1 */
+} chain_state;
+
+static void cross3(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* C = A B (3 x 3, row-major); Bt: B transposed. */
+static void mul33(const double *A, const double *B, int Bt, double *C)
+{
+    int i, j;
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            double b0 = Bt ? B[j * 3] : B[j], b1 = Bt ? B[j * 3 + 1] : B[3 + j], b2 = Bt ? B[j * 3 + 2] : B[6 + j];
+            C[i * 3 + j] = A[i * 3] * b0 + A[i * 3 + 1] * b1 + A[i * 3 + 2] * b2;
+        }
+}
+
+static void mul3v(const double *A, const double *v, double *out)
+{
+    int i;
+    for (i = 0; i < 3; ++i)
+        out[i] = A[i * 3] * v[0] + A[i * 3 + 1] * v[1] + A[i * 3 + 2] * v[2];
+}
+
+/* Rotation by q about the unit axis a (Rodrigues); exactly 1 on the diagonal entry of a coordinate axis. */
+static void axis_rotation(const double *a, double q, double *R)
+{
+    double s = sin(q), c = cos(q), t = 1.0 - c;
+    int k;
+    R[0] = c + t * (a[0] * a[0]); R[1] = t * (a[0] * a[1]) - s * a[2]; R[2] = t * (a[0] * a[2]) + s * a[1];
+    R[3] = t * (a[0] * a[1]) + s * a[2]; R[4] = c + t * (a[1] * a[1]); R[5] = t * (a[1] * a[2]) - s * a[0];
+    R[6] = t * (a[0] * a[2]) - s * a[1]; R[7] = t * (a[1] * a[2]) + s * a[0]; R[8] = c + t * (a[2] * a[2]);
+    for (k = 0; k < 3; ++k)
+        if (a[k] * a[k] == 1.0)
+            R[4 * k] = 1.0;
+}
+
+/* Y m: the force of the inertia Y moving with m (f = mass v - mc x w, n = mc x v + Io w). */
+static void inertia_act(const chain_inertia *Y, const double *m, double *f)
+{
+    double a[3], b[3], Iw[3];
+    int k;
+    cross3(Y->mc, m + 3, a);
+    cross3(Y->mc, m, b);
+    mul3v(Y->Io, m + 3, Iw);
+    for (k = 0; k < 3; ++k) {
+        f[k] = Y->mass * m[k] - a[k];
+        f[3 + k] = b[k] + Iw[k];
+    }
+}
+
+/* v x m (motion cross motion) and v x* f (motion cross force). */
+static void motion_cross(const double *v, const double *m, double *out)
+{
+    double a[3], b[3];
+    int k;
+    cross3(v + 3, m, a);
+    cross3(v, m + 3, b);
+    for (k = 0; k < 3; ++k)
+        out[k] = a[k] + b[k];
+    cross3(v + 3, m + 3, out + 3);
+}
+
+static void force_cross(const double *v, const double *f, double *out)
+{
+    double a[3], b[3];
+    int k;
+    cross3(v + 3, f, out);
+    cross3(v, f, a);
+    cross3(v + 3, f + 3, b);
+    for (k = 0; k < 3; ++k)
+        out[3 + k] = a[k] + b[k];
+}
+
+static double dot6(const double *m, const double *f)
+{
+    return m[0] * f[0] + m[1] * f[1] + m[2] * f[2] + m[3] * f[3] + m[4] * f[4] + m[5] * f[5];
+}
+
+/* Forward kinematics at theta: the axes S and the link and composite inertias in the world frame. */
+static void chain_kinematics(const plant_model *m, const double *th, chain_state *cs)
+{
+    const plant_params *p = &m->p;
+    double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pos[3] = {0, 0, 0}, T[9], Rq[9], t[3], w[3], c[3], Iw[9];
+    int n = m->n, i, k;
+    cs->n = n;
+    for (i = 0; i < n; ++i) {
+        chain_inertia *Y = &cs->Y[i];
+        double cc;
+        mul3v(R, p->urdf_p[i], t);
+        for (k = 0; k < 3; ++k)
+            pos[k] = pos[k] + t[k];
+        mul33(R, p->urdf_R[i], 0, T);          /* the joint frame at zero angle */
+        mul3v(T, p->urdf_axis[i], w);          /* its axis in the world */
+        axis_rotation(p->urdf_axis[i], th[i], Rq);
+        mul33(T, Rq, 0, R);                    /* the link frame */
+        cross3(pos, w, cs->S[i]);
+        for (k = 0; k < 3; ++k)
+            cs->S[i][3 + k] = w[k];
+        mul3v(R, p->urdf_com[i], t);
+        for (k = 0; k < 3; ++k)
+            c[k] = pos[k] + t[k];
+        mul33(R, p->urdf_I[i], 0, T);
+        mul33(T, R, 1, Iw);                    /* R I R^T */
+        Y->mass = p->urdf_mass[i];
+        cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+        for (k = 0; k < 3; ++k)
+            Y->mc[k] = Y->mass * c[k];
+        for (k = 0; k < 9; ++k)   /* parallel axes: Io = Iw + mass (|c|^2 1 - c c^T) */
+            Y->Io[k] = Iw[k] + Y->mass * ((k % 4 == 0 ? cc : 0.0) - c[k / 3] * c[k % 3]);
+    }
+    for (i = n - 1; i >= 0; --i) {
+        cs->Yc[i] = cs->Y[i];
+        if (i < n - 1) {
+            cs->Yc[i].mass += cs->Yc[i + 1].mass;
+            for (k = 0; k < 3; ++k)
+                cs->Yc[i].mc[k] += cs->Yc[i + 1].mc[k];
+            for (k = 0; k < 9; ++k)
+                cs->Yc[i].Io[k] += cs->Yc[i + 1].Io[k];
+        }
+    }
+}
+
+/* D(theta) (composite rigid bodies): D_ij = S_i . (Yc_max(i,j) S_j). */
+static void chain_D(const chain_state *cs, double *D)
+{
+    int n = cs->n, i, j;
+    double f[6];
+    for (j = 0; j < n; ++j) {
+        inertia_act(&cs->Yc[j], cs->S[j], f);
+        for (i = 0; i <= j; ++i)
+            D[i * n + j] = D[j * n + i] = dot6(cs->S[i], f);
+    }
+}
+
+/* g(theta): g_i = -S_i . (the gravity wrench on links i..n-1), gravity g0 along -z. */
+static void chain_g(const chain_state *cs, double g0, double *g)
+{
+    int i;
+    for (i = 0; i < cs->n; ++i) {
+        const chain_inertia *Y = &cs->Yc[i];
+        double grav[3] = {0.0, 0.0, -g0}, F[6];
+        int k;
+        for (k = 0; k < 3; ++k)
+            F[k] = Y->mass * grav[k];
+        cross3(Y->mc, grav, F + 3);
+        g[i] = -dot6(cs->S[i], F);
+    }
+}
+
+/* C(theta, dtheta) dtheta by the recursive Newton-Euler algorithm without gravity. */
+static void chain_Cdq(const chain_state *cs, const double *dq, double *out)
+{
+    int n = cs->n, i, k;
+    double v[6] = {0, 0, 0, 0, 0, 0}, a[6] = {0, 0, 0, 0, 0, 0}, dS[6], f[NM][6], h[6], t[6];
+    for (i = 0; i < n; ++i) {
+        for (k = 0; k < 6; ++k)
+            v[k] = v[k] + cs->S[i][k] * dq[i];
+        motion_cross(v, cs->S[i], dS);
+        for (k = 0; k < 6; ++k)
+            a[k] = a[k] + dS[k] * dq[i];
+        inertia_act(&cs->Y[i], a, f[i]);
+        inertia_act(&cs->Y[i], v, h);
+        force_cross(v, h, t);
+        for (k = 0; k < 6; ++k)
+            f[i][k] = f[i][k] + t[k];
+    }
+    for (i = n - 1; i >= 0; --i) {
+        if (i < n - 1)
+            for (k = 0; k < 6; ++k)
+                f[i][k] = f[i][k] + f[i + 1][k];
+        out[i] = dot6(cs->S[i], f[i]);
+    }
+}
+
+/* The Coriolis matrix of Pinocchio's computeCoriolisMatrix: C_ij = S_i . (Yc_k dS_j + sum_{l >= k} B_l S_j),
+ * k = max(i, j), dS_j = v_j x S_j, B_l m = (v_l x* (Y_l m) - Y_l (v_l x m) + m x* (Y_l v_l)) / 2, so that
+ * C dtheta is the Newton-Euler term and dD/dt - 2 C is skew-symmetric. */
+static void chain_C(const chain_state *cs, const double *dq, double *C)
+{
+    int n = cs->n, i, j, k, l, e;
+    double v[NM][6], dS[NM][6], h[NM][6], acc[6], f[6], a[6], b[6], t[6];
+    for (i = 0; i < n; ++i) {
+        for (e = 0; e < 6; ++e)
+            v[i][e] = (i ? v[i - 1][e] : 0.0) + cs->S[i][e] * dq[i];
+        motion_cross(v[i], cs->S[i], dS[i]);
+        inertia_act(&cs->Y[i], v[i], h[i]);
+    }
+    for (i = 0; i < n; ++i)
+        for (j = 0; j < n; ++j) {
+            k = i > j ? i : j;
+            inertia_act(&cs->Yc[k], dS[j], acc);
+            for (l = k; l < n; ++l) {
+                inertia_act(&cs->Y[l], cs->S[j], f);
+                force_cross(v[l], f, a);
+                motion_cross(v[l], cs->S[j], t);
+                inertia_act(&cs->Y[l], t, b);
+                force_cross(cs->S[j], h[l], t);
+                for (e = 0; e < 6; ++e)
+                    acc[e] = acc[e] + 0.5 * ((a[e] - b[e]) + t[e]);
+            }
+            C[i * n + j] = dot6(cs->S[i], acc);
+        }
+}
+
+/* Gravity potential (J) of the chain at theta: g0 times the height of the centre of mass times the mass. */
+static double chain_potential(const chain_state *cs, double g0)
+{
+    return g0 * cs->Yc[0].mc[2];
+}
+
+/* Solve D x = b (n x n, D and b overwritten, x in b) as LAPACK's dgesv does: LU with partial pivoting
+ * (the first largest pivot, the column scaled by its reciprocal), then forward and back substitution. */
+static void solve_lu(double *D, double *b, int n)
+{
+    int i, j, k;
+    for (k = 0; k < n; ++k) {
+        int p = k;
+        double mx = fabs(D[k * n + k]), r;
+        for (i = k + 1; i < n; ++i)
+            if (fabs(D[i * n + k]) > mx) {
+                mx = fabs(D[i * n + k]);
+                p = i;
+            }
+        if (p != k) {
+            for (j = 0; j < n; ++j) {
+                double t = D[k * n + j]; D[k * n + j] = D[p * n + j]; D[p * n + j] = t;
+            }
+            r = b[k]; b[k] = b[p]; b[p] = r;
+        }
+        r = 1.0 / D[k * n + k];
+        for (i = k + 1; i < n; ++i)
+            D[i * n + k] = D[i * n + k] * r;
+        for (i = k + 1; i < n; ++i)
+            for (j = k + 1; j < n; ++j)
+                D[i * n + j] = D[i * n + j] - D[i * n + k] * D[k * n + j];
+    }
+    for (k = 0; k < n; ++k)
+        for (i = k + 1; i < n; ++i)
+            b[i] = b[i] - b[k] * D[i * n + k];
+    for (k = n - 1; k >= 0; --k) {
+        b[k] = b[k] / D[k * n + k];
+        for (i = 0; i < k; ++i)
+            b[i] = b[i] - b[k] * D[i * n + k];
+    }
+}
+
+/* 1 if the symmetric n x n matrix D is finite and positive definite (Cholesky). */
+static int positive_definite(const double *D, int n)
+{
+    double L[NM * NM];
+    int i, j, k;
+    for (j = 0; j < n; ++j) {
+        double d = D[j * n + j];
+        for (k = 0; k < j; ++k)
+            d -= L[j * n + k] * L[j * n + k];
+        if (!(d > 0.0 && isfinite(d)))
+            return 0;
+        L[j * n + j] = sqrt(d);
+        for (i = j + 1; i < n; ++i) {
+            double v = D[i * n + j];
+            for (k = 0; k < j; ++k)
+                v -= L[i * n + k] * L[j * n + k];
+            L[i * n + j] = v / L[j * n + j];
+            if (!isfinite(L[i * n + j]))
+                return 0;
+        }
+    }
+    return 1;
+}
+
+/* ddtheta of eq. (1) for a URDF chain: solve D ddtheta = (tau - C dtheta) - g. */
+static void chain_acceleration(const plant_model *m, const double *th, const double *dth, const double *tau,
+                               double *dd)
+{
+    chain_state cs;
+    double D[NM * NM], cq[NM], g[NM];
+    int n = m->n, i;
+    chain_kinematics(m, th, &cs);
+    chain_D(&cs, D);
+    chain_Cdq(&cs, dth, cq);
+    chain_g(&cs, m->p.g0, g);
+    for (i = 0; i < n; ++i)
+        dd[i] = (tau[i] - cq[i]) - g[i];
+    if (n == 1)
+        dd[0] = dd[0] / D[0];
+    else
+        solve_lu(D, dd, n);
+}
+
 /* ------------------------------------------------------------------ rigid body, eq. (1) */
 /* ddtheta of eq. (1) for spring torque tau (fjedr.plant.Plant.link_acceleration). */
 static void link_acceleration(const plant_model *m, const double *th, const double *dth, const double *tau,
@@ -111,6 +443,8 @@ static void link_acceleration(const plant_model *m, const double *th, const doub
 {
     if (m->p.kind == PLANT_SINGLE_LINK) {
         dd[0] = (tau[0] - m->mgl * sin(th[0])) / m->D0;
+    } else if (m->p.kind == PLANT_URDF) {
+        chain_acceleration(m, th, dth, tau, dd);
     } else {
         /* rhs = tau - C(theta, dtheta) dtheta - g(theta); solve D dd = rhs (LU, partial pivoting) */
         double c2 = m->b2 * cos(th[1]), h = m->b2 * sin(th[1]), s12 = sin(th[0] + th[1]);
@@ -735,6 +1069,16 @@ int plant_init(plant_model *m, const plant_params *p, char *msg, size_t len)
         m->D0 = p->I + p->m * (p->lc * p->lc);
         m->mgl = p->m * p->g0 * p->lc;
         m->mgl_D = m->mgl / m->D0;
+    } else if (p->kind == PLANT_URDF) {
+        chain_state cs;
+        double D[NM * NM];
+        memset(y, 0, sizeof y);
+        chain_kinematics(m, y, &cs);
+        m->U0 = chain_potential(&cs, p->g0);
+        chain_D(&cs, D);
+        if (!positive_definite(D, n))
+            return fail(msg, len, "rigid", D[0], "the link inertia matrix D(theta) at theta = 0 (this is D_11) must "
+                        "be finite and positive definite");
     } else {
         m->a2 = p->I1 + p->I2 + p->m1 * (p->lc1 * p->lc1) + p->m2 * (p->l1 * p->l1 + p->lc2 * p->lc2);
         m->b2 = p->m2 * p->l1 * p->lc2;
@@ -1097,6 +1441,20 @@ double plant_energy(const plant_model *m, const double *x)
     if (p->kind == PLANT_SINGLE_LINK) {
         kin = dth[0] * m->D0 * dth[0];
         pot = m->mgl * (1.0 - cos(th[0]));
+    } else if (p->kind == PLANT_URDF) {
+        chain_state cs;
+        double D[NM * NM];
+        int j;
+        chain_kinematics(m, th, &cs);
+        chain_D(&cs, D);
+        kin = 0.0;
+        for (j = 0; j < n; ++j) {   /* (dtheta^T D) dtheta */
+            double v = 0.0;
+            for (i = 0; i < n; ++i)
+                v += dth[i] * D[i * n + j];
+            kin += v * dth[j];
+        }
+        pot = chain_potential(&cs, p->g0) - m->U0;
     } else {
         double c2 = m->b2 * cos(th[1]);
         double D00 = m->a2 + 2 * c2, D01 = m->d2 + c2, D11 = m->d2;
@@ -1166,11 +1524,53 @@ void plant_inertia_rows(const plant_model *m, const double *X, long long rows, d
         double *d = D + k * n * n;
         if (m->p.kind == PLANT_SINGLE_LINK) {
             d[0] = m->D0;
+        } else if (m->p.kind == PLANT_URDF) {
+            chain_state cs;
+            chain_kinematics(m, X + k * 5 * n, &cs);
+            chain_D(&cs, d);
         } else {
             double c2 = m->b2 * cos(X[k * 5 * n + 1]);
             d[0] = m->a2 + 2 * c2;
             d[1] = d[2] = m->d2 + c2;
             d[3] = m->d2;
+        }
+    }
+}
+
+void plant_rigid_terms(const plant_model *m, const double *theta, const double *dtheta, double *D, double *C,
+                       double *g)
+{
+    const plant_params *p = &m->p;
+    if (p->kind == PLANT_URDF) {
+        chain_state cs;
+        chain_kinematics(m, theta, &cs);
+        if (D) chain_D(&cs, D);
+        if (C) chain_C(&cs, dtheta, C);
+        if (g) chain_g(&cs, p->g0, g);
+        return;
+    }
+    if (p->kind == PLANT_SINGLE_LINK) {
+        if (D) D[0] = m->D0;
+        if (C) C[0] = 0.0;
+        if (g) g[0] = m->mgl * sin(theta[0]);
+        return;
+    }
+    {
+        double c2 = m->b2 * cos(theta[1]), h = m->b2 * sin(theta[1]), s12 = sin(theta[0] + theta[1]);
+        if (D) {
+            D[0] = m->a2 + 2 * c2;
+            D[1] = D[2] = m->d2 + c2;
+            D[3] = m->d2;
+        }
+        if (C) {
+            C[0] = h * -dtheta[1];
+            C[1] = h * -(dtheta[0] + dtheta[1]);
+            C[2] = h * dtheta[0];
+            C[3] = h * 0.0;
+        }
+        if (g) {
+            g[0] = m->g1 * sin(theta[0]) + m->g2 * s12;
+            g[1] = m->g2 * s12;
         }
     }
 }

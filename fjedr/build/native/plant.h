@@ -1,9 +1,11 @@
 /* plant.h - the FJEDR plant of fjedr (eqs. (1)-(4) of the paper) as a C99 library.
  *
  * The same model and integrator as fjedr.plant.Plant + fjedr.integrate.Integrator for the
- * closed-form rigid models (single_link, planar_2link): libm only, no allocation, no global
- * state.  A plant is one plant_model struct (static, stack or heap: it is large, about
- * 300 kB with PLANT_NMAX 3, because it holds the stage matrices and their workspace);
+ * closed-form rigid models (single_link, planar_2link) and for serial chains of revolute joints
+ * from a URDF (kind urdf: D, C, g from per-joint tables that fjedr.build.native.urdf generates from
+ * Pinocchio's model of the file): libm only, no allocation, no global state.  A plant is one
+ * plant_model struct (static, stack or heap: it is large, about 520 kB with PLANT_NMAX 3 and 2 MB
+ * with 6, because it holds the stage matrices and their workspace);
  * plant_init() sets it up from plant_params (linear part A, eigenvalues, substep, the
  * disturbance's random terms), plant_step() integrates one communication interval with
  * ETDRK4.  Units are SI; motor-side quantities are before the transmission r.
@@ -32,7 +34,7 @@ extern "C" {
 #endif
 
 #ifndef PLANT_NMAX
-#define PLANT_NMAX 2
+#define PLANT_NMAX 6
 #endif
 #define PLANT_NX (5 * PLANT_NMAX)
 #define PLANT_NAUG (4 * PLANT_NX)        /* the augmented matrix of the phi-functions */
@@ -45,7 +47,7 @@ extern "C" {
  * the same as double on arm64 macOS), so that its rounding is far below that of the reference. */
 typedef long double plant_xreal;
 
-enum { PLANT_SINGLE_LINK = 1, PLANT_PLANAR_2LINK = 2 };
+enum { PLANT_SINGLE_LINK = 1, PLANT_PLANAR_2LINK = 2, PLANT_URDF = 3 };
 /* disturbance kinds, 1-based as the FMU's disturbance.kind codes */
 enum { PLANT_DIST_NONE = 1, PLANT_DIST_CONSTANT = 2, PLANT_DIST_SINUSOID = 3, PLANT_DIST_STEP = 4,
        PLANT_DIST_NOISE = 5 };
@@ -59,11 +61,18 @@ enum {
 
 /* Parameters: the fields of fjedr.params.PlantParams (rigid, joint, measurement, disturbance). */
 typedef struct plant_params {
-    int kind;                        /* PLANT_SINGLE_LINK or PLANT_PLANAR_2LINK */
-    int n;                           /* joints: 1 or 2 (fixed by kind) */
+    int kind;                        /* PLANT_SINGLE_LINK, PLANT_PLANAR_2LINK or PLANT_URDF */
+    int n;                           /* joints: 1 or 2 (fixed by kind), 1..PLANT_NMAX for a URDF chain */
     double m, lc, I;                 /* single link: kg, m, kg*m^2 about the centre of mass */
     double m1, m2, l1, lc1, lc2, I1, I2;   /* planar 2-link: kg, kg, m, m, m, kg*m^2, kg*m^2 */
-    double g0;                       /* gravitational acceleration, m/s^2 */
+    double g0;                       /* gravitational acceleration, m/s^2 (along -z for a URDF chain) */
+    /* URDF chain: joint i (0-based) is revolute about the unit axis urdf_axis[i] of its own frame, whose
+     * placement in the frame of joint i - 1 (the world for i = 0) at zero angle is the rotation urdf_R[i]
+     * (row-major) and the translation urdf_p[i] (m); the link it moves has the mass urdf_mass[i] (kg),
+     * its centre of mass at urdf_com[i] (m) and the inertia urdf_I[i] (kg*m^2, row-major) about it, both
+     * in the joint's frame.  These are Pinocchio's jointPlacements, axes and inertias of the file. */
+    double urdf_R[PLANT_NMAX][9], urdf_p[PLANT_NMAX][3], urdf_axis[PLANT_NMAX][3];
+    double urdf_mass[PLANT_NMAX], urdf_com[PLANT_NMAX][3], urdf_I[PLANT_NMAX][9];
     double K[PLANT_NMAX], J[PLANT_NMAX], B[PLANT_NMAX], r[PLANT_NMAX], Km[PLANT_NMAX], Kb[PLANT_NMAX],
         La[PLANT_NMAX], Ra[PLANT_NMAX], u_max[PLANT_NMAX];   /* joint table, SI (see fjedr.params) */
     double noise_std, quantum, quantum_m;   /* sensors: rad, rad (link side), rad (motor side) */
@@ -84,6 +93,7 @@ typedef struct plant_model {
     double mgl_D;                    /* single link: m g0 lc / (I + m lc^2) */
     double D0, mgl;                  /* single link: I + m lc^2, m g0 lc */
     double a2, b2, d2, g1, g2;       /* planar 2-link: the constants of fjedr.rigid.Planar2Link */
+    double U0;                       /* URDF chain: gravity potential at theta = 0 (J) */
     double state_bound[PLANT_NX];
     double dist_w[PLANT_NMAX][PLANT_NOISE_TERMS], dist_phase[PLANT_NMAX][PLANT_NOISE_TERMS], dist_amp;
     double zig_w[256], zig_f[256];   /* ziggurat tables of the sensor noise */
@@ -140,6 +150,12 @@ void plant_measure(const plant_model *m, const double *x, long long k, double *t
 /* Spring torque K (r theta_m - theta) (n, N*m) and stored energy (J) of the state x. */
 void plant_spring_torque(const plant_model *m, const double *x, double *tau_s);
 double plant_energy(const plant_model *m, const double *x);
+
+/* The rigid-body terms of eq. (1) at (theta, dtheta) (n each): D (n x n, row-major), the Coriolis
+ * matrix C (n x n, row-major; for a URDF chain the one of Pinocchio's computeCoriolisMatrix) and g (n).
+ * Any output may be NULL. */
+void plant_rigid_terms(const plant_model *m, const double *theta, const double *dtheta, double *D, double *C,
+                       double *g);
 
 /* D(theta) (n x n, row-major) of each of `rows` states X (rows x 5n) into D (rows x n x n). */
 void plant_inertia_rows(const plant_model *m, const double *X, long long rows, double *D);

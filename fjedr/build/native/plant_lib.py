@@ -1,8 +1,8 @@
 """The FJEDR plant in C (``plant.c``, ``plant.h``) called from Python through ctypes.
 
 :class:`NativePlant` holds one ``plant_model`` built from validated
-:class:`fjedr.params.PlantParams` (closed-form models only: ``single_link``, ``planar_2link``)
-and offers the operations of :class:`fjedr.plant.Plant` + :class:`fjedr.integrate.Integrator`
+:class:`fjedr.params.PlantParams` (``single_link``, ``planar_2link``, and ``urdf`` serial revolute
+chains from the tables of :mod:`fjedr.build.native.urdf`) and offers the operations of :class:`fjedr.plant.Plant` + :class:`fjedr.integrate.Integrator`
 that a loop needs: :meth:`step` (one ETDRK4 interval), :meth:`disturbance` (phi(t)),
 :meth:`measure` (sensor model of sample k), :meth:`spring_torque`, :meth:`energy`.  It agrees
 with the Python plant to rounding (tests/test_native_plant.py); the Python plant stays the
@@ -32,14 +32,15 @@ from ...core.params import ParamError
 from ...core.plant import Plant
 from . import SOURCE_DIR, NativeError, cache_dir, LIB_SUFFIX
 from .toolchain import compile_shared
+from .urdf import CHAIN_NMAX, chain_tables
 
 __all__ = ["NativePlant", "plant_params_struct", "load_engine", "engine_library_path", "ENGINE_SOURCES",
            "PLANT_NMAX", "PLANT_KINDS", "DISTURBANCE_KINDS"]
 
 ENGINE_SOURCES = ("plant.c", "plant.h", "loop.c", "loop.h", "fat.c", "fat.h")
 """C files of the engine library (all in :data:`fjedr.native.SOURCE_DIR`)."""
-PLANT_NMAX = 2
-PLANT_KINDS = {"single_link": 1, "planar_2link": 2}
+PLANT_NMAX = CHAIN_NMAX
+PLANT_KINDS = {"single_link": 1, "planar_2link": 2, "urdf": 3}
 DISTURBANCE_KINDS = {"none": 1, "constant": 2, "sinusoid": 3, "step": 4, "noise": 5}
 _E_TEXT = {1: "an input (u, phi or dt) is not finite", 2: "the state after the step is not finite",
            3: "invalid parameter", 4: "the interval needs more substeps than the limit"}
@@ -52,6 +53,8 @@ class plant_params(ctypes.Structure):
 
     _fields_ = [("kind", ctypes.c_int), ("n", ctypes.c_int)] + \
         [(k, ctypes.c_double) for k in ("m", "lc", "I", "m1", "m2", "l1", "lc1", "lc2", "I1", "I2", "g0")] + \
+        [(k, ctypes.c_double * w * PLANT_NMAX) for k, w in (("urdf_R", 9), ("urdf_p", 3), ("urdf_axis", 3))] + \
+        [("urdf_mass", _V)] + [(k, ctypes.c_double * w * PLANT_NMAX) for k, w in (("urdf_com", 3), ("urdf_I", 9))] + \
         [(k, _V) for k in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max")] + \
         [(k, ctypes.c_double) for k in ("noise_std", "quantum", "quantum_m")] + \
         [("meas_seed", ctypes.c_longlong), ("dist_kind", ctypes.c_int)] + \
@@ -109,7 +112,8 @@ def load_engine() -> ctypes.CDLL:
             lib.plant_set_plan.argtypes = [vp, d, i, vp, vp, vp]
             lib.plant_rng_raw.argtypes = [vp, i, vp, i]
             lib.plant_rng_normal.argtypes = [vp, vp, i, vp, i]
-            for name in ("plant_disturbance", "plant_measure", "plant_spring_torque", "plant_info",
+            lib.plant_rigid_terms.argtypes = [vp, vp, vp, vp, vp, vp]
+            for name in ("plant_rigid_terms", "plant_disturbance", "plant_measure", "plant_spring_torque", "plant_info",
                          "plant_rng_raw", "plant_rng_normal"):
                 getattr(lib, name).restype = None
             if lib.plant_params_size() != ctypes.sizeof(plant_params):
@@ -120,17 +124,25 @@ def load_engine() -> ctypes.CDLL:
 
 
 def plant_params_struct(p, substep_per_period: float | None = None) -> plant_params:
-    """The plant_params of validated :class:`fjedr.params.PlantParams` (closed-form rigid models only).
+    """The plant_params of validated :class:`fjedr.params.PlantParams`.
 
-    Raises :class:`~fjedr.params.ParamError` for a model the C plant does not implement (URDF arms).
+    A URDF arm's tables come from :func:`fjedr.build.native.urdf.chain_tables` (Pinocchio's model of the
+    file); it raises :class:`~fjedr.params.ParamError` for a file that is not a serial revolute chain.
     """
     if p.kind not in PLANT_KINDS:
         raise ParamError(p.source or p.name, "rigid.kind", p.kind, "the native plant implements "
-                         f"{', '.join(PLANT_KINDS)} only (use the Python plant for a URDF arm)")
+                         f"{', '.join(PLANT_KINDS)} only")
     s = plant_params()
     s.kind, s.n = PLANT_KINDS[p.kind], int(p.n)
-    for f in dataclasses.fields(p.rigid):
-        setattr(s, f.name, float(getattr(p.rigid, f.name)))
+    if p.kind == "urdf":
+        s.g0 = float(p.rigid.g0)
+        tables = chain_tables(p, PLANT_NMAX)
+        if tables.n != p.n:
+            raise ParamError(p.source or p.name, "n", p.n, f"the URDF chain {p.rigid.urdf} has {tables.n} joints")
+        set_chain_tables(s, tables)
+    else:
+        for f in dataclasses.fields(p.rigid):
+            setattr(s, f.name, float(getattr(p.rigid, f.name)))
     for key in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max"):
         setattr(s, key, _V(*np.asarray(getattr(p.joint, key), float)))
     m, d = p.measurement, p.disturbance
@@ -143,17 +155,28 @@ def plant_params_struct(p, substep_per_period: float | None = None) -> plant_par
     return s
 
 
+def set_chain_tables(s: plant_params, t) -> None:
+    """Fill the ``urdf_*`` fields of ``s`` from :class:`~fjedr.build.native.urdf.ChainTables`."""
+    for i in range(t.n):
+        s.urdf_R[i][:] = t.R[i].ravel().tolist()
+        s.urdf_p[i][:] = t.p[i].tolist()
+        s.urdf_axis[i][:] = t.axis[i].tolist()
+        s.urdf_mass[i] = float(t.mass[i])
+        s.urdf_com[i][:] = t.com[i].tolist()
+        s.urdf_I[i][:] = t.inertia[i].ravel().tolist()
+
+
 def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
 class NativePlant:
-    """The C plant of a closed-form :class:`fjedr.params.PlantParams`.
+    """The C plant of a :class:`fjedr.params.PlantParams`.
 
     Parameters
     ----------
     params : PlantParams
-        Validated plant parameters (``single_link`` or ``planar_2link``).
+        Validated plant parameters (``single_link``, ``planar_2link`` or a ``urdf`` serial revolute chain).
     substep_per_period : float, optional
         Substep as a fraction of the shortest flexible period (default
         :data:`fjedr.integrate.SUBSTEP_PER_PERIOD`).
@@ -161,7 +184,8 @@ class NativePlant:
     Raises
     ------
     ParamError
-        For a URDF arm, or parameters the C code rejects (its message names the key).
+        For a URDF file that is not a serial revolute chain, or parameters the C code rejects (its
+        message names the key).
     NativeError
         If the C library cannot be built or loaded.
     """
@@ -240,6 +264,14 @@ class NativePlant:
         if rc != 0:
             raise ValueError(f"native plant step (dt = {dt!r} s, u = {self._u.tolist()!r}): {_E_TEXT.get(rc, rc)}")
         return self._x.copy()
+
+    def rigid_terms(self, theta, dtheta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """D(theta), C(theta, dtheta), g(theta) of eq. (1) from the C code (as :mod:`fjedr.core.rigid`)."""
+        n = self.n
+        th, dth = np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float)
+        D, C, g = np.zeros((n, n)), np.zeros((n, n)), np.zeros(n)
+        self._lib.plant_rigid_terms(self._m, _ptr(th), _ptr(dth), _ptr(D), _ptr(C), _ptr(g))
+        return D, C, g
 
     def disturbance(self, t: float) -> np.ndarray:
         """phi(t) of the model's disturbance table (V, n entries)."""
