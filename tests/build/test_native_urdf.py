@@ -1,4 +1,4 @@
-"""The C plant of a URDF serial chain (kind urdf in plant.c): D, C, g against Pinocchio, refusals."""
+"""The C plant of a URDF serial chain (kind urdf in plant.c): D, C, g against Pinocchio, refusals, the plant, the loop."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,8 +8,13 @@ import pytest
 
 from fjedr.build.native.plant_lib import NativePlant
 from fjedr.build.native.urdf import chain_tables
+from fjedr.core.integrate import Integrator
 from fjedr.core.params import ParamError, UrdfParams, load_plant
+from fjedr.core.plant import Plant
+from fjedr.core.presets import make_controller
 from fjedr.core.rigid import UrdfArm
+from fjedr.sim.loop import simulate
+from test_native_plant import TOL_THETA, native_loop, presets
 
 TOL = 1e-12  # relative to max(1, |value|)
 
@@ -106,3 +111,66 @@ def test_other_joints_and_trees_are_refused_with_one_message(tmp_path, case, mes
         NativePlant(p)
     assert len(str(err.value).splitlines()) == 1
 
+
+# ---------------------------------------------------------------------- the plant step (ETDRK4 interval)
+def test_linear_part_and_substeps_match():
+    """A by the same central differences of the C terms: equal to rounding amplified by 1 / (2 eps) = 5e5."""
+    p = load_plant("arm3")
+    integ, nat = Integrator(Plant(p)), NativePlant(p)
+    info = nat.info()
+    assert np.max(np.abs(info["A"] - integ.A)) <= 1e-12 * np.max(np.abs(integ.A))
+    assert info["omega_max"] == pytest.approx(integ.omega_max, rel=1e-12)
+    for dt in (1e-4, 1e-3, 0.01, 0.02, 0.1):
+        assert nat.substeps(dt) == integ.substeps(dt)
+
+
+def test_one_interval_matches_from_random_states():
+    p = load_plant("arm3")
+    integ, nat = Integrator(Plant(p)), NativePlant(p)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x = rng.normal(0.0, 1.0, 15)
+        u, phi = rng.normal(0.0, 8.0, 3), rng.normal(0.0, 1.0, 3)
+        for dt in (0.001, 0.01):
+            a, b = integ.step(x, dt, u, phi), nat.step(x, dt, u, phi)
+            assert np.max(np.abs(a - b)) <= 1e-13 * max(1.0, np.max(np.abs(a)))
+
+
+def test_open_loop_20s_matches_python_plant():
+    """Sinusoidal voltages on the three joints (the arm swings to 2.8 rad): theta within 1e-12 rad over 20 s."""
+    p = load_plant("arm3")
+    integ, nat = Integrator(Plant(p)), NativePlant(p)
+    x_py = x_c = np.zeros(15)
+    worst = 0.0
+    for k in range(2000):
+        u = 6.0 * np.sin(np.array([0.7, 1.3, 2.1]) * k * 0.01)
+        x_py, x_c = integ.step(x_py, 0.01, u), nat.step(x_c, 0.01, u)
+        worst = max(worst, float(np.max(np.abs(x_py[:3] - x_c[:3]))))
+    assert np.max(np.abs(x_py[:3])) > 1.0 and worst <= TOL_THETA, worst
+
+
+def test_closed_loop_20s_matches_python_plant():
+    """Every shipped FAT preset of arm3 with its Python controller, 20 s at Ts = 10 ms: theta within 1e-12 rad."""
+    p = load_plant("arm3")
+    for spec in presets("arm3"):
+        ref = simulate(p, make_controller(spec, p, 0.01)[0], stop_time=20.0, ts=0.01)
+        rows = native_loop(p, make_controller(spec, p, 0.01)[0])
+        assert np.max(np.abs(rows[:, :3] - ref.joint("theta", 3))) <= TOL_THETA, spec
+        assert np.max(np.abs(rows[:, 15:] - ref.joint("u", 3))) <= 1e-10, spec
+
+
+def test_closed_loop_with_the_plan_computed_in_c():
+    """The C code's own linear part and stage matrices: within 1e-10 rad of the Python plant over 20 s."""
+    p = load_plant("arm3")
+    ref = simulate(p, make_controller("fat", p, 0.01)[0], stop_time=20.0, ts=0.01)
+    rows = native_loop(p, make_controller("fat", p, 0.01)[0], python_plan=False)
+    assert np.max(np.abs(rows[:, :3] - ref.joint("theta", 3))) <= 1e-10
+
+
+def test_energy_matches():
+    p = load_plant("arm3")
+    plant, nat = Plant(p), NativePlant(p)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        x = rng.normal(0.0, 2.0, 15)
+        assert nat.energy(x) == pytest.approx(plant.energy(x), rel=1e-13, abs=1e-13)
