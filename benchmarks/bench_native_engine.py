@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000, help="plant FMU steps per round (default 2000)")
-    ap.add_argument("--models", nargs="*", default=["single_link_rig", "quanser_rotflex", "two_link_planar"])
+    ap.add_argument("--models", nargs="*", default=["single_link_rig", "quanser_rotflex", "two_link_planar", "arm3"])
     ap.add_argument("--campaign-samples", type=int, default=64, help="runs of the campaign comparison (0: skip)")
     ap.add_argument("--no-fmu", action="store_true", help="skip the FMU step costs (no FMU builds)")
     args = ap.parse_args(argv)
@@ -154,8 +154,10 @@ def main(argv=None) -> int:
     print(f"\nfmpy FMU2Slave, plant loop I/O (set u; doStep; get theta, theta_m, dtheta), {args.steps} steps x "
           f"{args.rounds} alternating rounds (best)")
     print(f"{'model':<18} {'FMU':<22} {'us/step':>9} {'vs empty pythonfmu':>19}")
+    from fjedr.build.native_plant_fmu import native_plant_models
+
     with tempfile.TemporaryDirectory(prefix="fjedr_bench_engine_") as tmp:
-        for model in args.models:
+        for model in [m for m in args.models if m in native_plant_models()]:
             print(f"  building the FMUs of {model} ...", file=sys.stderr, flush=True)
             c = fmu_step_costs(model, args.rounds, args.steps, Path(tmp) / model)
             for k, v in c.items():

@@ -53,7 +53,7 @@ _OUT_BLOCKS = ("theta", "theta_m", "theta_true", "dtheta", "theta_m_true", "dthe
 def native_plant_models() -> list[str]:
     """The shipped plant models with a closed-form rigid part (the ones a native plant FMU is built for)."""
 
-    return [m for m in plant_models() if load_plant(m).kind in PLANT_KINDS]
+    return [m for m in plant_models() if load_plant(m).kind in PLANT_KINDS and load_plant(m).kind != "urdf"]
 
 
 def _plant_spec(model: str):

@@ -65,8 +65,8 @@ def add_arguments(ap) -> None:
                    help="samples between command and application, 0 or 1 (default: 0; with a study file: its run.delay)")
     g.add_argument("--relax", type=positive_float, action=_Given, default=LEGACY_DEFAULTS["relax"], help="factor on the tracking bounds (default: 2)")
     ap.add_argument("--engine", choices=("auto", "batch", "perrun", "fmu", "native"),
-                    help="auto: batched where it applies; native: the C loop (FAT on closed-form plants, else "
-                    "perrun) (default: the study's run.engine, auto)")
+                    help="auto: batched where it applies; native: the C loop (FAT on closed-form plants and "
+                    "serial revolute URDF arms, else perrun) (default: the study's run.engine, auto)")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="LocalCluster worker processes (default: 2)")
     ap.add_argument("--scheduler", help="address of a running dask scheduler (default: dask's configuration "
                     "'scheduler-address', else a LocalCluster)")

@@ -21,7 +21,8 @@ def add_arguments(sp) -> None:
     sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
     sp.add_argument("--engine", choices=("inprocess", "native"), default="inprocess",
                     help="inprocess: fjedr.sim (numpy, the reference); native: the C controller and C plant in one "
-                         "call (FAT on single_link / planar_2link plants; same rows to 1e-12) (default: inprocess)")
+                         "call (FAT on single_link / planar_2link plants and serial revolute URDF arms; same rows to 1e-12) "
+                         "(default: inprocess)")
 
 
 def print_summary(label: str, s: dict) -> None:

@@ -19,14 +19,14 @@ from fjedr.core.plant import RunawayError
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 from fjedr.campaign.study import load_study
+from test_native_urdf import _joint, _link, _params
 
 REPO = Path(__file__).resolve().parents[2]
-CLOSED_FORM = [m for m in shipped_plant_models() if load_plant(m).kind != "urdf"]
 PRESETS = ("fat", "fat_priors", "paper")
 
 
 def _pairs():
-    for model in CLOSED_FORM:
+    for model in shipped_plant_models():
         for spec in PRESETS:
             try:
                 make_controller(spec, load_plant(model), 0.01)
@@ -76,7 +76,7 @@ def _options_case(model, velocity, noise=True):
     ctrl = make_controller("fat", p, 0.01)[0]
     if velocity:
         ctrl = type(ctrl)(dataclasses.replace(ctrl.params, velocity="measured"), n, 0.01)
-    theta0 = np.array([0.2, -0.1][:n])
+    theta0 = np.array([0.2, -0.1, 0.15][:n])
     return p, ctrl, np.concatenate((theta0, np.zeros(n), theta0 / p.vec("r"), np.zeros(2 * n)))
 
 
@@ -109,20 +109,32 @@ def test_delay_on_the_arm():
     assert_same(ref, simulate_native(p, ctrl, 10.0, 0.01, x0=x0, delay=1), 2)
 
 
-def test_sensitive_loop_differs_no_more_than_one_ulp_of_a_parameter_moves_it():
-    """The arm with the measured link velocity, noise and phi(t) noise amplifies rounding differences: there the
+def test_urdf_arm_with_noise_disturbance_and_initial_state():
+    """arm3 with sensor noise, quantisation, phi(t) noise and an initial state, delay 0: within 1e-12
+    (measured: 1.1e-13 rad in theta, 2.7e-14 V in u over 10 s)."""
+    p, ctrl, x0 = _options_case("arm3", False)
+    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0)
+    ctrl.reset()
+    assert_same(ref, simulate_native(p, ctrl, 10.0, 0.01, x0=x0), 3)
+
+
+@pytest.mark.parametrize("model,delay", [("two_link_planar", 0), ("arm3", 1)])
+def test_sensitive_loop_differs_no_more_than_one_ulp_of_a_parameter_moves_it(model, delay):
+    """The arms with the measured link velocity, noise and phi(t) noise amplify rounding differences: there the
     native engine stays within 10x of how far joint.K[1] changed by one unit in the last place moves the
-    in-process loop itself (measured: 5e-10 rad over 10 s; native 1.8e-9 rad)."""
-    p, ctrl, x0 = _options_case("two_link_planar", True)
-    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
-    q = dataclasses.replace(p, joint=dataclasses.replace(p.joint, K=(float(np.nextafter(p.joint.K[0], np.inf)),
-                                                                      p.joint.K[1])))
+    in-process loop itself (measured over 10 s: two_link_planar 5e-10 rad, native 1.8e-9 rad; arm3 with delay 1
+    5.5e-9 rad, native 3.8e-9 rad)."""
+    p, ctrl, x0 = _options_case(model, True)
+    n = p.n
+    ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True, delay=delay)
+    q = dataclasses.replace(p, joint=dataclasses.replace(p.joint, K=(float(np.nextafter(p.joint.K[0], np.inf)),)
+                                                         + tuple(p.joint.K[1:])))
     ctrl.reset()
-    ulp = simulate(q, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
+    ulp = simulate(q, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True, delay=delay)
     ctrl.reset()
-    res = simulate_native(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True)
-    d_ulp = float(np.max(np.abs(ulp.joint("theta", 2) - ref.joint("theta", 2))))
-    d_nat = float(np.max(np.abs(res.joint("theta", 2) - ref.joint("theta", 2))))
+    res = simulate_native(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True, delay=delay)
+    d_ulp = float(np.max(np.abs(ulp.joint("theta", n) - ref.joint("theta", n))))
+    d_nat = float(np.max(np.abs(res.joint("theta", n) - ref.joint("theta", n))))
     assert 0 < d_ulp and d_nat <= 10 * d_ulp, (d_nat, d_ulp)
 
 
@@ -145,11 +157,14 @@ def test_runaway_raises_the_same_error_at_the_same_sample():
     assert str(a.value) == str(b.value) and a.value.t == b.value.t
 
 
-def test_loops_it_does_not_run_are_refused_naming_why():
+def test_loops_it_does_not_run_are_refused_naming_why(tmp_path):
     rig = load_plant("single_link_rig")
     assert "FAT controller only" in native_supported(rig, make_controller("baseline", rig, 0.01)[0])
-    arm = load_plant("arm3")
-    assert "closed-form" in native_supported(arm, make_controller("fat", arm, 0.01)[0])
+    tree = _params(tmp_path, _joint("j0", "base", "l1") + _link("l1") + _joint("j1", "l1", "l2") + _link("l2")
+                   + _joint("j2", "base", "l3") + _link("l3"), 3)
+    why = native_supported(tree, make_controller("fat", tree, 0.01)[0])
+    assert "no plant for this URDF" in why and "is a tree" in why
+    assert native_supported(load_plant("arm3"), make_controller("fat", load_plant("arm3"), 0.01)[0]) is None
     with pytest.raises(ParamError, match="engine = 'native'"):
         simulate_native(rig, make_controller("baseline", rig, 0.01)[0])
 
@@ -172,9 +187,9 @@ def test_cli_simulate_engine_native_writes_the_same_files(tmp_path):
     sa, sb = (json.loads((tmp_path / e / "summary.json").read_text()) for e in ("inprocess", "native"))
     assert sb["engine"] == "native" and sa["engine"] == "inprocess"
     assert np.allclose(sa["rms_error"], sb["rms_error"], rtol=1e-12, atol=1e-15)
-    bad = subprocess.run([sys.executable, "-m", "fjedr.cli", "simulate", "--plant", "arm3", "--engine", "native",
-                          "--out", str(tmp_path / "arm")], capture_output=True, text=True, cwd=str(REPO))
-    assert bad.returncode == 2 and "closed-form" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    bad = subprocess.run([sys.executable, "-m", "fjedr.cli", "simulate", "--controller", "baseline", "--engine",
+                          "native", "--out", str(tmp_path / "baseline")], capture_output=True, text=True, cwd=str(REPO))
+    assert bad.returncode == 2 and "FAT controller only" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 
 def test_campaign_native_engine_records_equal_the_per_run_ones():

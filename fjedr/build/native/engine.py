@@ -5,12 +5,15 @@ and fills row buffers; :func:`simulate_native` turns them into the same :class:`
 (columns, summary) as the in-process loop, through :func:`fjedr.sim.assemble_result`.  The plant
 integrates with the stage matrices of :class:`fjedr.integrate.Integrator` (handed over once per
 run), so the rows agree with the in-process loop to the rounding of the matrix-vector products
-(tests/test_native_engine.py: <= 1e-12 rad on theta and 1e-12 V on u, every model and preset).
+and of the rigid-body terms (tests/test_native_engine.py: <= 1e-12 rad on theta and 1e-12 V on u,
+every model and preset).
 
 Covered: FAT controllers (every :class:`~fjedr.controller.FatParams` option the C step has, with a
-built-in reference) on the closed-form plants (``single_link``, ``planar_2link``) with every
-sensor and disturbance option.  Anything else (the baseline controller, a URDF arm, an external
-reference) raises :class:`~fjedr.params.ParamError` naming what the native engine lacks.
+built-in reference) on the closed-form plants (``single_link``, ``planar_2link``) and on URDF arms
+that are serial chains of revolute joints (``urdf``, tables from :mod:`fjedr.build.native.urdf`),
+with every sensor and disturbance option.  Anything else (the baseline controller, a URDF tree or
+prismatic joint, an external reference) raises :class:`~fjedr.params.ParamError` naming what the
+native engine lacks.
 """
 from __future__ import annotations
 
@@ -25,7 +28,8 @@ from ...core.params import ParamError
 from ...core.plant import Plant
 from ...sim.loop import check_controller_inputs, assemble_result, sample_count
 from . import DIAG_KEYS, FAT_NMAX, diag_size, load_library, params_struct
-from .plant_lib import PLANT_KINDS, NativePlant, load_engine
+from .plant_lib import PLANT_KINDS, PLANT_NMAX, NativePlant, load_engine
+from .urdf import chain_tables
 
 __all__ = ["simulate_native", "native_supported"]
 
@@ -35,7 +39,12 @@ _ROWS = ("X", "MEAS", "U", "UA", "TAU", "ENERGY", "DIAG")
 def native_supported(plant_params, controller) -> str | None:
     """None if the native engine runs this loop, else why not (one line)."""
     if plant_params.kind not in PLANT_KINDS:
-        return f"the native engine has no {plant_params.kind!r} plant (closed-form models only)"
+        return f"the native engine has no {plant_params.kind!r} plant"
+    if plant_params.kind == "urdf":
+        try:
+            chain_tables(plant_params, PLANT_NMAX)
+        except ParamError as exc:
+            return f"the native engine has no plant for this URDF ({exc.rule})"
     params = getattr(controller, "params", None)
     if not hasattr(params, "Kb_hat") or not hasattr(params, "beta"):
         return f"the native engine runs the FAT controller only (got {type(controller).__name__})"
