@@ -114,11 +114,13 @@ def test_other_joints_and_trees_are_refused_with_one_message(tmp_path, case, mes
 
 # ---------------------------------------------------------------------- the plant step (ETDRK4 interval)
 def test_linear_part_and_substeps_match():
-    """A by the same central differences of the C terms: equal to rounding amplified by 1 / (2 eps) = 5e5."""
+    """A by the same central differences of the C terms: equal to their rounding amplified by 1 / (2 eps) = 5e5
+    (measured: 1.1e-11 in an entry of 5238 1/s^2; g built from relative levers, not world positions, keeps the
+    small lever of a slightly turned link accurate: from world positions the entries differed by 3.1e-9)."""
     p = load_plant("arm3")
     integ, nat = Integrator(Plant(p)), NativePlant(p)
     info = nat.info()
-    assert np.max(np.abs(info["A"] - integ.A)) <= 1e-12 * np.max(np.abs(integ.A))
+    assert np.max(np.abs(info["A"] - integ.A)) <= 1e-15 * np.max(np.abs(integ.A))
     assert info["omega_max"] == pytest.approx(integ.omega_max, rel=1e-12)
     for dt in (1e-4, 1e-3, 0.01, 0.02, 0.1):
         assert nat.substeps(dt) == integ.substeps(dt)

@@ -143,6 +143,8 @@ typedef struct chain_state {
     double S[NM][6];          /* joint axes as motion vectors */
     chain_inertia Y[NM];      /* link inertias */
     chain_inertia Yc[NM];     /* composite inertias of links i..n-1 */
+    double step[NM][3];       /* joint origin minus the previous one (the world origin for joint 0) */
+    double lever[NM][3];      /* centre of mass of link i minus joint origin i */
 } chain_state;
 
 static void cross3(const double *a, const double *b, double *c)
@@ -229,15 +231,15 @@ static double dot6(const double *m, const double *f)
 static void chain_kinematics(const plant_model *m, const double *th, chain_state *cs)
 {
     const plant_params *p = &m->p;
-    double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pos[3] = {0, 0, 0}, T[9], Rq[9], t[3], w[3], c[3], Iw[9];
+    double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pos[3] = {0, 0, 0}, T[9], Rq[9], w[3], c[3], Iw[9];
     int n = m->n, i, k;
     cs->n = n;
     for (i = 0; i < n; ++i) {
         chain_inertia *Y = &cs->Y[i];
         double cc;
-        mul3v(R, p->urdf_p[i], t);
+        mul3v(R, p->urdf_p[i], cs->step[i]);
         for (k = 0; k < 3; ++k)
-            pos[k] = pos[k] + t[k];
+            pos[k] = pos[k] + cs->step[i][k];
         mul33(R, p->urdf_R[i], 0, T);          /* the joint frame at zero angle */
         mul3v(T, p->urdf_axis[i], w);          /* its axis in the world */
         axis_rotation(p->urdf_axis[i], th[i], Rq);
@@ -245,9 +247,9 @@ static void chain_kinematics(const plant_model *m, const double *th, chain_state
         cross3(pos, w, cs->S[i]);
         for (k = 0; k < 3; ++k)
             cs->S[i][3 + k] = w[k];
-        mul3v(R, p->urdf_com[i], t);
+        mul3v(R, p->urdf_com[i], cs->lever[i]);
         for (k = 0; k < 3; ++k)
-            c[k] = pos[k] + t[k];
+            c[k] = pos[k] + cs->lever[i][k];
         mul33(R, p->urdf_I[i], 0, T);
         mul33(T, R, 1, Iw);                    /* R I R^T */
         Y->mass = p->urdf_mass[i];
@@ -281,18 +283,21 @@ static void chain_D(const chain_state *cs, double *D)
     }
 }
 
-/* g(theta): g_i = -S_i . (the gravity wrench on links i..n-1), gravity g0 along -z. */
+/* g(theta): g_i = -w_i . (h_i x gravity), h_i = sum_{k >= i} m_k (c_k - o_i) the first moment of links i..n-1
+ * about joint origin i, built from the relative vectors (joint to joint, joint to centre of mass) so that a
+ * small lever is not the difference of two large positions; gravity g0 along -z. */
 static void chain_g(const chain_state *cs, double g0, double *g)
 {
-    int i;
-    for (i = 0; i < cs->n; ++i) {
-        const chain_inertia *Y = &cs->Yc[i];
-        double grav[3] = {0.0, 0.0, -g0}, F[6];
-        int k;
-        for (k = 0; k < 3; ++k)
-            F[k] = Y->mass * grav[k];
-        cross3(Y->mc, grav, F + 3);
-        g[i] = -dot6(cs->S[i], F);
+    const double grav[3] = {0.0, 0.0, -g0};
+    double h[3] = {0.0, 0.0, 0.0}, M = 0.0, t[3];
+    int i, k;
+    for (i = cs->n - 1; i >= 0; --i) {
+        const double m = cs->Y[i].mass;
+        for (k = 0; k < 3; ++k)   /* h_i = m_i lever_i + h_{i+1} + M_{i+1} step_{i+1} */
+            h[k] = m * cs->lever[i][k] + (h[k] + (i < cs->n - 1 ? M * cs->step[i + 1][k] : 0.0));
+        M = M + m;
+        cross3(h, grav, t);
+        g[i] = -(cs->S[i][3] * t[0] + cs->S[i][4] * t[1] + cs->S[i][5] * t[2]);
     }
 }
 
