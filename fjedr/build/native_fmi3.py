@@ -43,9 +43,10 @@ FMI3_IMPLEMENTED = (
     "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3Terminate", "fmi3Reset", "fmi3DoStep",
     "fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetInt32", "fmi3SetInt32", "fmi3GetFMUState", "fmi3SetFMUState",
     "fmi3FreeFMUState", "fmi3SerializedFMUStateSize", "fmi3SerializeFMUState", "fmi3DeserializeFMUState",
-    "fmi3GetBoolean", "fmi3SetBoolean")
+    "fmi3GetBoolean", "fmi3SetBoolean", "fmi3GetString", "fmi3SetString")
 """The FMI 3.0 functions fmi3_adapter.c implements; the others are generated stubs."""
-_TYPE3 = {"Real": ("Float64", "FJ3_FLOAT64"), "Integer": ("Int32", "FJ3_INT32"), "Boolean": ("Boolean", "FJ3_BOOLEAN")}
+_TYPE3 = {"Real": ("Float64", "FJ3_FLOAT64"), "Integer": ("Int32", "FJ3_INT32"), "Boolean": ("Boolean", "FJ3_BOOLEAN"),
+          "String": ("String", "FJ3_STRING")}
 _JOINT_SUFFIX = re.compile(r" \(joint \d+\)$")
 
 
@@ -145,9 +146,12 @@ def fmi3_description(root2: ET.Element, name: str, token: str) -> tuple[bytes, l
             if typ.get(key) is not None:
                 attrs[key] = typ.get(key)
         starts = [sv[0].get("start") for sv in grp["svs"]]
-        if all(s is not None for s in starts):
+        if all(s is not None for s in starts) and tag != "String":
             attrs["start"] = " ".join(starts)
         el = ET.SubElement(mv, tag, attrs)
+        if tag == "String" and all(s is not None for s in starts):  # FMI 3.0: a String's start is an element
+            for s in starts:
+                ET.SubElement(el, "Start", value=s)
         if grp["array"]:
             count = len(grp["svs"])
             matrix = "," in NAME_GROUP.match(first.get("name")).group("idx")
@@ -185,7 +189,7 @@ def _table_header(table, name: str) -> str:
         f"#define FJ3_NVARS {len(table)}", f"#define FJ3_MAXCOUNT {max(c for *_, c in table)}",
         "typedef struct { const char *name; int type; int first; int count; } fj3_var;",
         "#define FJ3_FLOAT64 0", "#define FJ3_INT32 1", "#define FJ3_BOOLEAN 2",
-        "#define FJ3_TIME 3 /* the independent variable: no get or set */",
+        "#define FJ3_TIME 3 /* the independent variable: no get or set */", "#define FJ3_STRING 4",
         "static const fj3_var FJ3_VARS[FJ3_NVARS] = {", *rows, "};", "#endif", ""])
 
 

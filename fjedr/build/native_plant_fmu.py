@@ -8,7 +8,10 @@ parameters onto ``plant_params`` and the stage matrices of the default parameter
 default step Ts, computed by :class:`fjedr.integrate.Integrator` (the Python plant FMU's own
 numbers; other parameters or steps get plant.c's own, see docs/native.md).
 
-Closed-form models only (``single_link``, ``planar_2link``): a URDF arm stays a pythonfmu FMU.
+Closed-form models (``single_link``, ``planar_2link``) and URDF arms that are serial chains of revolute
+joints: their tables (:mod:`fjedr.native.urdf`, Pinocchio's model of the file) are generated into
+``fjp_vars.h``; the String parameter ``rigid.urdf`` keeps the pythonfmu FMU's name and start value and
+accepts only that value (the tables are compiled in).
 
     from fjedr.native.plant_fmu import build_native_plants
     paths = build_native_plants("build/fmu")
@@ -26,6 +29,7 @@ from .native_common import (FMI_HEADERS, NAME_GROUP, c_num, c_str, compile_platf
                             python_description, source_hash, stage_sources, write_fmu)
 from .native_fmu import NATIVE_PLATFORMS
 from .native.plant_lib import PLANT_KINDS
+from .native.urdf import chain_tables
 from .native.toolchain import zig_available
 from .fmu_build import plant_models
 from ..core.params import load_plant
@@ -51,9 +55,9 @@ _OUT_BLOCKS = ("theta", "theta_m", "theta_true", "dtheta", "theta_m_true", "dthe
 
 
 def native_plant_models() -> list[str]:
-    """The shipped plant models with a closed-form rigid part (the ones a native plant FMU is built for)."""
+    """The shipped plant models the C plant has (closed-form ones and serial revolute URDF arms): one native FMU each."""
 
-    return [m for m in plant_models() if load_plant(m).kind in PLANT_KINDS and load_plant(m).kind != "urdf"]
+    return [m for m in plant_models() if load_plant(m).kind in PLANT_KINDS]
 
 
 def _plant_spec(model: str):
@@ -90,19 +94,22 @@ def _build_plan(model: str, ts: float):
 
 def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str, ts: float) -> str:
     """``fjp_vars.h``: variable table, storage, parameter mapping and the default plan, from a modelDescription."""
-    rows, rpar, ipar = [], {}, {}
-    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0}
+    rows, rpar, ipar, strs, strings = [], {}, {}, {}, []
+    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0, "str": 0}
     inputs, outputs = [], []
     for i, sv in enumerate(root.find("ModelVariables")):
         if int(sv.get("valueReference")) != i:
             raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
         typ = sv[0]
-        kind_c = {"Real": "FJP_REAL", "Integer": "FJP_INT"}.get(typ.tag)
+        kind_c = {"Real": "FJP_REAL", "Integer": "FJP_INT", "String": "FJP_STRING"}.get(typ.tag)
         if kind_c is None:
             raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native plant FMU")
         caus, name = sv.get("causality"), sv.get("name")
         base = NAME_GROUP.match(name).group("base")
-        if caus == "parameter":
+        if caus == "parameter" and typ.tag == "String":  # fixed at build time (the URDF file of an arm)
+            store, cls = "str", "FJP_PAR"
+            strings.append(typ.get("start", ""))
+        elif caus == "parameter":
             store, cls = ("rpar", "FJP_PAR") if typ.tag == "Real" else ("ipar", "FJP_PAR")
         elif caus == "input":
             store, cls = "in", "FJP_IN"
@@ -115,16 +122,17 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
         idx = counts[store]
         counts[store] += 1
         if caus == "parameter":
-            (rpar if store == "rpar" else ipar).setdefault(base, []).append((idx, i))
-        start = float(typ.get("start", "0"))
+            {"rpar": rpar, "ipar": ipar, "str": strs}[store].setdefault(base, []).append((idx, i))
+        start = 0.0 if typ.tag == "String" else float(typ.get("start", "0"))
         rows.append(f"    {{{c_str(name)}, {kind_c}, {cls}, {idx}, {c_num(start)}}},")
     if inputs != ["u"] * n + ["phi"] * n:
         raise ValueError(f"inputs of the plant FMU changed ({inputs}); fmi2_plant.c expects u[1..n], phi[1..n]")
     expected_out = [b for b in _OUT_BLOCKS for _ in range(n)] + ["energy", "sample"]
     if outputs != expected_out:
         raise ValueError(f"outputs of the plant FMU changed ({outputs}); fmi2_plant.c expects {expected_out}")
-    known = set(_REAL_PARAMS) | set(_INT_PARAMS) | {"Ts"} | {f"x0.{b}" for b in _X0}
-    unknown = [b for b in list(rpar) + list(ipar) if b not in known]
+    known = set(_REAL_PARAMS) | set(_INT_PARAMS) | {"Ts"} | {f"x0.{b}" for b in _X0} | \
+        ({"rigid.urdf"} if kind == "urdf" else set())
+    unknown = [b for b in list(rpar) + list(ipar) + list(strs) if b not in known]
     if unknown:
         raise ValueError(f"parameters {unknown} of the plant FMU are not mapped by the native plant FMU")
     fill = []
@@ -134,6 +142,16 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
     for base, field in _INT_PARAMS.items():
         for idx, _ in ipar.get(base, []):
             fill.append(f"    p->{field} = ipar[{idx}];")
+    if kind == "urdf":  # the tables of Pinocchio's model of the file, compiled in
+        tables, fill_tables = chain_tables(load_plant(model), n), ["    int i, k;"]
+        for field, values, width in (("urdf_R", tables.R, 9), ("urdf_p", tables.p, 3), ("urdf_axis", tables.axis, 3),
+                                     ("urdf_com", tables.com, 3), ("urdf_I", tables.inertia, 9)):
+            fill_tables += [f"    {{ {_c_array('T', values).removeprefix('static ')}",
+                            f"      for (i = 0; i < {n}; ++i) for (k = 0; k < {width}; ++k) "
+                            f"p->{field}[i][k] = T[i * {width} + k]; }}"]
+        fill_tables += [f"    {{ {_c_array('T', tables.mass).removeprefix('static ')}",
+                        f"      for (i = 0; i < {n}; ++i) p->urdf_mass[i] = T[i]; }}", "    (void)k;"]
+        fill = fill_tables + fill
     x0 = [f"    x[{b * n + j}] = rpar[{rpar[f'x0.{name}'][j][0]}];" for b, name in enumerate(_X0) for j in range(n)]
     x0_names = ", ".join(c_str(f"x0.{name}[{j + 1}]") for name in _X0 for j in range(n))
     plan_par = [(idx, vr) for base in rpar if base.startswith(("rigid.", "joint.")) for idx, vr in rpar[base]]
@@ -150,11 +168,14 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
         f"#define FJP_NIPAR {max(counts['ipar'], 1)}", f"#define FJP_NIN {counts['in']}",
         f"#define FJP_NOUT {counts['out']}", f"#define FJP_OUT_UAPPLIED {8 * n}", f"#define FJP_OUT_ENERGY {9 * n}",
         f"#define FJP_UMAX_INDEX {rpar['joint.u_max'][0][0]}", f"#define FJP_TS(rpar) ((rpar)[{ts_idx}])", "",
-        "enum { FJP_REAL, FJP_INT };", "enum { FJP_PAR, FJP_IN, FJP_OUT, FJP_CONST };",
+        "enum { FJP_REAL, FJP_INT, FJP_STRING };", "enum { FJP_PAR, FJP_IN, FJP_OUT, FJP_CONST };",
+        f"#define FJP_NSTRINGS {len(strings)}",
+        f"static const char *const FJP_STRINGS[{max(len(strings), 1)}] = "
+        f"{{{', '.join(c_str(v) for v in strings) or c_str('')}}};",
         "typedef struct { const char *name; int type; int kind; int index; double start; } fjp_var;", "",
         "/* indexed by value reference */", "static const fjp_var FJP_VARS[FJP_NVARS] = {", *rows, "};", "",
         "static void fjp_params(const double *rpar, const int *ipar, plant_params *p)", "{",
-        f"    plant_default_params(p, FJP_KIND);", *fill, "    (void)ipar;", "}", "",
+        f"    plant_default_params(p, FJP_KIND);", f"    p->n = FJP_N;", *fill, "    (void)ipar;", "}", "",
         "static void fjp_x0(const double *rpar, double *x)", "{", *x0, "}", "",
         f"static const char *const FJP_X0_NAMES[{5 * n}] = {{{x0_names}}};", "#define FJP_X0_NAME(i) (FJP_X0_NAMES[(i)])",
         "",

@@ -16,7 +16,7 @@ def add_arguments(bp) -> None:
     bp.add_argument("--out", type=out_dir, default="build/fmu", help="output directory (default: build/fmu/)")
     bp.add_argument("--native", action="store_true",
                     help="build the native C FMUs instead: controllers fjedr_controller_native_n<k>.fmu and the "
-                         "closed-form plants fjedr_plant_native_<model>.fmu, and both as FMI 3.0 FMUs "
+                         "plants fjedr_plant_native_<model>.fmu of every shipped model, and both as FMI 3.0 FMUs "
                          "fjedr_controller_native3_n<k>.fmu, fjedr_plant_native3_<model>.fmu (sources, "
                          "linux64 binary; win64 and darwin64 with the ziglang package: pip install 'fjedr[native]')")
 

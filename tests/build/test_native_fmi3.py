@@ -29,10 +29,11 @@ def fmus(tmp_path_factory) -> Path:
     """FMI 3.0 plants (every platform with ziglang), FMI 2.0 plants and controllers (linux64) in one folder."""
     if "dir" not in _cache:
         out = tmp_path_factory.mktemp("native_fmi3")
+        n_values = tuple(sorted({load_plant(m).n for m in MODELS}))  # the controllers of the plants' joint counts
         build_native_plants_fmi3(out)
-        build_native_controllers_fmi3(out, n_values=(1, 2))
+        build_native_controllers_fmi3(out, n_values=n_values)
         build_native_plants(out, platforms=("linux64",))
-        build_native(out, n_values=(1, 2), platforms=("linux64",))
+        build_native(out, n_values=n_values, platforms=("linux64",))
         _cache["dir"] = out
     return _cache["dir"]
 

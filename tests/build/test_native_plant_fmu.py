@@ -1,6 +1,7 @@
 """The native plant FMUs (fjedr build-fmu --native): description, binaries, equivalence, FMI behaviour, C host."""
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
@@ -19,7 +20,9 @@ from fjedr.build.native.exports import exported_symbols
 from fjedr.build.native_fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS
 from fjedr.build.native_plant_fmu import native_plant_models
 from fjedr.build.native.toolchain import zig_available
+from fjedr.core.integrate import Integrator
 from fjedr.core.params import load_plant
+from fjedr.core.plant import Plant
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
@@ -39,8 +42,8 @@ def native_dir(tmp_path_factory) -> Path:
     return _cache["dir"]
 
 
-def test_closed_form_models_get_a_native_plant():
-    assert set(MODELS) == {"single_link_rig", "quanser_rotflex", "two_link_planar"}
+def test_every_shipped_model_gets_a_native_plant():
+    assert set(MODELS) == {"single_link_rig", "quanser_rotflex", "two_link_planar", "arm3"}
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -111,6 +114,23 @@ def _drive(lf: LoadedFmu, fmu, steps: int, n: int, t0: int = 0) -> list[list[flo
     return rows
 
 
+def _exponential_sensitivity(params, steps: int) -> np.ndarray:
+    """How far (per state entry, largest over the run) the Python plant driven as :func:`_drive` moves when the
+    update matrix of its interval (e^{hA} and the phi-function terms) is scaled by 1 + 1e-15."""
+    n = params.n
+    runs = []
+    for scale in (1.0, 1.0 + 1e-15):
+        integ = Integrator(Plant(params))
+        m, stages, Y_new, Y_err = integ._plan(0.01)
+        integ._plans[0.01] = (m, stages, Y_new * scale, Y_err)
+        x, rows = np.zeros(5 * n), []
+        for k in range(steps):
+            x = integ.step(x, 0.01, [9.0 * np.sin(0.7 * k / (i + 1)) for i in range(n)], [0.3] + [0.0] * (n - 1))
+            rows.append(x)
+        runs.append(np.array(rows))
+    return np.max(np.abs(runs[1] - runs[0]), axis=0)
+
+
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("params,tol", [({}, 1e-12),
                                         ({"x0.theta[1]": 0.4, "measurement.noise_std": 1e-3,
@@ -123,15 +143,37 @@ def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, pa
     With a changed rigid/joint parameter the C code computes the stage matrices itself: the
     tolerance is then the documented 1e-10 (scipy's rounding of the exponential).
     """
-    n = load_plant(model).n
+    plant = load_plant(model)
+    n = plant.n
+    runs = [(LoadedFmu(native_dir / f"fjedr_plant_native_{model}.fmu"), params),
+            (loaded(fmu_dir, f"fjedr_plant_{model}"), params)]
+    if plant.kind == "urdf":  # and the Python FMU with joint.K[1] one unit in the last place up
+        K1 = params.get("joint.K[1]", plant.joint.K[0])
+        runs.append((runs[1][0], {**params, "joint.K[1]": float(np.nextafter(K1, np.inf))}))
     res = []
-    for lf in (LoadedFmu(native_dir / f"fjedr_plant_native_{model}.fmu"), loaded(fmu_dir, f"fjedr_plant_{model}")):
-        fmu = lf.instance(params=params)
+    for lf, par in runs:
+        fmu = lf.instance(params=par)
         res.append(np.array(_drive(lf, fmu, 1000, n)))
         fmu.terminate()
         fmu.freeInstance()
-    nat, py = res
-    assert np.all(np.abs(nat - py) <= tol * np.maximum(1.0, np.abs(py)))
+    nat, py = res[:2]
+    bound = tol * np.maximum(1.0, np.abs(py))
+    if plant.kind == "urdf":
+        # D, C, g differ from Pinocchio's by rounding, which the motor side amplifies (1 / r, the 264 rad/s
+        # mode): the angles within tol; every output within tol or 10x how far one ulp of joint.K[1] moves
+        # the Python FMU itself (measured with the defaults: dtheta_m[3] 3.7e-12 of 361 rad/s, one ulp 2.7e-11),
+        # and with the C plan (a changed parameter) the state within how far the Python plant moves when its
+        # exponential changes by 1e-15 relative (measured: dtheta_m[3] 1.4e-10 of 400 rad/s, that change 8.8e-10)
+        outs = [v.name for v in runs[0][0].md.modelVariables if v.causality == "output" and v.type == "Real"]
+        angles = [j for j, name in enumerate(outs) if name.startswith(("theta[", "theta_true["))]
+        assert np.all(np.abs(nat - py)[:, angles] <= bound[:, angles])
+        bound = np.maximum(bound, 10.0 * np.max(np.abs(res[2] - py), axis=0))
+        if "joint.K[1]" in params:
+            q = dataclasses.replace(plant, joint=dataclasses.replace(
+                plant.joint, K=(params["joint.K[1]"],) + tuple(plant.joint.K[1:])))
+            state = slice(2 * n, 7 * n)  # theta_true, dtheta, theta_m_true, dtheta_m, i_a: the state x
+            bound[:, state] = np.maximum(bound[:, state], _exponential_sensitivity(q, 1000))
+    assert np.all(np.abs(nat - py) <= bound)
     assert np.max(np.abs(py[:, 0])) > 0.05  # the plant moves
 
 
@@ -188,6 +230,25 @@ def test_invalid_input_parameter_and_step_give_fmi2error_naming_them(native_dir)
     assert fmu.getReal([lf.vr["u_applied[1]"]]) == [1.0]
     fmu.setReal([lf.vr["u[1]"]], [99.0])
     assert fmu.getReal([lf.vr["u_applied[1]"]]) == [12.0]  # sat(u), eq. (4), directly from the input
+    fmu.freeInstance()
+
+
+def test_urdf_file_parameter_keeps_its_value_and_refuses_another(native_dir):
+    """arm3's tables are compiled in: rigid.urdf reads as the pythonfmu FMU's, another file gives fmi2Error naming both."""
+    lf = LoadedFmu(native_dir / "fjedr_plant_native_arm3.fmu")
+    fmu = lf.instance(init=False)
+    vr = lf.vr["rigid.urdf"]
+    assert fmu.getString([vr]) == [b"arm3.urdf"]  # fmpy returns the bytes
+    fmu.setString([vr], ["arm3.urdf"])  # the built-in value is accepted
+    with pytest.raises(FMICallException):
+        fmu.setString([vr], ["other.urdf"])
+    assert any("rigid.urdf = 'other.urdf'" in m and "tables of 'arm3.urdf' compiled in" in m for _, m in lf.messages)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(0.0, 0.01)
+    with pytest.raises(FMICallException):
+        fmu.setString([vr], ["arm3.urdf"])  # fixed after initialisation
     fmu.freeInstance()
 
 

@@ -8,7 +8,8 @@
  *   Comp                 the instance: members cb, name[128], logging, mode, t_start, valid
  *   FMI2C_VAR            the type of a variable table row: {name, type, kind, index, start}
  *   FMI2C_VARS, FMI2C_NVARS, FMI2C_MODEL_NAME, FMI2C_GUID   from the generated *_vars.h
- *   FMI2C_REAL, FMI2C_INT (FMI2C_BOOL if Boolean variables exist): the variable types
+ *   FMI2C_REAL, FMI2C_INT (FMI2C_BOOL if Boolean variables exist, FMI2C_STRING if String parameters
+ *                        fixed at build time exist): the variable types
  *   FMI2C_PAR, FMI2C_IN, FMI2C_OUT: the variable kinds; rpar/ipar/in arrays in Comp
  *   FMI2C_FINITE_START_TIME  1: fmi2SetupExperiment refuses a non-finite startTime
  *   FMI2C_STATE_MAGIC, FMI2C_STATE_WHAT: the 8-byte tag of a serialized state and what it is
@@ -351,6 +352,42 @@ FMI2C_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference
 }
 #endif
 
+#ifdef FMI2C_STRING /* String parameters fixed at build time: the FMU defines string_value() and string_accepts() */
+static fmi2String string_value(const Comp *c, const FMI2C_VAR *v);
+static int string_accepts(Comp *c, const FMI2C_VAR *v, fmi2String s);   /* 0: refused (logged) */
+
+FMI2C_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                                   fmi2String value[])
+{
+    FMI2C_GET(comp, vr, nvr, value, FMI2C_STRING, "GetString", string_value(c, v));
+}
+
+FMI2C_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                                   const fmi2String value[])
+{
+    Comp *c = (Comp *)comp;
+    size_t i;
+    if (!c || (nvr && (!vr || !value)))
+        return fmi2Error;
+    for (i = 0; i < nvr; ++i) {
+        const FMI2C_VAR *v = lookup(c, vr[i], FMI2C_STRING, "SetString");
+        if (!v)
+            return fmi2Error;
+        if (!value[i]) {
+            logf_(c, fmi2Error, "parameter %s: NULL string", v->name);
+            return fmi2Error;
+        }
+        if (v->kind != FMI2C_PAR || !(c->mode == M_INSTANTIATED || c->mode == M_INIT)) {
+            logf_(c, fmi2Error, "parameter %s is fixed: the new value '%s' set after initialisation is ignored",
+                  v->name, value[i]);
+            return fmi2Error;
+        }
+        if (!string_accepts(c, v, value[i]))
+            return fmi2Error;
+    }
+    return fmi2OK;
+}
+#else
 FMI2C_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                    fmi2String value[])
 {
@@ -364,6 +401,7 @@ FMI2C_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference 
     (void)value;
     return FMI2C_NO_VALUES(comp, vr, nvr, "SetString");
 }
+#endif
 
 /* ------------------------------------------------------------------ not provided */
 FMI2C_API fmi2Status fmi2CancelStep(fmi2Component comp)

@@ -46,6 +46,9 @@
 #define FMI2C_PAR FJP_PAR
 #define FMI2C_IN FJP_IN
 #define FMI2C_OUT FJP_OUT
+#if FJP_NSTRINGS
+#define FMI2C_STRING FJP_STRING
+#endif
 #define FMI2C_FINITE_START_TIME 1
 #define FMI2C_STATE_MAGIC "FJDRPLNT"
 #define FMI2C_STATE_WHAT "not a state of a native fjedr plant FMU"
@@ -198,6 +201,24 @@ static int int_value(const Comp *c, const fjp_var *v)
 {
     return v->kind == FJP_OUT ? (fmi2Integer)c->k : c->ipar[v->index];
 }
+
+#if FJP_NSTRINGS
+/* String parameters (the URDF file of an arm): compiled in as tables, so only their build value is accepted */
+static fmi2String string_value(const Comp *c, const fjp_var *v)
+{
+    (void)c;
+    return FJP_STRINGS[v->index];
+}
+
+static int string_accepts(Comp *c, const fjp_var *v, fmi2String s)
+{
+    if (strcmp(s, FJP_STRINGS[v->index]) == 0)
+        return 1;
+    logf_(c, fmi2Error, "%s: invalid parameter %s = '%s': this native FMU has the tables of '%s' compiled in (build "
+          "one for another file with fjedr build-fmu --native)", FJP_MODEL_NAME, v->name, s, FJP_STRINGS[v->index]);
+    return 0;
+}
+#endif
 
 /* ------------------------------------------------------------------ step */
 FJP_API fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean noSetFMUStatePriorToCurrentPoint)

@@ -265,6 +265,18 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[],
     FJ3_SET(fmi2Boolean, fmi2SetBoolean, FJ3_BOOLEAN, "fmi3SetBoolean", FJ3_TO_BOOL2);
 }
 
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3String values[],
+                         size_t nValues)
+{
+    FJ3_GET(fmi2String, fmi2GetString, FJ3_STRING, "fmi3GetString", FJ3_SAME);
+}
+
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, const fmi3String values[],
+                         size_t nValues)
+{
+    FJ3_SET(fmi2String, fmi2SetString, FJ3_STRING, "fmi3SetString", FJ3_SAME);
+}
+
 /* ------------------------------------------------------------------ FMU state: the FMI 2.0 state */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
