@@ -123,7 +123,7 @@ def test_sensitive_loop_differs_no_more_than_one_ulp_of_a_parameter_moves_it(mod
     """The arms with the measured link velocity, noise and phi(t) noise amplify rounding differences: there the
     native engine stays within 10x of how far joint.K[1] changed by one unit in the last place moves the
     in-process loop itself (measured over 10 s: two_link_planar 5e-10 rad, native 1.8e-9 rad; arm3 with delay 1
-    5.5e-9 rad, native 3.8e-9 rad)."""
+    5.5e-9 rad, native 2.3e-10 rad)."""
     p, ctrl, x0 = _options_case(model, True)
     n = p.n
     ref = simulate(p, ctrl, 10.0, 0.01, x0=x0, velocity_measured=True, delay=delay)

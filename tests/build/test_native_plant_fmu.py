@@ -161,9 +161,9 @@ def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, pa
     if plant.kind == "urdf":
         # D, C, g differ from Pinocchio's by rounding, which the motor side amplifies (1 / r, the 264 rad/s
         # mode): the angles within tol; every output within tol or 10x how far one ulp of joint.K[1] moves
-        # the Python FMU itself (measured with the defaults: dtheta_m[3] 3.7e-12 of 361 rad/s, one ulp 2.7e-11),
-        # and with the C plan (a changed parameter) the state within how far the Python plant moves when its
-        # exponential changes by 1e-15 relative (measured: dtheta_m[3] 1.4e-10 of 400 rad/s, that change 8.8e-10)
+        # the Python FMU itself (measured with the defaults, relative to max(1, |value|): dtheta_m[3] 3.0e-12, one
+        # ulp 2.7e-11), and with the C plan (a changed parameter) the state within how far the Python plant moves
+        # when its update matrix changes by 1e-15 relative (measured: dtheta_m[3] 1.4e-10, that change 8.8e-10)
         outs = [v.name for v in runs[0][0].md.modelVariables if v.causality == "output" and v.type == "Real"]
         angles = [j for j, name in enumerate(outs) if name.startswith(("theta[", "theta_true["))]
         assert np.all(np.abs(nat - py)[:, angles] <= bound[:, angles])
