@@ -58,7 +58,7 @@ SAMPLINGS = ("montecarlo", "lhs", "grid")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 ENGINES = ("auto", "batch", "perrun", "fmu", "native")
 """auto: the batched engine where it applies (:func:`fjedr.sim.batch.batch_key`), else perrun; native: the C loop
-(:mod:`fjedr.build.native.engine`) where it applies (FAT on a closed-form plant), else perrun."""
+(:mod:`fjedr.build.native.engine`) where it applies (FAT on a closed-form plant or a serial URDF chain), else perrun."""
 
 SCALAR_QUANTITIES = {
     "measurement.quantum": "nonnegative", "measurement.quantum_m": "nonnegative",
