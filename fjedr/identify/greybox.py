@@ -38,7 +38,7 @@ from .shooting import plans, simulate_segments, substeps_for
 from .structure import Structure
 
 __all__ = ["Fit", "fit", "equation_error_start", "simulate_log", "fit_percent", "correlations", "covariance",
-           "correlation_lags",
+           "correlation_lags", "input_period",
            "CONTINUITY_WEIGHT", "Z95"]
 
 CONTINUITY_WEIGHT = 1e3
@@ -49,6 +49,9 @@ Z95 = 1.959963984540054
 
 TOL = 1e-10
 """ftol, xtol and gtol of the least-squares solve."""
+
+PERIOD_TOL = 1e-3
+"""Largest rms difference of the input over one period, relative to its rms, for it to count as periodic."""
 
 BOUND = math.log(100.0)
 """The combinations stay within a factor 100 of their start values."""
@@ -292,7 +295,8 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
         prob.set_sigma(sigma)
     Jm, r = prob.jacobian(v)
     n_out = int(prob.mask.sum()) * 2 * st.n
-    cov = covariance(Jm, r, n_out, 2 * st.n, nv)
+    period = input_period(log.u)
+    cov = covariance(Jm, r, n_out, 2 * st.n, nv, period)
     c, X0 = prob.split(v)
     sd_log = np.sqrt(np.maximum(np.diag(cov)[:k], 0.0))
     sd = c * sd_log
@@ -320,24 +324,67 @@ def correlation_lags(e, most: int = 200) -> int:
     return max(rule, min(most, N // 4))
 
 
-def covariance(Jm, r, n_out: int, ny: int, nv: int):
-    """Covariance of the estimate: H^-1 S H^-1 (H = J^T J) with the Newey-West estimate S of the
+def input_period(u, tol: float = PERIOD_TOL) -> int | None:
+    """The period (samples) of a periodic input u (N, n), or None.
+
+    The smallest lag P with at least two periods in the log (P <= N/2) at which the input
+    repeats: rms(u[P:] - u[:-P]) <= ``tol`` rms(u - mean u), over all joints at once.  A
+    periodic experiment (the multisine of ``fjedr excite`` repeats every ``period`` s)
+    played by a DAQ repeats exactly; ``tol`` allows for the rounding of a CSV file.
+    Lags whose difference only looks small because u is smooth are excluded: P must also
+    be a local minimum of the difference, which the lag-1 difference of a smooth signal is
+    not.
+    """
+    u = np.asarray(u, float)
+    N = u.shape[0]
+    uc = u - u.mean(axis=0)
+    ref = float(np.sum(uc * uc)) / N
+    if N < 4 or ref <= 0.0:
+        return None
+    F = np.fft.rfft(uc, 2 * N, axis=0)
+    cross = np.fft.irfft(F * np.conj(F), 2 * N, axis=0)[:N].sum(axis=1)        # sum_t uc[t+P] uc[t]
+    sq = np.cumsum(np.sum(uc * uc, axis=1))
+    P = np.arange(1, N // 2 + 1)
+    head = sq[N - 1 - P]                                                       # sum over t < N - P
+    tail = sq[-1] - sq[P - 1]                                                  # sum over t >= P
+    d = np.maximum(head + tail - 2.0 * cross[P], 0.0) / (N - P)                # mean |u[t+P] - u[t]|^2
+    ok = (d <= tol * tol * ref)
+    ok[1:-1] &= (d[1:-1] <= d[:-2]) & (d[1:-1] <= d[2:])
+    ok[0] = False
+    hit = np.flatnonzero(ok)
+    return int(P[hit[0]]) if hit.size else None
+
+
+def covariance(Jm, r, n_out: int, ny: int, nv: int, period: int | None = None):
+    """Covariance of the estimate: H^-1 S H^-1 (H = J^T J) with S a Newey-West estimate of the
     covariance of the score J^T r over the correlated output residuals.
 
-    The residuals of a quantised or filtered sensor are not white (the rounding error of a slowly
-    moving angle repeats from sample to sample), and s^2 H^-1 then gives intervals that are too
-    narrow; the Bartlett-weighted sum of the score's autocovariances up to
-    :func:`correlation_lags` accounts for that.  The continuity rows enter H only (their
-    residuals are zero at the optimum of the constrained problem).
+    The residuals of a quantised sensor are not white.  The rounding error of a slowly moving
+    angle repeats from sample to sample: the Bartlett-weighted sum of the score's
+    autocovariances up to :func:`correlation_lags` accounts for that.  And the rounding error
+    is a function of the true angle, so when the input is periodic (``period`` samples, see
+    :func:`input_period`) the plant's steady response repeats every period and so do its
+    rounding errors: samples one, two, ... periods apart carry the same error, and a log of
+    three periods holds the quantisation errors of about one.  With ``period`` the scores of
+    the samples at the same phase of the period are summed first (one cluster per phase; the
+    Newey-West sum then runs over the phases, cyclically), so that correlation enters S.
+    The continuity rows enter H only (their residuals are zero at the optimum of the
+    constrained problem).
     """
     H_inv = np.linalg.pinv(Jm.T @ Jm)
     r_out = r[:n_out]
     N = n_out // ny
     g = (Jm[:n_out] * r_out[:, None]).reshape(N, ny, nv).sum(axis=1)          # score per sample (N, nv)
     lags = correlation_lags(r_out.reshape(N, ny))
+    cyclic = period is not None and 2 * period <= N
+    if cyclic:
+        phase = np.zeros((period, nv))
+        np.add.at(phase, np.arange(N) % period, g)                              # score per phase of the period
+        g = phase
+        lags = min(lags, period // 2)
     S = g.T @ g
     for lag in range(1, lags + 1):
-        G = g[lag:].T @ g[:-lag]
+        G = (np.roll(g, lag, axis=0).T @ g) if cyclic else g[lag:].T @ g[:-lag]
         S += (1.0 - lag / (lags + 1.0)) * (G + G.T)
     scale = N / max(1, N - nv / ny)                                              # small-sample correction
     return scale * H_inv @ S @ H_inv

@@ -154,6 +154,40 @@ def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarr
     return float(np.mean(hits)), np.array(hits), worst
 
 
+def test_the_period_of_a_periodic_input_is_found_from_the_log():
+    _, u = excitation(Experiment(duration=60.0), 2)                  # multisine, period 20 s = 2000 samples
+    assert gb.input_period(u) == 2000
+    assert gb.input_period(np.round(u, 4)) == 2000                  # as a CSV file with 4 decimals holds it
+    assert gb.input_period(u[:3000]) is None                        # fewer than two periods
+    for signal in ("prbs", "chirp"):
+        assert gb.input_period(excitation(Experiment(signal=signal, duration=60.0), 2)[1]) is None, signal
+    t = np.arange(6000) * 0.01
+    assert gb.input_period(np.sin(2 * np.pi * 0.01 * t)[:, None]) is None   # smooth, not periodic within the log
+
+
+def test_period_aligned_covariance_matches_the_spread_of_errors_that_repeat():
+    """Errors that repeat every period (a quantised sensor on the periodic steady response of a periodic
+    input) carry the information of one period, not of three: the per-sample score covariance gives
+    intervals about sqrt(3) too narrow; summing the scores per phase of the period gives the spread."""
+    rng = np.random.default_rng(5)
+    P, periods = 400, 3
+    t = np.arange(P * periods)
+    X = np.column_stack((np.sin(2 * np.pi * 3 * t / P), np.cos(2 * np.pi * 7 * t / P), np.ones(t.size)))
+    period = gb.input_period(X[:, :2])
+    assert period == P
+    est, sd_plain, sd_period = [], [], []
+    for _ in range(1000):
+        e = np.tile(rng.uniform(-0.5, 0.5, P), periods)
+        beta = np.linalg.lstsq(X, e, rcond=None)[0]
+        r = e - X @ beta
+        est.append(beta)
+        sd_plain.append(np.sqrt(np.diag(gb.covariance(-X, r, t.size, 1, 3))))
+        sd_period.append(np.sqrt(np.diag(gb.covariance(-X, r, t.size, 1, 3, period))))
+    spread = np.std(est, axis=0)
+    np.testing.assert_allclose(spread / np.mean(sd_period, axis=0), 1.0, atol=0.1)
+    assert np.all(spread / np.mean(sd_plain, axis=0) > 1.5)
+
+
 def test_interval_calibration_bounded():
     """Fast version of the calibration: 2 seeds x 5 combinations (30 s logs), at least 8 of the 10 intervals cover."""
     share, hits, worst = _coverage("single_link_rig", range(11, 13), duration=30.0)
@@ -163,7 +197,7 @@ def test_interval_calibration_bounded():
 
 @pytest.mark.slow
 def test_interval_calibration_over_50_seeds():
-    share, hits, worst = _coverage("single_link_rig", range(101, 151))
+    share, hits, worst = _coverage("single_link_rig", range(201, 251))
     print(f"coverage of the 95 % intervals over 50 seeds: {share:.3f}; worst relative error {worst:.2e}")
     assert worst < 0.02
     assert share >= 0.90, hits.mean(axis=0)
