@@ -19,8 +19,10 @@ values come from the log itself: an equation-error regression of (1')-(2') on
 Savitzky-Golay derivatives of the measured angles (:func:`equation_error_start`); the
 noise levels sigma_c are re-estimated from the residuals of a first fit and the fit is
 repeated.  The covariance of the estimate is the sandwich H^-1 S H^-1 of that final fit
-(H = J^T J, S the Newey-West covariance of the score over the correlated residuals,
-:func:`covariance`); the 95 % intervals are c +- 1.96 sd(c).
+(H = J^T J, S the Newey-West covariance of the score over the correlated residuals, the
+scores summed per phase of the input's period first when the input is periodic, since the
+quantisation errors then repeat every period: :func:`covariance`, :func:`input_period`);
+the 95 % intervals are c +- 1.96 sd(c).
 """
 from __future__ import annotations
 

@@ -142,16 +142,18 @@ def test_a_wrong_model_fits_worse_than_the_identified_one(rig_logs):
     assert np.all(bad < good - 1.0), (good, bad)
 
 
-def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarray, float]:
+def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarray, float, np.ndarray]:
+    """(share of the intervals covering the truth, hits (seeds, k), largest relative error, z-scores (seeds, k))."""
     p = quantised(name)
     st = structure_of(p)
     truth = st.combinations(p)
-    hits, worst = [], 0.0
+    hits, z, worst = [], [], 0.0
     for seed in seeds:
         f = gb.fit(make_log(p, seed=seed, duration=duration), st, p)
         hits.append((f.ci[:, 0] <= truth) & (truth <= f.ci[:, 1]))
+        z.append((f.c - truth) / f.sd)
         worst = max(worst, float(np.max(np.abs(f.c / truth - 1))))
-    return float(np.mean(hits)), np.array(hits), worst
+    return float(np.mean(hits)), np.array(hits), worst, np.array(z)
 
 
 def test_the_period_of_a_periodic_input_is_found_from_the_log():
@@ -190,15 +192,18 @@ def test_period_aligned_covariance_matches_the_spread_of_errors_that_repeat():
 
 def test_interval_calibration_bounded():
     """Fast version of the calibration: 2 seeds x 5 combinations (30 s logs), at least 8 of the 10 intervals cover."""
-    share, hits, worst = _coverage("single_link_rig", range(11, 13), duration=30.0)
+    share, hits, worst, _ = _coverage("single_link_rig", range(11, 13), duration=30.0)
     assert worst < 0.02
     assert hits.sum() >= 8, hits
 
 
 @pytest.mark.slow
 def test_interval_calibration_over_50_seeds():
-    share, hits, worst = _coverage("single_link_rig", range(201, 251))
-    print(f"coverage of the 95 % intervals over 50 seeds: {share:.3f}; worst relative error {worst:.2e}")
+    """Seeds 201-250 were not looked at while the covariance was developed (on seeds 101-112)."""
+    share, hits, worst, z = _coverage("single_link_rig", range(201, 251))
+    print(f"coverage of the 95 % intervals over 50 seeds: {share:.3f}; per combination {np.round(hits.mean(axis=0), 2)}; "
+          f"z-scores: mean {np.round(z.mean(axis=0), 2)}, sd {np.round(z.std(axis=0, ddof=1), 2)}; "
+          f"worst relative error {worst:.2e}")
     assert worst < 0.02
     assert share >= 0.90, hits.mean(axis=0)
 
