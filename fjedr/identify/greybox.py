@@ -67,7 +67,8 @@ class Fit:
     (k, 2) the 95 % intervals, ``corr`` their correlation matrix, ``sigma`` the noise level
     per output channel (rad), ``start`` the start values, ``cost``, ``nfev``, ``njev`` of
     the final solve, ``X0`` the initial state of every segment, ``segment_rows`` the sample
-    count of a segment.
+    count of a segment, ``period`` the input's period in samples that the covariance allowed
+    for (None: the input is not periodic, :func:`input_period`).
     """
 
     structure: Structure
@@ -85,6 +86,7 @@ class Fit:
     nfev: int
     njev: int
     status: str
+    period: int | None = None
 
     def as_dict(self) -> dict:
         return {name: {"value": float(v), "sd": float(s), "ci95": [float(a), float(b)], "unit": unit,
@@ -308,7 +310,8 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
     at_bound = np.abs(v[:k]) > BOUND * (1 - 1e-6)
     status = res.message + (f"; at the bound (factor 100 from the start): "
                             f"{', '.join(np.array(st.names)[at_bound])}" if at_bound.any() else "")
-    return Fit(st, c, sd, ci, corr, prob.sigma, c0, src, X0, L, m, float(res.cost), total_nfev, total_njev, status)
+    return Fit(st, c, sd, ci, corr, prob.sigma, c0, src, X0, L, m, float(res.cost), total_nfev, total_njev, status,
+               period)
 
 
 def correlation_lags(e, most: int = 200) -> int:

@@ -109,7 +109,8 @@ def run_identify(log_path, kind: str, nominal: PlantParams, fixed: dict | None =
         "correlation": f.corr.tolist(), "sigma": f.sigma.tolist(), "fixed_by_convention": list(FIXED),
         "fixed": fx, "not_identifiable": unid, "notes": notes,
         "solver": {"status": f.status, "nfev": f.nfev, "njev": f.njev, "seconds": seconds,
-                   "segment_s": f.segment_rows * full.ts, "segments": int(f.X0.shape[0]), "substeps": f.substeps},
+                   "segment_s": f.segment_rows * full.ts, "segments": int(f.X0.shape[0]), "substeps": f.substeps,
+                   "input_period_s": None if f.period is None else f.period * full.ts},
         "validation": {"source": val_src, "samples": int(val_log.u.shape[0]), "fit_percent": fitp.tolist(),
                        "x0": x0.tolist(), "residuals": corr, "time": val_log.time, "y": val_log.y, "yhat": Yhat},
         "plant": {"joint." + k: list(getattr(plant.joint, k)) for k in ("K", "J", "B", "Km", "Kb", "Ra", "La")}

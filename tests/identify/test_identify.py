@@ -119,6 +119,7 @@ def test_quantised_log_within_2_percent_intervals_cover_and_validation_fits(rig_
     st = structure_of(p)
     truth = st.combinations(p)
     f = gb.fit(log, st, p)
+    assert f.period == 2000                          # the multisine repeats every 20 s: the covariance allows for it
     assert np.all(np.abs(f.c / truth - 1) < 0.02), f.c / truth - 1
     assert np.all(f.sd > 0) and np.all(f.sd < 0.01 * truth)
     # the 12-bit quantum: uniform rounding error of standard deviation q / sqrt(12)
