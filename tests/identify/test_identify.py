@@ -212,7 +212,9 @@ def test_interval_calibration_over_50_seeds():
 @pytest.mark.slow
 @pytest.mark.xfail(reason="measured: on a 60 s 12-bit two-link log the solver stops at max_nfev (400 residual "
                    "evaluations) with d/K[1] 5.9 %, b/K[1] 3.3 %, K Ra/Km[2] 2.5 % off the truth (validation fit "
-                   "99.7-99.9 % all the same); the 2 % target is not met yet", strict=False)
+                   "99.7-99.9 % all the same); started at the true combinations it moves away from them just as far "
+                   "(d/K[1] -6.6 %, J Ra/Km[2] +3.9 %, b/K[1] +3.7 %, z-scores 3-8) and stops at max_nfev again, so "
+                   "start values are not the cause; the 2 % target is not met yet", strict=False)
 def test_planar_2link_within_2_percent_and_validates():
     p = quantised("two_link_planar")
     st = structure_of(p)
