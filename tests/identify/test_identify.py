@@ -119,6 +119,7 @@ def test_quantised_log_within_2_percent_intervals_cover_and_validation_fits(rig_
     st = structure_of(p)
     truth = st.combinations(p)
     f = gb.fit(log, st, p)
+    assert f.period == 2000                          # the multisine repeats every 20 s: the covariance allows for it
     assert np.all(np.abs(f.c / truth - 1) < 0.02), f.c / truth - 1
     assert np.all(f.sd > 0) and np.all(f.sd < 0.01 * truth)
     # the 12-bit quantum: uniform rounding error of standard deviation q / sqrt(12)
@@ -142,29 +143,68 @@ def test_a_wrong_model_fits_worse_than_the_identified_one(rig_logs):
     assert np.all(bad < good - 1.0), (good, bad)
 
 
-def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarray, float]:
+def _coverage(name: str, seeds, duration: float = 60.0) -> tuple[float, np.ndarray, float, np.ndarray]:
+    """(share of the intervals covering the truth, hits (seeds, k), largest relative error, z-scores (seeds, k))."""
     p = quantised(name)
     st = structure_of(p)
     truth = st.combinations(p)
-    hits, worst = [], 0.0
+    hits, z, worst = [], [], 0.0
     for seed in seeds:
         f = gb.fit(make_log(p, seed=seed, duration=duration), st, p)
         hits.append((f.ci[:, 0] <= truth) & (truth <= f.ci[:, 1]))
+        z.append((f.c - truth) / f.sd)
         worst = max(worst, float(np.max(np.abs(f.c / truth - 1))))
-    return float(np.mean(hits)), np.array(hits), worst
+    return float(np.mean(hits)), np.array(hits), worst, np.array(z)
+
+
+def test_the_period_of_a_periodic_input_is_found_from_the_log():
+    _, u = excitation(Experiment(duration=60.0), 2)                  # multisine, period 20 s = 2000 samples
+    assert gb.input_period(u) == 2000
+    assert gb.input_period(np.round(u, 4)) == 2000                  # as a CSV file with 4 decimals holds it
+    assert gb.input_period(u[:3000]) is None                        # fewer than two periods
+    for signal in ("prbs", "chirp"):
+        assert gb.input_period(excitation(Experiment(signal=signal, duration=60.0), 2)[1]) is None, signal
+    t = np.arange(6000) * 0.01
+    assert gb.input_period(np.sin(2 * np.pi * 0.01 * t)[:, None]) is None   # smooth, not periodic within the log
+
+
+def test_period_aligned_covariance_matches_the_spread_of_errors_that_repeat():
+    """Errors that repeat every period (a quantised sensor on the periodic steady response of a periodic
+    input) carry the information of one period, not of three: the per-sample score covariance gives
+    intervals about sqrt(3) too narrow; summing the scores per phase of the period gives the spread."""
+    rng = np.random.default_rng(5)
+    P, periods = 400, 3
+    t = np.arange(P * periods)
+    X = np.column_stack((np.sin(2 * np.pi * 3 * t / P), np.cos(2 * np.pi * 7 * t / P), np.ones(t.size)))
+    period = gb.input_period(X[:, :2])
+    assert period == P
+    est, sd_plain, sd_period = [], [], []
+    for _ in range(1000):
+        e = np.tile(rng.uniform(-0.5, 0.5, P), periods)
+        beta = np.linalg.lstsq(X, e, rcond=None)[0]
+        r = e - X @ beta
+        est.append(beta)
+        sd_plain.append(np.sqrt(np.diag(gb.covariance(-X, r, t.size, 1, 3))))
+        sd_period.append(np.sqrt(np.diag(gb.covariance(-X, r, t.size, 1, 3, period))))
+    spread = np.std(est, axis=0)
+    np.testing.assert_allclose(spread / np.mean(sd_period, axis=0), 1.0, atol=0.1)
+    assert np.all(spread / np.mean(sd_plain, axis=0) > 1.5)
 
 
 def test_interval_calibration_bounded():
     """Fast version of the calibration: 2 seeds x 5 combinations (30 s logs), at least 8 of the 10 intervals cover."""
-    share, hits, worst = _coverage("single_link_rig", range(11, 13), duration=30.0)
+    share, hits, worst, _ = _coverage("single_link_rig", range(11, 13), duration=30.0)
     assert worst < 0.02
     assert hits.sum() >= 8, hits
 
 
 @pytest.mark.slow
 def test_interval_calibration_over_50_seeds():
-    share, hits, worst = _coverage("single_link_rig", range(101, 151))
-    print(f"coverage of the 95 % intervals over 50 seeds: {share:.3f}; worst relative error {worst:.2e}")
+    """Seeds 201-250 were not looked at while the covariance was developed (on seeds 101-112)."""
+    share, hits, worst, z = _coverage("single_link_rig", range(201, 251))
+    print(f"coverage of the 95 % intervals over 50 seeds: {share:.3f}; per combination {np.round(hits.mean(axis=0), 2)}; "
+          f"z-scores: mean {np.round(z.mean(axis=0), 2)}, sd {np.round(z.std(axis=0, ddof=1), 2)}; "
+          f"worst relative error {worst:.2e}")
     assert worst < 0.02
     assert share >= 0.90, hits.mean(axis=0)
 
@@ -172,7 +212,9 @@ def test_interval_calibration_over_50_seeds():
 @pytest.mark.slow
 @pytest.mark.xfail(reason="measured: on a 60 s 12-bit two-link log the solver stops at max_nfev (400 residual "
                    "evaluations) with d/K[1] 5.9 %, b/K[1] 3.3 %, K Ra/Km[2] 2.5 % off the truth (validation fit "
-                   "99.7-99.9 % all the same); the 2 % target is not met yet", strict=False)
+                   "99.7-99.9 % all the same); started at the true combinations it moves away from them just as far "
+                   "(d/K[1] -6.6 %, J Ra/Km[2] +3.9 %, b/K[1] +3.7 %, z-scores 3-8) and stops at max_nfev again, so "
+                   "start values are not the cause; the 2 % target is not met yet", strict=False)
 def test_planar_2link_within_2_percent_and_validates():
     p = quantised("two_link_planar")
     st = structure_of(p)
