@@ -51,19 +51,44 @@ def atomic_group() -> Iterator[list]:
 
 
 def _hold_signals():
+    """Hold SIGINT and SIGTERM back: record them instead of acting (main thread only; else None).
+
+    A Python-level handler, not a thread signal mask: a process-directed signal is delivered to any
+    thread that does not block it (a host with threads, a dask client, a test worker), and Python
+    then raises KeyboardInterrupt in the main thread at once, whatever the main thread's mask.
+    """
     import signal
     import threading
 
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread():
         return None
-    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    caught: list[int] = []
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if handler is None:              # installed outside Python: cannot be put back, left alone
+            continue
+        previous[sig] = handler
+        signal.signal(sig, lambda signum, frame: caught.append(signum))
+    return previous, caught
 
 
 def _release_signals(held) -> None:
+    """Restore the handlers; a signal that arrived meanwhile is acted on now, as it would have been."""
+    import os
     import signal
 
-    if held is not None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    if held is None:
+        return
+    previous, caught = held
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    for sig in dict.fromkeys(caught):
+        handler = previous[sig]
+        if callable(handler):
+            handler(sig, None)           # e.g. signal.default_int_handler: KeyboardInterrupt here
+        elif handler == signal.SIG_DFL:
+            os.kill(os.getpid(), sig)    # the default action (SIGTERM: the process ends)
 
 
 @contextlib.contextmanager
