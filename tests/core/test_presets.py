@@ -124,12 +124,17 @@ def test_paper_preset_on_the_rig_is_reported_as_it_is():
 # --------------------------------------------------------------------------- time-varying disturbances
 OBSERVER_PRESETS = ("single_link_rig", "quanser_rotflex")
 """Shipped presets with the eta observer (docs/derivation.md section 9): the ones the compare-study claims are made for."""
+OBSERVER_BELOW_TARGET = ("arm3",)
+"""Shipped presets with the eta observer that miss the compare target (docs/robustness.md): no claim, their shares
+are recorded in :data:`COMPARE_MEASURED`."""
 COMPARE_MEASURED = {
     "two_link_planar": {(0, 1): 0.603, (1, 1): 0.587, (0, 2): 0.603, (1, 2): 0.595},
     "tuning/two_link_planar.observer": {(0, 1): 0.785, (1, 1): 0.760, (0, 2): 0.744, (1, 2): 0.719},
+    "arm3": {(0, 1): 54 / 61, (1, 1): 53 / 61, (0, 2): 54 / 61, (1, 2): 53 / 61},
 }
 """(delay, seed) -> share within the bounds of presets below :data:`COMPARE_PASS` (docs/robustness.md): the shipped
-two_link_planar preset and the observer variant that is not shipped (models/tuning/two_link_planar.observer.fat.toml)."""
+two_link_planar preset, the observer variant that is not shipped (models/tuning/two_link_planar.observer.fat.toml),
+and the shipped arm3 preset (eta observer, 61 rigs)."""
 COMPARE_PASS = 0.95
 """Share of a compare study's samples the model-free preset must keep within the bounds, at delay 0 and 1."""
 
@@ -138,7 +143,8 @@ def test_observer_presets_are_the_ones_with_tau_eta():
     from fjedr.core.params import load_toml
 
     have = {m for m in TUNED if float(load_toml(MODELS_DIR / f"{m}.fat.toml").get("tau_eta", 0.0)) > 0}
-    assert have == set(OBSERVER_PRESETS)
+    assert have == set(OBSERVER_PRESETS) | set(OBSERVER_BELOW_TARGET)
+    assert set(OBSERVER_BELOW_TARGET) <= set(COMPARE_MEASURED)
 
 
 @pytest.mark.parametrize("delay", DELAYS)
