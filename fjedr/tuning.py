@@ -47,24 +47,22 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .core.basis import basis_at
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
-from .core.params import ParamError, PlantParams, perturb_plant
-from .analysis.foreign import linear_check_foreign
-from .core.controller import FatController
-from .core.fat_params import FatParams, load_controller
-from .core.params import from_mapping
-from .core.plant import Plant
+from .core.controller import fat_controller
+from .core.fat_params import FatParams
+from .core.params import ParamError, PlantParams, from_mapping, perturb_plant
 from .core.reference import ReferenceParams, make_reference
 from .core.rigid import make_rigid
 from .sim.loop import simulate
-from .analysis import analyze, sampled_loop
+from .analysis import analyze
+from .analysis.foreign import linear_check_foreign
+from .analysis.rest import loop_decay
 
 __all__ = [
     "RMS", "MAX", "SAT", "WEIGHT_BOUND", "FAIL_COST", "DEFAULT_KEYS",
     "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
-    "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "loop_decay", "rest_loop", "disturbance_gain", "margin_penalty",
-    "linear_check", "format_preset", "tune", "tuned_controller", "format_summary", "worst_summary",
+    "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "margin_penalty",
+    "linear_check", "format_preset", "tune", "format_summary", "worst_summary",
 ]
 
 RMS, MAX, SAT = BOUNDS["rms_error"], BOUNDS["max_abs_error"], BOUNDS["saturation_fraction_after_2s"]
@@ -134,18 +132,11 @@ def meets_bounds(summary: dict | None, relax: float = 1.0) -> bool:
     return bool(summary) and not violations(summary, relax)
 
 
-def tuned_controller(table: dict, plant: PlantParams, ts: float):
-    """The FAT controller of a preset table on ``plant`` at ``ts`` (ParamError if the gains are rejected)."""
-    data = {k: v for k, v in table.items() if k != "controller"}
-    p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
-    return FatController(p, plant.n, ts)
-
-
 def run_case(table: dict, case: Case, ts: float = 0.01, stop_time: float = 20.0) -> tuple[float, dict | None]:
     """Run one case; returns (cost, summary).  Rejected gains or a numeric blow-up cost FAIL_COST."""
 
     try:
-        ctrl = tuned_controller(table, case.plant, ts)
+        ctrl = fat_controller(table, case.plant, ts)
     except ParamError:
         return FAIL_COST, None
     try:
@@ -367,11 +358,11 @@ def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: f
 
     if hasattr(plant, "simulate"):  # a plant FMU: the black-box sampled analysis of fjedr.analysis.foreign
 
-        return linear_check_foreign(plant, tuned_controller(table, plant, ts), ts, stop_time, points)
+        return linear_check_foreign(plant, fat_controller(table, plant, ts), ts, stop_time, points)
 
     out = {}
     for weights in ("frozen", "adaptive"):
-        a = analyze(plant, tuned_controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
+        a = analyze(plant, fat_controller(table, plant, ts), stop_time=stop_time, ts=ts, points=points,
                     weights=weights, bode_points=0)
         w = a["worst"]
         out[weights] = {"spectral_radius": float(w["spectral_radius"]),
@@ -382,115 +373,6 @@ def linear_check(plant: PlantParams, table: dict, ts: float = 0.01, stop_time: f
 
 
 # --------------------------------------------------------------------------- linear margin
-def _rest_thetas(table: dict, n: int) -> list[np.ndarray]:
-    """Link angles to linearise at: the extremes and the middle of the table's sinusoid reference."""
-
-    ref = from_mapping(ReferenceParams, table.get("reference", {}), prefix="reference.", n=n)
-    if ref.kind == "sinusoid":
-        c, a = np.asarray(ref.offset, float), np.asarray(ref.amplitude, float)
-        return [c - a, c, c + a]
-    if ref.kind == "quintic":
-        return [np.asarray(ref.q0, float), np.asarray(ref.q1, float)]
-    return [np.zeros(n)]
-
-
-def rest_loop(plant: PlantParams, table: dict, theta, ts: float = 0.01, delay: int = 0,
-              weights: str = "adaptive") -> dict:
-    """The sampled loop of ``table`` on ``plant`` linearised at rest at the link angle ``theta``.
-
-    The plant is linearised at its equilibrium (:meth:`fjedr.core.plant.Plant.equilibrium`),
-    the controller's step map with a constant reference there, after two samples
-    (:func:`fjedr.analysis.sampled_loop`; ``weights = "adaptive"``: the weights as states,
-    decoupled weight modes removed; ``"frozen"``: held).  Returns its dict (M, Phi,
-    Gamma, ...).  Gains the controller refuses raise ParamError.
-    """
-    n = plant.n
-    P = Plant(plant)
-    th = np.broadcast_to(np.asarray(theta, float), (n,)).copy()
-    x0, u0 = P.equilibrium(th)
-    m = 5 * n
-    Ap = np.empty((m, m))
-    for j in range(m):
-        h = 1e-6 * max(1.0, abs(x0[j]))
-        d = np.zeros(m)
-        d[j] = h
-        Ap[:, j] = (P.rhs(x0 + d, u0) - P.rhs(x0 - d, u0)) / (2 * h)
-    Bp = np.zeros((m, n))
-    Bp[4 * n:, :] = np.diag(1.0 / P.La)
-    Cy = np.zeros((2 * n, m))
-    Cy[np.arange(n), np.arange(n)] = 1.0
-    Cy[n + np.arange(n), 2 * n + np.arange(n)] = 1.0
-    t = dict(table)
-    t["reference"] = {"kind": "sinusoid", "offset": th.tolist(), "amplitude": 0.0}
-    ctrl = tuned_controller(t, plant, ts)
-    thm = x0[2 * n:3 * n]
-    for _ in range(2):
-        ctrl.step(0.0, th, thm)
-    rec = {"t": 0.0, "state": ctrl.get_state(), "theta": th, "theta_m": thm, "dtheta": None}
-    g = ctrl.gains
-    z = basis_at(0.0, g.kw, g.phase)
-    return sampled_loop(ctrl, rec, Ap, Bp, Cy, ts, weights=weights, z=z, delay=delay)
-
-
-def disturbance_gain(plant: PlantParams, table: dict, frequencies, ts: float = 0.01, thetas=None,
-                     delay: int = 0) -> np.ndarray:
-    """|theta_j / phi| (rad/V) of the sampled loop at rest for a voltage disturbance phi(t) of eq. (3) at ``frequencies``.
-
-    phi is the same on every joint, as in the plant (:class:`fjedr.core.params.DisturbanceParams`),
-    and adds to the held command over each sample (the ZOH input Gamma of :func:`rest_loop`,
-    weights frozen: the learning is far slower than 0.3-3 Hz).  Returns the largest gain
-    over the angles ``thetas`` (default: those of :func:`loop_decay`), shape (len(frequencies), n).
-    A sinusoid of amplitude A then gives a link error of about A |theta_j/phi| at that frequency
-    (rms A |theta_j/phi| / sqrt 2) in the linear loop, on top of the tracking error.
-    """
-    n = plant.n
-    worst = np.zeros((len(frequencies), n))
-    for th in (thetas if thetas is not None else _rest_thetas(table, n)):
-        L = rest_loop(plant, table, th, ts, delay, weights="frozen")
-        M, Gam = L["M"], L["Gamma"]
-        B = np.zeros(M.shape[0], complex)
-        B[:Gam.shape[0]] = Gam @ np.ones(n)
-        for i, f in enumerate(frequencies):
-            zf = np.exp(2j * math.pi * float(f) * ts)
-            worst[i] = np.maximum(worst[i], np.abs(np.linalg.solve(zf * np.eye(M.shape[0]) - M, B)[:n]))
-    return worst
-
-
-def loop_decay(plant: PlantParams, table: dict, ts: float = 0.01, thetas=None, fast: float = 2.0,
-               delay: int = 0) -> float:
-    """Worst decay rate (1/s) of the sampled loop linearised at rest, with the weight dynamics.
-
-    At each link angle of ``thetas`` (default :func:`_rest_thetas`) the plant is
-    linearised at its equilibrium (:meth:`fjedr.core.plant.Plant.equilibrium`) and
-    discretised with a zero-order hold; the controller's own step map is
-    linearised with the weights as states and a constant reference there
-    (:func:`fjedr.analysis.sampled_loop`, decoupled weight modes removed).  The
-    result is the smallest -Re(s), s = ln(lambda)/Ts, over the modes with
-    |s| >= ``fast`` (the learning modes along z(t) are slower and are counted
-    only if they grow faster than 1e-3 1/s).  Negative: unstable.  This is the margin the search
-    keeps: the feedback through the quantised angles excites the poorly damped
-    motor-on-spring mode, and a preset at an edge of stability fails on
-    perturbed plants.  ``delay = 1``: the loop with one sample of command delay
-    (:func:`fjedr.analysis.sampled_loop`).
-    """
-
-    worst = math.inf
-    for th in (thetas if thetas is not None else _rest_thetas(table, plant.n)):
-        try:
-            M = rest_loop(plant, table, th, ts, delay, weights="adaptive")["M"]
-        except ParamError:
-            return -math.inf
-        ev = np.linalg.eigvals(M)
-        ev = ev[np.abs(ev) > 1e-9]
-        s = np.log(ev.astype(complex)) / ts
-        big = s[np.abs(s) >= fast]
-        d = -float(big.real.max()) if big.size else math.inf
-        grow = float(s.real.max())
-        # modes on the unit circle to rounding (sigma = 0 learning directions) are not growth
-        worst = min(worst, d, -grow if grow > 1e-3 else math.inf)
-    return worst
-
-
 def margin_penalty(decay: float, min_decay: float) -> float:
     """2 max(0, 1 - decay/min_decay): a loop with no decay margin costs as much as two bounds at their limit."""
     if not min_decay > 0:

@@ -129,9 +129,9 @@ TWO_LINK_PRESETS = {"shipped": "two_link_planar", "observer": "tuning/two_link_p
 
 @functools.lru_cache(maxsize=None)
 def _two_link_disturbance_gain() -> dict:
-    """``fjedr.tuning.disturbance_gain`` at 0.3, 1, 2.2, 3 Hz and ``loop_decay`` at delay 0 / 1, nominal two-link arm."""
+    """``fjedr.analysis.rest.disturbance_gain`` at 0.3, 1, 2.2, 3 Hz and ``loop_decay`` at delay 0 / 1, nominal two-link arm."""
     from fjedr.core.params import MODELS_DIR, load_plant, load_toml
-    from fjedr.tuning import disturbance_gain, loop_decay
+    from fjedr.analysis.rest import disturbance_gain, loop_decay
 
     plant = load_plant("two_link_planar")
     out = {}

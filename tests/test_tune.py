@@ -195,7 +195,7 @@ def test_disturbance_gain_is_the_sampled_loops_response_and_predicts_a_run():
     from fjedr.core.fat_params import load_controller
     from fjedr.core.params import MODELS_DIR
     from fjedr.sim.loop import simulate
-    from fjedr.tuning import disturbance_gain
+    from fjedr.analysis.rest import disturbance_gain
 
     plant = load_plant("single_link_rig")
     table = dict(load_toml(MODELS_DIR / "single_link_rig.fat.toml"))

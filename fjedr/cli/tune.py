@@ -10,10 +10,11 @@ from pathlib import Path
 from ..campaign.study_file import load_study
 from ..campaign.tuning import ENGINES, tune_study
 from ..core.argtypes import flag_errors
+from ..core.controller import fat_controller
 from ..core.params import MODELS_DIR, ParamError, PlantParams, load_plant, load_toml
 from ..core.presets import controller_file
 from ..fmi.foreign import ForeignPlant, tune_cases
-from ..tuning import (DEFAULT_KEYS, compare_lines, format_preset, format_summary, parse_delays, tune, tuned_controller,
+from ..tuning import (DEFAULT_KEYS, compare_lines, format_preset, format_summary, parse_delays, tune,
                       worst_summary)
 from .options import add_plant_fmu_arguments
 
@@ -107,7 +108,7 @@ def cmd_tune(args) -> int:
         with flag_errors(TUNE_FLAGS):
             cases = tune_cases(plant, args.robust, args.seed, args.rel)
         out_path = _out_path(args, plant.name)
-    tuned_controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
+    fat_controller(start, plant, args.ts)  # a bad start preset fails here, with its own message
     with flag_errors(TUNE_FLAGS):
         out = tune(plant, start, cases=cases, robust=args.robust, max_evals=args.max_evals, seed=args.seed,
                    keys=keys, rel=args.rel, disturbance=args.disturbance, ts=args.ts, stop_time=args.stop_time,
@@ -199,7 +200,7 @@ def _plant_header(out: dict, plant: PlantParams, command: str, start_spec: str) 
          "    rms(e)/(0.02 r) + max|e|/(0.05 r) + 10 max(0, sat/(0.05 r) - 1)   (r = 1 nominal, 2 otherwise)",
          "plus a tenth of the mean; errors over 10-20 s of a 20 s run from theta(0) = 0;"
          + (f" plus 2 max(0, 1 - d/{out['margin']['min_decay']:g}) with d the worst decay rate (1/s) of the"
-            f" sampled loop linearised at rest (fjedr.tuning.loop_decay) over the nominal plant and"
+            f" sampled loop linearised at rest (fjedr.analysis.rest.loop_decay) over the nominal plant and"
             f" {out['margin']['plants'] - 1} perturbed plants (seeds {out['margin']['seeds']}), at the loop delays"
             f" of the cases;"
             if out["margin"] else ""),

@@ -16,11 +16,11 @@ from .basis import basis_at
 from .differentiator import filtered_derivative
 from .fat_laws import (estimates, eta_observer, fictitious_control, motor_lead, regressor_signals, unpack_weights,
                        voltage_control, weight_rates)
-from .fat_params import FatGains, FatParams
+from .fat_params import FatGains, FatParams, load_controller
 from .params import joint_vector
 from .reference import make_reference
 
-__all__ = ["FatController", "OBSERVER_KEYS"]
+__all__ = ["FatController", "OBSERVER_KEYS", "fat_controller"]
 
 
 # --------------------------------------------------------------------------- controller
@@ -286,3 +286,10 @@ def _frobenius(a: np.ndarray) -> np.float64:
     """np.linalg.norm(a) (sqrt of the dot product of the flattened array), without its generic dispatch."""
     a = a.ravel()
     return np.float64(math.sqrt(a.dot(a)))
+
+
+def fat_controller(table: dict, plant, ts: float) -> FatController:
+    """The FAT controller of a preset table on ``plant`` (PlantParams) at ``ts`` (ParamError if the gains are rejected)."""
+    data = {k: v for k, v in table.items() if k != "controller"}
+    p = load_controller(data, plant.n, r=plant.joint.r, u_max=plant.joint.u_max)
+    return FatController(p, plant.n, ts)

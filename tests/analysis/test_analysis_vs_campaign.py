@@ -11,7 +11,7 @@ import pytest
 
 from fjedr.core.params import MODELS_DIR, load_toml
 from fjedr.campaign.study_file import load_study
-from fjedr.tuning import loop_decay
+from fjedr.analysis.rest import loop_decay
 from fjedr.campaign.tuning import run_ratios, training_set
 
 MARGIN = 0.3

@@ -11,7 +11,7 @@ from fjedr.core.fat_laws import eta_observer, motor_lead
 from fjedr.core.fat_params import load_controller
 from fjedr.core.params import MODELS_DIR, ParamError, load_plant, load_toml, perturb_plant
 from fjedr.sim.loop import simulate
-from fjedr.tuning import loop_decay
+from fjedr.analysis.rest import loop_decay
 
 RIG = load_plant("single_link_rig")
 OBSERVER = {"tau_eta": 0.027, "Tm_hat": 0.064, "tau_lead": 0.0065, "alpha": 21.0, "K_D": 0.21, "Lambda": 8.0,

@@ -212,7 +212,7 @@ def test_the_two_link_observer_variant_loses_the_acceptance_sample_where_its_sam
     its loop linearised at rest is clearly unstable there (decay < -1.5 1/s; at delay 0, where those runs pass, it
     is -0.4 to -0.8 1/s), the shipped preset's is stable."""
     from fjedr.core.params import perturb_plant
-    from fjedr.tuning import loop_decay
+    from fjedr.analysis.rest import loop_decay
 
     nominal = load_plant("two_link_planar")
     variant, shipped = (load_toml_preset(m) for m in ("tuning/two_link_planar.observer", "two_link_planar"))
