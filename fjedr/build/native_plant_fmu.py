@@ -92,6 +92,33 @@ def _build_plan(model: str, ts: float):
         np.asarray(Y_err, float)
 
 
+def _check_ports(inputs: list, outputs: list, parameters: list, n: int, kind: str) -> None:
+    """The plant FMU's inputs, outputs and parameters are the ones fmi2_plant.c maps (ValueError naming what changed)."""
+    if inputs != ["u"] * n + ["phi"] * n:
+        raise ValueError(f"inputs of the plant FMU changed ({inputs}); fmi2_plant.c expects u[1..n], phi[1..n]")
+    expected_out = [b for b in _OUT_BLOCKS for _ in range(n)] + ["energy", "sample"]
+    if outputs != expected_out:
+        raise ValueError(f"outputs of the plant FMU changed ({outputs}); fmi2_plant.c expects {expected_out}")
+    known = set(_REAL_PARAMS) | set(_INT_PARAMS) | {"Ts"} | {f"x0.{b}" for b in _X0} | \
+        ({"rigid.urdf"} if kind == "urdf" else set())
+    unknown = [b for b in parameters if b not in known]
+    if unknown:
+        raise ValueError(f"parameters {unknown} of the plant FMU are not mapped by the native plant FMU")
+
+
+def _urdf_fill(model: str, n: int) -> list[str]:
+    """C lines that fill plant_params with the chain tables of the model's URDF (Pinocchio's model of it)."""
+    tables, fill = chain_tables(load_plant(model), n), ["    int i, k;"]
+    for field, values, width in (("urdf_R", tables.R, 9), ("urdf_p", tables.p, 3), ("urdf_axis", tables.axis, 3),
+                                 ("urdf_com", tables.com, 3), ("urdf_I", tables.inertia, 9)):
+        fill += [f"    {{ {_c_array('T', values).removeprefix('static ')}",
+                 f"      for (i = 0; i < {n}; ++i) for (k = 0; k < {width}; ++k) "
+                 f"p->{field}[i][k] = T[i * {width} + k]; }}"]
+    fill += [f"    {{ {_c_array('T', tables.mass).removeprefix('static ')}",
+             f"      for (i = 0; i < {n}; ++i) p->urdf_mass[i] = T[i]; }}", "    (void)k;"]
+    return fill
+
+
 def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str, ts: float) -> str:
     """``fjp_vars.h``: variable table, storage, parameter mapping and the default plan, from a modelDescription."""
     rows, rpar, ipar, strs, strings = [], {}, {}, {}, []
@@ -125,16 +152,7 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
             {"rpar": rpar, "ipar": ipar, "str": strs}[store].setdefault(base, []).append((idx, i))
         start = 0.0 if typ.tag == "String" else float(typ.get("start", "0"))
         rows.append(f"    {{{c_str(name)}, {kind_c}, {cls}, {idx}, {c_num(start)}}},")
-    if inputs != ["u"] * n + ["phi"] * n:
-        raise ValueError(f"inputs of the plant FMU changed ({inputs}); fmi2_plant.c expects u[1..n], phi[1..n]")
-    expected_out = [b for b in _OUT_BLOCKS for _ in range(n)] + ["energy", "sample"]
-    if outputs != expected_out:
-        raise ValueError(f"outputs of the plant FMU changed ({outputs}); fmi2_plant.c expects {expected_out}")
-    known = set(_REAL_PARAMS) | set(_INT_PARAMS) | {"Ts"} | {f"x0.{b}" for b in _X0} | \
-        ({"rigid.urdf"} if kind == "urdf" else set())
-    unknown = [b for b in list(rpar) + list(ipar) + list(strs) if b not in known]
-    if unknown:
-        raise ValueError(f"parameters {unknown} of the plant FMU are not mapped by the native plant FMU")
+    _check_ports(inputs, outputs, list(rpar) + list(ipar) + list(strs), n, kind)
     fill = []
     for base, field in _REAL_PARAMS.items():
         for j, (idx, _) in enumerate(rpar.get(base, [])):
@@ -143,15 +161,7 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
         for idx, _ in ipar.get(base, []):
             fill.append(f"    p->{field} = ipar[{idx}];")
     if kind == "urdf":  # the tables of Pinocchio's model of the file, compiled in
-        tables, fill_tables = chain_tables(load_plant(model), n), ["    int i, k;"]
-        for field, values, width in (("urdf_R", tables.R, 9), ("urdf_p", tables.p, 3), ("urdf_axis", tables.axis, 3),
-                                     ("urdf_com", tables.com, 3), ("urdf_I", tables.inertia, 9)):
-            fill_tables += [f"    {{ {_c_array('T', values).removeprefix('static ')}",
-                            f"      for (i = 0; i < {n}; ++i) for (k = 0; k < {width}; ++k) "
-                            f"p->{field}[i][k] = T[i * {width} + k]; }}"]
-        fill_tables += [f"    {{ {_c_array('T', tables.mass).removeprefix('static ')}",
-                        f"      for (i = 0; i < {n}; ++i) p->urdf_mass[i] = T[i]; }}", "    (void)k;"]
-        fill = fill_tables + fill
+        fill = _urdf_fill(model, n) + fill
     x0 = [f"    x[{b * n + j}] = rpar[{rpar[f'x0.{name}'][j][0]}];" for b, name in enumerate(_X0) for j in range(n)]
     x0_names = ", ".join(c_str(f"x0.{name}[{j + 1}]") for name in _X0 for j in range(n))
     plan_par = [(idx, vr) for base in rpar if base.startswith(("rigid.", "joint.")) for idx, vr in rpar[base]]
