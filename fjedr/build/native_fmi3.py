@@ -97,10 +97,9 @@ def stubs_header() -> str:
     return "\n".join(out) + "\n"
 
 
-def fmi3_description(root2: ET.Element, name: str, token: str) -> tuple[bytes, list[tuple[str, str, int, int]]]:
-    """FMI 3.0 modelDescription.xml from an FMI 2.0 root, and the variable table (name, type, first vr, count)."""
+def _variable_groups(svs: list) -> tuple[list[dict], dict]:
+    """FMI 2.0 scalars grouped into FMI 3.0 variables (``x[1]``, ``x[2]`` ... one array ``x``), and FMI 2.0 vr -> group."""
     groups: list[dict] = []
-    svs = list(root2.find("ModelVariables"))
     for sv in svs:
         m = NAME_GROUP.match(sv.get("name"))
         base, idx = m.group("base"), m.group("idx")
@@ -108,10 +107,14 @@ def fmi3_description(root2: ET.Element, name: str, token: str) -> tuple[bytes, l
             groups[-1]["svs"].append(sv)
         else:
             groups.append({"base": base, "array": idx is not None, "svs": [sv]})
-    vr_of = {}
-    for g, grp in enumerate(groups):
-        for sv in grp["svs"]:
-            vr_of[int(sv.get("valueReference"))] = g
+    vr_of = {int(sv.get("valueReference")): g for g, grp in enumerate(groups) for sv in grp["svs"]}
+    return groups, vr_of
+
+
+def fmi3_description(root2: ET.Element, name: str, token: str) -> tuple[bytes, list[tuple[str, str, int, int]]]:
+    """FMI 3.0 modelDescription.xml from an FMI 2.0 root, and the variable table (name, type, first vr, count)."""
+    svs = list(root2.find("ModelVariables"))
+    groups, vr_of = _variable_groups(svs)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "3.0", "modelName": name, "instantiationToken": token,
         "description": root2.get("description", ""), "version": root2.get("version", __version__),

@@ -193,14 +193,7 @@ class FatController:
         g = self.gains
         theta = self._vec(theta, "theta")
         theta_m = self._vec(theta_m, "theta_m")
-        if theta_d is None:
-            if self._ref is None:
-                raise ValueError("step: reference kind is 'external' but no theta_d was given")
-            theta_d, dtheta_d, ddtheta_d = self._ref(t)
-        else:
-            theta_d = self._vec(theta_d, "theta_d")
-            dtheta_d = self._zeros if dtheta_d is None else self._vec(dtheta_d, "dtheta_d")
-            ddtheta_d = self._zeros if ddtheta_d is None else self._vec(ddtheta_d, "ddtheta_d")
+        theta_d, dtheta_d, ddtheta_d = self._reference(t, theta_d, dtheta_d, ddtheta_d)
         first = self._k == 0
         if self._measured:
             if dtheta is None:
@@ -249,6 +242,16 @@ class FatController:
             obs.update(u_prev=u, eta_hat_prev=eta_hat)
             self._observer = obs
         return u
+
+    def _reference(self, t, theta_d, dtheta_d, ddtheta_d):
+        """(theta_d, dtheta_d, ddtheta_d) at t: the built-in reference if theta_d is None, else the inputs (missing derivatives 0)."""
+        if theta_d is None:
+            if self._ref is None:
+                raise ValueError("step: reference kind is 'external' but no theta_d was given")
+            return self._ref(t)
+        return (self._vec(theta_d, "theta_d"),
+                self._zeros if dtheta_d is None else self._vec(dtheta_d, "dtheta_d"),
+                self._zeros if ddtheta_d is None else self._vec(ddtheta_d, "ddtheta_d"))
 
     def _observe_eta(self, theta_m, first: bool):
         """(eta_obs_k, the observer memories after this sample but for u and eta_hat), see :func:`eta_observer`."""
