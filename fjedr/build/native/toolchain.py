@@ -15,6 +15,7 @@ import os
 import shutil
 import struct
 import subprocess
+import tempfile
 import sys
 from pathlib import Path
 
@@ -78,12 +79,24 @@ def compile_shared(sources, out, *, target: str | None = None, include=(), defin
         cmd.append("-fPIC")
     cmd += [f"-I{p}" for p in include]
     cmd += [f"-D{k}={v}" for k, v in (defines or {}).items()]
-    tmp = out.with_name(out.name + f".{os.getpid()}.tmp")
+    # compiled under its final name in a private folder: a DLL records its own file name, so a
+    # temporary name would make every compile's bytes differ
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = tmpdir / out.name
     cmd += [str(s) for s in sources] + ["-o", str(tmp)]
     if target is None or "windows" not in target:
         cmd.append("-lm")
-    _run(cmd)
-    tmp.replace(out)  # atomic: a concurrent loader never sees half a file
+    try:
+        _run(cmd)
+        try:
+            os.link(tmp, out)  # the first finished compile wins: a library in the cache never changes under a reader
+        except FileExistsError:
+            pass
+        except OSError:        # no hard links here: atomic replace, a concurrent loader never sees half a file
+            if not out.exists():
+                tmp.replace(out)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
     return out
 
 
