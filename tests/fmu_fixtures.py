@@ -1,13 +1,14 @@
 """Shared helpers of the FMU integration tests: build every FMU once per session, load them with fmpy.
 
-The FMUs are built by ``build_fmu.py`` in a subprocess (so the CLI is exercised and this
-process imports the FMUs' Python code the way a host does), once per test session, into
-pytest's session temp dir; the result is cached at module level, so every test module
-that imports :func:`fmu_dir` shares one build.
+The FMUs are built by ``build_fmu.py`` (and ``fjedr build-fmu --native``) in a subprocess (so the
+CLI is exercised and this process imports the FMUs' Python code the way a host does), once per test
+run: under pytest-xdist the first worker to get there builds into the run's shared temp dir while
+the others wait on a file lock, then every worker reads the same files.
 """
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import itertools
 import os
 import subprocess
@@ -34,16 +35,38 @@ def all_fmu_names() -> list[str]:
     return [f"fjedr_controller_n{n}" for n in CONTROLLER_NS] + [f"fjedr_plant_{m}" for m in plant_model_names()]
 
 
+def shared_build(tmp_path_factory, name: str, build) -> Path:
+    """``build(out)`` into the folder ``name`` of this test run, once for all xdist workers.
+
+    Under xdist every worker's session temp dir is a child of the run's; outside it the session's own is used.
+    A build that failed is retried by the next caller (no ``.done`` marker), and its error is raised again.
+    """
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+    out = root / name
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (out / ".done").exists():
+            out.mkdir(exist_ok=True)
+            build(out)
+            (out / ".done").write_text("")
+    return out
+
+
+def _build_python_fmus(out: Path) -> None:
+    proc = subprocess.run([sys.executable, str(REPO / "build_fmu.py"), "--out", str(out), "--docs",
+                           str(out / "fmu.md")], capture_output=True, text=True, cwd=str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (out / "build_output.txt").write_text(proc.stdout + proc.stderr)
+
+
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """Directory with every built FMU and the regenerated port reference ``fmu.md``."""
+    """Directory with every built FMU, the regenerated port reference ``fmu.md`` and the build's output
+    ``build_output.txt``."""
     if "dir" not in _cache:
-        out = tmp_path_factory.mktemp("fmu")
-        proc = subprocess.run([sys.executable, str(REPO / "build_fmu.py"), "--out", str(out), "--docs",
-                               str(out / "fmu.md")], capture_output=True, text=True, cwd=str(out))
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        _cache["build_output"] = proc.stdout + proc.stderr
-        _cache["dir"] = out
+        _cache["dir"] = shared_build(tmp_path_factory, "fmu", _build_python_fmus)
     return _cache["dir"]
 
 
@@ -173,9 +196,9 @@ def clean_env() -> dict:
 
 
 # --------------------------------------------------------------------------- the native FMUs
-def build_native_fmus(out: Path) -> Path:
-    """Every native FMU (``fjedr build-fmu --native``, through the CLI) into ``out``."""
-    proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out)],
+def build_native_fmus(out: Path, *options: str) -> Path:
+    """Every native FMU (``fjedr build-fmu --native [options]``, through the CLI) into ``out``."""
+    proc = subprocess.run([sys.executable, "-m", "fjedr.cli", "build-fmu", "--native", "--out", str(out), *options],
                           capture_output=True, text=True, cwd=str(REPO))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out
@@ -183,11 +206,27 @@ def build_native_fmus(out: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def native_dir(tmp_path_factory) -> Path:
-    """Every native FMU (controllers and plants, FMI 2.0 and 3.0), built once per session through the CLI
-    (every platform when ziglang is installed)."""
+    """Every native FMU (controllers and plants, FMI 2.0 and 3.0) with this machine's binary only
+    (``--host-only``), built once per test run through the CLI. The cross-compiled binaries are
+    checked by the slow tests on :func:`native_cross_dir` and, bounded, by tests/build/test_native_cross.py."""
     if "native_dir" not in _cache:
-        _cache["native_dir"] = build_native_fmus(tmp_path_factory.mktemp("native_fmu"))
+        _cache["native_dir"] = shared_build(tmp_path_factory, "native_fmu",
+                                            lambda out: build_native_fmus(out, "--host-only"))
     return _cache["native_dir"]
+
+
+@pytest.fixture(scope="session")
+def native_cross_dir(tmp_path_factory) -> Path:
+    """Every native FMU for every platform (``fjedr build-fmu --native`` as a user runs it; needs ziglang).
+
+    On a fresh machine this takes minutes (zig first builds the Windows C library): slow tests only."""
+    from fjedr.build.native.toolchain import zig_available
+
+    if not zig_available():
+        pytest.skip("cross-compiling needs the ziglang package (extra 'native')")
+    if "native_cross_dir" not in _cache:
+        _cache["native_cross_dir"] = shared_build(tmp_path_factory, "native_fmu_all", build_native_fmus)
+    return _cache["native_cross_dir"]
 
 
 def model_description(path: Path):

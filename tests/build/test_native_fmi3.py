@@ -11,10 +11,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 from fmu_fixtures import native_dir  # noqa: F401
-from fjedr.build.native.exports import exported_symbols
-from fjedr.build.native_fmi3 import FMI3_PLATFORMS, function_types
 from fjedr.build.native_plant_fmu import native_plant_models
-from fjedr.build.native.toolchain import zig_available
+from native_binaries import assert_fmi3_binaries
 from fjedr.core.params import load_plant
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
@@ -120,18 +118,7 @@ def test_fmpy_validates_and_ports_are_arrays(fmus, model):
 @pytest.mark.parametrize("fmu", [f"fjedr_plant_native3_{m}" for m in MODELS] + ["fjedr_controller_native3_n1",
                                                                                 "fjedr_controller_native3_n2"])
 def test_every_binary_exports_every_fmi3_function(fmus, fmu, tmp_path):
-    """And no FMI 2.0 name: the plant's FMI 2.0 code is static, the controller's renamed to names of this FMU."""
-    names = {name for _, name, _ in function_types()}
-    with zipfile.ZipFile(fmus / f"{fmu}.fmu") as z:
-        bins = [n for n in z.namelist() if n.startswith("binaries/")]
-        assert {b.split("/")[1] for b in bins} == (set(FMI3_PLATFORMS) if zig_available() else {"x86_64-linux"})
-        for b in bins:
-            f = tmp_path / Path(b).name
-            f.write_bytes(z.read(b))
-            for arch, exported in exported_symbols(f).items():
-                assert names <= exported, (b, names - exported)
-                assert not any(e.startswith("fmi2") or e.startswith("fj2_") for e in exported), b
-                assert all(e.startswith(("fmi3", fmu)) or not e.startswith(("fmi", "fjedr")) for e in exported), b
+    assert_fmi3_binaries(fmus / f"{fmu}.fmu", tmp_path, {"x86_64-linux"})
 
 
 @pytest.mark.parametrize("model", MODELS)

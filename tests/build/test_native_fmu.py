@@ -16,8 +16,9 @@ from fjedr.core.controller import FatController
 from fjedr.fmi.cosim import cosim
 from fjedr.build.native import SOURCE_DIR, library_path
 from fjedr.build.native.exports import exported_symbols
-from fjedr.build.native_fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS, build_native
-from fjedr.build.native.toolchain import compile_executable, zig_available
+from fjedr.build.native_fmu import build_native
+from fjedr.build.native.toolchain import compile_executable
+from native_binaries import assert_fmi2_binaries
 from fjedr.core.params import load_plant, shipped_plant_models
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
@@ -62,21 +63,8 @@ def test_variables_are_the_python_fmus(native_dir, fmu_dir, n):
 
 
 @pytest.mark.parametrize("n", NS)
-def test_every_binary_exports_the_fmi2_functions(native_dir, n):
-    path = native_dir / f"fjedr_controller_native_n{n}.fmu"
-    with zipfile.ZipFile(path) as z:
-        bins = [name for name in z.namelist() if name.startswith("binaries/")]
-        platforms = {name.split("/")[1] for name in bins}
-        expected = set(NATIVE_PLATFORMS) if zig_available() else {"linux64"}
-        assert platforms == expected
-        for name in bins:
-            tmp = native_dir / f"_{n}_{Path(name).name}"
-            tmp.write_bytes(z.read(name))
-            arches = exported_symbols(tmp)
-            want = {"arm64", "x86_64"} if name.startswith("binaries/darwin64") else {"x86_64"}
-            assert set(arches) == want, name  # darwin64: one universal binary with both slices
-            for arch, names in arches.items():
-                assert set(FMI_FUNCTIONS) <= names, (name, arch, set(FMI_FUNCTIONS) - names)
+def test_every_binary_exports_the_fmi2_functions(native_dir, n, tmp_path):
+    assert_fmi2_binaries(native_dir / f"fjedr_controller_native_n{n}.fmu", tmp_path, {"linux64"})
     # the reader is not vacuous: the controller library alone exports fat_step, not the FMI functions
     lib = exported_symbols(library_path())
     assert "fat_step" in lib["x86_64"] and "fmi2DoStep" not in lib["x86_64"]

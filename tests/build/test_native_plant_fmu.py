@@ -16,10 +16,8 @@ from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, fmu_dir, l
 
 from fjedr.fmi.cosim import cosim
 from fjedr.build.native.engine import simulate_native
-from fjedr.build.native.exports import exported_symbols
-from fjedr.build.native_fmu import FMI_FUNCTIONS, NATIVE_PLATFORMS
 from fjedr.build.native_plant_fmu import native_plant_models
-from fjedr.build.native.toolchain import zig_available
+from native_binaries import assert_fmi2_binaries
 from fjedr.core.integrate import Integrator
 from fjedr.core.params import load_plant
 from fjedr.core.plant import Plant
@@ -61,19 +59,12 @@ def test_variables_are_the_python_fmus(native_dir, fmu_dir, model):
 
 @pytest.mark.parametrize("model", MODELS)
 def test_every_binary_exports_the_fmi2_functions(native_dir, model, tmp_path):
-    with zipfile.ZipFile(native_dir / f"fjedr_plant_native_{model}.fmu") as z:
-        bins = [name for name in z.namelist() if name.startswith("binaries/")]
-        assert {name.split("/")[1] for name in bins} == (set(NATIVE_PLATFORMS) if zig_available() else {"linux64"})
+    fmu = native_dir / f"fjedr_plant_native_{model}.fmu"
+    with zipfile.ZipFile(fmu) as z:
         assert {name for name in z.namelist() if name.startswith("sources/")} >= {
             "sources/fmi2_plant.c", "sources/plant.c", "sources/plant.h", "sources/fjp_vars.h",
             "sources/fmi2Functions.h"}
-        for name in bins:
-            tmp = tmp_path / Path(name).name
-            tmp.write_bytes(z.read(name))
-            arches = exported_symbols(tmp)
-            assert set(arches) == ({"arm64", "x86_64"} if "darwin64" in name else {"x86_64"}), name
-            for arch, names in arches.items():
-                assert set(FMI_FUNCTIONS) <= names, (name, arch, set(FMI_FUNCTIONS) - names)
+    assert_fmi2_binaries(fmu, tmp_path, {"linux64"})
 
 
 # --------------------------------------------------------------------------- equivalence

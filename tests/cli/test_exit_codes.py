@@ -44,6 +44,12 @@ def test_exit_2_bad_input(tmp_path, capsys):
     assert_one_line_error(rc, err, "missing.toml", code=EXIT_USAGE)
 
 
+def test_exit_2_host_only_without_native(tmp_path, capsys):
+    rc, _, err = run_cli(["build-fmu", "--host-only", "--out", str(tmp_path / "o")], capsys)
+    assert_one_line_error(rc, err, "--native", code=EXIT_USAGE)
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
 def _break_controller(fmu: Path) -> None:
     """Rewrite the controller FMU's slave script so that every ``do_step`` raises (a broken FMU)."""
     broken = fmu.with_suffix(".broken")
