@@ -12,10 +12,10 @@ from fmpy.fmi1 import FMICallException
 
 from fmu_fixtures import native_dir  # noqa: F401
 from fjedr.build.native_plant_fmu import native_plant_models
+from loops import fat_loop, loop_cases, steps
 from native_binaries import assert_fmi3_binaries
 from fjedr.core.params import load_plant
 from fjedr.core.presets import make_controller
-from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
 
 MODELS = native_plant_models()
@@ -138,24 +138,25 @@ def test_outputs_equal_the_fmi2_fmu_bit_for_bit(fmus, model):
     assert f3.fmu.getInt32([f3.vars["sample"].valueReference], 1)[0] == 1000
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_loop_with_the_native_controller_equals_the_in_process_loop(fmus, model):
-    """The FMI 2.0 native controller and the FMI 3.0 native plant, Gauss-Seidel at Ts for 20 s: theta within 1e-12."""
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS))
+def test_loop_with_the_native_controller_equals_the_in_process_loop(fmus, model, stop_time):
+    """The FMI 2.0 native controller and the FMI 3.0 native plant, Gauss-Seidel at Ts for 20 s (arm3: 5 s in the
+    fast suite): theta within 1e-12."""
     plant = load_plant(model)
     n = plant.n
     ctrl, _, _ = make_controller("fat", plant, 0.01)
-    ref = simulate(plant, ctrl, 20.0, 0.01)
+    ref = fat_loop(model, stop_time)
     c = Fmu2(fmus / f"fjedr_controller_native_n{n}.fmu", {"Ts": 0.01, **{
         k: v for k, v in fmu_parameter_values(ctrl.params).items()}})
     p = Fmu3(fmus / f"fjedr_plant_native3_{model}.fmu")
     theta = []
-    for k in range(2000):
+    for k in range(steps(stop_time)):
         theta.append(p.get("theta_true"))
         c.fmu.setReal(c.refs("theta") + c.refs("theta_m"), p.get("theta") + p.get("theta_m"))
         c.fmu.doStep(k * 0.01, 0.01)
         p.set("u", c.fmu.getReal(c.refs("u")))
         p.fmu.doStep(k * 0.01, 0.01)
-    assert np.max(np.abs(np.array(theta) - ref.joint("theta", n)[:2000])) <= 1e-12
+    assert np.max(np.abs(np.array(theta) - ref.joint("theta", n)[:steps(stop_time)])) <= 1e-12
 
 
 def test_state_serialize_and_errors(fmus):
@@ -187,9 +188,10 @@ def test_state_serialize_and_errors(fmus):
         f.fmu.deserializeFMUState(bytes(bad))
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, model):
-    """Both FMI 3.0 FMUs under fmpy, Gauss-Seidel at Ts for 20 s: u and theta as with the FMI 2.0 native FMUs
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS))
+def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, model, stop_time):
+    """Both FMI 3.0 FMUs under fmpy, Gauss-Seidel at Ts for 20 s (arm3: 5 s in the fast suite): u and theta as with
+    the FMI 2.0 native FMUs
     (bit for bit: the same C code) and within 1e-12 of the in-process loop."""
     from fmpy.validation import validate_fmu
 
@@ -203,7 +205,7 @@ def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, 
     c3, p3 = Fmu3(cpath, fmi2_named=bound), Fmu3(fmus / f"fjedr_plant_native3_{model}.fmu")
     c2, p2 = Fmu2(fmus / f"fjedr_controller_native_n{n}.fmu", bound), Fmu2(fmus / f"fjedr_plant_native_{model}.fmu")
     th3, u3, th2, u2 = [], [], [], []
-    for k in range(2000):
+    for k in range(steps(stop_time)):
         th3.append(p3.get("theta_true"))
         c3.set("theta", p3.get("theta"))
         c3.set("theta_m", p3.get("theta_m"))
@@ -218,16 +220,17 @@ def test_fmi3_controller_and_plant_loop_equals_the_fmi2_loop_and_simulate(fmus, 
         p2.fmu.setReal(p2.refs("u"), u2[-1])
         p2.fmu.doStep(k * 0.01, 0.01)
     assert th3 == th2 and u3 == u2
-    ref = simulate(plant, ctrl, 20.0, 0.01)
-    assert np.max(np.abs(np.array(th3) - ref.joint("theta", n)[:2000])) <= 1e-12
-    assert np.max(np.abs(np.array(u3) - ref.joint("u", n)[:2000])) <= 1e-10
+    ref = fat_loop(model, stop_time)
+    assert np.max(np.abs(np.array(th3) - ref.joint("theta", n)[:steps(stop_time)])) <= 1e-12
+    assert np.max(np.abs(np.array(u3) - ref.joint("u", n)[:steps(stop_time)])) <= 1e-10
     assert len(c3.get("D_hat")) == n * n and [int(d.start) for d in c3.vars["D_hat"].dimensions] == [n, n]
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, tmp_path):
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS))
+def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, stop_time, tmp_path):
     """tests/chost/fjedr_host3.c (compiled against fmpy's fmi3Functions.h), env = {}: the FMI 3.0 native controller
-    and plant for 20 s, exit 0, theta within 1e-12 rad and u within 1e-10 V of fjedr simulate."""
+    and plant for 20 s (arm3: 5 s in the fast suite), exit 0, theta within 1e-12 rad and u within 1e-10 V of
+    fjedr simulate."""
     from fjedr.build.native_fmu import fmi_headers_dir
     from fjedr.build.native.toolchain import compile_executable
 
@@ -256,12 +259,13 @@ def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, tmp_pa
             params.append(f"c:{v.valueReference}:{int(idx.rstrip(']')) - 1 if idx else 0}:{size}={float(value)!r}")
         else:
             params.append(f"{'i' if v.type == 'Int32' else 'b'}:{v.valueReference}={int(value)}")
-    proc = subprocess.run([str(exe), *args, str(n), "2000", "0.01", *map(str, refs), *params], capture_output=True,
+    k = steps(stop_time)
+    proc = subprocess.run([str(exe), *args, str(n), str(k), "0.01", *map(str, refs), *params], capture_output=True,
                           text=True, env={})
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "all calls returned fmi3OK" in proc.stderr
     out = np.array([[float(x) for x in line.split(",")] for line in proc.stdout.splitlines()])
-    ref = simulate(plant, ctrl, 20.0, 0.01)
-    assert out.shape == (2000, 1 + 2 * n)
-    assert np.max(np.abs(out[:, 1:1 + n] - ref.joint("theta", n)[:2000])) <= 1e-12
-    assert np.max(np.abs(out[:, 1 + n:] - ref.joint("u", n)[:2000])) <= 1e-10
+    ref = fat_loop(model, stop_time)
+    assert out.shape == (k, 1 + 2 * n)
+    assert np.max(np.abs(out[:, 1:1 + n] - ref.joint("theta", n)[:k])) <= 1e-12
+    assert np.max(np.abs(out[:, 1 + n:] - ref.joint("u", n)[:k])) <= 1e-10

@@ -17,12 +17,12 @@ from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, fmu_dir, l
 from fjedr.fmi.cosim import cosim
 from fjedr.build.native.engine import simulate_native
 from fjedr.build.native_plant_fmu import native_plant_models
+from loops import fat_loop, loop_cases, steps
 from native_binaries import assert_fmi2_binaries
 from fjedr.core.integrate import Integrator
 from fjedr.core.params import load_plant
 from fjedr.core.plant import Plant
 from fjedr.core.presets import make_controller
-from fjedr.sim.loop import simulate
 from fjedr.fmi.ssp import bindings_for, fmu_parameter_values
 
 REPO = Path(__file__).resolve().parents[2]
@@ -68,16 +68,17 @@ def test_every_binary_exports_the_fmi2_functions(native_dir, model, tmp_path):
 
 
 # --------------------------------------------------------------------------- equivalence
-@pytest.mark.parametrize("model", MODELS)
-def test_cosim_equals_the_python_plant_fmu_over_20s(native_dir, fmu_dir, model):
-    """Native controller with the native plant vs with the pythonfmu plant, and vs fjedr simulate: 20 s."""
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS))
+def test_cosim_equals_the_python_plant_fmu_over_20s(native_dir, fmu_dir, model, stop_time):
+    """Native controller with the native plant vs with the pythonfmu plant, and vs fjedr simulate: 20 s (arm3:
+    5 s in the fast suite)."""
     plant = load_plant(model)
     ctrl, _, _ = make_controller("fat", plant, 0.01)
     par = {"controller": {"Ts": 0.01, **fmu_parameter_values(ctrl.params)}}
     c = native_dir / f"fjedr_controller_native_n{plant.n}.fmu"
-    nat = cosim(c, native_dir / f"fjedr_plant_native_{model}.fmu", 20.0, 0.01, parameters=par)
-    py = cosim(c, fmu_dir / f"fjedr_plant_{model}.fmu", 20.0, 0.01, parameters=par)
-    ref = simulate(plant, ctrl, 20.0, 0.01)
+    nat = cosim(c, native_dir / f"fjedr_plant_native_{model}.fmu", stop_time, 0.01, parameters=par)
+    py = cosim(c, fmu_dir / f"fjedr_plant_{model}.fmu", stop_time, 0.01, parameters=par)
+    ref = fat_loop(model, stop_time)
     for other in (py, ref):
         assert np.max(np.abs(nat.joint("theta", plant.n) - other.joint("theta", plant.n))) <= TOL_THETA
         assert np.max(np.abs(nat.joint("u", plant.n) - other.joint("u", plant.n))) <= 1e-10
@@ -112,14 +113,15 @@ def _exponential_sensitivity(params, steps: int) -> np.ndarray:
     return np.max(np.abs(runs[1] - runs[0]), axis=0)
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS, full=10.0))
 @pytest.mark.parametrize("params,tol", [({}, 1e-12),
                                         ({"x0.theta[1]": 0.4, "measurement.noise_std": 1e-3,
                                           "disturbance.kind": 5, "disturbance.amplitude": 0.5,
                                           "disturbance.frequency": 2.0}, 1e-12),
                                         ({"joint.K[1]": 3.1}, 1e-10)])
-def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, params, tol):
-    """fmpy drives both FMUs open loop for 10 s; every output at every step (relative to max(1, |value|)).
+def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, stop_time, params, tol):
+    """fmpy drives both FMUs open loop for 10 s (arm3: 2.5 s in the fast suite); every output at every step
+    (relative to max(1, |value|)).
 
     With a changed rigid/joint parameter the C code computes the stage matrices itself: the
     tolerance is then the documented 1e-10 (scipy's rounding of the exponential).
@@ -134,7 +136,7 @@ def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, pa
     res = []
     for lf, par in runs:
         fmu = lf.instance(params=par)
-        res.append(np.array(_drive(lf, fmu, 1000, n)))
+        res.append(np.array(_drive(lf, fmu, steps(stop_time), n)))
         fmu.terminate()
         fmu.freeInstance()
     nat, py = res[:2]
@@ -153,7 +155,7 @@ def test_every_output_equals_the_python_plant_fmu(native_dir, fmu_dir, model, pa
             q = dataclasses.replace(plant, joint=dataclasses.replace(
                 plant.joint, K=(params["joint.K[1]"],) + tuple(plant.joint.K[1:])))
             state = slice(2 * n, 7 * n)  # theta_true, dtheta, theta_m_true, dtheta_m, i_a: the state x
-            bound[:, state] = np.maximum(bound[:, state], _exponential_sensitivity(q, 1000))
+            bound[:, state] = np.maximum(bound[:, state], _exponential_sensitivity(q, steps(stop_time)))
     assert np.all(np.abs(nat - py) <= bound)
     assert np.max(np.abs(py[:, 0])) > 0.05  # the plant moves
 
@@ -239,9 +241,11 @@ def host(tmp_path_factory):
     return compile_host(tmp_path_factory.mktemp("chost_native"))
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(native_dir, host, tmp_path, model):
-    """The C host, env = {} (no PYTHONPATH, no library path), 20 runs in one process, 20 s each: exit 0 and the
+@pytest.mark.parametrize("model,stop_time", loop_cases(MODELS))
+def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(native_dir, host, tmp_path, model,
+                                                                           stop_time):
+    """The C host, env = {} (no PYTHONPATH, no library path), 20 runs in one process, 20 s each (arm3: 5 s in the
+    fast suite): exit 0 and the
     loop of fjedr simulate (the measured theta within 1e-12 rad, dtheta within 1e-10 of its range, u 1e-10 V),
     and bit for bit the loop of ``fjedr simulate --engine native`` (the same C code, the same stage matrices)."""
     plant = load_plant(model)
@@ -256,15 +260,16 @@ def test_c_host_runs_native_controller_and_plant_with_an_empty_environment(nativ
         assert "python" not in ldd.lower(), ldd
     bound = bindings_for(native_dir / f"fjedr_controller_native_n{plant.n}.fmu", fmu_parameter_values(ctrl.params))
     out = tmp_path / "host.csv"
-    run = run_host(host, dirs[0], dirs[1], steps=2000, h=0.01, out=out, controller_params=bound, runs=20,
+    k = steps(stop_time)
+    run = run_host(host, dirs[0], dirs[1], steps=k, h=0.01, out=out, controller_params=bound, runs=20,
                    logging=False, env={})
     assert run.returncode == EXIT_OK, run.stderr[-3000:]
     assert "20 run(s)" in run.stdout and "all calls returned fmi2OK" in run.stdout
-    ref = simulate(plant, ctrl, 20.0, 0.01)
-    assert np.max(np.abs(run.joint("theta") - ref.joint("theta_meas", plant.n)[:2000])) <= TOL_THETA
-    dth = ref.joint("dtheta", plant.n)[:2000]
+    ref = fat_loop(model, stop_time)
+    assert np.max(np.abs(run.joint("theta") - ref.joint("theta_meas", plant.n)[:k])) <= TOL_THETA
+    dth = ref.joint("dtheta", plant.n)[:k]
     assert np.max(np.abs(run.joint("dtheta") - dth)) <= 1e-10 * max(1.0, float(np.max(np.abs(dth))))
-    assert np.max(np.abs(run.joint("u") - ref.joint("u", plant.n)[:2000])) <= 1e-10
-    nat = simulate_native(plant, make_controller("fat", plant, 0.01)[0], 20.0, 0.01)
+    assert np.max(np.abs(run.joint("u") - ref.joint("u", plant.n)[:k])) <= 1e-10
+    nat = simulate_native(plant, make_controller("fat", plant, 0.01)[0], stop_time, 0.01)
     for host_col, col in (("u", "u"), ("theta", "theta_meas"), ("theta_m", "theta_m_meas"), ("dtheta", "dtheta")):
-        assert run.joint(host_col).tolist() == nat.joint(col, plant.n)[:2000].tolist(), host_col
+        assert run.joint(host_col).tolist() == nat.joint(col, plant.n)[:k].tolist(), host_col

@@ -14,6 +14,7 @@ from fjedr.core.plant import Plant
 from fjedr.core.presets import make_controller
 from fjedr.core.rigid import UrdfArm
 from fjedr.sim.loop import simulate
+from loops import fat_loop, loop_cases
 from test_native_plant import TOL_THETA, native_loop, presets
 
 TOL = 1e-12  # relative to max(1, |value|)
@@ -151,21 +152,26 @@ def test_open_loop_20s_matches_python_plant():
     assert np.max(np.abs(x_py[:3])) > 1.0 and worst <= TOL_THETA, worst
 
 
-def test_closed_loop_20s_matches_python_plant():
-    """Every shipped FAT preset of arm3 with its Python controller, 20 s at Ts = 10 ms: theta within 1e-12 rad."""
-    p = load_plant("arm3")
-    for spec in presets("arm3"):
-        ref = simulate(p, make_controller(spec, p, 0.01)[0], stop_time=20.0, ts=0.01)
-        rows = native_loop(p, make_controller(spec, p, 0.01)[0])
+@pytest.mark.parametrize("model,stop_time", loop_cases(["arm3"]))
+def test_closed_loop_20s_matches_python_plant(model, stop_time):
+    """Every shipped FAT preset of arm3 with its Python controller, 20 s at Ts = 10 ms (5 s in the fast suite):
+    theta within 1e-12 rad."""
+    p = load_plant(model)
+    for spec in presets(model):
+        ref = fat_loop(model, stop_time) if spec == "fat" else \
+            simulate(p, make_controller(spec, p, 0.01)[0], stop_time=stop_time, ts=0.01)
+        rows = native_loop(p, make_controller(spec, p, 0.01)[0], stop_time)
         assert np.max(np.abs(rows[:, :3] - ref.joint("theta", 3))) <= TOL_THETA, spec
         assert np.max(np.abs(rows[:, 15:] - ref.joint("u", 3))) <= 1e-10, spec
 
 
-def test_closed_loop_with_the_plan_computed_in_c():
-    """The C code's own linear part and stage matrices: within 1e-10 rad of the Python plant over 20 s."""
-    p = load_plant("arm3")
-    ref = simulate(p, make_controller("fat", p, 0.01)[0], stop_time=20.0, ts=0.01)
-    rows = native_loop(p, make_controller("fat", p, 0.01)[0], python_plan=False)
+@pytest.mark.parametrize("model,stop_time", loop_cases(["arm3"]))
+def test_closed_loop_with_the_plan_computed_in_c(model, stop_time):
+    """The C code's own linear part and stage matrices: within 1e-10 rad of the Python plant over 20 s (5 s in the
+    fast suite)."""
+    p = load_plant(model)
+    ref = fat_loop(model, stop_time)
+    rows = native_loop(p, make_controller("fat", p, 0.01)[0], stop_time, python_plan=False)
     assert np.max(np.abs(rows[:, :3] - ref.joint("theta", 3))) <= 1e-10
 
 

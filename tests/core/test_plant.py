@@ -44,7 +44,20 @@ def lossless(params):
     return dataclasses.replace(params, joint=joint, disturbance=DisturbanceParams())
 
 
+FAST_ENERGY_INTERVALS = {"arm3": 2_000}
+"""1 ms intervals of the fast energy check where not 10 000 (arm3's Pinocchio plant: 2 s; 10 s in the slow test)."""
+
+
 def test_energy_conserved_without_losses(model_name):
+    assert_energy_conserved(model_name, FAST_ENERGY_INTERVALS.get(model_name, 10_000))
+
+
+@pytest.mark.slow
+def test_energy_conserved_without_losses_10s(model_name):
+    assert_energy_conserved(model_name, 10_000)
+
+
+def assert_energy_conserved(model_name, intervals: int):
     plant = Plant(lossless(load_plant(model_name)))
     integ = Integrator(plant)
     x = nontrivial_state(plant)
@@ -52,7 +65,7 @@ def test_energy_conserved_without_losses(model_name):
     E0 = plant.energy(x)
     assert E0 > 0
     worst = 0.0
-    for k in range(10_000):                      # 10 s of 1 ms intervals
+    for k in range(intervals):                   # of 1 ms
         x = integ.step(x, 1e-3, u)
         if k % 50 == 49:
             worst = max(worst, abs(plant.energy(x) - E0) / E0)
