@@ -80,8 +80,9 @@ def test_tuned_preset_meets_the_tracking_bounds(model, delay):
 
 @pytest.mark.parametrize("model, delay", fast_or_slow(TUNED, DELAYS, fast_delays=()))
 def test_tuned_preset_is_robust_bounded_sample(model, delay):
-    """CI-sized sample, in this process: 4 (arm3: 2) perturbed plants and the disturbed nominal plant."""
-    records = run_local(robustness_study(model, "fat", samples=CI_SAMPLE.get(model, 4), delay=delay))
+    """CI-sized sample, in this process: 4 (arm3: 2) perturbed plants and the disturbed nominal plant (the native
+    engine, which tests/build/test_native_engine.py holds equal to the in-process loop)."""
+    records = run_local(robustness_study(model, "fat", samples=CI_SAMPLE.get(model, 4), delay=delay), engine="native")
     assert_meets(records[1:], relax=2.0)
 
 
