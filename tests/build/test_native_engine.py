@@ -196,16 +196,20 @@ def test_cli_simulate_engine_native_writes_the_same_files(tmp_path):
 
 
 def test_campaign_native_engine_records_equal_the_per_run_ones():
-    """The shipped compare study (payload, supply, sensor resolution, phi(t) noise, initial angle), 3 drawn samples:
-    native records = per-run records; the baseline and lqg controllers fall back to the per-run loop."""
-    study = dataclasses.replace(load_study(REPO / "models" / "studies" / "single_link_rig_compare.toml"), samples_count=3)
+    """The shipped compare study (payload, supply, sensor resolution, phi(t) noise, initial angle), 3 drawn samples,
+    its fat and baseline controllers: native records = per-run records; the baseline, not a FAT controller (no
+    ``fat_params``, as lqg), falls back to the per-run loop. (lqg left out for time: its design takes ~1.5 s a run.)"""
+    study = load_study(REPO / "models" / "studies" / "single_link_rig_compare.toml")
+    study = dataclasses.replace(study, samples_count=3,
+                                controllers=[c for c in study.controllers if c[0] in ("fat", "baseline")])
+    assert len(study.controllers) == 2
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref, nat = run_local(study, "perrun"), run_local(study, "native")
     assert len(ref) == len(nat) == len(study.samples()) * len(study.controllers)
     for a, b in zip(ref, nat):
         assert (a["sample"], a["controller"], a["status"]) == (b["sample"], b["controller"], b["status"])
-        assert b["engine"] == ("perrun" if a["controller"] in ("baseline", "lqg") else "native")
+        assert b["engine"] == ("perrun" if a["controller"] == "baseline" else "native")
         if a["summary"] is not None:
             for k in ("rms_error", "max_abs_error", "max_abs_u", "saturation_fraction"):
                 assert np.allclose(a["summary"][k], b["summary"][k], rtol=1e-12, atol=1e-12), (a["sample"], k)  # the trajectories agree to 1e-12
