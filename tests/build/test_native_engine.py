@@ -19,7 +19,7 @@ from fjedr.core.plant import RunawayError
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
 from fjedr.campaign.study_file import load_study
-from test_native_urdf import _joint, _link, _params
+from urdf_chains import chain_plant, joint_xml, link_xml
 
 REPO = Path(__file__).resolve().parents[2]
 PRESETS = ("fat", "fat_priors", "paper")
@@ -163,8 +163,8 @@ def test_runaway_raises_the_same_error_at_the_same_sample():
 def test_loops_it_does_not_run_are_refused_naming_why(tmp_path):
     rig = load_plant("single_link_rig")
     assert "FAT controller only" in native_supported(rig, make_controller("baseline", rig, 0.01)[0])
-    tree = _params(tmp_path, _joint("j0", "base", "l1") + _link("l1") + _joint("j1", "l1", "l2") + _link("l2")
-                   + _joint("j2", "base", "l3") + _link("l3"), 3)
+    tree = chain_plant(tmp_path, joint_xml("j0", "base", "l1") + link_xml("l1") + joint_xml("j1", "l1", "l2") + link_xml("l2")
+                   + joint_xml("j2", "base", "l3") + link_xml("l3"), 3)
     why = native_supported(tree, make_controller("fat", tree, 0.01)[0])
     assert "no plant for this URDF" in why and "is a tree" in why
     assert native_supported(load_plant("arm3"), make_controller("fat", load_plant("arm3"), 0.01)[0]) is None

@@ -1,54 +1,30 @@
 """The C plant of a URDF serial chain (kind urdf in plant.c): D, C, g against Pinocchio, refusals, the plant, the loop."""
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from fjedr.build.native.plant_lib import NativePlant
 from fjedr.build.native.urdf import chain_tables
 from fjedr.core.integrate import Integrator
-from fjedr.core.params import ParamError, UrdfParams, load_plant
+from fjedr.core.params import ParamError, load_plant
 from fjedr.core.plant import Plant
 from fjedr.core.presets import make_controller
 from fjedr.core.rigid import UrdfArm
 from fjedr.sim.loop import simulate
 from test_native_plant import TOL_THETA, native_loop, presets
+from urdf_chains import chain_plant, joint_xml, link_xml
 
 TOL = 1e-12  # relative to max(1, |value|)
-
-
-def _link(name: str, z: float = -0.3) -> str:
-    return (f'<link name="{name}"><inertial><origin xyz="0.01 0.02 {z}" rpy="0.1 -0.2 0.3"/><mass value="0.7"/>'
-            '<inertia ixx="0.004" ixy="0.0003" ixz="-0.0002" iyy="0.005" iyz="0.0001" izz="0.002"/></inertial></link>')
-
-
-def _joint(name: str, parent: str, child: str, kind: str = "revolute", axis: str = "0 1 0",
-           xyz: str = "0.05 0 -0.3", rpy: str = "0.2 0.1 -0.4") -> str:
-    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-            f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>'
-            '<limit lower="-3" upper="3" effort="10" velocity="5"/></joint>')
-
-
-def _params(tmp_path, body: str, n: int, name: str = "chain.urdf"):
-    """arm3's plant table with the rigid body of the URDF ``body`` (n joints)."""
-    path = tmp_path / name
-    path.write_text(f'<?xml version="1.0"?><robot name="t"><link name="base"/>{body}</robot>')
-    arm3 = load_plant("arm3")
-    pick = [0, 1, 2, 2, 1, 0][:n]
-    joint = dataclasses.replace(arm3.joint, **{k: tuple(getattr(arm3.joint, k)[i] for i in pick)
-                                               for k in ("K", "J", "B", "r", "Km", "Kb", "La", "Ra", "u_max")})
-    return dataclasses.replace(arm3, n=n, rigid=UrdfParams(str(path), 9.81), joint=joint)
 
 
 def _skewed_chain(tmp_path, n: int = 5):
     """n revolute joints with rotated placements, unaligned and negative axes, full inertia tensors, a fixed tool."""
     axes = ["0 0 1", "0 1 0", "1 0 0", "0.6 0 0.8", "0 -1 0", "0 0 1"]
-    body = "".join(_joint(f"j{i}", f"l{i}" if i else "base", f"l{i + 1}", axis=axes[i]) + _link(f"l{i + 1}")
+    body = "".join(joint_xml(f"j{i}", f"l{i}" if i else "base", f"l{i + 1}", axis=axes[i]) + link_xml(f"l{i + 1}")
                    for i in range(n))
-    body += _joint("tool", f"l{n}", "tool", kind="fixed", xyz="0 0 -0.1") + _link("tool", z=-0.05)
-    return _params(tmp_path, body, n)
+    body += joint_xml("tool", f"l{n}", "tool", kind="fixed", xyz="0 0 -0.1") + link_xml("tool", z=-0.05)
+    return chain_plant(tmp_path, body, n)
 
 
 def _worst(p, states: int = 1000, seed: int = 7):
@@ -98,15 +74,15 @@ def test_tables_are_pinocchios_model():
 ])
 def test_other_joints_and_trees_are_refused_with_one_message(tmp_path, case, message):
     if case == "seven":
-        body = "".join(_joint(f"j{i}", f"l{i}" if i else "base", f"l{i + 1}") + _link(f"l{i + 1}") for i in range(7))
+        body = "".join(joint_xml(f"j{i}", f"l{i}" if i else "base", f"l{i + 1}") + link_xml(f"l{i + 1}") for i in range(7))
         n = 6
     else:
-        second = {"prismatic": _joint("j1", "l1", "l2", kind="prismatic"),
-                  "continuous": _joint("j1", "l1", "l2", kind="continuous"),
-                  "tree": _joint("j1", "l1", "l2") + _link("l3") + _joint("j2", "base", "l3")}[case]
-        body = _joint("j0", "base", "l1") + _link("l1") + second + _link("l2")
+        second = {"prismatic": joint_xml("j1", "l1", "l2", kind="prismatic"),
+                  "continuous": joint_xml("j1", "l1", "l2", kind="continuous"),
+                  "tree": joint_xml("j1", "l1", "l2") + link_xml("l3") + joint_xml("j2", "base", "l3")}[case]
+        body = joint_xml("j0", "base", "l1") + link_xml("l1") + second + link_xml("l2")
         n = 2
-    p = _params(tmp_path, body, n)
+    p = chain_plant(tmp_path, body, n)
     with pytest.raises(ParamError, match=message) as err:
         NativePlant(p)
     assert len(str(err.value).splitlines()) == 1
