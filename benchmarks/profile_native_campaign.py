@@ -65,7 +65,7 @@ def profile(samples: int, rounds: int) -> tuple[float, dict]:
     _wrap(runs, "sample_plant", "sampled plant table -> PlantParams (plant_from_dict)", acc)
     _wrap(runs.Presets, "fat_params", "FAT parameters (built once per chunk)", acc)
     _wrap(engine, "NativePlant", "NativePlant: C plant_init, Plant, Integrator (A, eigenvalues)", acc)
-    _wrap(plant_lib.NativePlant, "use_plan", "stage matrices (Integrator._plan: 2 expm) -> plant_set_plan", acc)
+    _wrap(plant_lib.NativePlant, "use_plan", "stage matrices (Integrator.plan: 2 expm) -> plant_set_plan", acc)
     _wrap(engine, "params_struct", "fat_params struct", acc)
     _wrap(engine, "summary_of", "summary from the C buffers", acc)
     _wrap(runs, "violations", "acceptance check", acc)

@@ -50,7 +50,7 @@ import numpy as np
 from .core.acceptance import BOUNDS, WEIGHT_BOUND, Case, disturbed_plant, violations
 from .core.controller import fat_controller
 from .core.fat_params import FatParams
-from .core.params import ParamError, PlantParams, from_mapping, perturb_plant
+from .core.params import ParamError, PlantParams, from_mapping, joint_vector, perturb_plant
 from .core.reference import ReferenceParams, make_reference
 from .core.rigid import make_rigid
 from .sim.loop import simulate
@@ -339,7 +339,7 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
                          "prior weights need a built-in reference (sinusoid or quintic)")
     rg = make_rigid(plant)
     n = plant.n
-    g = np.array([rg.g(np.broadcast_to(np.asarray(ref(t)[0], float), (n,)).copy())
+    g = np.array([rg.g(joint_vector(ref(t)[0], n))
                   for t in np.arange(0.0, stop_time + 0.5 * ts, ts)])
     gm = g.mean(axis=0)
     r, K, Ra, Km = (plant.vec(k) for k in ("r", "K", "Ra", "Km"))

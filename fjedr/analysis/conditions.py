@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..core.params import PlantParams
+from ..core.params import PlantParams, joint_vector
 from ..core.plant import Plant, make_disturbance, sat
 from .models import reference_of
 from ..core.basis import basis_at
@@ -48,7 +48,7 @@ def paper_conditions(plant_params: PlantParams, ctrl, res, ts: float) -> dict:
     # signals of the error equations from the true states
     ref = reference_of(ctrl)
     R = [ref(x) for x in res.time]
-    th_d, dth_d, ddth_d = (np.array([np.broadcast_to(r_[k], (n,)) for r_ in R]) for k in range(3))
+    th_d, dth_d, ddth_d = (np.array([joint_vector(r_[k], n) for r_ in R]) for k in range(3))
     e, v, dv, S = error_signals(th, dth, th_d, dth_d, ddth_d, g.Lambda)
     Z = basis_at(res.time, g.kw, g.phase)
     u_unsat = res.joint("u_unsat", n) if "u_unsat[1]" in res.columns else res.joint("u", n)

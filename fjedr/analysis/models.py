@@ -56,7 +56,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..core.params import PlantParams, load_plant
+from ..core.params import PlantParams, joint_vector, load_plant
 from ..core.plant import Plant, sat, unpack
 from ..core.fat_laws import estimates, fictitious_control, regressor_signals, voltage_control, weight_rates
 
@@ -204,7 +204,7 @@ def controller_nlsys(ctrl, weights: str = "frozen", reference: Callable | None =
 def _offset_reference(ref: Callable, n: int) -> Callable:
     """``ref(t, u) -> (theta_d + r, dtheta_d, ddtheta_d)`` with r the last n entries of the input vector u."""
     def shifted(t, u):
-        th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,)) for a in ref(t))
+        th_d, dth_d, ddth_d = (joint_vector(a, n) for a in ref(t))
         return th_d + u[-n:], dth_d, ddth_d
 
     return shifted
@@ -263,7 +263,7 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
     observe = ctrl.params.tau_eta > 0.0   # the eta observer and motor lead (docs/derivation.md section 9)
     t_m, t_a = tau_equivalent(ctrl.params.tau_m, ts), tau_equivalent(ctrl.params.tau_eta, ts)
     t_lp, t_l = float(ctrl.params.tau_eta), tau_equivalent(ctrl.params.tau_lead, ts)
-    Tm_hat = np.broadcast_to(np.asarray(ctrl.params.Tm_hat, float), (n,))
+    Tm_hat = joint_vector(ctrl.params.Tm_hat, n)
     no = 4 * n if observe else 0          # observer/lead filter states: w_m, w_a, y_obs, w_lead
     nf = (0 if measured else n) + n + no
     wshape = (n, 2 * n + 2, beta)
@@ -280,8 +280,7 @@ def _fat_nlsys(ctrl, weights, ref, name, reference_input=False):
         W = x[nf:].reshape(wshape) if nw else np.asarray(params.get("ctrl_W", W_default), float)
         z = basis_at(ctrl, t)
         D_hat, C_hat, g_hat, eta_hat = estimates(W, z)
-        th_d, dth_d, ddth_d = (np.broadcast_to(np.asarray(a, float), (n,))
-                               for a in _reference_at(ref, t, u, reference_input))
+        th_d, dth_d, ddth_d = (joint_vector(a, n) for a in _reference_at(ref, t, u, reference_input))
         theta_md, e, S, v, dv = fictitious_control(th, dth, th_d, dth_d, ddth_d, D_hat, C_hat, g_hat,
                                                    g.K_D, g.Lambda, g.r_inv, regressor)
         a, w = regressor_signals(v, dv, dth_d, ddth_d, regressor)  # what multiplies D_hat, C_hat in the laws

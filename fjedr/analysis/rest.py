@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.basis import basis_at
 from ..core.controller import fat_controller
-from ..core.params import ParamError, PlantParams, from_mapping
+from ..core.params import ParamError, PlantParams, from_mapping, joint_vector
 from ..core.plant import Plant
 from ..core.reference import ReferenceParams
 from .sampled import sampled_loop
@@ -45,7 +45,7 @@ def rest_loop(plant: PlantParams, table: dict, theta, ts: float = 0.01, delay: i
     """
     n = plant.n
     P = Plant(plant)
-    th = np.broadcast_to(np.asarray(theta, float), (n,)).copy()
+    th = joint_vector(theta, n)
     x0, u0 = P.equilibrium(th)
     m = 5 * n
     Ap = np.empty((m, m))

@@ -87,7 +87,7 @@ def _c_array(name: str, values, ctype: str = "double") -> str:
 def _build_plan(model: str, ts: float):
     """(substeps, G, Y_new, Y_err) of the Python plant at its default parameters for intervals ts."""
 
-    m, stages, Y_new, Y_err = Integrator(Plant(load_plant(model)))._plan(float(ts))
+    m, stages, Y_new, Y_err = Integrator(Plant(load_plant(model))).plan(float(ts))
     return m, np.concatenate([np.asarray(g, float).ravel() for g in stages]), np.asarray(Y_new, float), \
         np.asarray(Y_err, float)
 

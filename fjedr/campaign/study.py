@@ -45,7 +45,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..core.fat_params import FatParams
-from ..core.params import MODELS_DIR, plant_from_dict
+from ..core.params import MODELS_DIR, joint_vector, plant_from_dict
 
 __all__ = ["Dimension", "Study", "Sample", "sample_plant", "sample_controller_overrides", "sample_x0",
            "controller_quantities", "split_joint", "SAMPLINGS", "DISTRIBUTIONS", "ENGINES", "STUDIES_DIR",
@@ -276,7 +276,7 @@ def sample_controller_overrides(study: Study, sample: Sample, base: Mapping[str,
         if controller_quantities().get(key) == "scalar":
             out[key] = float(cur) * value if d is not None and d.relative else float(value)
             continue
-        vec = list(np.broadcast_to(np.asarray(cur, float), (n,)))
+        vec = list(joint_vector(cur, n))
         for j in (range(n) if joint is None else (joint,)):
             vec[j] = vec[j] * value if d is not None and d.relative else value
         out[key] = [float(v) for v in vec]

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.atomic import strict_json, write_text
-from ..core.params import ParamError, load_plant
+from ..core.params import ParamError, joint_vector, load_plant
 from ..identify.experiment import (Experiment, check_limits, excitation, log_of_result, run_fmu, run_in_process,
                                    write_log, write_voltage_csv)
 from ..identify.run import KINDS, NOMINAL, nominal_plant
@@ -76,7 +76,7 @@ def cmd_excite(args) -> int:
     csv_path = write_voltage_csv(out / "excitation.csv", t, u)
     meta = {"experiment": dataclasses.asdict(exp), "kind": args.kind, "nominal_plant": nominal.name,
             "law": "u = sat(u_exc + kp (theta_m(0) - theta_m))" if exp.kp else "u = u_exc (open loop)",
-            "limits": {"theta_max": args.theta_max, "theta_m_max": np.broadcast_to(thm_max, (nominal.n,)).tolist(),
+            "limits": {"theta_max": args.theta_max, "theta_m_max": joint_vector(thm_max, nominal.n).tolist(),
                        "u_max": u_max.tolist()}, "nominal_run": got}
     print(f"wrote {csv_path} ({t.size} samples, {exp.signal} {exp.f_lo:g}-{exp.f_hi:g} Hz, peak {amp:g} V); on "
           f"{nominal.name}: max|theta| {', '.join(f'{x:.3f}' for x in got['max_abs_theta'])} rad, max|theta_m| "

@@ -10,7 +10,7 @@ from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
 from ..core.argtypes import int_at_least, out_dir, positive_float
 from ..core.console import detail, info
-from ..core.params import ParamError, load_plant
+from ..core.params import ParamError, joint_vector, load_plant
 from ..core.presets import make_controller
 from ..fmi.cosim import cosim
 from ..fmi.ssp import fmu_parameter_values
@@ -120,10 +120,10 @@ def cmd_reproduce(args) -> int:
 def _reference_text(ref, n: int) -> str:
     """theta_d(t) of a :class:`fjedr.core.reference.ReferenceParams`, as ``reproduce`` prints it (per joint if they differ)."""
     if ref.kind == "sinusoid":
-        c, a, f = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.offset, ref.amplitude, ref.frequency))
+        c, a, f = (joint_vector(x, n) for x in (ref.offset, ref.amplitude, ref.frequency))
         parts = [f"{c[i]:g} - {a[i]:g} sin(2 pi {f[i]:g} t)" for i in range(n)]
     elif ref.kind == "quintic":
-        q0, q1 = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.q0, ref.q1))
+        q0, q1 = (joint_vector(x, n) for x in (ref.q0, ref.q1))
         parts = [f"quintic {q0[i]:g} -> {q1[i]:g} rad over {ref.t0:g}-{ref.t1:g} s" for i in range(n)]
     else:
         return "theta_d from the controller's reference input"

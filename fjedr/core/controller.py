@@ -20,7 +20,7 @@ from .fat_params import FatGains, FatParams, load_controller
 from .params import joint_vector
 from .reference import make_reference
 
-__all__ = ["FatController", "OBSERVER_KEYS", "fat_controller"]
+__all__ = ["FatController", "OBSERVER_KEYS", "fat_controller", "initial_weights"]
 
 
 # --------------------------------------------------------------------------- controller
@@ -62,12 +62,7 @@ class FatController:
         # without leakage the term sigma*W is skipped: the weights stay bit-identical (W + 0 = W)
         self._sigma = g.sigma if np.any(g.sigma) else None
         self._ref = make_reference(params.reference, self.n)
-        self._W0 = np.zeros((self.n, 2 * self.n + 2, g.beta))
-        jj = np.arange(self.n)
-        self._W0[jj, jj, 0] = joint_vector(params.D_hat0, self.n)
-        self._W0[jj, self.n + jj, 0] = joint_vector(params.C_hat0, self.n)
-        self._W0[:, 2 * self.n, 0] = joint_vector(params.g_hat0, self.n)
-        self._W0[:, 2 * self.n + 1, 0] = joint_vector(params.eta_hat0, self.n)
+        self._W0 = initial_weights(params, self.n, g.beta)
         self._W = np.empty_like(self._W0)
         self._rates = np.empty_like(self._W0)
         self.reset()
@@ -283,6 +278,17 @@ class FatController:
         d["norm_W_g"] = _frobenius(W_g)
         d["norm_W_eta"] = _frobenius(W_eta)
         return d
+
+
+def initial_weights(params: FatParams, n: int, beta: int) -> np.ndarray:
+    """Packed weights (n, 2n+2, beta) at reset: D_hat0, C_hat0 on the diagonals, g_hat0, eta_hat0, on the constant term."""
+    W0 = np.zeros((n, 2 * n + 2, beta))
+    jj = np.arange(n)
+    W0[jj, jj, 0] = joint_vector(params.D_hat0, n)
+    W0[jj, n + jj, 0] = joint_vector(params.C_hat0, n)
+    W0[:, 2 * n, 0] = joint_vector(params.g_hat0, n)
+    W0[:, 2 * n + 1, 0] = joint_vector(params.eta_hat0, n)
+    return W0
 
 
 def _frobenius(a: np.ndarray) -> np.float64:

@@ -165,7 +165,7 @@ def load_controller(path_or_table, n: int, *, r, u_max, file=None) -> FatParams:
     for key, plant_value in (("r", r), ("u_max", u_max)):
         if key not in data:
             try:
-                data[key] = [float(x) for x in np.broadcast_to(np.asarray(plant_value, float), (n,))]
+                data[key] = [float(x) for x in joint_vector(plant_value, n)]
             except ValueError:
                 raise ParamError(file, key, plant_value, f"plant value must be a scalar or {n} numbers") from None
     return from_mapping(FatParams, data, file=file, n=n).validate(file=file, n=n)

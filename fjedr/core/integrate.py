@@ -197,7 +197,7 @@ class Integrator:
                              "use a shorter interval)")
         return m
 
-    def _plan(self, dt: float):
+    def plan(self, dt: float):
         """(substep count, the four stage matrices, the update matrix) for an interval dt, cached per dt."""
         plan = self._plans.get(dt)
         if plan is None:
@@ -247,7 +247,7 @@ class Integrator:
         if dt <= 0:
             return x.copy()
         plant = self.plant
-        m, stages, Y_new, Y_err = self._plan(dt)
+        m, stages, Y_new, Y_err = self.plan(dt)
         b, Sy, N = self._z_b, self._Sy, self._N
         err = self._err
         err.fill(0.0)

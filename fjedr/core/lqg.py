@@ -354,7 +354,7 @@ def design(p: LqgParams, nominal: PlantParams, ts: float, delay: int | None = No
 
     ``theta0`` (rad): the linearisation angle (default: :func:`operating_angle` of the reference).
     """
-    key = None if theta0 is None else tuple(float(x) for x in np.broadcast_to(theta0, (nominal.n,)))
+    key = None if theta0 is None else tuple(float(x) for x in joint_vector(theta0, nominal.n))
     return _design_cached(p, nominal, float(ts), int(p.delay if delay is None else delay), key)
 
 

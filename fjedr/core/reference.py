@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .params import ParamError, param
+from .params import ParamError, joint_vector, param
 
 __all__ = ["ReferenceParams", "make_reference", "paper_sinusoid", "quintic"]
 
@@ -33,9 +33,8 @@ class ReferenceParams:
 
 
 def _vector(x, n):
-    """x as a float array, broadcast to shape (n,) if n is given."""
-    x = np.asarray(x, float)
-    return x if n is None else np.array(np.broadcast_to(x, (n,)))
+    """x as a float array: per joint (:func:`~fjedr.core.params.joint_vector`) if n is given, else as it is."""
+    return np.asarray(x, float) if n is None else joint_vector(x, n)
 
 
 def paper_sinusoid(offset, amplitude, frequency, n: int | None = None):

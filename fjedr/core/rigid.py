@@ -37,7 +37,8 @@ class SingleLink:
         self._C = np.zeros((1, 1))
         # (1,) arrays: numpy multiplies array by array faster than by a Python float
         self._D_1, self._mgl_1 = self._D[0], np.array([self._mgl])
-        self._mgl_D_1 = self._mgl_1 / self._D_1
+        # m g0 lc / D: the coefficient of nonlinear_acceleration (a batch stacks it, fjedr.sim.batch)
+        self.nonlinear_gain = self._mgl_1 / self._D_1
 
     def D(self, theta):
         return self._D
@@ -55,7 +56,7 @@ class SingleLink:
     def nonlinear_acceleration(self, theta, out=None):
         """The part of :meth:`link_acceleration` that is not linear in the state:
         m g0 lc (theta - sin theta) / D, zero with its slope at theta = 0 (into ``out`` if given)."""
-        return np.multiply(self._mgl_D_1, theta - np.sin(theta), out=out)
+        return np.multiply(self.nonlinear_gain, theta - np.sin(theta), out=out)
 
     def potential(self, theta):
         """Gravity potential energy in J, zero hanging down."""

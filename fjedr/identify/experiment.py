@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.atomic import atomic_open
-from ..core.params import ParamError, PlantParams
+from ..core.params import ParamError, PlantParams, joint_vector
 from .log import MAX_SATURATED
 from ..sim.loop import sample_count
 from ..sim.loop import simulate
@@ -166,8 +166,8 @@ def check_limits(res, n: int, u_max, theta_max: float, theta_m_max) -> dict:
     th = np.column_stack([res.columns[f"theta[{i + 1}]"] for i in range(n)])
     thm = np.column_stack([res.columns[f"theta_m[{i + 1}]"] for i in range(n)])
     u = np.column_stack([res.columns[f"u_unsat[{i + 1}]"] for i in range(n)])
-    u_max = np.broadcast_to(np.asarray(u_max, float), (n,))
-    theta_m_max = np.broadcast_to(np.asarray(theta_m_max, float), (n,))
+    u_max = joint_vector(u_max, n)
+    theta_m_max = joint_vector(theta_m_max, n)
     got = {"max_abs_theta": np.max(np.abs(th), axis=0).tolist(), "max_abs_theta_m": np.max(np.abs(thm), axis=0).tolist(),
            "saturated_share": np.mean(np.abs(u) >= u_max * (1 - 1e-9), axis=0).tolist()}
     for i in range(n):

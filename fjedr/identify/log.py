@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.limits import MAX_SAMPLES
-from ..core.params import ParamError
+from ..core.params import ParamError, joint_vector
 
 __all__ = ["Log", "LogError", "read_log", "parse_columns", "check_excitation", "quantum_of", "MIN_SAMPLES",
            "TIME_JITTER", "MAX_SATURATED", "UNITS"]
@@ -207,7 +207,7 @@ def check_excitation(log: Log, u_max) -> None:
 
     ``u_max`` (V, per joint) is the amplifier limit of the fixed (nominal) plant.
     """
-    u_max = np.broadcast_to(np.asarray(u_max, float), (log.n,))
+    u_max = joint_vector(u_max, log.n)
     for i in range(log.n):
         u = log.u[:, i]
         share = float(np.mean(np.abs(u) >= u_max[i] * (1 - 1e-9)))

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.console import info
-from ..core.params import ParamError, PlantParams, load_plant
+from ..core.params import ParamError, PlantParams, joint_vector, load_plant
 from . import greybox as gb
 from .log import check_excitation, quantum_of, read_log
 from .structure import FIXED, NOT_IDENTIFIABLE, check_gravity, structure_for, structure_of
@@ -54,7 +54,7 @@ def parse_fixed(text: str | None, n: int) -> dict:
             raise ParamError("--fix", f"--fix {key}", val, "must be a number (or numbers separated by ;)") from None
         if vals.size not in (1, n) or not np.all(np.isfinite(vals) & (vals > 0)):
             raise ParamError("--fix", f"--fix {key}", val, f"must be 1 or {n} positive finite numbers")
-        out[key] = np.broadcast_to(vals, (n,)).copy()
+        out[key] = joint_vector(vals, n)
     return out
 
 

@@ -63,7 +63,7 @@ class _Plans:
         integs = [Integrator(Plant(p)) for p in params]
         for it in integs:
             it.h_max = ts / m             # the same substep count for every member
-        plans = [it._plan(ts) for it in integs]
+        plans = [it.plan(ts) for it in integs]
         self.m = m
         self.stages = [np.stack([pl[1][s] for pl in plans]) for s in range(4)]   # (P, rows, width)
         self.widths = [G.shape[2] for G in self.stages]

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.atomic import atomic_open
+from ..core.params import joint_vector
 from .plot import error_axes, pyplot, voltage_axes
 from ..sim.loop import Result, controller_rows
 
@@ -50,7 +51,7 @@ def paper_figures(res: Result, out_dir: str | Path, label: str, u_max, formats=(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = len(_series(res, "theta_d"))
-    u_max = np.broadcast_to(np.asarray(u_max, float), (max(n, 1),))
+    u_max = joint_vector(u_max, max(n, 1))
     written = []
     for stem, num, title, cols, ylabel in FIGURES:
         series = [s for c in cols for s in _series(res, c)]

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.linearize import segments_of
-from ..core.params import ParamError
+from ..core.params import ParamError, joint_vector
 from ..sim.loop import Result, controller_rows
 
 __all__ = ["read_result", "saturated_segments", "shade_saturation", "chatter_window", "voltage_axes",
@@ -81,7 +81,7 @@ def joints(res: Result) -> int:
 
 def _u_max(res: Result, n: int):
     u = res.summary.get("u_max")
-    return None if u is None else np.broadcast_to(np.asarray(u, float), (n,))
+    return None if u is None else joint_vector(u, n)
 
 
 def _controller_mask(res: Result) -> np.ndarray:

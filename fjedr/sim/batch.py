@@ -36,13 +36,14 @@ import numpy as np
 
 from ..errors import RunError
 from ..core.basis import basis_at
-from ..core.controller import FatController, OBSERVER_KEYS
+from ..core.controller import FatController, OBSERVER_KEYS, initial_weights
 from ..core.fat_laws import (estimates, eta_observer, fictitious_control, motor_lead, regressor_signals,
                              voltage_control, weight_rates)
 from ..core.differentiator import filtered_derivative
 from ..core.integrate import Integrator
-from ..core.params import PlantParams
+from ..core.params import PlantParams, joint_vector
 from ..core.plant import Plant, make_disturbance, measure, sat
+from ..core.reference import make_reference
 from .loop import Result, sample_count, summarize
 
 __all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
@@ -100,13 +101,13 @@ class FatBatch:
         self._observe = c0.params.tau_eta > 0.0
         self._tau_eta = np.array([[float(c.params.tau_eta)] for c in ctrls])
         self._tau_m = np.array([[float(c.params.tau_m)] for c in ctrls])
-        self._Tm_hat = np.stack([c._Tm_hat for c in ctrls])
+        self._Tm_hat = np.stack([joint_vector(c.params.Tm_hat, c.n) for c in ctrls])
         self._tau_lead = np.array([[float(c.params.tau_lead)] for c in ctrls])
         self._ts_1 = np.array([float(c0.ts)])
         self._measured = c0.params.velocity == "measured"
-        self._ref = c0._ref
+        self._ref = make_reference(c0.params.reference, c0.n)
         self._regressor, self._hold = c0.params.regressor, bool(c0.params.hold_saturated)
-        self.W = np.stack([c._W0 for c in ctrls])
+        self.W = np.stack([initial_weights(c.params, c.n, c.gains.beta) for c in ctrls])
         B, n = len(ctrls), self.n
         self._k = 0
         self._theta_prev = np.zeros((B, n))
@@ -183,7 +184,7 @@ def _baseline_batch(ctrls):
     """One :class:`BaselineController` whose per-joint gains are the members' gains stacked (B, n)."""
     batch = copy.copy(ctrls[0])
     for key in ("kp", "kv", "Ti", "r", "u_max"):
-        setattr(batch, key, np.stack([np.broadcast_to(getattr(c, key), (c.n,)) for c in ctrls]).astype(float))
+        setattr(batch, key, np.stack([joint_vector(getattr(c, key), c.n) for c in ctrls]))
     batch.reset()
     return batch
 
@@ -194,7 +195,7 @@ class _PlantBatch:
     def __init__(self, plants: list[PlantParams], ts: float, integrators=None):
         integs = integrators or [Integrator(Plant(p)) for p in plants]
         models = [it.plant for it in integs]
-        plans = [it._plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
+        plans = [it.plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
         self.m = plans[0][0]
         if any(p[0] != self.m for p in plans):
             raise ValueError("members of a batch must have the same ETDRK4 substep count")
@@ -207,7 +208,7 @@ class _PlantBatch:
         self.La = np.stack([m.La for m in models])
         # the single link's N (rigid.SingleLink.nonlinear_acceleration) with its coefficient stacked (B, 1)
         self.rigid = copy.copy(models[0].rigid)
-        self.rigid._mgl_D_1 = np.stack([m.rigid._mgl_D_1 for m in models])
+        self.rigid.nonlinear_gain = np.stack([m.rigid.nonlinear_gain for m in models])
         self.B = len(plants)
         self._z = np.zeros((self.B, 10 * n))
 

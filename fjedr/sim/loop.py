@@ -29,7 +29,7 @@ import numpy as np
 from ..core.atomic import atomic_group, atomic_open, strict_json, write_json
 from ..core.integrate import Integrator
 from ..core.limits import MAX_SAMPLES, check_at_most
-from ..core.params import ParamError, PlantParams
+from ..core.params import ParamError, PlantParams, joint_vector
 from ..core.plant import STATE_NAMES, Plant, make_disturbance, measure, sat, unpack
 from ..core.result_schema import DIAGNOSTIC_RENAMES, ordered, units_of
 
@@ -199,7 +199,7 @@ def add_tracking_lyapunov(res: Result, plant_params: PlantParams, Kb_hat, inerti
     if "S[1]" not in res.columns or "e_theta[1]" not in res.columns:
         return
     S, e_theta = res.joint("S", n), res.joint("e_theta", n)
-    weight = plant_params.vec("r") * plant_params.vec("K") * np.broadcast_to(np.asarray(Kb_hat, float), (n,))
+    weight = plant_params.vec("r") * plant_params.vec("K") * joint_vector(Kb_hat, n)
     if inertia is None:
         rigid = Plant(plant_params).rigid
         inertia = np.array([rigid.D(x) for x in res.joint("theta", n)])

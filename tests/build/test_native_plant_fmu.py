@@ -111,7 +111,7 @@ def _exponential_sensitivity(params, steps: int) -> np.ndarray:
     runs = []
     for scale in (1.0, 1.0 + 1e-15):
         integ = Integrator(Plant(params))
-        m, stages, Y_new, Y_err = integ._plan(0.01)
+        m, stages, Y_new, Y_err = integ.plan(0.01)
         integ._plans[0.01] = (m, stages, Y_new * scale, Y_err)
         x, rows = np.zeros(5 * n), []
         for k in range(steps):

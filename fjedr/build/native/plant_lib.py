@@ -224,7 +224,7 @@ class NativePlant:
         """
         if self._integrator is None:
             return
-        m, stages, Y_new, Y_err = self._integrator._plan(float(dt))
+        m, stages, Y_new, Y_err = self._integrator.plan(float(dt))
         G = np.ascontiguousarray(np.concatenate([np.asarray(g, float).ravel() for g in stages]))
         Yn, Ye = np.ascontiguousarray(Y_new, float), np.ascontiguousarray(Y_err, float)
         rc = self._lib.plant_set_plan(self._m, float(dt), int(m), _ptr(G), _ptr(Yn), _ptr(Ye))
