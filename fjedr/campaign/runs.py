@@ -35,7 +35,7 @@ from ..core.plant import Plant, RunawayError
 from ..core.presets import make_controller, preset_table
 from ..fmi.cosim import cosim
 from ..fmi.ssp import fmu_parameter_values
-from ..sim.batch import BatchTimeout, batch_key, simulate_batch
+from ..sim.batch import BatchTimeout, batch_key, run_grouped, simulate_batch
 from ..sim.loop import simulate
 from ..build.native.engine import native_summary, params_supported
 
@@ -192,40 +192,38 @@ def _cosim(study: Study, plant, ctrl, x0):
 
 
 def _run_batched(study: Study, jobs: list, deadline: float, presets: Presets) -> list[dict]:
-    records: dict[int, dict] = {}
-    groups: dict = {}
+    members: dict[int, tuple] = {}
+    keys = []
     for i, (sample, label) in enumerate(jobs):
         try:
             plant = sample_plant(study, sample)
             ctrl = build_controller(study, label, plant, sample, presets)
             integ = Integrator(Plant(plant)) if plant.kind == "single_link" else None
-            key = batch_key(plant, ctrl, study.ts, study.delay, integ)
+            keys.append(batch_key(plant, ctrl, study.ts, study.delay, integ))
+            members[i] = (plant, ctrl, sample_x0(study, sample), integ)
         except Exception:
-            key = None
-        if key is None:
-            records[i] = _run_perrun(study, sample, label, presets=presets)
-        else:
-            groups.setdefault(key, []).append((i, plant, ctrl, sample_x0(study, sample), integ))
-    for members in groups.values():
+            keys.append(None)
+
+    def group(idx: list[int]) -> list[dict]:
         t0 = time.perf_counter()
-        idx = [m[0] for m in members]
         try:
-            results = simulate_batch([m[1] for m in members], [m[2] for m in members], study.stop_time, study.ts,
-                                     x0s=[m[3] for m in members], delay=study.delay, deadline=deadline,
-                                     integrators=[m[4] for m in members])
+            results = simulate_batch([members[i][0] for i in idx], [members[i][1] for i in idx], study.stop_time,
+                                     study.ts, x0s=[members[i][2] for i in idx], delay=study.delay, deadline=deadline,
+                                     integrators=[members[i][3] for i in idx])
         except BatchTimeout as exc:
-            for i in idx:
-                records[i] = _failed(_record(study, *jobs[i], "batch"), exc, t0)
-            continue
-        per_run = (time.perf_counter() - t0) / len(members)
+            return [_failed(_record(study, *jobs[i], "batch"), exc, t0) for i in idx]
+        per_run = (time.perf_counter() - t0) / len(idx)
+        records = []
         for i, res in zip(idx, results):
             if res is None:                 # diverged: the per-run loop gives its exact record
-                records[i] = _run_perrun(study, *jobs[i], presets=presets)
+                records.append(_run_perrun(study, *jobs[i], presets=presets))
             else:
                 rec = _finish(study, _record(study, *jobs[i], "batch"), res.summary, time.perf_counter())
                 rec["wall_time_s"] = per_run
-                records[i] = rec
-    return [records[i] for i in range(len(jobs))]
+                records.append(rec)
+        return records
+
+    return run_grouped(keys, lambda i: _run_perrun(study, *jobs[i], presets=presets), group)
 
 
 def run_chunk(study: Study, jobs: list[tuple[Sample, str]], engine: str) -> list[dict]:

@@ -37,7 +37,7 @@ from ..core.acceptance import BOUNDS
 from ..core.controller import FatController
 from ..core.fat_params import load_controller
 from ..core.params import ParamError
-from ..sim.batch import batch_key, simulate_batch
+from ..sim.batch import batch_key, run_grouped, simulate_batch
 from ..sim.loop import simulate
 from ..tuning import search
 from .study import sample_plant, sample_x0
@@ -120,20 +120,12 @@ def run_ratios(table: dict, ts: TrainingSet, delay: int = 0, engine: str = "batc
     data = {k: v for k, v in table.items() if k != "controller"}
     ctrls = [FatController(load_controller(data, p.n, r=p.joint.r, u_max=p.joint.u_max), p.n, st.ts)
              for p in ts.plants]
-    groups: dict = {}
-    for i, (p, c) in enumerate(zip(ts.plants, ctrls)):
-        groups.setdefault(batch_key(p, c, st.ts, delay) if engine == "batch" else None, []).append(i)
-    results: list = [None] * len(ts.plants)
+    keys = [batch_key(p, c, st.ts, delay) if engine == "batch" else None for p, c in zip(ts.plants, ctrls)]
     with np.errstate(all="ignore"):
-        for key, idx in groups.items():
-            if key is None:
-                for i in idx:
-                    results[i] = _one_run(engine, ts.plants[i], ctrls[i], st, ts.x0s[i], delay)
-                continue
-            out = simulate_batch([ts.plants[i] for i in idx], [ctrls[i] for i in idx], st.stop_time, st.ts,
-                                 x0s=[ts.x0s[i] for i in idx], delay=delay)
-            for i, r in zip(idx, out):
-                results[i] = r
+        results = run_grouped(
+            keys, lambda i: _one_run(engine, ts.plants[i], ctrls[i], st, ts.x0s[i], delay),
+            lambda idx: simulate_batch([ts.plants[i] for i in idx], [ctrls[i] for i in idx], st.stop_time, st.ts,
+                                       x0s=[ts.x0s[i] for i in idx], delay=delay))
     ratios = np.array([_ratio(r.summary if r is not None else None, st.relax) for r in results])
     return ratios, results
 

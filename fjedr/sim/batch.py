@@ -31,6 +31,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from typing import Any, Callable
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from ..core.plant import Plant, make_disturbance, measure, sat
 from ..core.reference import make_reference
 from .loop import Result, sample_count, summarize
 
-__all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
+__all__ = ["batch_key", "simulate_batch", "run_grouped", "FatBatch", "BatchTimeout"]
 
 
 class BatchTimeout(RunError, TimeoutError):
@@ -249,6 +250,23 @@ def _disturbance_batch(dists: list, n: int):
         static = phi(0.0)
         return lambda t: static
     return phi
+
+
+def run_grouped(keys: list, run_one: Callable[[int], Any], run_group: Callable[[list[int]], list]) -> list:
+    """One result per entry of ``keys``: ``run_one(i)`` where the key is None (no batch takes that run), first; then
+    ``run_group(indices)`` (a list, one result per index) for each set of equal keys, in the order of their first
+    member.  What a campaign chunk and the study tuner share: :func:`batch_key` per run, then :func:`simulate_batch`
+    per group and the per-run loop for the rest."""
+    groups: dict = {}
+    for i, key in enumerate(keys):
+        groups.setdefault(key, []).append(i)
+    results: list = [None] * len(keys)
+    for i in groups.pop(None, []):
+        results[i] = run_one(i)
+    for idx in groups.values():
+        for i, res in zip(idx, run_group(idx)):
+            results[i] = res
+    return results
 
 
 def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,

@@ -4,7 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fjedr.sim.batch import BatchTimeout, batch_key, simulate_batch
+from fjedr.sim.batch import BatchTimeout, batch_key, run_grouped, simulate_batch
 from fjedr.core.params import DisturbanceParams, MeasurementParams, load_plant, perturb_plant
 from fjedr.core.presets import make_controller
 from fjedr.sim.loop import simulate
@@ -86,3 +86,19 @@ def test_batch_follows_the_fat_options(tmp_path):
         ref = simulate(p, make_controller(str(preset), p, 0.01)[0], stop_time=2.0)
         assert np.max(np.abs(res.columns["theta[1]"] - ref.columns["theta[1]"])) <= 1e-12
         assert res.summary["max_weight_norm"] == pytest.approx(ref.summary["max_weight_norm"], rel=1e-12)
+
+
+def test_run_grouped_runs_the_unbatched_first_then_each_group_and_keeps_the_order():
+    calls = []
+
+    def one(i):
+        calls.append(("one", i))
+        return f"one{i}"
+
+    def group(idx):
+        calls.append(("group", tuple(idx)))
+        return [f"g{i}" for i in idx]
+
+    out = run_grouped(["a", None, "b", "a", None], one, group)
+    assert out == ["g0", "one1", "g2", "g3", "one4"]
+    assert calls == [("one", 1), ("one", 4), ("group", (0, 3)), ("group", (2,))]
