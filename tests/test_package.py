@@ -88,6 +88,16 @@ def test_checkout_finds_the_repository_folders():
         resources.shipped_dir("no_such_folder")
 
 
+def test_without_other_copies_drops_only_entries_holding_another_copy(tmp_path):
+    copy = tmp_path / "resources"
+    (copy / "fjedr").mkdir(parents=True)
+    (copy / "fjedr" / "__init__.py").write_text("")
+    (tmp_path / "plain" / "fjedr").mkdir(parents=True)  # a folder named fjedr that is no package
+    paths = [str(copy), str(REPO), str(tmp_path / "plain"), ""]
+    kept = resources.without_other_copies(paths, "fjedr", resources.PACKAGE_DIR)
+    assert kept == paths[1:]
+
+
 def test_test_extra_pulls_the_optional_extras():
     extras = PYPROJECT["project"]["optional-dependencies"]
     assert {e for e, _ in EXTRAS.values()} <= set(extras)

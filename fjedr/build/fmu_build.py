@@ -34,7 +34,7 @@ from pathlib import Path
 from .._version import __version__
 from ..core.atomic import write_bytes
 from ..core.params import MODELS_DIR
-from ..core.resources import PACKAGE_DIR
+from ..core.resources import PACKAGE_DIR, without_other_copies
 from .fmu_docs import DEFAULT_DOCS, write_docs
 from .loader import BuildError, add_loader, compile_loader
 from .model_description import content_guid, postprocess, unit_definition
@@ -115,8 +115,7 @@ def _use_installed_pythonfmu() -> None:
         f = getattr(sys.modules[name], "__file__", None) if home else None
         if f and not Path(f).resolve().is_relative_to(home):
             del sys.modules[name]
-    sys.path[:] = [p for p in sys.path
-                   if not (Path(p or ".") / "pythonfmu").is_dir() or (Path(p or ".") / "pythonfmu").resolve() == installed]
+    sys.path[:] = without_other_copies(sys.path, "pythonfmu", installed)
 
 
 def _build_one(spec: FmuSpec, staging: Path, pkg: Path, models: Path, build_id: str, out_dir: Path) -> Path:

@@ -25,6 +25,7 @@ from .study import Study
 from .runs import run_chunk
 from .store import ResultStore
 from ..core.params import ParamError
+from ..core.resources import PACKAGE_DIR, without_other_copies
 
 __all__ = ["run_campaign", "run_local", "ClusterError", "SCHEDULER_TIMEOUT", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
 
@@ -122,27 +123,17 @@ def _first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"[:300]
 
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
-"""The fjedr package this process runs (the folder holding ``fjedr/__init__.py``)."""
-
-
 @contextlib.contextmanager
 def _workers_import_this_fjedr():
     """While the block starts worker processes, ``sys.path`` holds no other copy of fjedr.
 
-    A pythonfmu FMU instantiated in this process (a co-simulation, an FMU check) puts its
-    extracted ``resources`` folder, which bundles a copy of fjedr, at the front of
-    ``sys.path``.  Spawned dask workers inherit ``sys.path``: they would unpickle the
-    campaign's tasks with that copy (it has no ``fmu_src/`` and is deleted with the FMU),
-    every task would fail to deserialize and the campaign would wait for ever.
+    Spawned dask workers inherit ``sys.path``: with the copy of fjedr that an FMU instantiated here put
+    first (:func:`fjedr.core.resources.without_other_copies`) they would unpickle the campaign's tasks
+    with it (it has no ``fmu_src/`` and is deleted with the FMU), every task would fail to deserialize
+    and the campaign would wait for ever.
     """
     before = list(sys.path)
-
-    def other_copy(entry: str) -> bool:
-        pkg = Path(entry or ".") / "fjedr"
-        return (pkg / "__init__.py").is_file() and pkg.resolve() != PACKAGE_DIR
-
-    sys.path[:] = [p for p in before if not other_copy(p)]
+    sys.path[:] = without_other_copies(before, "fjedr", PACKAGE_DIR)
     try:
         yield
     finally:

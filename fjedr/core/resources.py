@@ -17,7 +17,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["shipped_dir", "PACKAGE_DIR", "MODELS_DIR", "checkout_dir"]
+__all__ = ["shipped_dir", "PACKAGE_DIR", "MODELS_DIR", "checkout_dir", "without_other_copies"]
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """The directory of the imported ``fjedr`` package."""
@@ -44,6 +44,20 @@ def checkout_dir() -> Path | None:
     """The repository root if fjedr runs from a checkout (pyproject.toml next to the package), else None."""
     root = PACKAGE_DIR.parent
     return root if (root / "pyproject.toml").is_file() and (root / "fjedr").resolve() == PACKAGE_DIR else None
+
+
+def without_other_copies(paths, package: str, own: Path) -> list[str]:
+    """``paths`` (``sys.path`` entries) without those that hold a copy of ``package`` other than ``own``.
+
+    A pythonfmu FMU instantiated in this process (fmpy, libcosim, an FMU check) puts its extracted
+    resources folder, which bundles copies of fjedr and pythonfmu, at the front of ``sys.path``;
+    what imports ``package`` afterwards (a spawned worker, an FMU build) must not take that copy.
+    """
+    def other_copy(entry: str) -> bool:
+        pkg = Path(entry or ".") / package
+        return (pkg / "__init__.py").is_file() and pkg.resolve() != own
+
+    return [p for p in paths if not other_copy(p)]
 
 
 MODELS_DIR = shipped_dir("models")
