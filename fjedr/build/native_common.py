@@ -9,6 +9,7 @@ description, zipped by :func:`write_fmu`.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.util
 import re
@@ -22,13 +23,16 @@ from pathlib import Path
 
 from ..core.atomic import atomic_open
 from . import fmu_build
-from .native import SOURCE_DIR
-from .native.toolchain import SUFFIX, ZIG_TARGETS, compile_shared, lipo
+from .native import SOURCE_DIR, files_hash
+from .native.toolchain import ZIG_TARGETS, compile_shared, library_suffix, lipo, zig_available
 
 __all__ = ["FMI_HEADERS", "NAME_GROUP", "fmi_headers_dir", "python_slave", "python_description", "source_hash",
-           "content_guid", "native_fmi2_xml", "c_str", "c_num", "stage_sources", "compile_platform", "write_fmu"]
+           "content_guid", "native_fmi2_xml", "CVariable", "c_variables", "c_rows", "store_sizes", "c_str", "c_num",
+           "stage_sources", "compile_platform", "write_fmu", "NATIVE_PLATFORMS", "default_platforms", "build_fmi2"]
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
+"""The FMI 2.0 binaries folders a native FMU can hold (win64 and darwin64 cross-compiled with ziglang)."""
 NAME_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
 
 
@@ -75,10 +79,7 @@ def python_description(spec) -> ET.Element:
 # --------------------------------------------------------------------------- identity
 def source_hash(files) -> str:
     """sha256 (hex) of the named C files of :data:`SOURCE_DIR`, names included."""
-    h = hashlib.sha256()
-    for name in files:
-        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
-    return h.hexdigest()
+    return files_hash(SOURCE_DIR / name for name in files)
 
 
 def content_guid(root: ET.Element, sources_hash: str, salt: bytes = b"") -> str:
@@ -102,6 +103,69 @@ def native_fmi2_xml(root: ET.Element, name: str, guid: str, description: str, to
     ET.SubElement(files, "File", name=main)
     ET.indent(root, space="  ")
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+
+# --------------------------------------------------------------------------- the C variable table
+@dataclasses.dataclass(frozen=True)
+class CVariable:
+    """One ModelVariable as a native FMU's C table holds it."""
+
+    name: str
+    base: str          # the name without its [i] index
+    causality: str
+    type: str          # Real, Integer, Boolean, String
+    store: str         # rpar, ipar (parameters and Integer outputs, locals), str, in, out
+    index: int         # position in its store
+    start: float       # the start value as a double (Boolean 0/1; 0 for a String)
+    start_text: str    # the start attribute as written ("" if none)
+
+
+_C_TYPE = {"Real": "REAL", "Integer": "INT", "Boolean": "BOOL", "String": "STRING"}
+_C_KIND = {"parameter": "PAR", "input": "IN", "output": "OUT"}
+
+
+def _store(causality: str, type_: str) -> str:
+    if causality == "parameter":
+        return {"String": "str", "Real": "rpar"}.get(type_, "ipar")
+    if causality == "input":
+        return "in"
+    if causality == "output" and type_ == "Real":
+        return "out"
+    return "ipar"
+
+
+def c_variables(root: ET.Element, types, what: str) -> list[CVariable]:
+    """The ModelVariables of ``root`` with their C storage; ValueError for value references out of order or a type
+    not in ``types`` (``what``: the FMU, for the message)."""
+    variables, counts = [], {}
+    for i, sv in enumerate(root.find("ModelVariables")):
+        if int(sv.get("valueReference")) != i:
+            raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
+        typ = sv[0]
+        if typ.tag not in types:
+            raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the {what}")
+        store = _store(sv.get("causality"), typ.tag)
+        counts[store] = counts.get(store, 0) + 1
+        text = typ.get("start", "")
+        start = 0.0 if typ.tag == "String" else {"true": 1.0, "false": 0.0}.get(text) if text in ("true", "false") \
+            else float(text or "0")
+        variables.append(CVariable(sv.get("name"), NAME_GROUP.match(sv.get("name")).group("base"),
+                                   sv.get("causality"), typ.tag, store, counts[store] - 1, start, text))
+    return variables
+
+
+def c_rows(variables: list[CVariable], prefix: str) -> list[str]:
+    """The lines of the C table ``{name, PREFIX_TYPE, PREFIX_KIND, index, start},`` indexed by value reference."""
+    return [f"    {{{c_str(v.name)}, {prefix}_{_C_TYPE[v.type]}, {prefix}_{_C_KIND.get(v.causality, 'CONST')}, "
+            f"{v.index}, {c_num(v.start)}}}," for v in variables]
+
+
+def store_sizes(variables: list[CVariable]) -> dict:
+    """Entries per store (rpar, ipar, in, out, str; 0 where there are none)."""
+    sizes = dict.fromkeys(("rpar", "ipar", "in", "out", "str"), 0)
+    for v in variables:
+        sizes[v.store] += 1
+    return sizes
 
 
 # --------------------------------------------------------------------------- C text
@@ -129,7 +193,7 @@ def stage_sources(work: Path, files, headers, generated: dict) -> Path:
 
 def compile_platform(platform: str, src: Path, work: Path, name: str, main: str = "fmi2_fat.c") -> Path:
     """The FMI 2.0 binary of ``platform`` compiled from ``src/main`` (darwin64: a universal binary)."""
-    out = work / platform / f"{name}{SUFFIX[platform]}"
+    out = work / platform / f"{name}{library_suffix(platform)}"
     if platform == "linux64":
         return compile_shared([src / main], out, include=[src])
     slices = []
@@ -150,3 +214,22 @@ def write_fmu(fmu: Path, xml: bytes, src: Path, binaries: dict) -> Path:
         for platform, path in binaries.items():
             z.write(path, f"binaries/{platform}/{path.name}")
     return fmu
+
+
+def default_platforms(platforms=None) -> tuple:
+    """``platforms`` if given, else linux64, and win64, darwin64 when ``ziglang`` is installed."""
+    if platforms is not None:
+        return tuple(platforms)
+    return NATIVE_PLATFORMS if zig_available() else ("linux64",)
+
+
+def build_fmi2(fmu: Path, xml: bytes, files, generated: dict, main: str, platforms=None) -> Path:
+    """The native FMI 2.0 FMU ``fmu``: ``files`` and the ``generated`` headers staged, ``main`` compiled for each of
+    ``platforms`` (default: :func:`default_platforms`), zipped with the description ``xml``."""
+    platforms = default_platforms(platforms)
+    fmu.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
+        work = Path(tmp)
+        src = stage_sources(work, files, FMI_HEADERS, generated)
+        binaries = {p: compile_platform(p, src, work / "bin", fmu.stem, main=main) for p in platforms}
+        return write_fmu(fmu, xml, src, binaries)

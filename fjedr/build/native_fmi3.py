@@ -25,7 +25,7 @@ from .._version import __version__
 from .native_common import FMI_HEADERS, NAME_GROUP, c_str, content_guid, fmi_headers_dir, source_hash, \
     stage_sources, write_fmu
 from .native_fmu import FMI_FUNCTIONS
-from .native.toolchain import compile_shared, zig_available
+from .native.toolchain import compile_shared, library_suffix, zig_available
 from .native_fmu import FMU_SOURCES, model_description, vars_header
 from ..core.params import load_plant
 from .native_plant_fmu import PLANT_FMU_SOURCES, native_plant_models, plant_model_description, plant_vars_header
@@ -37,7 +37,6 @@ FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 FMI3_PLATFORMS = {"x86_64-linux": None, "x86_64-windows": "x86_64-windows-gnu", "x86_64-darwin": "x86_64-macos",
                   "aarch64-darwin": "aarch64-macos"}
 """FMI 3.0 binaries folder -> zig target (None: the host compiler)."""
-LIB_SUFFIX = {"x86_64-linux": ".so", "x86_64-windows": ".dll", "x86_64-darwin": ".dylib", "aarch64-darwin": ".dylib"}
 FMI3_IMPLEMENTED = (
     "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation", "fmi3FreeInstance",
     "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3Terminate", "fmi3Reset", "fmi3DoStep",
@@ -216,7 +215,7 @@ def _package(out_dir: Path, name: str, xml: bytes, sources, generated: dict, mai
         src = stage_sources(work, sources, FMI_HEADERS + FMI3_HEADERS, generated)
         binaries = {}
         for platform in platforms:
-            out = work / "bin" / platform / f"{name}{LIB_SUFFIX[platform]}"
+            out = work / "bin" / platform / f"{name}{library_suffix(platform)}"
             binaries[platform] = compile_shared([src / main], out, target=FMI3_PLATFORMS[platform], include=[src])
         return write_fmu(out_dir / f"{name}.fmu", xml, src, binaries)
 

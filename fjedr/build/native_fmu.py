@@ -18,22 +18,19 @@ with the FMI 2.0 headers, also shipped) and ``binaries/linux64`` (host C compile
 """
 from __future__ import annotations
 
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from .._version import __version__
 from . import fmu_build
 from .native import DIAG_KEYS, state_size
-from .native.toolchain import zig_available
-from .native_common import (FMI_HEADERS, NAME_GROUP, c_num, c_str, compile_platform, content_guid,
-                            native_fmi2_xml, python_description, source_hash, stage_sources, write_fmu)
+from .native_common import (NATIVE_PLATFORMS, build_fmi2, c_rows, c_str, c_variables, content_guid,
+                            native_fmi2_xml, python_description, source_hash, store_sizes)
 from .native_common import fmi_headers_dir  # noqa: F401 - the FMI headers' folder, where it was
 
 __all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
 
 FMU_SOURCES = ("fmi2_fat.c", "fmi2_common.h", "fat.c", "fat.h")
-NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
 PARAM_FIELDS = {
     # FMU parameter base name -> (fat_params field, per joint)
     "Ts": ("ts", False), "r": ("r", True), "u_max": ("u_max", True), "K_D": ("K_D", True),
@@ -95,38 +92,15 @@ def model_description(n: int, sources_hash: str) -> tuple[bytes, str, ET.Element
 # --------------------------------------------------------------------------- the C table
 def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
     """``fjv_vars.h``: variable table, storage sizes and the parameter mapping, from a modelDescription."""
-    rows, offsets, unsupported = [], {}, []
-    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0}
-    inputs, outputs = [], []
-    for i, sv in enumerate(root.find("ModelVariables")):
-        if int(sv.get("valueReference")) != i:
-            raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
-        typ = sv[0]
-        kind = {"Real": "FJV_REAL", "Integer": "FJV_INT", "Boolean": "FJV_BOOL"}.get(typ.tag)
-        if kind is None:
-            raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native FMU")
-        caus = sv.get("causality")
-        base = NAME_GROUP.match(sv.get("name")).group("base")
-        if caus == "parameter":
-            store = "rpar" if typ.tag == "Real" else "ipar"
-            cls = "FJV_PAR"
-        elif caus == "input":
-            store, cls = "in", "FJV_IN"
-            inputs.append(base)
-        elif caus == "output":
-            store, cls = "out", "FJV_OUT"
-            outputs.append(base)
-        else:
-            store, cls = "ipar", "FJV_CONST"
-        idx = counts[store]
-        counts[store] += 1
-        if caus == "parameter":
-            offsets.setdefault(base, (store, idx))
-            if base not in PARAM_FIELDS:
-                unsupported.append(i)
-        start = {"true": 1.0, "false": 0.0}.get(typ.get("start"), None)
-        start = float(typ.get("start", "0")) if start is None else start
-        rows.append(f"    {{{c_str(sv.get('name'))}, {kind}, {cls}, {idx}, {c_num(start)}}},")
+    variables = c_variables(root, ("Real", "Integer", "Boolean"), "native FMU")
+    inputs = [v.base for v in variables if v.causality == "input"]
+    outputs = [v.base for v in variables if v.causality == "output"]
+    offsets = {}
+    for v in variables:
+        if v.causality == "parameter":
+            offsets.setdefault(v.base, (v.store, v.index))
+    unsupported = [i for i, v in enumerate(variables) if v.causality == "parameter" and v.base not in PARAM_FIELDS]
+    rows, counts = c_rows(variables, "FJV"), store_sizes(variables)
     expected_in = [b for b in _INPUT_ORDER for _ in range(n)]
     if inputs != expected_in:
         raise ValueError(f"inputs of the controller FMU changed ({inputs}); fat_step_io expects {expected_in}")
@@ -173,23 +147,13 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
 
 # --------------------------------------------------------------------------- build
 def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
-    """Build ``fjedr_controller_native_n<k>.fmu`` for each k in ``n_values`` into ``out_dir``.
-
-    ``platforms``: the FMI binaries folders to build (default: linux64, and win64, darwin64
-    when ``ziglang`` is installed).
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if platforms is None:
-        platforms = NATIVE_PLATFORMS if zig_available() else ("linux64",)
+    """Build ``fjedr_controller_native_n<k>.fmu`` for each k in ``n_values`` into ``out_dir`` (``platforms``: the FMI
+    binaries folders, default :func:`~fjedr.build.native_common.default_platforms`)."""
     paths = []
     for n in n_values:
         xml, guid, root = model_description(n, source_hash(FMU_SOURCES))
         beta = int(next(sv for sv in root.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
-        name = root.get("modelName")
-        with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
-            work = Path(tmp)
-            src = stage_sources(work, FMU_SOURCES, FMI_HEADERS, {"fjv_vars.h": vars_header(root, n, beta, guid)})
-            binaries = {p: compile_platform(p, src, work / "bin", name) for p in platforms}
-            paths.append(write_fmu(out_dir / f"{name}.fmu", xml, src, binaries))
+        generated = {"fjv_vars.h": vars_header(root, n, beta, guid)}
+        paths.append(build_fmi2(Path(out_dir) / f"{root.get('modelName')}.fmu", xml, FMU_SOURCES, generated,
+                                "fmi2_fat.c", platforms))
     return paths

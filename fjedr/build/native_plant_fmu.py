@@ -18,19 +18,16 @@ accepts only that value (the tables are compiled in).
 """
 from __future__ import annotations
 
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
-from .native_common import (FMI_HEADERS, NAME_GROUP, c_num, c_str, compile_platform, content_guid, native_fmi2_xml,
-                            python_description, source_hash, stage_sources, write_fmu)
-from .native_fmu import NATIVE_PLATFORMS
+from .native_common import (build_fmi2, c_rows, c_str, c_variables, content_guid, native_fmi2_xml,
+                            python_description, source_hash, store_sizes)
 from .native.plant_lib import PLANT_KINDS
 from .native.urdf import chain_tables
-from .native.toolchain import zig_available
 from .fmu_build import plant_models
 from ..core.params import load_plant
 from . import fmu_build
@@ -121,37 +118,15 @@ def _urdf_fill(model: str, n: int) -> list[str]:
 
 def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str, ts: float) -> str:
     """``fjp_vars.h``: variable table, storage, parameter mapping and the default plan, from a modelDescription."""
-    rows, rpar, ipar, strs, strings = [], {}, {}, {}, []
-    counts = {"rpar": 0, "ipar": 0, "in": 0, "out": 0, "str": 0}
-    inputs, outputs = [], []
-    for i, sv in enumerate(root.find("ModelVariables")):
-        if int(sv.get("valueReference")) != i:
-            raise ValueError(f"value references are not 0..N-1 in order: {sv.get('name')}")
-        typ = sv[0]
-        kind_c = {"Real": "FJP_REAL", "Integer": "FJP_INT", "String": "FJP_STRING"}.get(typ.tag)
-        if kind_c is None:
-            raise ValueError(f"variable {sv.get('name')}: type {typ.tag} is not supported by the native plant FMU")
-        caus, name = sv.get("causality"), sv.get("name")
-        base = NAME_GROUP.match(name).group("base")
-        if caus == "parameter" and typ.tag == "String":  # fixed at build time (the URDF file of an arm)
-            store, cls = "str", "FJP_PAR"
-            strings.append(typ.get("start", ""))
-        elif caus == "parameter":
-            store, cls = ("rpar", "FJP_PAR") if typ.tag == "Real" else ("ipar", "FJP_PAR")
-        elif caus == "input":
-            store, cls = "in", "FJP_IN"
-            inputs.append(base)
-        elif caus == "output":
-            store, cls = ("out", "FJP_OUT") if typ.tag == "Real" else ("ipar", "FJP_OUT")
-            outputs.append(base)
-        else:
-            store, cls = "ipar", "FJP_CONST"
-        idx = counts[store]
-        counts[store] += 1
-        if caus == "parameter":
-            {"rpar": rpar, "ipar": ipar, "str": strs}[store].setdefault(base, []).append((idx, i))
-        start = 0.0 if typ.tag == "String" else float(typ.get("start", "0"))
-        rows.append(f"    {{{c_str(name)}, {kind_c}, {cls}, {idx}, {c_num(start)}}},")
+    variables = c_variables(root, ("Real", "Integer", "String"), "native plant FMU")
+    inputs = [v.base for v in variables if v.causality == "input"]
+    outputs = [v.base for v in variables if v.causality == "output"]
+    rpar, ipar, strs = {}, {}, {}
+    for vr, v in enumerate(variables):
+        if v.causality == "parameter":
+            {"rpar": rpar, "ipar": ipar, "str": strs}[v.store].setdefault(v.base, []).append((v.index, vr))
+    strings = [v.start_text for v in variables if v.store == "str"]  # fixed at build time (the URDF file of an arm)
+    rows, counts = c_rows(variables, "FJP"), store_sizes(variables)
     _check_ports(inputs, outputs, list(rpar) + list(ipar) + list(strs), n, kind)
     fill = []
     for base, field in _REAL_PARAMS.items():
@@ -200,25 +175,13 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
 
 
 def build_native_plants(out_dir, models=None, platforms=None) -> list[Path]:
-    """Build ``fjedr_plant_native_<model>.fmu`` for each closed-form model (default: every shipped one).
-
-    ``platforms``: the FMI binaries folders to build (default: linux64, and win64, darwin64
-    when ``ziglang`` is installed).
-    """
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if platforms is None:
-        platforms = NATIVE_PLATFORMS if zig_available() else ("linux64",)
+    """Build ``fjedr_plant_native_<model>.fmu`` for each of ``models`` (default: every shipped model the C plant has)
+    into ``out_dir`` (``platforms``: as :func:`fjedr.build.native_fmu.build_native`)."""
     paths = []
     for model in (native_plant_models() if models is None else models):
         params = load_plant(model)
         xml, guid, root, spec = plant_model_description(model, source_hash(PLANT_FMU_SOURCES))
-        name = root.get("modelName")
         generated = {"fjp_vars.h": plant_vars_header(root, model, params.n, params.kind, guid, float(spec.attrs["TS"]))}
-        with tempfile.TemporaryDirectory(prefix="fjedr_native_") as tmp:
-            work = Path(tmp)
-            src = stage_sources(work, PLANT_FMU_SOURCES, FMI_HEADERS, generated)
-            binaries = {p: compile_platform(p, src, work / "bin", name, main="fmi2_plant.c") for p in platforms}
-            paths.append(write_fmu(out_dir / f"{name}.fmu", xml, src, binaries))
+        paths.append(build_fmi2(Path(out_dir) / f"{root.get('modelName')}.fmu", xml, PLANT_FMU_SOURCES, generated,
+                                "fmi2_plant.c", platforms))
     return paths

@@ -312,3 +312,15 @@ def test_step_io_checks_every_input_buffer_entry():
         c.raise_error()
     with pytest.raises(ValueError, match="contiguous float64 buffer of 12"):
         c.io_call(np.zeros(5), buf_out)
+
+
+@pytest.mark.parametrize("system,suffix", [
+    ("linux", ".so"), ("win32", ".dll"), ("darwin", ".dylib"),                      # sys.platform
+    ("linux64", ".so"), ("win64", ".dll"), ("darwin64", ".dylib"),                  # FMI 2.0 binaries folders
+    ("x86_64-windows", ".dll"), ("x86_64-darwin", ".dylib"), ("aarch64-darwin", ".dylib"),  # FMI 3.0
+    ("x86_64-linux-gnu.2.17", ".so"), ("x86_64-windows-gnu", ".dll"), ("aarch64-macos", ".dylib"),  # zig targets
+])
+def test_library_suffix_of_every_way_a_platform_is_named(system, suffix):
+    from fjedr.build.native.toolchain import library_suffix
+
+    assert library_suffix(system) == suffix

@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import RunError
-from .toolchain import compile_shared, zig_available
+from .toolchain import compile_shared, library_suffix, zig_available
 
 from ...core.controller import OBSERVER_KEYS
 
 __all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
-           "source_files", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
+           "source_files", "files_hash", "SharedLibrary", "address", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
 C_SOURCES = ("fat.c", "fat.h")
@@ -54,7 +54,7 @@ def diag_size(n: int) -> int:
     """FAT_NDIAG(n) of fat.h: the number of doubles fat_diagnostics() writes for n joints."""
     return sum(_DIAG_SIZES[shape](n) for _, shape in DIAG_KEYS)
 """The per-joint signals of ``fat_ctrl.last`` (the state's "last" without its matrices), in their order."""
-LIB_SUFFIX = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+LIB_SUFFIX = library_suffix(sys.platform)
 _VELOCITY = {"measured": 1, "estimated": 2}
 _REF_KIND = {"sinusoid": 1, "quintic": 2, "external": 3}
 _REGRESSOR = {"measured": 1, "desired": 2}
@@ -83,11 +83,12 @@ class fat_params(ctypes.Structure):
          ("Tm_hat", _V), ("tau_lead", ctypes.c_double), ("Q_g_order_power", ctypes.c_double)]
 
 
-def _source_hash() -> str:
+def files_hash(paths) -> str:
+    """sha256 (hex) of the files ``paths``, each hashed with its name (what names a cached library or an FMU's sources)."""
     h = hashlib.sha256()
-    for name in C_SOURCES:
-        h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
-    return h.hexdigest()[:16]
+    for p in paths:
+        h.update(p.name.encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
 
 
 def cache_dir() -> Path:
@@ -122,51 +123,67 @@ def library_path(build: bool = True, target: str | None = None) -> Path:
         if bundled.exists():
             return bundled
     else:
-        suffix = ".dll" if "windows" in target else ".dylib" if "macos" in target else ".so"
+        suffix = library_suffix(target)
     tag = "" if target is None else f"-{target}"
-    path = cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
+    path = cache_dir() / f"libfjedr_fat-{files_hash(SOURCE_DIR / f for f in C_SOURCES)[:16]}{tag}{suffix}"
     if not path.exists() and build:
         compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path
 
 
-_LIB = None
-_LOCK = threading.Lock()
+class SharedLibrary:
+    """A C library of this package: loaded on the first call (once, thread-safe), its prototypes set by ``declare``.
+
+    ``path()`` gives the file (compiled into the cache if needed); ``declare(lib)`` sets the argument and
+    result types and raises :class:`NativeError` if the library's layouts are not the ones Python expects.
+    """
+
+    def __init__(self, what: str, path, declare):
+        self.what, self._path, self._declare = what, path, declare
+        self._lib = None
+        self._lock = threading.Lock()
+
+    def __call__(self) -> ctypes.CDLL:
+        """The loaded library; raises :class:`NativeError` if it cannot be built or loaded."""
+        with self._lock:
+            if self._lib is None:
+                try:
+                    lib = ctypes.CDLL(str(self._path()))
+                except Exception as exc:  # noqa: BLE001 - compiler missing, wrong platform, ...
+                    raise NativeError(f"cannot load the native {self.what} library: {exc}") from exc
+                self._declare(lib)
+                self._lib = lib
+            return self._lib
 
 
-def load_library() -> ctypes.CDLL:
-    """The loaded C library (built on first use); raises :class:`NativeError` if that fails."""
-    global _LIB
-    with _LOCK:
-        if _LIB is None:
-            try:
-                lib = ctypes.CDLL(str(library_path()))
-            except Exception as exc:  # noqa: BLE001 - compiler missing, wrong platform, ...
-                raise NativeError(f"cannot load the native FAT library: {exc}") from exc
-            vp, d, ip = ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_int)
-            lib.fat_params_size.restype = lib.fat_ctrl_size.restype = ctypes.c_size_t
-            lib.fat_state_size.restype = ctypes.c_size_t
-            lib.fat_state_size.argtypes = [ctypes.c_int, ctypes.c_int]
-            lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
-            lib.fat_init.argtypes = [vp, vp]
-            lib.fat_init.restype = None
-            lib.fat_reset.argtypes = [vp]
-            lib.fat_reset.restype = None
-            lib.fat_step.argtypes = [vp, d, vp, vp, vp, vp, vp, vp, vp, ip]
-            lib.fat_step_io.argtypes = [vp, d, vp, vp, vp]
-            lib.fat_diagnostics.argtypes = [vp, vp]
-            lib.fat_diagnostics.restype = None
-            lib.fat_get_state.argtypes = [vp, vp]
-            lib.fat_get_state.restype = None
-            lib.fat_set_state.argtypes = [vp, vp, ctypes.c_size_t]
-            if lib.fat_state_size(2, 3) != state_size(2, 3):
-                raise NativeError(f"fat state layout mismatch: C {lib.fat_state_size(2, 3)} doubles for n = 2, "
-                                  f"beta = 3, Python {state_size(2, 3)} (stale library {library_path()})")
-            if lib.fat_params_size() != ctypes.sizeof(fat_params):
-                raise NativeError(f"fat_params layout mismatch: C {lib.fat_params_size()} bytes, "
-                                  f"Python {ctypes.sizeof(fat_params)} (stale library {library_path()})")
-            _LIB = lib
-        return _LIB
+def _declare_fat(lib: ctypes.CDLL) -> None:
+    """Prototypes of fat.c; the state and parameter layouts checked against Python's."""
+    vp, d, ip = ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_int)
+    lib.fat_params_size.restype = lib.fat_ctrl_size.restype = ctypes.c_size_t
+    lib.fat_state_size.restype = ctypes.c_size_t
+    lib.fat_state_size.argtypes = [ctypes.c_int, ctypes.c_int]
+    lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
+    lib.fat_init.argtypes = [vp, vp]
+    lib.fat_init.restype = None
+    lib.fat_reset.argtypes = [vp]
+    lib.fat_reset.restype = None
+    lib.fat_step.argtypes = [vp, d, vp, vp, vp, vp, vp, vp, vp, ip]
+    lib.fat_step_io.argtypes = [vp, d, vp, vp, vp]
+    lib.fat_diagnostics.argtypes = [vp, vp]
+    lib.fat_diagnostics.restype = None
+    lib.fat_get_state.argtypes = [vp, vp]
+    lib.fat_get_state.restype = None
+    lib.fat_set_state.argtypes = [vp, vp, ctypes.c_size_t]
+    if lib.fat_state_size(2, 3) != state_size(2, 3):
+        raise NativeError(f"fat state layout mismatch: C {lib.fat_state_size(2, 3)} doubles for n = 2, "
+                          f"beta = 3, Python {state_size(2, 3)} (stale library {library_path()})")
+    if lib.fat_params_size() != ctypes.sizeof(fat_params):
+        raise NativeError(f"fat_params layout mismatch: C {lib.fat_params_size()} bytes, "
+                          f"Python {ctypes.sizeof(fat_params)} (stale library {library_path()})")
+
+
+load_library = SharedLibrary("FAT", library_path, _declare_fat)
+"""The loaded C library (built on first use): ``load_library()``; raises :class:`NativeError` if that fails."""
 
 
 def state_size(n: int, beta: int) -> int:
@@ -201,7 +218,8 @@ def params_struct(params, n: int, ts: float) -> fat_params:
     return p
 
 
-def _ptr(a: np.ndarray) -> int:
+def address(a: np.ndarray) -> int:
+    """The address of the data of the contiguous array ``a`` (a pointer argument of the C functions)."""
     return a.ctypes.data
 
 
@@ -261,7 +279,7 @@ class NativeFatController:
         if a.size != self.n:
             raise ValueError(f"step: input {name!r} must have {self.n} entries, got shape {np.shape(x)}")
         self._in[slot * self.n:(slot + 1) * self.n] = a
-        return _ptr(self._in) + 8 * slot * self.n
+        return address(self._in) + 8 * slot * self.n
 
     def step(self, t, theta, theta_m, dtheta=None, theta_d=None, dtheta_d=None, ddtheta_d=None) -> np.ndarray:
         """One sample, as :meth:`fjedr.core.controller.FatController.step` (same arguments, result, errors)."""
@@ -274,7 +292,7 @@ class NativeFatController:
                 None if theta_d is None else self._arg(theta_d, "theta_d", 3),
                 None if theta_d is None or dtheta_d is None else self._arg(dtheta_d, "dtheta_d", 4),
                 None if theta_d is None or ddtheta_d is None else self._arg(ddtheta_d, "ddtheta_d", 5)]
-        rc = self._lib.fat_step(self._c, float(t), *args, _ptr(self._u), ctypes.byref(self._bad))
+        rc = self._lib.fat_step(self._c, float(t), *args, address(self._u), ctypes.byref(self._bad))
         if rc != 0:
             self._raise(rc, dict(t=t, theta=theta, theta_m=theta_m, dtheta=dtheta, theta_d=theta_d,
                                  dtheta_d=dtheta_d, ddtheta_d=ddtheta_d))
@@ -292,7 +310,7 @@ class NativeFatController:
         if outputs.dtype != np.float64 or outputs.size != self._diag.size or not outputs.flags.c_contiguous:
             raise ValueError(f"outputs must be a contiguous float64 buffer of {self._diag.size}")
         self._in_view = inputs
-        return self._lib.fat_step_io, self._c, _ptr(inputs), _ptr(outputs), ctypes.byref(self._bad)
+        return self._lib.fat_step_io, self._c, address(inputs), address(outputs), ctypes.byref(self._bad)
 
     def raise_error(self):
         """Raise the ValueError of the last failed step (after an io_call step returned non-zero)."""
@@ -314,13 +332,13 @@ class NativeFatController:
 
     def diagnostics(self) -> dict:
         """As :meth:`fjedr.core.controller.FatController.diagnostics` (same keys, shapes and values)."""
-        self._lib.fat_diagnostics(self._c, _ptr(self._diag))
+        self._lib.fat_diagnostics(self._c, address(self._diag))
         return unpack_diagnostics(self._diag, self.n)
 
     def get_state(self) -> dict:
         """The state in the format of :meth:`fjedr.core.controller.FatController.get_state` (interchangeable)."""
         buf = np.zeros(self._nstate)
-        self._lib.fat_get_state(self._c, _ptr(buf))
+        self._lib.fat_get_state(self._c, address(buf))
         n, beta = self.n, int(self.params.beta)
         m = 5
         W = buf[m:m + n * (2 * n + 2) * beta].reshape(n, 2 * n + 2, beta)
@@ -366,7 +384,7 @@ class NativeFatController:
         except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"invalid FatController state: {exc!r}") from None
         buf = np.concatenate(parts)
-        if self._lib.fat_set_state(self._c, _ptr(buf), buf.size) != 0:
+        if self._lib.fat_set_state(self._c, address(buf), buf.size) != 0:
             raise ValueError("invalid FatController state (rejected by fat_set_state)")
 
 

@@ -60,21 +60,6 @@ def params_supported(plant_params, params, what: str | None = None) -> str | Non
     return None
 
 
-def _lib():
-    lib = load_engine()
-    if not hasattr(lib, "_loop_ready"):
-        vp, d, ll, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong, ctypes.c_int
-        lib.loop_run.argtypes = [vp, vp, ll, d, vp, i, i] + [vp] * 7 + [ctypes.POINTER(ll), ctypes.POINTER(i)]
-        lib.fat_ctrl_size.restype = ctypes.c_size_t
-        lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
-        lib.fat_init.argtypes = [vp, vp]
-        lib.fat_init.restype = None
-        lib.plant_inertia_rows.argtypes = [vp, vp, ll, vp]
-        lib.plant_inertia_rows.restype = None
-        lib._loop_ready = True
-    return lib
-
-
 def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float = 0.01, x0=None,
                     velocity_measured: bool = False, delay: int = 0):
     """:func:`fjedr.sim.simulate` (same arguments, same :class:`~fjedr.sim.Result`) in C.
@@ -96,7 +81,7 @@ def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float
     n = plant_params.n
     time, buf, plant = _run(plant_params, controller.params, stop_time, ts, x0, velocity_measured, delay, table=True)
     inertia = np.zeros((time.size, n, n))
-    _lib().plant_inertia_rows(plant.handle, buf["X"].ctypes.data, time.size, inertia.ctypes.data)
+    load_engine().plant_inertia_rows(plant.handle, buf["X"].ctypes.data, time.size, inertia.ctypes.data)
     return assemble_result(plant_params, time, buf["X"], buf["MEAS"], buf["U"], buf["UA"], buf["TAU"],
                            buf["ENERGY"], _diagnostics(buf["DIAG"], n), controller.params, ts, stop_time, inertia)
 
@@ -147,7 +132,7 @@ def _run(plant_params, fat_params, stop_time, ts, x0, velocity_measured, delay, 
     steps = sample_count(stop_time, ts)
     check_params_inputs(fat_params, velocity_measured)
     n = plant_params.n
-    lib = _lib()
+    lib = load_engine()
     load_library()  # the controller library's checks of the fat_params layout
     plant = NativePlant(plant_params)
     plant.use_plan(ts)

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
-import hashlib
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +28,7 @@ import numpy as np
 from ...core.integrate import SUBSTEP_PER_PERIOD, Integrator
 from ...core.params import ParamError
 from ...core.plant import Plant
-from . import SOURCE_DIR, NativeError, cache_dir, LIB_SUFFIX
+from . import SOURCE_DIR, NativeError, SharedLibrary, address, cache_dir, files_hash, LIB_SUFFIX
 from .toolchain import compile_shared
 from .urdf import CHAIN_NMAX, chain_tables
 
@@ -66,16 +64,9 @@ def _sources_present() -> list[Path]:
     return [SOURCE_DIR / f for f in ENGINE_SOURCES if (SOURCE_DIR / f).exists()]
 
 
-def _engine_hash() -> str:
-    h = hashlib.sha256()
-    for p in _sources_present():
-        h.update(p.name.encode() + b"\0" + p.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def engine_library_path(build: bool = True) -> Path:
     """Path of ``libfjedr_engine-<hash>`` in the native build cache (compiled on first use if ``build``)."""
-    path = cache_dir() / f"libfjedr_engine-{_engine_hash()}{LIB_SUFFIX}"
+    path = cache_dir() / f"libfjedr_engine-{files_hash(_sources_present())[:16]}{LIB_SUFFIX}"
     if not path.exists() and build:
 
         srcs = [p for p in _sources_present() if p.suffix == ".c"]
@@ -83,44 +74,40 @@ def engine_library_path(build: bool = True) -> Path:
     return path
 
 
-_LIB = None
-_LOCK = threading.Lock()
+def _declare_engine(lib: ctypes.CDLL) -> None:
+    """Prototypes of plant.c, loop.c and the fat.c functions the loop needs; the plant parameter layout checked."""
+    vp, d, ll, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong, ctypes.c_int
+    for name in ("plant_params_size", "plant_model_size"):
+        getattr(lib, name).restype = ctypes.c_size_t
+    lib.plant_init.argtypes = [vp, vp, ctypes.c_char_p, ctypes.c_size_t]
+    lib.plant_substeps.argtypes = [vp, d]
+    lib.plant_step.argtypes = [vp, vp, d, vp, vp]
+    lib.plant_disturbance.argtypes = [vp, d, vp]
+    lib.plant_measure.argtypes = [vp, vp, ll, vp, vp]
+    lib.plant_spring_torque.argtypes = [vp, vp, vp]
+    lib.plant_energy.argtypes = [vp, vp]
+    lib.plant_energy.restype = d
+    lib.plant_check_state.argtypes = [vp, vp]
+    lib.plant_info.argtypes = [vp, vp, vp, vp, vp, vp]
+    lib.plant_set_plan.argtypes = [vp, d, i, vp, vp, vp]
+    lib.plant_rng_raw.argtypes = [vp, i, vp, i]
+    lib.plant_rng_normal.argtypes = [vp, vp, i, vp, i]
+    lib.plant_rigid_terms.argtypes = [vp, vp, vp, vp, vp, vp]
+    lib.plant_inertia_rows.argtypes = [vp, vp, ll, vp]
+    lib.loop_run.argtypes = [vp, vp, ll, d, vp, i, i] + [vp] * 7 + [ctypes.POINTER(ll), ctypes.POINTER(i)]
+    lib.fat_ctrl_size.restype = ctypes.c_size_t
+    lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
+    lib.fat_init.argtypes = [vp, vp]
+    for name in ("plant_rigid_terms", "plant_disturbance", "plant_measure", "plant_spring_torque", "plant_info",
+                 "plant_rng_raw", "plant_rng_normal", "plant_inertia_rows", "fat_init"):
+        getattr(lib, name).restype = None
+    if lib.plant_params_size() != ctypes.sizeof(plant_params):
+        raise NativeError(f"plant_params layout mismatch: C {lib.plant_params_size()} bytes, "
+                          f"Python {ctypes.sizeof(plant_params)} (stale library {engine_library_path()})")
 
 
-def load_engine() -> ctypes.CDLL:
-    """The loaded engine library (built on first use); raises :class:`~fjedr.native.NativeError` if that fails."""
-    global _LIB
-    with _LOCK:
-        if _LIB is None:
-            try:
-                lib = ctypes.CDLL(str(engine_library_path()))
-            except Exception as exc:  # noqa: BLE001 - compiler missing, wrong platform, ...
-                raise NativeError(f"cannot load the native plant library: {exc}") from exc
-            vp, d, ll, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong, ctypes.c_int
-            for name in ("plant_params_size", "plant_model_size"):
-                getattr(lib, name).restype = ctypes.c_size_t
-            lib.plant_init.argtypes = [vp, vp, ctypes.c_char_p, ctypes.c_size_t]
-            lib.plant_substeps.argtypes = [vp, d]
-            lib.plant_step.argtypes = [vp, vp, d, vp, vp]
-            lib.plant_disturbance.argtypes = [vp, d, vp]
-            lib.plant_measure.argtypes = [vp, vp, ll, vp, vp]
-            lib.plant_spring_torque.argtypes = [vp, vp, vp]
-            lib.plant_energy.argtypes = [vp, vp]
-            lib.plant_energy.restype = d
-            lib.plant_check_state.argtypes = [vp, vp]
-            lib.plant_info.argtypes = [vp, vp, vp, vp, vp, vp]
-            lib.plant_set_plan.argtypes = [vp, d, i, vp, vp, vp]
-            lib.plant_rng_raw.argtypes = [vp, i, vp, i]
-            lib.plant_rng_normal.argtypes = [vp, vp, i, vp, i]
-            lib.plant_rigid_terms.argtypes = [vp, vp, vp, vp, vp, vp]
-            for name in ("plant_rigid_terms", "plant_disturbance", "plant_measure", "plant_spring_torque", "plant_info",
-                         "plant_rng_raw", "plant_rng_normal"):
-                getattr(lib, name).restype = None
-            if lib.plant_params_size() != ctypes.sizeof(plant_params):
-                raise NativeError(f"plant_params layout mismatch: C {lib.plant_params_size()} bytes, "
-                                  f"Python {ctypes.sizeof(plant_params)} (stale library {engine_library_path()})")
-            _LIB = lib
-        return _LIB
+load_engine = SharedLibrary("plant", engine_library_path, _declare_engine)
+"""The loaded engine library (built on first use): ``load_engine()``; raises :class:`~fjedr.native.NativeError` if that fails."""
 
 
 def plant_params_struct(p, substep_per_period: float | None = None) -> plant_params:
@@ -164,10 +151,6 @@ def set_chain_tables(s: plant_params, t) -> None:
         s.urdf_mass[i] = float(t.mass[i])
         s.urdf_com[i][:] = t.com[i].tolist()
         s.urdf_I[i][:] = t.inertia[i].ravel().tolist()
-
-
-def _ptr(a: np.ndarray) -> int:
-    return a.ctypes.data
 
 
 class NativePlant:
@@ -227,7 +210,7 @@ class NativePlant:
         m, stages, Y_new, Y_err = self._integrator.plan(float(dt))
         G = np.ascontiguousarray(np.concatenate([np.asarray(g, float).ravel() for g in stages]))
         Yn, Ye = np.ascontiguousarray(Y_new, float), np.ascontiguousarray(Y_err, float)
-        rc = self._lib.plant_set_plan(self._m, float(dt), int(m), _ptr(G), _ptr(Yn), _ptr(Ye))
+        rc = self._lib.plant_set_plan(self._m, float(dt), int(m), address(G), address(Yn), address(Ye))
         if rc != 0:
             raise ValueError(f"native plant: the plan for dt = {dt!r} s was refused")
         self._plan_dt = float(dt)
@@ -244,7 +227,7 @@ class NativePlant:
         A = np.zeros((nx, nx))
         w, h, e = ctypes.c_double(), ctypes.c_double(), ctypes.c_double()
         k = ctypes.c_longlong()
-        self._lib.plant_info(self._m, _ptr(A), ctypes.byref(w), ctypes.byref(h), ctypes.byref(e), ctypes.byref(k))
+        self._lib.plant_info(self._m, address(A), ctypes.byref(w), ctypes.byref(h), ctypes.byref(e), ctypes.byref(k))
         return {"A": A, "omega_max": w.value, "h_max": h.value, "error_estimate_max": e.value,
                 "intervals_over_tolerance": k.value}
 
@@ -260,7 +243,7 @@ class NativePlant:
         if self._integrator is not None and dt != getattr(self, "_plan_dt", None) and dt > 0 and \
                 self.substeps(dt) > 0:
             self.use_plan(dt)
-        rc = self._lib.plant_step(self._m, _ptr(self._x), float(dt), _ptr(self._u), _ptr(self._phi))
+        rc = self._lib.plant_step(self._m, address(self._x), float(dt), address(self._u), address(self._phi))
         if rc != 0:
             raise ValueError(f"native plant step (dt = {dt!r} s, u = {self._u.tolist()!r}): {_E_TEXT.get(rc, rc)}")
         return self._x.copy()
@@ -270,36 +253,36 @@ class NativePlant:
         n = self.n
         th, dth = np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float)
         D, C, g = np.zeros((n, n)), np.zeros((n, n)), np.zeros(n)
-        self._lib.plant_rigid_terms(self._m, _ptr(th), _ptr(dth), _ptr(D), _ptr(C), _ptr(g))
+        self._lib.plant_rigid_terms(self._m, address(th), address(dth), address(D), address(C), address(g))
         return D, C, g
 
     def disturbance(self, t: float) -> np.ndarray:
         """phi(t) of the model's disturbance table (V, n entries)."""
-        self._lib.plant_disturbance(self._m, float(t), _ptr(self._phi))
+        self._lib.plant_disturbance(self._m, float(t), address(self._phi))
         return self._phi.copy()
 
     def measure(self, x, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Measured (theta, theta_m) of the state ``x`` at sample ``k`` (fjedr.plant.measure)."""
         self._x[:] = x
-        self._lib.plant_measure(self._m, _ptr(self._x), int(k), _ptr(self._a), _ptr(self._b))
+        self._lib.plant_measure(self._m, address(self._x), int(k), address(self._a), address(self._b))
         return self._a.copy(), self._b.copy()
 
     def spring_torque(self, x) -> np.ndarray:
         """K (r theta_m - theta), N*m on the link side."""
         self._x[:] = x
-        self._lib.plant_spring_torque(self._m, _ptr(self._x), _ptr(self._a))
+        self._lib.plant_spring_torque(self._m, address(self._x), address(self._a))
         return self._a.copy()
 
     def energy(self, x) -> float:
         """Stored energy (J), as :meth:`fjedr.plant.Plant.energy`."""
         self._x[:] = x
-        return float(self._lib.plant_energy(self._m, _ptr(self._x)))
+        return float(self._lib.plant_energy(self._m, address(self._x)))
 
     def normal(self, entropy, count: int) -> np.ndarray:
         """``count`` variates of numpy's ``default_rng(entropy).standard_normal`` from the C generator."""
         ent = np.asarray(entropy, dtype=np.int64).ravel()
         out = np.zeros(int(count))
-        self._lib.plant_rng_normal(self._m, _ptr(ent), ent.size, _ptr(out), int(count))
+        self._lib.plant_rng_normal(self._m, address(ent), ent.size, address(out), int(count))
         return out
 
 
@@ -308,5 +291,5 @@ def rng_raw(entropy, count: int) -> np.ndarray:
     lib = load_engine()
     ent = np.asarray(entropy, dtype=np.int64).ravel()
     out = np.zeros(int(count), dtype=np.uint64)
-    lib.plant_rng_raw(_ptr(ent), ent.size, _ptr(out), int(count))
+    lib.plant_rng_raw(address(ent), ent.size, address(out), int(count))
     return out

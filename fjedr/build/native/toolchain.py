@@ -22,7 +22,7 @@ from pathlib import Path
 from ...errors import RunError
 
 __all__ = ["CFLAGS", "ZIG_TARGETS", "NativeBuildError", "system_cc", "zig_available", "compile_shared",
-           "compile_executable", "lipo"]
+           "compile_executable", "lipo", "library_suffix"]
 
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra")
 ZIG_TARGETS = {
@@ -31,7 +31,14 @@ ZIG_TARGETS = {
     "darwin64": ("x86_64-macos", "aarch64-macos"),
 }
 """FMI 2.0 binaries folder -> zig target triples (darwin64: both slices of one universal binary)."""
-SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+
+
+def library_suffix(system: str) -> str:
+    """The file ending of a shared library for ``system``: a ``sys.platform``, an FMI binaries folder (``win64``,
+    ``x86_64-darwin``) or a zig target (``x86_64-macos``): ``.dylib`` on macOS, ``.dll`` on Windows, else ``.so``."""
+    if "darwin" in system or "macos" in system:
+        return ".dylib"
+    return ".dll" if "win" in system else ".so"
 
 
 class NativeBuildError(RunError, RuntimeError):
