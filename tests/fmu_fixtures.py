@@ -153,6 +153,45 @@ def enter_initialization(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -
     fmu.enterInitializationMode()
 
 
+def initialization_errors(lf: LoadedFmu, params: dict, step: float = 0.01) -> list[str]:
+    """The error messages of a new instance given ``params``: exiting initialisation and a first step must fail."""
+    lf.clear_messages()
+    fmu = lf.instance("bad", init=False)
+    enter_initialization(lf, fmu, params)
+    refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
+    refused(fmu.doStep, 0.0, step, name="fmi2DoStep")
+    errors = [m for s, m in lf.messages if s == 3]
+    fmu.terminate()
+    fmu.freeInstance()
+    return errors
+
+
+def check_state_round_trip(lf: LoadedFmu, fmu, run) -> bytes:
+    """From where ``fmu`` stands, ``run(instance)`` (a continuation, its outputs) must repeat exactly after the FMU
+    state is restored, and in a second instance that deserializes it; a corrupted or truncated serialized state is
+    refused (fmi2Error, a checksum message).  Frees the state and the second instance; returns the serialized state."""
+    from fmpy.fmi1 import FMICallException
+
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+    after = run(fmu)
+    fmu.setFMUstate(state)
+    assert run(fmu) == after
+    other = lf.instance("other")
+    other.setFMUstate(other.deSerializeFMUstate(blob))
+    assert run(other) == after
+    bad = bytearray(blob)
+    bad[40] ^= 0xFF
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(bytes(bad))
+    with pytest.raises(FMICallException):
+        other.deSerializeFMUstate(blob[:-3])
+    assert any("checksum" in m for _, m in lf.messages)
+    fmu.freeFMUstate(state)
+    other.freeInstance()
+    return blob
+
+
 def initialize(lf: LoadedFmu, fmu, params: dict, start: float = 0.0) -> None:
     enter_initialization(lf, fmu, params, start)
     fmu.exitInitializationMode()

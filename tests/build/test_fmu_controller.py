@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmu_fixtures import fmu_dir, loaded, enter_initialization, refused  # noqa: F401
+from fmu_fixtures import fmu_dir, loaded, initialization_errors, refused  # noqa: F401
 
 from fjedr.core.controller import FatController
 from fjedr.build.fmu_build import controller_defaults
@@ -237,16 +237,9 @@ def test_non_finite_input_is_rejected_and_the_fmu_survives(c1, name, value):
     ({"tau_eta": 0.0, "Tm_hat[1]": 0.08}, ["Tm_hat[1] = 0.08", "needs the eta observer (tau_eta > 0)"]),  # default: observer on
 ])
 def test_invalid_parameter_is_reported_by_name(c1, params, names):
-    c1.clear_messages()
-    fmu = c1.instance("bad", init=False)
-    enter_initialization(c1, fmu, params)
-    refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
-    refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
-    errors = [m for s, m in c1.messages if s == 3]
+    errors = initialization_errors(c1, params, TS)
     assert len(errors) >= 2, c1.messages  # at initialisation and at the step
     assert all(x in errors[0] for x in names), errors[0]
-    fmu.terminate()
-    fmu.freeInstance()
 
 
 def test_parameter_set_after_initialisation_is_ignored(c1):

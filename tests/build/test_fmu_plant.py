@@ -5,7 +5,8 @@ import copy
 
 import numpy as np
 import pytest
-from fmu_fixtures import fmu_dir, initialize, loaded, plant_model_names, enter_initialization, refused  # noqa: F401
+from fmu_fixtures import (fmu_dir, initialize, initialization_errors, loaded, plant_model_names,  # noqa: F401
+                          refused)
 
 from fjedr.build.fmu_build import plant_defaults
 from fjedr.core.params import MODELS_DIR, plant_from_dict
@@ -182,15 +183,8 @@ def test_non_finite_input_is_rejected(fmu_dir, name, value):
 ])
 def test_invalid_parameter_is_reported_by_name(fmu_dir, stem, params, names):
     lf = loaded(fmu_dir, f"fjedr_plant_{stem}")
-    lf.clear_messages()
-    fmu = lf.instance("bad", init=False)
-    enter_initialization(lf, fmu, params)
-    refused(fmu.exitInitializationMode, name="fmi2ExitInitializationMode")
-    refused(fmu.doStep, 0.0, TS, name="fmi2DoStep")
-    errors = [m for s, m in lf.messages if s == 3]
+    errors = initialization_errors(lf, params, TS)
     assert errors and all(x in errors[0] for x in names), lf.messages
-    fmu.terminate()
-    fmu.freeInstance()
 
 
 def test_foreign_or_damaged_state_is_refused_without_harm(fmu_dir):

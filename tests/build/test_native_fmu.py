@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, clean_env, fmu_dir, native_dir, \
-    loaded, model_description  # noqa: F401
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, check_state_round_trip, clean_env, fmu_dir, \
+    native_dir, loaded, model_description  # noqa: F401
 
 from fjedr.core.controller import FatController
 from fjedr.fmi.cosim import cosim
@@ -303,12 +303,13 @@ def test_unknown_value_reference_negative_step_and_fixed_parameters(native_dir):
     fmu.freeInstance()
 
 
-def _run(lf, fmu, k0, k1):
+def _run(lf, fmu, k0, k1, outputs=("u", "norm_W_eta")):
+    """Steps k0..k1-1 of the one-joint controller on a sinusoid; the ``outputs`` after each step."""
     out = []
     for k in range(k0, k1):
         fmu.setReal(lf.refs("theta") + lf.refs("theta_m"), [0.3 * np.sin(0.1 * k), 0.31 * np.sin(0.1 * k)])
         fmu.doStep(k * 0.01, 0.01)
-        out.append(fmu.getReal(lf.refs("u") + lf.refs("norm_W_eta")))
+        out.append(fmu.getReal([r for name in outputs for r in lf.refs(name)]))
     return out
 
 
@@ -316,29 +317,14 @@ def test_state_get_set_serialize_continue_identically(native_dir):
     lf = native(native_dir, 1)
     fmu = lf.instance()
     _run(lf, fmu, 0, 50)
-    state = fmu.getFMUstate()
-    blob = fmu.serializeFMUstate(state)
-    after = _run(lf, fmu, 50, 80)
-    fmu.setFMUstate(state)
-    assert _run(lf, fmu, 50, 80) == after
-    other = lf.instance("other")
-    other.setFMUstate(other.deSerializeFMUstate(blob))
-    assert _run(lf, other, 50, 80) == after
-    # corrupt and foreign states are refused with fmi2Error, the instance keeps running
-    bad = bytearray(blob)
-    bad[40] ^= 0xFF
-    with pytest.raises(FMICallException):
-        other.deSerializeFMUstate(bytes(bad))
-    with pytest.raises(FMICallException):
-        other.deSerializeFMUstate(blob[:-3])
+    blob = check_state_round_trip(lf, fmu, lambda f: _run(lf, f, 50, 80))
+    # a state of another FMU is refused with fmi2Error too
     n2 = native(native_dir, 2).instance()
     with pytest.raises(FMICallException):
         n2.deSerializeFMUstate(blob)
-    assert any("checksum" in m for _, m in lf.messages)
     assert any("another format version" in m or "not a state" in m or "GUID" in m
                for _, m in native(native_dir, 2).messages)
-    fmu.freeFMUstate(state)
-    for f in (fmu, other, n2):
+    for f in (fmu, n2):
         f.freeInstance()
 
 
@@ -348,12 +334,7 @@ def test_eta_observer_state_continues_identically(native_dir):
     obs = {"tau_eta": 0.03, "Tm_hat[1]": 0.08, "tau_lead": 0.01}
 
     def run(fmu, k0, k1):
-        out = []
-        for k in range(k0, k1):
-            fmu.setReal(lf.refs("theta") + lf.refs("theta_m"), [0.3 * np.sin(0.1 * k), 0.31 * np.sin(0.1 * k)])
-            fmu.doStep(k * 0.01, 0.01)
-            out.append(fmu.getReal(lf.refs("u_unsat") + lf.refs("eta_obs")))
-        return out
+        return _run(lf, fmu, k0, k1, ("u_unsat", "eta_obs"))
 
     fmu = lf.instance(params=obs)
     run(fmu, 0, 50)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from chost import EXIT_OK, compile_host, run_host
 from fmpy.fmi1 import FMICallException
-from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, fmu_dir, loaded, native_dir, \
-    model_description  # noqa: F401
+from fmu_fixtures import LoadedFmu, assert_validators_report_nothing, check_state_round_trip, fmu_dir, loaded, \
+    native_dir, model_description  # noqa: F401
 
 from fjedr.fmi.cosim import cosim
 from fjedr.build.native.engine import simulate_native
@@ -171,24 +171,8 @@ def test_state_get_set_serialize_continue_identically(native_dir):
     lf = LoadedFmu(native_dir / "fjedr_plant_native_two_link_planar.fmu")
     fmu = lf.instance()
     _drive(lf, fmu, 50, 2)
-    state = fmu.getFMUstate()
-    blob = fmu.serializeFMUstate(state)
-    after = _drive(lf, fmu, 30, 2, 50)
-    fmu.setFMUstate(state)
-    assert _drive(lf, fmu, 30, 2, 50) == after
-    other = lf.instance("other")
-    other.setFMUstate(other.deSerializeFMUstate(blob))
-    assert _drive(lf, other, 30, 2, 50) == after
-    bad = bytearray(blob)
-    bad[40] ^= 0xFF
-    with pytest.raises(FMICallException):
-        other.deSerializeFMUstate(bytes(bad))
-    with pytest.raises(FMICallException):
-        other.deSerializeFMUstate(blob[:-3])
-    assert any("checksum" in m for _, m in lf.messages)
-    fmu.freeFMUstate(state)
-    for f in (fmu, other):
-        f.freeInstance()
+    check_state_round_trip(lf, fmu, lambda f: _drive(lf, f, 30, 2, 50))
+    fmu.freeInstance()
 
 
 def test_invalid_input_parameter_and_step_give_fmi2error_naming_them(native_dir):
