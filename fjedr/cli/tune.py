@@ -154,23 +154,29 @@ def _out_path(args, plant_name: str) -> Path:
     return Path(args.out) if args.out else Path("out") / f"{plant_name}.fat.toml"
 
 
+def _defaults() -> dict:
+    """The default of every ``fjedr tune`` option (by its dest), as :func:`add_tune_arguments` declares it."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_tune_arguments(parser)
+    return vars(parser.parse_args([]))
+
+
 def _plant_command(args, spec, on_fmu: bool, delays, out_path: Path) -> list[str]:
     """The ``fjedr tune`` command that reproduces the preset (the options that differ from their defaults)."""
+    default = _defaults()
     cmd = ["fjedr", "tune", "--plant", str(args.plant), "--start", str(spec), "--robust", str(args.robust),
            "--max-evals", str(args.max_evals), "--seed", str(args.seed)]
     if on_fmu:
         cmd += ["--plant-fmu", str(args.plant_fmu), "--map", str(args.map)]
-    if args.keys != ",".join(DEFAULT_KEYS):
+    if args.keys != default["keys"]:
         cmd += ["--keys", args.keys]
     if args.prior_weights:
         cmd += ["--prior-weights"]
-    if delays != (0,):
+    if delays != parse_delays(default["delay"]):
         cmd += ["--delay", ",".join(map(str, delays))]
-    for opt, val, dflt in (("--margin", args.margin, 0), ("--min-decay", args.min_decay, 1.0),
-                           ("--rel", args.rel, 0.2), ("--disturbance", args.disturbance, 0.1),
-                           ("--ts", args.ts, 0.01), ("--stop-time", args.stop_time, 20.0)):
-        if val != dflt:
-            cmd += [opt, f"{val:g}"]
+    for dest in ("margin", "min_decay", "rel", "disturbance", "ts", "stop_time"):
+        if getattr(args, dest) != default[dest]:
+            cmd += ["--" + dest.replace("_", "-"), f"{getattr(args, dest):g}"]
     return cmd + ["--out", str(out_path)]
 
 
@@ -235,8 +241,9 @@ def cmd_tune_study(args) -> int:
     spec = args.start or "fat"
     start = _fat_start(spec, load_toml(controller_file(spec, plant)))
     keys = _keys(args.keys)
+    default = _defaults()
     with flag_errors(TUNE_FLAGS):
-        delays = parse_delays(args.delay if args.delay != "0" else "0,1")
+        delays = parse_delays(args.delay if args.delay != default["delay"] else "0,1")
         out = tune_study(study, start, keys=keys, max_evals=args.max_evals, train_seed=args.train_seed,
                          train_samples=args.train_samples, delays=delays, engine=args.engine,
                          acceptance=args.acceptance, acceptance_seed=args.acceptance_seed)
@@ -247,9 +254,9 @@ def cmd_tune_study(args) -> int:
            "--train-samples", str(args.train_samples), "--delay", ",".join(map(str, delays))]
     if args.train_seed is not None:
         cmd += ["--train-seed", str(args.train_seed)]
-    if args.keys != ",".join(DEFAULT_KEYS):
+    if args.keys != default["keys"]:
         cmd += ["--keys", args.keys]
-    if args.engine != "batch":
+    if args.engine != default["engine"]:
         cmd += ["--engine", args.engine]
     if args.acceptance:
         cmd += ["--acceptance", str(args.acceptance), "--acceptance-seed", str(args.acceptance_seed)]
