@@ -74,10 +74,7 @@ def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float
     RunawayError
         As :func:`fjedr.sim.simulate`, at the same sample and with the same message.
     """
-    _check_delay(delay)
-    why = native_supported(plant_params, controller)
-    if why:
-        raise ParamError("--engine", "engine", "native", why)
+    _check_run(delay, native_supported(plant_params, controller))
     n = plant_params.n
     time, buf, plant = _run(plant_params, controller.params, stop_time, ts, x0, velocity_measured, delay, table=True)
     inertia = np.zeros((time.size, n, n))
@@ -94,10 +91,7 @@ def native_summary(plant_params, fat_params, stop_time: float = 20.0, ts: float 
     rows the summary needs are read from the C buffers (:func:`fjedr.sim.summary_of`).  Raises as
     :func:`simulate_native`.
     """
-    _check_delay(delay)
-    why = params_supported(plant_params, fat_params)
-    if why:
-        raise ParamError("--engine", "engine", "native", why)
+    _check_run(delay, params_supported(plant_params, fat_params))
     n = plant_params.n
     time, buf, _ = _run(plant_params, fat_params, stop_time, ts, x0, velocity_measured, delay, table=False)
     diags = _diagnostics(buf["DIAG"], n)
@@ -107,9 +101,12 @@ def native_summary(plant_params, fat_params, stop_time: float = 20.0, ts: float 
                       plant_params, ts, stop_time)
 
 
-def _check_delay(delay) -> None:
+def _check_run(delay, why: str | None) -> None:
+    """ValueError for a delay other than 0 or 1 sample; ParamError if the native engine does not run the loop (``why``)."""
     if delay not in (0, 1):
         raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    if why:
+        raise ParamError("--engine", "engine", "native", why)
 
 
 def _diagnostics(D: np.ndarray, n: int) -> dict:
