@@ -10,13 +10,13 @@ from typing import Callable
 
 from ..analysis import analyze, to_jsonable
 from ..analysis.foreign import analyze_foreign, default_controller
-from ..core.argtypes import int_at_least, positive_float
+from ..core.argtypes import int_at_least
 from ..core.atomic import write_json
 from ..core.params import load_plant
 from ..fmi.foreign import FmuPlant
 from ..fmi.slave import CosimError
 from ..report.analysis_report import verdict_lines, write_report
-from .options import add_plant_fmu_arguments
+from .options import add_plant_fmu_arguments, add_run_arguments
 
 __all__ = ["DEFAULT_OUT", "add_analyze_arguments", "cmd_analyze", "cmd_analyze_foreign"]
 
@@ -29,8 +29,7 @@ def add_analyze_arguments(parser) -> None:
                         help="shipped model name or plant TOML file (default: single_link_rig)")
     parser.add_argument("--controller", default="fat",
                         help="baseline | fat | paper | controller TOML file (default: fat, the tuned preset)")
-    parser.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    parser.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    add_run_arguments(parser)
     parser.add_argument("--points", type=int_at_least(2), default=50,
                         help="number of linearisation points along the run (default: 50)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT}/)")

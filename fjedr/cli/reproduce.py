@@ -8,7 +8,7 @@ import numpy as np
 
 from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
-from ..core.argtypes import int_at_least, out_dir, positive_float
+from ..core.argtypes import int_at_least, out_dir
 from ..core.console import detail, info
 from ..core.params import ParamError, joint_vector, load_plant
 from ..core.presets import make_controller
@@ -17,7 +17,7 @@ from ..fmi.ssp import fmu_parameter_values
 from ..report.analysis_report import write_report
 from ..report.figures import paper_figures
 from ..sim.loop import simulate, write_result
-from .options import DEFAULT_PLANT
+from .options import DEFAULT_PLANT, add_run_arguments
 from .simulate import print_summary
 
 __all__ = ["add_arguments", "cmd_reproduce", "REPRODUCE_PRESETS"]
@@ -26,8 +26,7 @@ __all__ = ["add_arguments", "cmd_reproduce", "REPRODUCE_PRESETS"]
 def add_arguments(rp) -> None:
     """The options of ``fjedr reproduce``."""
     rp.add_argument("--plant", default=DEFAULT_PLANT, help=f"plant (default: {DEFAULT_PLANT}, the paper's rig)")
-    rp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    rp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    add_run_arguments(rp)
     rp.add_argument("--engine", choices=("fmu", "inprocess"), default="fmu",
                     help="fmu: build the FMUs into OUT/fmu and co-simulate them with fjedr's fmpy master "
                          "(checked against the in-process loop); inprocess: fjedr.sim.loop only (default: fmu)")

@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 from ..build.native.engine import simulate_native
-from ..core.argtypes import out_dir, positive_float
+from ..core.argtypes import out_dir
 from ..core.params import load_plant
 from ..core.presets import make_controller
 from ..sim.loop import simulate, write_result
-from .options import CONTROLLER_HELP, DEFAULT_CONTROLLER, DEFAULT_PLANT
+from .options import CONTROLLER_HELP, DEFAULT_CONTROLLER, DEFAULT_PLANT, add_run_arguments
 
 __all__ = ["add_arguments", "cmd_simulate", "print_summary"]
 
@@ -16,8 +16,7 @@ def add_arguments(sp) -> None:
     sp.add_argument("--plant", default=DEFAULT_PLANT, help="plant TOML file or shipped model name "
                     f"(default: {DEFAULT_PLANT})")
     sp.add_argument("--controller", default=DEFAULT_CONTROLLER, help=CONTROLLER_HELP)
-    sp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    sp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    add_run_arguments(sp)
     sp.add_argument("--out", type=out_dir, default="out/simulate", help="output directory (default: out/simulate/)")
     sp.add_argument("--engine", choices=("inprocess", "native"), default="inprocess",
                     help="inprocess: fjedr.sim (numpy, the reference); native: the C controller and C plant in one "
