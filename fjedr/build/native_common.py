@@ -147,8 +147,7 @@ def c_variables(root: ET.Element, types, what: str) -> list[CVariable]:
         store = _store(sv.get("causality"), typ.tag)
         counts[store] = counts.get(store, 0) + 1
         text = typ.get("start", "")
-        start = 0.0 if typ.tag == "String" else {"true": 1.0, "false": 0.0}.get(text) if text in ("true", "false") \
-            else float(text or "0")
+        start = 0.0 if typ.tag == "String" else 1.0 if text == "true" else 0.0 if text == "false" else float(text or "0")
         variables.append(CVariable(sv.get("name"), NAME_GROUP.match(sv.get("name")).group("base"),
                                    sv.get("causality"), typ.tag, store, counts[store] - 1, start, text))
     return variables
