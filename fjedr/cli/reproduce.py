@@ -8,16 +8,16 @@ import numpy as np
 
 from ..analysis import analyze
 from ..build.fmu_build import build_all, plant_models
-from ..core.argtypes import int_at_least, out_dir, positive_float
+from ..core.argtypes import int_at_least, out_dir
 from ..core.console import detail, info
-from ..core.params import ParamError, load_plant
+from ..core.params import ParamError, joint_vector, load_plant
 from ..core.presets import make_controller
 from ..fmi.cosim import cosim
 from ..fmi.ssp import fmu_parameter_values
 from ..report.analysis_report import write_report
 from ..report.figures import paper_figures
 from ..sim.loop import simulate, write_result
-from .options import DEFAULT_PLANT
+from .options import DEFAULT_PLANT, add_run_arguments
 from .simulate import print_summary
 
 __all__ = ["add_arguments", "cmd_reproduce", "REPRODUCE_PRESETS"]
@@ -26,8 +26,7 @@ __all__ = ["add_arguments", "cmd_reproduce", "REPRODUCE_PRESETS"]
 def add_arguments(rp) -> None:
     """The options of ``fjedr reproduce``."""
     rp.add_argument("--plant", default=DEFAULT_PLANT, help=f"plant (default: {DEFAULT_PLANT}, the paper's rig)")
-    rp.add_argument("--stop-time", type=positive_float, default=20.0, help="run length in s (default: 20)")
-    rp.add_argument("--ts", type=positive_float, default=0.01, help="controller sample time in s (default: 0.01)")
+    add_run_arguments(rp)
     rp.add_argument("--engine", choices=("fmu", "inprocess"), default="fmu",
                     help="fmu: build the FMUs into OUT/fmu and co-simulate them with fjedr's fmpy master "
                          "(checked against the in-process loop); inprocess: fjedr.sim.loop only (default: fmu)")
@@ -120,10 +119,10 @@ def cmd_reproduce(args) -> int:
 def _reference_text(ref, n: int) -> str:
     """theta_d(t) of a :class:`fjedr.core.reference.ReferenceParams`, as ``reproduce`` prints it (per joint if they differ)."""
     if ref.kind == "sinusoid":
-        c, a, f = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.offset, ref.amplitude, ref.frequency))
+        c, a, f = (joint_vector(x, n) for x in (ref.offset, ref.amplitude, ref.frequency))
         parts = [f"{c[i]:g} - {a[i]:g} sin(2 pi {f[i]:g} t)" for i in range(n)]
     elif ref.kind == "quintic":
-        q0, q1 = (np.broadcast_to(np.asarray(x, float), (n,)) for x in (ref.q0, ref.q1))
+        q0, q1 = (joint_vector(x, n) for x in (ref.q0, ref.q1))
         parts = [f"quintic {q0[i]:g} -> {q1[i]:g} rad over {ref.t0:g}-{ref.t1:g} s" for i in range(n)]
     else:
         return "theta_d from the controller's reference input"

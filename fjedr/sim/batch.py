@@ -31,21 +31,23 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from typing import Any, Callable
 
 import numpy as np
 
 from ..errors import RunError
 from ..core.basis import basis_at
-from ..core.controller import FatController, OBSERVER_KEYS
+from ..core.controller import FatController, OBSERVER_KEYS, initial_weights
 from ..core.fat_laws import (estimates, eta_observer, fictitious_control, motor_lead, regressor_signals,
                              voltage_control, weight_rates)
 from ..core.differentiator import filtered_derivative
 from ..core.integrate import Integrator
-from ..core.params import PlantParams
+from ..core.params import PlantParams, joint_vector
 from ..core.plant import Plant, make_disturbance, measure, sat
+from ..core.reference import make_reference
 from .loop import Result, sample_count, summarize
 
-__all__ = ["batch_key", "simulate_batch", "FatBatch", "BatchTimeout"]
+__all__ = ["batch_key", "simulate_batch", "run_grouped", "FatBatch", "BatchTimeout"]
 
 
 class BatchTimeout(RunError, TimeoutError):
@@ -100,13 +102,13 @@ class FatBatch:
         self._observe = c0.params.tau_eta > 0.0
         self._tau_eta = np.array([[float(c.params.tau_eta)] for c in ctrls])
         self._tau_m = np.array([[float(c.params.tau_m)] for c in ctrls])
-        self._Tm_hat = np.stack([c._Tm_hat for c in ctrls])
+        self._Tm_hat = np.stack([joint_vector(c.params.Tm_hat, c.n) for c in ctrls])
         self._tau_lead = np.array([[float(c.params.tau_lead)] for c in ctrls])
         self._ts_1 = np.array([float(c0.ts)])
         self._measured = c0.params.velocity == "measured"
-        self._ref = c0._ref
+        self._ref = make_reference(c0.params.reference, c0.n)
         self._regressor, self._hold = c0.params.regressor, bool(c0.params.hold_saturated)
-        self.W = np.stack([c._W0 for c in ctrls])
+        self.W = np.stack([initial_weights(c.params, c.n, c.gains.beta) for c in ctrls])
         B, n = len(ctrls), self.n
         self._k = 0
         self._theta_prev = np.zeros((B, n))
@@ -183,7 +185,7 @@ def _baseline_batch(ctrls):
     """One :class:`BaselineController` whose per-joint gains are the members' gains stacked (B, n)."""
     batch = copy.copy(ctrls[0])
     for key in ("kp", "kv", "Ti", "r", "u_max"):
-        setattr(batch, key, np.stack([np.broadcast_to(getattr(c, key), (c.n,)) for c in ctrls]).astype(float))
+        setattr(batch, key, np.stack([joint_vector(getattr(c, key), c.n) for c in ctrls]))
     batch.reset()
     return batch
 
@@ -194,7 +196,7 @@ class _PlantBatch:
     def __init__(self, plants: list[PlantParams], ts: float, integrators=None):
         integs = integrators or [Integrator(Plant(p)) for p in plants]
         models = [it.plant for it in integs]
-        plans = [it._plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
+        plans = [it.plan(ts) for it in integs]   # (substeps, stage matrices, update matrix) per member
         self.m = plans[0][0]
         if any(p[0] != self.m for p in plans):
             raise ValueError("members of a batch must have the same ETDRK4 substep count")
@@ -207,7 +209,7 @@ class _PlantBatch:
         self.La = np.stack([m.La for m in models])
         # the single link's N (rigid.SingleLink.nonlinear_acceleration) with its coefficient stacked (B, 1)
         self.rigid = copy.copy(models[0].rigid)
-        self.rigid._mgl_D_1 = np.stack([m.rigid._mgl_D_1 for m in models])
+        self.rigid.nonlinear_gain = np.stack([m.rigid.nonlinear_gain for m in models])
         self.B = len(plants)
         self._z = np.zeros((self.B, 10 * n))
 
@@ -248,6 +250,23 @@ def _disturbance_batch(dists: list, n: int):
         static = phi(0.0)
         return lambda t: static
     return phi
+
+
+def run_grouped(keys: list, run_one: Callable[[int], Any], run_group: Callable[[list[int]], list]) -> list:
+    """One result per entry of ``keys``: ``run_one(i)`` where the key is None (no batch takes that run), first; then
+    ``run_group(indices)`` (a list, one result per index) for each set of equal keys, in the order of their first
+    member.  What a campaign chunk and the study tuner share: :func:`batch_key` per run, then :func:`simulate_batch`
+    per group and the per-run loop for the rest."""
+    groups: dict = {}
+    for i, key in enumerate(keys):
+        groups.setdefault(key, []).append(i)
+    results: list = [None] * len(keys)
+    for i in groups.pop(None, []):
+        results[i] = run_one(i)
+    for idx in groups.values():
+        for i, res in zip(idx, run_group(idx)):
+            results[i] = res
+    return results
 
 
 def simulate_batch(plants: list[PlantParams], controllers: list, stop_time: float = 20.0, ts: float = 0.01,

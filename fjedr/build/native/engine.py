@@ -60,21 +60,6 @@ def params_supported(plant_params, params, what: str | None = None) -> str | Non
     return None
 
 
-def _lib():
-    lib = load_engine()
-    if not hasattr(lib, "_loop_ready"):
-        vp, d, ll, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_longlong, ctypes.c_int
-        lib.loop_run.argtypes = [vp, vp, ll, d, vp, i, i] + [vp] * 7 + [ctypes.POINTER(ll), ctypes.POINTER(i)]
-        lib.fat_ctrl_size.restype = ctypes.c_size_t
-        lib.fat_check.argtypes = [vp, ctypes.c_char_p, ctypes.c_size_t]
-        lib.fat_init.argtypes = [vp, vp]
-        lib.fat_init.restype = None
-        lib.plant_inertia_rows.argtypes = [vp, vp, ll, vp]
-        lib.plant_inertia_rows.restype = None
-        lib._loop_ready = True
-    return lib
-
-
 def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float = 0.01, x0=None,
                     velocity_measured: bool = False, delay: int = 0):
     """:func:`fjedr.sim.simulate` (same arguments, same :class:`~fjedr.sim.Result`) in C.
@@ -89,14 +74,11 @@ def simulate_native(plant_params, controller, stop_time: float = 20.0, ts: float
     RunawayError
         As :func:`fjedr.sim.simulate`, at the same sample and with the same message.
     """
-    _check_delay(delay)
-    why = native_supported(plant_params, controller)
-    if why:
-        raise ParamError("--engine", "engine", "native", why)
+    _check_run(delay, native_supported(plant_params, controller))
     n = plant_params.n
     time, buf, plant = _run(plant_params, controller.params, stop_time, ts, x0, velocity_measured, delay, table=True)
     inertia = np.zeros((time.size, n, n))
-    _lib().plant_inertia_rows(plant.handle, buf["X"].ctypes.data, time.size, inertia.ctypes.data)
+    load_engine().plant_inertia_rows(plant.handle, buf["X"].ctypes.data, time.size, inertia.ctypes.data)
     return assemble_result(plant_params, time, buf["X"], buf["MEAS"], buf["U"], buf["UA"], buf["TAU"],
                            buf["ENERGY"], _diagnostics(buf["DIAG"], n), controller.params, ts, stop_time, inertia)
 
@@ -109,10 +91,7 @@ def native_summary(plant_params, fat_params, stop_time: float = 20.0, ts: float 
     rows the summary needs are read from the C buffers (:func:`fjedr.sim.summary_of`).  Raises as
     :func:`simulate_native`.
     """
-    _check_delay(delay)
-    why = params_supported(plant_params, fat_params)
-    if why:
-        raise ParamError("--engine", "engine", "native", why)
+    _check_run(delay, params_supported(plant_params, fat_params))
     n = plant_params.n
     time, buf, _ = _run(plant_params, fat_params, stop_time, ts, x0, velocity_measured, delay, table=False)
     diags = _diagnostics(buf["DIAG"], n)
@@ -122,9 +101,12 @@ def native_summary(plant_params, fat_params, stop_time: float = 20.0, ts: float 
                       plant_params, ts, stop_time)
 
 
-def _check_delay(delay) -> None:
+def _check_run(delay, why: str | None) -> None:
+    """ValueError for a delay other than 0 or 1 sample; ParamError if the native engine does not run the loop (``why``)."""
     if delay not in (0, 1):
         raise ValueError(f"delay = {delay!r}: must be 0 or 1 sample")
+    if why:
+        raise ParamError("--engine", "engine", "native", why)
 
 
 def _diagnostics(D: np.ndarray, n: int) -> dict:
@@ -147,7 +129,7 @@ def _run(plant_params, fat_params, stop_time, ts, x0, velocity_measured, delay, 
     steps = sample_count(stop_time, ts)
     check_params_inputs(fat_params, velocity_measured)
     n = plant_params.n
-    lib = _lib()
+    lib = load_engine()
     load_library()  # the controller library's checks of the fat_params layout
     plant = NativePlant(plant_params)
     plant.use_plan(ts)
