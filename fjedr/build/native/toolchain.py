@@ -65,7 +65,11 @@ def _cc(target: str | None) -> list[str]:
         return system_cc().split()
     if not zig_available():
         raise NativeBuildError(f"cross-compiling for {target} needs the zig toolchain: pip install 'fjedr[native]'")
-    return [sys.executable, "-m", "ziglang", "cc", "-target", target]
+    # -s: without its symbol table and debug directory the linked file does not depend on the folder it was
+    # built in (zig's linkers hash the output path into the PE timestamp and CodeView GUID, the Mach-O UUID), so
+    # two machines build the same bytes and the FMU the same GUID; the exported names stay (and a Mach-O
+    # library gets the install name @rpath/<file>, see compile_shared)
+    return [sys.executable, "-m", "ziglang", "cc", "-target", target, "-s"]
 
 
 def _run(cmd: list[str]) -> None:
@@ -84,6 +88,8 @@ def compile_shared(sources, out, *, target: str | None = None, include=(), defin
     cmd = _cc(target) + list(CFLAGS) + ["-shared"]
     if target is None or "linux" in target:
         cmd.append("-fPIC")
+    if target is not None and "macos" in target:  # its install name, not the path it was built at
+        cmd.append(f"-Wl,-install_name,@rpath/{out.name}")
     cmd += [f"-I{p}" for p in include]
     cmd += [f"-D{k}={v}" for k, v in (defines or {}).items()]
     # compiled under its final name in a private folder: a DLL records its own file name, so a
