@@ -227,30 +227,80 @@ static double dot6(const double *m, const double *f)
     return m[0] * f[0] + m[1] * f[1] + m[2] * f[2] + m[3] * f[3] + m[4] * f[4] + m[5] * f[5];
 }
 
+/* The shape flags of joint i of the tables p (plant_model.axis_k, axis_sign, R0_identity, I_diagonal). */
+static void chain_shape(plant_model *m, int i)
+{
+    const plant_params *p = &m->p;
+    const double *a = p->urdf_axis[i], *R0 = p->urdf_R[i], *I = p->urdf_I[i];
+    int k;
+    m->axis_k[i] = -1;
+    m->axis_sign[i] = 1.0;
+    for (k = 0; k < 3; ++k)
+        if ((a[k] == 1.0 || a[k] == -1.0) && a[(k + 1) % 3] == 0.0 && a[(k + 2) % 3] == 0.0) {
+            m->axis_k[i] = k;
+            m->axis_sign[i] = a[k];
+        }
+    m->R0_identity[i] = R0[0] == 1.0 && R0[4] == 1.0 && R0[8] == 1.0 && R0[1] == 0.0 && R0[2] == 0.0 &&
+                        R0[3] == 0.0 && R0[5] == 0.0 && R0[6] == 0.0 && R0[7] == 0.0;
+    m->I_diagonal[i] = I[1] == 0.0 && I[2] == 0.0 && I[3] == 0.0 && I[5] == 0.0 && I[6] == 0.0 && I[7] == 0.0;
+}
+
+/* R = T Rq(q) for joint i: Rodrigues' rotation, or for an axis +-e_k the turn of the other two columns of T
+ * (the same numbers: the products with the zeros and the one of Rq left out). */
+static void joint_turn(const plant_model *m, int i, const double *T, double q, double *R)
+{
+    const int k = m->axis_k[i];
+    if (k < 0) {
+        double Rq[9];
+        axis_rotation(m->p.urdf_axis[i], q, Rq);
+        mul33(T, Rq, 0, R);
+    } else {
+        const int k1 = (k + 1) % 3, k2 = (k + 2) % 3;
+        const double c = cos(q), s = sin(q) * m->axis_sign[i];
+        int r;
+        for (r = 0; r < 3; ++r) {
+            R[r * 3 + k] = T[r * 3 + k];
+            R[r * 3 + k1] = T[r * 3 + k1] * c + T[r * 3 + k2] * s;
+            R[r * 3 + k2] = T[r * 3 + k1] * -s + T[r * 3 + k2] * c;
+        }
+    }
+}
+
 /* Forward kinematics at theta: the axes S and the link and composite inertias in the world frame. */
 static void chain_kinematics(const plant_model *m, const double *th, chain_state *cs)
 {
     const plant_params *p = &m->p;
-    double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pos[3] = {0, 0, 0}, T[9], Rq[9], w[3], c[3], Iw[9];
+    double R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pos[3] = {0, 0, 0}, T[9], w[3], c[3], Iw[9];
     int n = m->n, i, k;
     cs->n = n;
     for (i = 0; i < n; ++i) {
         chain_inertia *Y = &cs->Y[i];
+        const int ak = m->axis_k[i];
         double cc;
         mul3v(R, p->urdf_p[i], cs->step[i]);
         for (k = 0; k < 3; ++k)
             pos[k] = pos[k] + cs->step[i][k];
-        mul33(R, p->urdf_R[i], 0, T);          /* the joint frame at zero angle */
-        mul3v(T, p->urdf_axis[i], w);          /* its axis in the world */
-        axis_rotation(p->urdf_axis[i], th[i], Rq);
-        mul33(T, Rq, 0, R);                    /* the link frame */
+        if (m->R0_identity[i])                 /* the joint frame at zero angle */
+            memcpy(T, R, sizeof T);
+        else
+            mul33(R, p->urdf_R[i], 0, T);
+        if (ak < 0)                            /* its axis in the world */
+            mul3v(T, p->urdf_axis[i], w);
+        else
+            for (k = 0; k < 3; ++k)
+                w[k] = m->axis_sign[i] == 1.0 ? T[k * 3 + ak] : -T[k * 3 + ak];
+        joint_turn(m, i, T, th[i], R);         /* the link frame */
         cross3(pos, w, cs->S[i]);
         for (k = 0; k < 3; ++k)
             cs->S[i][3 + k] = w[k];
         mul3v(R, p->urdf_com[i], cs->lever[i]);
         for (k = 0; k < 3; ++k)
             c[k] = pos[k] + cs->lever[i][k];
-        mul33(R, p->urdf_I[i], 0, T);
+        if (m->I_diagonal[i])
+            for (k = 0; k < 9; ++k)
+                T[k] = R[k] * p->urdf_I[i][4 * (k % 3)];
+        else
+            mul33(R, p->urdf_I[i], 0, T);
         mul33(T, R, 1, Iw);                    /* R I R^T */
         Y->mass = p->urdf_mass[i];
         cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
@@ -1077,6 +1127,8 @@ int plant_init(plant_model *m, const plant_params *p, char *msg, size_t len)
     } else if (p->kind == PLANT_URDF) {
         chain_state cs;
         double D[NM * NM];
+        for (i = 0; i < n; ++i)
+            chain_shape(m, i);
         memset(y, 0, sizeof y);
         chain_kinematics(m, y, &cs);
         m->U0 = chain_potential(&cs, p->g0);
@@ -1254,21 +1306,21 @@ static int plant_plan(plant_model *m, double dt)
             Y[2][i][5 * n + j] = e2qb + qb;
             Y[2][i][6 * n + j] = e2qn - qn;
             Y[2][i][8 * n + j] = 2 * qn;
-            m->Y_new[i][5 * n + j] = h * p1[i * nx + 4 * n + j];
-            m->Y_new[i][6 * n + j] = F1[i * nx + n + j];
-            m->Y_new[i][7 * n + j] = F2[i * nx + n + j];
-            m->Y_new[i][8 * n + j] = F2[i * nx + n + j];
-            m->Y_new[i][9 * n + j] = F3[i * nx + n + j];
+            m->Y_new[5 * n + j][i] = h * p1[i * nx + 4 * n + j];
+            m->Y_new[6 * n + j][i] = F1[i * nx + n + j];
+            m->Y_new[7 * n + j][i] = F2[i * nx + n + j];
+            m->Y_new[8 * n + j][i] = F2[i * nx + n + j];
+            m->Y_new[9 * n + j][i] = F3[i * nx + n + j];
         }
         for (j = 0; j < nx; ++j)
-            m->Y_new[i][j] = E[i * nx + j];
+            m->Y_new[j][i] = E[i * nx + j];
     }
     memset(m->Y_err, 0, sizeof m->Y_err);
     for (i = 0; i < n; ++i)
         for (j = 0; j < n; ++j) {
-            m->Y_err[i][6 * n + j] = F1[i * nx + n + j] - h * p1[i * nx + n + j] + h * p2[i * nx + n + j];
-            m->Y_err[i][7 * n + j] = m->Y_err[i][8 * n + j] = F2[i * nx + n + j];
-            m->Y_err[i][9 * n + j] = F3[i * nx + n + j] - h * p2[i * nx + n + j];
+            m->Y_err[6 * n + j][i] = F1[i * nx + n + j] - h * p1[i * nx + n + j] + h * p2[i * nx + n + j];
+            m->Y_err[7 * n + j][i] = m->Y_err[8 * n + j][i] = F2[i * nx + n + j];
+            m->Y_err[9 * n + j][i] = F3[i * nx + n + j] - h * p2[i * nx + n + j];
         }
     /* stages: S, S Y_a, S Y_b, S Y_c */
     for (s = 0; s < 4; ++s)
@@ -1281,7 +1333,7 @@ static int plant_plan(plant_model *m, double dt)
                     for (c = 0; c < nx; ++c)
                         acc += m->S[i][c] * Y[s - 1][c][j];
                 }
-                m->G[s][i][j] = acc;
+                m->G[s][j][i] = acc;
             }
     m->plan_dt = dt;
     m->plan_m = k;
@@ -1301,11 +1353,36 @@ static void residual(const plant_model *m, const double *Sy, double *out)
     }
 }
 
+/* out = M z for the rows x cols matrix M stored column by column (row i of column j at M[j * ld + i]):
+ * every row summed over j = 0, 1, ... from 0, as a row-major loop does, four rows at a time (independent
+ * sums the processor overlaps). */
+static void matvec_cols(const double *M, int ld, int rows, int cols, const double *z, double *out)
+{
+    int i = 0, j;
+    for (; i + 4 <= rows; i += 4) {
+        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+        for (j = 0; j < cols; ++j) {
+            const double *c = M + j * ld + i, zj = z[j];
+            a0 += c[0] * zj;
+            a1 += c[1] * zj;
+            a2 += c[2] * zj;
+            a3 += c[3] * zj;
+        }
+        out[i] = a0; out[i + 1] = a1; out[i + 2] = a2; out[i + 3] = a3;
+    }
+    for (; i < rows; ++i) {
+        double a = 0.0;
+        for (j = 0; j < cols; ++j)
+            a += M[j * ld + i] * z[j];
+        out[i] = a;
+    }
+}
+
 int plant_step(plant_model *m, double *x, double dt, const double *u, const double *phi)
 {
-    int n = m->n, nx = m->nx, ns = m->ns, i, j, k, s, rc;
+    int n = m->n, nx = m->nx, ns = m->ns, i, k, s, rc;
     const int width[4] = {5 * n, 7 * n, 8 * n, 9 * n};
-    double z[10 * NM], Sy[4 * NM], xn[NX], err[NM], e = 0.0;
+    double z[10 * NM], Sy[4 * NM], xn[NX], err[NM], e_k[NM], e = 0.0;
     if (!isfinite(dt))
         return PLANT_E_INPUT;
     for (i = 0; i < n; ++i)
@@ -1327,26 +1404,13 @@ int plant_step(plant_model *m, double *x, double dt, const double *u, const doub
     for (k = 0; k < m->plan_m; ++k) {
         memcpy(z, xn, sizeof(double) * nx);
         for (s = 0; s < 4; ++s) {
-            for (i = 0; i < ns; ++i) {
-                double acc = 0.0;
-                for (j = 0; j < width[s]; ++j)
-                    acc += m->G[s][i][j] * z[j];
-                Sy[i] = acc;
-            }
+            matvec_cols(m->G[s][0], 4 * NM, ns, width[s], z, Sy);
             residual(m, Sy, z + (6 + s) * n);
         }
-        for (i = 0; i < nx; ++i) {
-            double acc = 0.0;
-            for (j = 0; j < 10 * n; ++j)
-                acc += m->Y_new[i][j] * z[j];
-            xn[i] = acc;
-        }
-        for (i = 0; i < n; ++i) {
-            double acc = 0.0;
-            for (j = 6 * n; j < 10 * n; ++j)
-                acc += m->Y_err[i][j] * z[j];
-            err[i] += acc;
-        }
+        matvec_cols(m->Y_new[0], NX, nx, 10 * n, z, xn);
+        matvec_cols(m->Y_err[6 * n], NM, n, 4 * n, z + 6 * n, e_k);
+        for (i = 0; i < n; ++i)
+            err[i] += e_k[i];
     }
     for (i = 0; i < nx; ++i)
         if (!isfinite(xn[i]))
@@ -1509,13 +1573,13 @@ int plant_set_plan(plant_model *m, double dt, int substeps, const double *G, con
     for (s = 0; s < 4; ++s)
         for (i = 0; i < ns; ++i)
             for (j = 0; j < width[s]; ++j)
-                m->G[s][i][j] = G[off++];
+                m->G[s][j][i] = G[off++];
     for (i = 0; i < nx; ++i)
         for (j = 0; j < 10 * n; ++j)
-            m->Y_new[i][j] = Y_new[i * 10 * n + j];
+            m->Y_new[j][i] = Y_new[i * 10 * n + j];
     for (i = 0; i < n; ++i)
         for (j = 0; j < 10 * n; ++j)
-            m->Y_err[i][j] = Y_err[i * 10 * n + j];
+            m->Y_err[j][i] = Y_err[i * 10 * n + j];
     m->plan_dt = dt;
     m->plan_m = substeps;
     return PLANT_OK;

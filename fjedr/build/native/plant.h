@@ -94,6 +94,11 @@ typedef struct plant_model {
     double D0, mgl;                  /* single link: I + m lc^2, m g0 lc */
     double a2, b2, d2, g1, g2;       /* planar 2-link: the constants of fjedr.rigid.Planar2Link */
     double U0;                       /* URDF chain: gravity potential at theta = 0 (J) */
+    /* URDF chain, read from the tables by plant_init: joint i turns about axis_sign[i] e_k with k = axis_k[i]
+     * (-1: another axis), its placement rotation is the identity (R0_identity[i]), its link's inertia is
+     * diagonal (I_diagonal[i]); the kinematics then leave out the products with 0 and 1 (same numbers). */
+    int axis_k[PLANT_NMAX], R0_identity[PLANT_NMAX], I_diagonal[PLANT_NMAX];
+    double axis_sign[PLANT_NMAX];
     double state_bound[PLANT_NX];
     double dist_w[PLANT_NMAX][PLANT_NOISE_TERMS], dist_phase[PLANT_NMAX][PLANT_NOISE_TERMS], dist_amp;
     double zig_w[256], zig_f[256];   /* ziggurat tables of the sensor noise */
@@ -101,9 +106,10 @@ typedef struct plant_model {
     /* plan for the interval length plan_dt */
     double plan_dt;
     int plan_m;
-    double G[4][4 * PLANT_NMAX][9 * PLANT_NMAX];   /* stage matrices on the leading part of z */
-    double Y_new[PLANT_NX][10 * PLANT_NMAX];
-    double Y_err[PLANT_NMAX][10 * PLANT_NMAX];
+    /* stored column by column (G[s][j][i] is row i, column j), so that a product runs over four rows at once */
+    double G[4][9 * PLANT_NMAX][4 * PLANT_NMAX];   /* stage matrices on the leading part of z */
+    double Y_new[10 * PLANT_NMAX][PLANT_NX];
+    double Y_err[10 * PLANT_NMAX][PLANT_NMAX];
     /* integrator diagnostics */
     double last_error, error_estimate_max;   /* rad in theta */
     long long intervals_over_tolerance;
