@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import RunError
-from .toolchain import compile_shared, zig_available
+from .toolchain import CFLAGS, compile_shared, zig_available
 
 from ...core.controller import OBSERVER_KEYS
 
-__all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
+__all__ = ["NativeFatController", "load_library", "library_path", "sources_hash", "fat_params", "params_struct", "bundle",
            "source_files", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
@@ -83,9 +83,10 @@ class fat_params(ctypes.Structure):
          ("Tm_hat", _V), ("tau_lead", ctypes.c_double), ("Q_g_order_power", ctypes.c_double)]
 
 
-def _source_hash() -> str:
-    h = hashlib.sha256()
-    for name in C_SOURCES:
+def sources_hash(names=C_SOURCES) -> str:
+    """The cache name's hash of a library: the compiler flags and the named C files of :data:`SOURCE_DIR`."""
+    h = hashlib.sha256(" ".join(CFLAGS).encode() + b"\0")
+    for name in names:
         h.update(name.encode() + b"\0" + (SOURCE_DIR / name).read_bytes())
     return h.hexdigest()[:16]
 
@@ -124,7 +125,7 @@ def library_path(build: bool = True, target: str | None = None) -> Path:
     else:
         suffix = ".dll" if "windows" in target else ".dylib" if "macos" in target else ".so"
     tag = "" if target is None else f"-{target}"
-    path = cache_dir() / f"libfjedr_fat-{_source_hash()}{tag}{suffix}"
+    path = cache_dir() / f"libfjedr_fat-{sources_hash()}{tag}{suffix}"
     if not path.exists() and build:
         compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path

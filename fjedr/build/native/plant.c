@@ -12,6 +12,13 @@
 #pragma STDC FP_CONTRACT OFF
 #endif
 
+/* the small vector helpers of the URDF chain, inlined where the compiler allows it (they run 68 times per step) */
+#if defined(__GNUC__)
+#define SMALL static inline __attribute__((always_inline))
+#else
+#define SMALL static
+#endif
+
 #define NM PLANT_NMAX
 #define NX PLANT_NX
 #define NA PLANT_NAUG
@@ -147,7 +154,7 @@ typedef struct chain_state {
     double lever[NM][3];      /* centre of mass of link i minus joint origin i */
 } chain_state;
 
-static void cross3(const double *a, const double *b, double *c)
+SMALL void cross3(const double *a, const double *b, double *c)
 {
     c[0] = a[1] * b[2] - a[2] * b[1];
     c[1] = a[2] * b[0] - a[0] * b[2];
@@ -155,7 +162,7 @@ static void cross3(const double *a, const double *b, double *c)
 }
 
 /* C = A B (3 x 3, row-major); Bt: B transposed. */
-static void mul33(const double *A, const double *B, int Bt, double *C)
+SMALL void mul33(const double *A, const double *B, int Bt, double *C)
 {
     int i, j;
     for (i = 0; i < 3; ++i)
@@ -165,7 +172,7 @@ static void mul33(const double *A, const double *B, int Bt, double *C)
         }
 }
 
-static void mul3v(const double *A, const double *v, double *out)
+SMALL void mul3v(const double *A, const double *v, double *out)
 {
     int i;
     for (i = 0; i < 3; ++i)
@@ -186,7 +193,7 @@ static void axis_rotation(const double *a, double q, double *R)
 }
 
 /* Y m: the force of the inertia Y moving with m (f = mass v - mc x w, n = mc x v + Io w). */
-static void inertia_act(const chain_inertia *Y, const double *m, double *f)
+SMALL void inertia_act(const chain_inertia *Y, const double *m, double *f)
 {
     double a[3], b[3], Iw[3];
     int k;
@@ -200,7 +207,7 @@ static void inertia_act(const chain_inertia *Y, const double *m, double *f)
 }
 
 /* v x m (motion cross motion) and v x* f (motion cross force). */
-static void motion_cross(const double *v, const double *m, double *out)
+SMALL void motion_cross(const double *v, const double *m, double *out)
 {
     double a[3], b[3];
     int k;
@@ -211,7 +218,7 @@ static void motion_cross(const double *v, const double *m, double *out)
     cross3(v + 3, m + 3, out + 3);
 }
 
-static void force_cross(const double *v, const double *f, double *out)
+SMALL void force_cross(const double *v, const double *f, double *out)
 {
     double a[3], b[3];
     int k;
@@ -222,7 +229,7 @@ static void force_cross(const double *v, const double *f, double *out)
         out[3 + k] = a[k] + b[k];
 }
 
-static double dot6(const double *m, const double *f)
+SMALL double dot6(const double *m, const double *f)
 {
     return m[0] * f[0] + m[1] * f[1] + m[2] * f[2] + m[3] * f[3] + m[4] * f[4] + m[5] * f[5];
 }
@@ -1353,16 +1360,17 @@ static void residual(const plant_model *m, const double *Sy, double *out)
     }
 }
 
-/* out = M z for the rows x cols matrix M stored column by column (row i of column j at M[j * ld + i]):
- * every row summed over j = 0, 1, ... from 0, as a row-major loop does, four rows at a time (independent
- * sums the processor overlaps). */
+/* out = M z for the rows x cols matrix M stored column by column (row i of column j at M[j * ld + i]), rows
+ * padded to a multiple of 4 (so are out and ld): every row summed over j = 0, 1, ... from 0, as a row-major
+ * loop does, four rows at a time (independent sums the processor overlaps). */
 static void matvec_cols(const double *M, int ld, int rows, int cols, const double *z, double *out)
 {
-    int i = 0, j;
-    for (; i + 4 <= rows; i += 4) {
+    int i, j;
+    for (i = 0; i < rows; i += 4) {
         double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
-        for (j = 0; j < cols; ++j) {
-            const double *c = M + j * ld + i, zj = z[j];
+        const double *c = M + i;
+        for (j = 0; j < cols; ++j, c += ld) {
+            const double zj = z[j];
             a0 += c[0] * zj;
             a1 += c[1] * zj;
             a2 += c[2] * zj;
@@ -1370,19 +1378,13 @@ static void matvec_cols(const double *M, int ld, int rows, int cols, const doubl
         }
         out[i] = a0; out[i + 1] = a1; out[i + 2] = a2; out[i + 3] = a3;
     }
-    for (; i < rows; ++i) {
-        double a = 0.0;
-        for (j = 0; j < cols; ++j)
-            a += M[j * ld + i] * z[j];
-        out[i] = a;
-    }
 }
 
 int plant_step(plant_model *m, double *x, double dt, const double *u, const double *phi)
 {
     int n = m->n, nx = m->nx, ns = m->ns, i, k, s, rc;
     const int width[4] = {5 * n, 7 * n, 8 * n, 9 * n};
-    double z[10 * NM], Sy[4 * NM], xn[NX], err[NM], e_k[NM], e = 0.0;
+    double z[10 * NM], Sy[PLANT_PAD4(4 * NM)], xn[PLANT_PAD4(NX)], err[NM], e_k[PLANT_PAD4(NM)], e = 0.0;
     if (!isfinite(dt))
         return PLANT_E_INPUT;
     for (i = 0; i < n; ++i)
@@ -1404,11 +1406,11 @@ int plant_step(plant_model *m, double *x, double dt, const double *u, const doub
     for (k = 0; k < m->plan_m; ++k) {
         memcpy(z, xn, sizeof(double) * nx);
         for (s = 0; s < 4; ++s) {
-            matvec_cols(m->G[s][0], 4 * NM, ns, width[s], z, Sy);
+            matvec_cols(m->G[s][0], PLANT_PAD4(4 * NM), ns, width[s], z, Sy);
             residual(m, Sy, z + (6 + s) * n);
         }
-        matvec_cols(m->Y_new[0], NX, nx, 10 * n, z, xn);
-        matvec_cols(m->Y_err[6 * n], NM, n, 4 * n, z + 6 * n, e_k);
+        matvec_cols(m->Y_new[0], PLANT_PAD4(NX), nx, 10 * n, z, xn);
+        matvec_cols(m->Y_err[6 * n], PLANT_PAD4(NM), n, 4 * n, z + 6 * n, e_k);
         for (i = 0; i < n; ++i)
             err[i] += e_k[i];
     }

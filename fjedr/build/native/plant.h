@@ -38,6 +38,7 @@ extern "C" {
 #endif
 #define PLANT_NX (5 * PLANT_NMAX)
 #define PLANT_NAUG (4 * PLANT_NX)        /* the augmented matrix of the phi-functions */
+#define PLANT_PAD4(k) (((k) + 3) / 4 * 4)   /* k rounded up to a multiple of 4 */
 #define PLANT_NOISE_TERMS 64             /* sinusoids of the band-limited disturbance noise */
 #define PLANT_MAX_SUBSTEPS 10000         /* fjedr.limits.MAX_SUBSTEPS */
 #define PLANT_ERROR_TOLERANCE 1e-5       /* fjedr.integrate.ERROR_TOLERANCE, rad */
@@ -106,10 +107,11 @@ typedef struct plant_model {
     /* plan for the interval length plan_dt */
     double plan_dt;
     int plan_m;
-    /* stored column by column (G[s][j][i] is row i, column j), so that a product runs over four rows at once */
-    double G[4][9 * PLANT_NMAX][4 * PLANT_NMAX];   /* stage matrices on the leading part of z */
-    double Y_new[10 * PLANT_NMAX][PLANT_NX];
-    double Y_err[10 * PLANT_NMAX][PLANT_NMAX];
+    /* stored column by column (G[s][j][i] is row i, column j; columns padded with zeros to a multiple of 4
+     * rows), so that a product runs over four rows at once */
+    double G[4][9 * PLANT_NMAX][PLANT_PAD4(4 * PLANT_NMAX)];   /* stage matrices on the leading part of z */
+    double Y_new[10 * PLANT_NMAX][PLANT_PAD4(PLANT_NX)];
+    double Y_err[10 * PLANT_NMAX][PLANT_PAD4(PLANT_NMAX)];
     /* integrator diagnostics */
     double last_error, error_estimate_max;   /* rad in theta */
     long long intervals_over_tolerance;

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
-import hashlib
 import threading
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import numpy as np
 from ...core.integrate import SUBSTEP_PER_PERIOD, Integrator
 from ...core.params import ParamError
 from ...core.plant import Plant
-from . import SOURCE_DIR, NativeError, cache_dir, LIB_SUFFIX
+from . import SOURCE_DIR, NativeError, cache_dir, sources_hash, LIB_SUFFIX
 from .toolchain import compile_shared
 from .urdf import CHAIN_NMAX, chain_tables
 
@@ -66,16 +65,9 @@ def _sources_present() -> list[Path]:
     return [SOURCE_DIR / f for f in ENGINE_SOURCES if (SOURCE_DIR / f).exists()]
 
 
-def _engine_hash() -> str:
-    h = hashlib.sha256()
-    for p in _sources_present():
-        h.update(p.name.encode() + b"\0" + p.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def engine_library_path(build: bool = True) -> Path:
     """Path of ``libfjedr_engine-<hash>`` in the native build cache (compiled on first use if ``build``)."""
-    path = cache_dir() / f"libfjedr_engine-{_engine_hash()}{LIB_SUFFIX}"
+    path = cache_dir() / f"libfjedr_engine-{sources_hash([p.name for p in _sources_present()])}{LIB_SUFFIX}"
     if not path.exists() and build:
 
         srcs = [p for p in _sources_present() if p.suffix == ".c"]

@@ -6,7 +6,7 @@ The FMI 2.0 platforms fjedr builds for, and the zig target triple of each::
     win64     x86_64-windows-gnu
     darwin64  x86_64-macos and aarch64-macos, joined into one universal (fat) Mach-O file
 
-Every compile uses ``-std=c99 -O2 -ffp-contract=off`` (no fused multiply-add, so every
+Every compile uses ``-std=c99 -O3 -ffp-contract=off`` (no fused multiply-add, so every
 platform rounds like numpy does) and links libm only.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from ...errors import RunError
 __all__ = ["CFLAGS", "ZIG_TARGETS", "NativeBuildError", "system_cc", "zig_available", "compile_shared",
            "compile_executable", "lipo"]
 
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra")
+CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra")
 ZIG_TARGETS = {
     "linux64": ("x86_64-linux-gnu.2.17",),
     "win64": ("x86_64-windows-gnu",),
