@@ -14,6 +14,7 @@
  *   FMI2C_FINITE_START_TIME  1: fmi2SetupExperiment refuses a non-finite startTime
  *   FMI2C_STATE_MAGIC, FMI2C_STATE_WHAT: the 8-byte tag of a serialized state and what it is
  *   STATE_FORMAT, STATE_ND   the state format version and its number of doubles
+ *   FMI2C_NRPAR, FMI2C_NIPAR, FMI2C_NIN, FMI2C_NOUT   the lengths of rpar, ipar, in and out (in the state)
  *   FMI2C_API            linkage of the fmi2 functions (default: none, exported)
  *
  * and it provides, declared or defined before the #include:
@@ -21,7 +22,8 @@
  *   int build(Comp *)                check the parameters at exitInitializationMode (1: valid)
  *   double real_value(const Comp *, const FMI2C_VAR *), int int_value(...)   getter values
  *   void save(const Comp *, State *) and fmi2Status restore(Comp *, bytes, size, apply, what),
- *                                    with the helpers state_pack() and state_check() below. */
+ *                                    with the helpers state_pack(), state_check(), state_put_head(),
+ *                                    state_get_head(), state_put_io() and state_get_io() below. */
 #ifndef FMI2_COMMON_H
 #define FMI2_COMMON_H
 
@@ -103,6 +105,50 @@ static void state_pack(State *s, const double *d)
     put(&p, d, sizeof(double) * STATE_ND);
     sum = fnv1a(s->bytes, (size_t)(p - s->bytes));
     put(&p, &sum, 8);
+}
+
+/* The state's doubles every FMU starts with: mode, t_start, valid; the index after them. */
+static int state_put_head(const Comp *c, double *d)
+{
+    d[0] = c->mode;
+    d[1] = c->t_start;
+    d[2] = c->valid;
+    return 3;
+}
+
+/* The same read back into c: the index after them, or 0 with the reason in why for a mode no FMU has. */
+static int state_get_head(Comp *c, const double *d, const char **why)
+{
+    c->mode = (int)d[0];
+    c->t_start = d[1];
+    c->valid = (int)d[2];
+    if (c->mode < M_INSTANTIATED || c->mode > M_TERMINATED) {
+        *why = "invalid mode in state";
+        return 0;
+    }
+    return 3;
+}
+
+/* The parameters, inputs and outputs of c into d from index m (state_put_io), or back (state_get_io): the
+ * index after them. */
+static int state_put_io(const Comp *c, double *d, int m)
+{
+    int i;
+    for (i = 0; i < FMI2C_NRPAR; ++i) d[m++] = c->rpar[i];
+    for (i = 0; i < FMI2C_NIPAR; ++i) d[m++] = c->ipar[i];
+    for (i = 0; i < FMI2C_NIN; ++i) d[m++] = c->in[i];
+    for (i = 0; i < FMI2C_NOUT; ++i) d[m++] = c->out[i];
+    return m;
+}
+
+static int state_get_io(Comp *c, const double *d, int m)
+{
+    int i;
+    for (i = 0; i < FMI2C_NRPAR; ++i) c->rpar[i] = d[m++];
+    for (i = 0; i < FMI2C_NIPAR; ++i) c->ipar[i] = (int)d[m++];
+    for (i = 0; i < FMI2C_NIN; ++i) c->in[i] = d[m++];
+    for (i = 0; i < FMI2C_NOUT; ++i) c->out[i] = d[m++];
+    return m;
 }
 
 /* 1 if b (n bytes) is a state of this FMU (tag, format, GUID, checksum); else 0 with the reason in why.
@@ -253,6 +299,20 @@ static const FMI2C_VAR *lookup(Comp *c, fmi2ValueReference vr, int type, const c
 #define FMI2C_NO_VALUES(comp, vr, nvr, what) \
     ((nvr) == 0 ? fmi2OK : (lookup((Comp *)(comp), (vr)[0], -1, what), fmi2Error))
 
+/* fmi2Get<Type> and fmi2Set<Type> of an FMU without variables of that type */
+#define FMI2C_NO_GET_SET(Type, T) \
+    FMI2C_API fmi2Status fmi2Get##Type(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, T value[]) \
+    { \
+        (void)value; \
+        return FMI2C_NO_VALUES(comp, vr, nvr, "Get" #Type); \
+    } \
+    FMI2C_API fmi2Status fmi2Set##Type(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, \
+                                       const T value[]) \
+    { \
+        (void)value; \
+        return FMI2C_NO_VALUES(comp, vr, nvr, "Set" #Type); \
+    }
+
 /* The body of an fmi2Get<Type>: value[i] = EXPR (of the variable v) for each value reference. */
 #define FMI2C_GET(comp, vr, nvr, value, type, what, expr) do { \
         Comp *c = (Comp *)(comp); \
@@ -337,19 +397,7 @@ FMI2C_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference
     FMI2C_SET(comp, vr, nvr, value, FMI2C_BOOL, "SetBoolean", c->ipar[v->index] = value[i] ? 1 : 0);
 }
 #else
-FMI2C_API fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                    fmi2Boolean value[])
-{
-    (void)value;
-    return FMI2C_NO_VALUES(comp, vr, nvr, "GetBoolean");
-}
-
-FMI2C_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                    const fmi2Boolean value[])
-{
-    (void)value;
-    return FMI2C_NO_VALUES(comp, vr, nvr, "SetBoolean");
-}
+FMI2C_NO_GET_SET(Boolean, fmi2Boolean)
 #endif
 
 #ifdef FMI2C_STRING /* String parameters fixed at build time: the FMU defines string_value() and string_accepts() */
@@ -388,20 +436,9 @@ FMI2C_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference 
     return fmi2OK;
 }
 #else
-FMI2C_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                   fmi2String value[])
-{
-    (void)value;
-    return FMI2C_NO_VALUES(comp, vr, nvr, "GetString");
-}
-
-FMI2C_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                   const fmi2String value[])
-{
-    (void)value;
-    return FMI2C_NO_VALUES(comp, vr, nvr, "SetString");
-}
+FMI2C_NO_GET_SET(String, fmi2String)
 #endif
+#undef FMI2C_NO_GET_SET
 
 /* ------------------------------------------------------------------ not provided */
 FMI2C_API fmi2Status fmi2CancelStep(fmi2Component comp)
@@ -409,31 +446,19 @@ FMI2C_API fmi2Status fmi2CancelStep(fmi2Component comp)
     return ERR((Comp *)comp, "fmi2CancelStep: steps are synchronous");
 }
 
-FMI2C_API fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStatus is not provided (steps are synchronous)");
-}
-FMI2C_API fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetRealStatus is not provided");
-}
-FMI2C_API fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetIntegerStatus is not provided");
-}
-FMI2C_API fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetBooleanStatus is not provided");
-}
-FMI2C_API fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s; (void)value;
-    return ERR((Comp *)comp, "fmi2GetStringStatus is not provided");
-}
+/* fmi2Get<Type>Status(comp, kind, value): not provided; why (a string literal) ends the message */
+#define FMI2C_NO_STATUS(Type, T, why) \
+    FMI2C_API fmi2Status fmi2Get##Type##Status(fmi2Component comp, const fmi2StatusKind s, T *value) \
+    { \
+        (void)s; (void)value; \
+        return ERR((Comp *)comp, "fmi2Get" #Type "Status is not provided" why); \
+    }
+FMI2C_NO_STATUS(, fmi2Status, " (steps are synchronous)")
+FMI2C_NO_STATUS(Real, fmi2Real, "")
+FMI2C_NO_STATUS(Integer, fmi2Integer, "")
+FMI2C_NO_STATUS(Boolean, fmi2Boolean, "")
+FMI2C_NO_STATUS(String, fmi2String, "")
+#undef FMI2C_NO_STATUS
 FMI2C_API fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                                  const fmi2Integer order[], const fmi2Real value[])
 {

@@ -41,6 +41,10 @@
 /* FMU state: the doubles [mode, t_start, valid, warned_multi, rpar, ipar, in, out, fat state] */
 #define STATE_FORMAT 2 /* 2: the controller state holds the eta observer memories */
 #define STATE_ND (4 + FJV_NRPAR + FJV_NIPAR + FJV_NIN + FJV_NOUT + FJV_FAT_STATE)
+#define FMI2C_NRPAR FJV_NRPAR
+#define FMI2C_NIPAR FJV_NIPAR
+#define FMI2C_NIN FJV_NIN
+#define FMI2C_NOUT FJV_NOUT
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -224,15 +228,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean n
 static void save(const Comp *c, State *s)
 {
     double d[STATE_ND];
-    int i, m = 0;
-    d[m++] = c->mode;
-    d[m++] = c->t_start;
-    d[m++] = c->valid;
+    int m = state_put_head(c, d);
     d[m++] = c->warned_multi;
-    for (i = 0; i < FJV_NRPAR; ++i) d[m++] = c->rpar[i];
-    for (i = 0; i < FJV_NIPAR; ++i) d[m++] = c->ipar[i];
-    for (i = 0; i < FJV_NIN; ++i) d[m++] = c->in[i];
-    for (i = 0; i < FJV_NOUT; ++i) d[m++] = c->out[i];
+    m = state_put_io(c, d, m);
     if (c->valid)
         fat_get_state(&c->ctrl, d + m);
     else
@@ -245,23 +243,15 @@ static int load(Comp *c, const unsigned char *b, size_t n, const char **why)
 {
     double d[STATE_ND];
     Comp tmp;
-    int i, m = 0;
+    int m;
     if (!state_check(b, n, why))
         return 0;
     memcpy(d, b + 24, sizeof d);
     tmp = *c;
-    tmp.mode = (int)d[m++];
-    tmp.t_start = d[m++];
-    tmp.valid = (int)d[m++];
-    tmp.warned_multi = (int)d[m++];
-    if (tmp.mode < M_INSTANTIATED || tmp.mode > M_TERMINATED) {
-        *why = "invalid mode in state";
+    if (!(m = state_get_head(&tmp, d, why)))
         return 0;
-    }
-    for (i = 0; i < FJV_NRPAR; ++i) tmp.rpar[i] = d[m++];
-    for (i = 0; i < FJV_NIPAR; ++i) tmp.ipar[i] = (int)d[m++];
-    for (i = 0; i < FJV_NIN; ++i) tmp.in[i] = d[m++];
-    for (i = 0; i < FJV_NOUT; ++i) tmp.out[i] = d[m++];
+    tmp.warned_multi = (int)d[m++];
+    m = state_get_io(&tmp, d, m);
     if (tmp.valid) {
         fat_params p;
         fjv_params(tmp.rpar, tmp.ipar, &p);

@@ -56,6 +56,10 @@
  * itself is rebuilt from the parameters */
 #define STATE_FORMAT 1
 #define STATE_ND (6 + FJP_NRPAR + FJP_NIPAR + FJP_NIN + FJP_NOUT + 5 * FJP_N)
+#define FMI2C_NRPAR FJP_NRPAR
+#define FMI2C_NIPAR FJP_NIPAR
+#define FMI2C_NIN FJP_NIN
+#define FMI2C_NOUT FJP_NOUT
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -282,17 +286,11 @@ FJP_API fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2B
 static void save(const Comp *c, State *s)
 {
     double d[STATE_ND];
-    int i, m = 0;
-    d[m++] = c->mode;
-    d[m++] = c->t_start;
-    d[m++] = c->valid;
+    int i, m = state_put_head(c, d);
     d[m++] = c->warned_time;
     d[m++] = c->t;
     d[m++] = (double)c->k;
-    for (i = 0; i < FJP_NRPAR; ++i) d[m++] = c->rpar[i];
-    for (i = 0; i < FJP_NIPAR; ++i) d[m++] = c->ipar[i];
-    for (i = 0; i < FJP_NIN; ++i) d[m++] = c->in[i];
-    for (i = 0; i < FJP_NOUT; ++i) d[m++] = c->out[i];
+    m = state_put_io(c, d, m);
     for (i = 0; i < 5 * FJP_N; ++i) d[m++] = c->x[i];
     state_pack(s, d);
 }
@@ -302,25 +300,17 @@ static void save(const Comp *c, State *s)
 static int load(Comp *c, Comp *tmp, const unsigned char *b, size_t n, const char **why)
 {
     double d[STATE_ND];
-    int i, m = 0;
+    int i, m;
     if (!state_check(b, n, why))
         return 0;
     memcpy(d, b + 24, sizeof d);
     memcpy(tmp, c, sizeof *tmp);
-    tmp->mode = (int)d[m++];
-    tmp->t_start = d[m++];
-    tmp->valid = (int)d[m++];
+    if (!(m = state_get_head(tmp, d, why)))
+        return 0;
     tmp->warned_time = (int)d[m++];
     tmp->t = d[m++];
     tmp->k = (long long)d[m++];
-    if (tmp->mode < M_INSTANTIATED || tmp->mode > M_TERMINATED) {
-        *why = "invalid mode in state";
-        return 0;
-    }
-    for (i = 0; i < FJP_NRPAR; ++i) tmp->rpar[i] = d[m++];
-    for (i = 0; i < FJP_NIPAR; ++i) tmp->ipar[i] = (int)d[m++];
-    for (i = 0; i < FJP_NIN; ++i) tmp->in[i] = d[m++];
-    for (i = 0; i < FJP_NOUT; ++i) tmp->out[i] = d[m++];
+    m = state_get_io(tmp, d, m);
     for (i = 0; i < 5 * FJP_N; ++i) tmp->x[i] = d[m++];
     if (tmp->valid) {
         plant_params p;

@@ -229,53 +229,24 @@ static int fj3_count(fmi3Instance instance, const fmi3ValueReference vrs[], size
 #define FJ3_TO_BOOL3(x) ((x) ? fmi3True : fmi3False)
 #define FJ3_TO_BOOL2(x) ((x) ? fmi2True : fmi2False)
 
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Float64 values[],
-                          size_t nValues)
-{
-    FJ3_GET(fmi2Real, fmi2GetReal, FJ3_FLOAT64, "fmi3GetFloat64", FJ3_SAME);
-}
-
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
-                          const fmi3Float64 values[], size_t nValues)
-{
-    FJ3_SET(fmi2Real, fmi2SetReal, FJ3_FLOAT64, "fmi3SetFloat64", FJ3_SAME);
-}
-
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Int32 values[],
-                        size_t nValues)
-{
-    FJ3_GET(fmi2Integer, fmi2GetInteger, FJ3_INT32, "fmi3GetInt32", FJ3_TO_INT32);
-}
-
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, const fmi3Int32 values[],
-                        size_t nValues)
-{
-    FJ3_SET(fmi2Integer, fmi2SetInteger, FJ3_INT32, "fmi3SetInt32", FJ3_TO_INT2);
-}
-
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3Boolean values[],
-                          size_t nValues)
-{
-    FJ3_GET(fmi2Boolean, fmi2GetBoolean, FJ3_BOOLEAN, "fmi3GetBoolean", FJ3_TO_BOOL3);
-}
-
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr,
-                          const fmi3Boolean values[], size_t nValues)
-{
-    FJ3_SET(fmi2Boolean, fmi2SetBoolean, FJ3_BOOLEAN, "fmi3SetBoolean", FJ3_TO_BOOL2);
-}
-
-fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, fmi3String values[],
-                         size_t nValues)
-{
-    FJ3_GET(fmi2String, fmi2GetString, FJ3_STRING, "fmi3GetString", FJ3_SAME);
-}
-
-fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, const fmi3String values[],
-                         size_t nValues)
-{
-    FJ3_SET(fmi2String, fmi2SetString, FJ3_STRING, "fmi3SetString", FJ3_SAME);
-}
+/* fmi3Get<Name> and fmi3Set<Name> for FMI 3.0 values of T3 held as FMI 2.0 values of T2 (KIND2: fmi2Get/Set<KIND2>),
+ * converted by TO3 and TO2. */
+#define FJ3_GET_SET(Name, T3, T2, KIND2, TYPE3, TO3, TO2) \
+    fmi3Status fmi3Get##Name(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, T3 values[], \
+                             size_t nValues) \
+    { \
+        FJ3_GET(T2, fmi2Get##KIND2, TYPE3, "fmi3Get" #Name, TO3); \
+    } \
+    fmi3Status fmi3Set##Name(fmi3Instance instance, const fmi3ValueReference vrs[], size_t nvr, const T3 values[], \
+                             size_t nValues) \
+    { \
+        FJ3_SET(T2, fmi2Set##KIND2, TYPE3, "fmi3Set" #Name, TO2); \
+    }
+FJ3_GET_SET(Float64, fmi3Float64, fmi2Real, Real, FJ3_FLOAT64, FJ3_SAME, FJ3_SAME)
+FJ3_GET_SET(Int32, fmi3Int32, fmi2Integer, Integer, FJ3_INT32, FJ3_TO_INT32, FJ3_TO_INT2)
+FJ3_GET_SET(Boolean, fmi3Boolean, fmi2Boolean, Boolean, FJ3_BOOLEAN, FJ3_TO_BOOL3, FJ3_TO_BOOL2)
+FJ3_GET_SET(String, fmi3String, fmi2String, String, FJ3_STRING, FJ3_SAME, FJ3_SAME)
+#undef FJ3_GET_SET
 
 /* ------------------------------------------------------------------ FMU state: the FMI 2.0 state */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
