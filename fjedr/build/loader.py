@@ -22,6 +22,8 @@ __all__ = ["BuildError", "LOADER_SRC", "compile_loader", "add_loader", "front_li
 
 LOADER_SRC = FMU_SRC / "fjedr_fmi_loader.c"
 """The native front of every linux64 FMU binary (libpython, status codes, state check, exit fix)."""
+NATIVE_SRC = Path(__file__).resolve().parent / "native"
+"""The native C sources (the loader includes their ``fmi_live.h``)."""
 _PYSTATE_SYMBOL = "_ZN12_GLOBAL__N_17pyStateE"
 """pythonfmu 0.7.0's static interpreter handle (see the exit fix in fjedr_fmi_loader.c)."""
 
@@ -108,7 +110,8 @@ def compile_loader(model: str, inner: str, guid: str, pystate_offset: int, out: 
     defines = {"FJEDR_MODEL": _c_string(model), "FJEDR_INNER": _c_string(inner), "FJEDR_GUID": _c_string(guid),
                "FJEDR_PYSTATE_OFFSET": hex(pystate_offset), "FJEDR_LIBPYTHON_SONAME": _c_string(soname),
                "FJEDR_LIBPYTHON_PATH": _c_string(path)}
-    cmd = [os.environ.get("CC", "cc"), "-std=c99", "-O2", "-Wall", "-shared", "-fPIC", f"-I{headers}"]
+    cmd = [os.environ.get("CC", "cc"), "-std=c99", "-O2", "-Wall", "-shared", "-fPIC", f"-I{headers}",
+           f"-I{NATIVE_SRC}"]  # fmi_live.h, shared with the native controller FMU
     cmd += [f"-D{k}={v}" for k, v in defines.items()]
     cmd += ["-o", str(out), str(LOADER_SRC), "-ldl", "-lpthread"]
     try:

@@ -32,7 +32,7 @@ from .native_common import fmi_headers_dir  # noqa: F401 - the FMI headers' fold
 
 __all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
 
-FMU_SOURCES = ("fmi2_fat.c", "fmi2_common.h", "fat.c", "fat.h")
+FMU_SOURCES = ("fmi2_fat.c", "fmi2_common.h", "fmi_live.h", "fat.c", "fat.h")
 NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
 PARAM_FIELDS = {
     # FMU parameter base name -> (fat_params field, per joint)
