@@ -1360,24 +1360,30 @@ static void residual(const plant_model *m, const double *Sy, double *out)
     }
 }
 
+/* out (w = 4 or 8 rows) = the rows of M from M[0] (stored column by column, ld apart) times z; each row summed
+ * over j = 0, 1, ... from 0, as a row-major loop does: w independent sums the processor overlaps. */
+SMALL void matvec_rows(const double *M, int ld, int cols, const double *z, double *out, const int w)
+{
+    double a[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    int j, r;
+    for (j = 0; j < cols; ++j, M += ld) {
+        const double zj = z[j];
+        for (r = 0; r < w; ++r)
+            a[r] += M[r] * zj;
+    }
+    for (r = 0; r < w; ++r)
+        out[r] = a[r];
+}
+
 /* out = M z for the rows x cols matrix M stored column by column (row i of column j at M[j * ld + i]), rows
- * padded to a multiple of 4 (so are out and ld): every row summed over j = 0, 1, ... from 0, as a row-major
- * loop does, four rows at a time (independent sums the processor overlaps). */
+ * padded to a multiple of 4 (so are out and ld), eight rows at a time, then four. */
 static void matvec_cols(const double *M, int ld, int rows, int cols, const double *z, double *out)
 {
-    int i, j;
-    for (i = 0; i < rows; i += 4) {
-        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
-        const double *c = M + i;
-        for (j = 0; j < cols; ++j, c += ld) {
-            const double zj = z[j];
-            a0 += c[0] * zj;
-            a1 += c[1] * zj;
-            a2 += c[2] * zj;
-            a3 += c[3] * zj;
-        }
-        out[i] = a0; out[i + 1] = a1; out[i + 2] = a2; out[i + 3] = a3;
-    }
+    int i;
+    for (i = 0; i + 8 <= rows; i += 8)
+        matvec_rows(M + i, ld, cols, z, out + i, 8);
+    for (; i < rows; i += 4)
+        matvec_rows(M + i, ld, cols, z, out + i, 4);
 }
 
 int plant_step(plant_model *m, double *x, double dt, const double *u, const double *phi)
