@@ -10,7 +10,7 @@
  *   FMI2C_VARS, FMI2C_NVARS, FMI2C_MODEL_NAME, FMI2C_GUID   from the generated *_vars.h
  *   FMI2C_REAL, FMI2C_INT (FMI2C_BOOL if Boolean variables exist, FMI2C_STRING if String parameters
  *                        fixed at build time exist): the variable types
- *   FMI2C_PAR, FMI2C_IN, FMI2C_OUT: the variable kinds; rpar/ipar/in arrays in Comp
+ *   FMI2C_PAR, FMI2C_IN, FMI2C_OUT, FMI2C_CONST: the variable kinds; rpar/ipar/in/out arrays in Comp
  *   FMI2C_FINITE_START_TIME  1: fmi2SetupExperiment refuses a non-finite startTime
  *   FMI2C_STATE_MAGIC, FMI2C_STATE_WHAT: the 8-byte tag of a serialized state and what it is
  *   STATE_FORMAT, STATE_ND   the state format version and its number of doubles
@@ -105,6 +105,28 @@ static void state_pack(State *s, const double *d)
     put(&p, d, sizeof(double) * STATE_ND);
     sum = fnv1a(s->bytes, (size_t)(p - s->bytes));
     put(&p, &sum, 8);
+}
+
+/* The start values of the table: the parameters into rpar and ipar (Integer and Boolean parameters and
+ * constants), the inputs into in, and with `outputs` the outputs into out. */
+static void table_start_values(Comp *c, int outputs)
+{
+    size_t i;
+    for (i = 0; i < FMI2C_NVARS; ++i) {
+        const FMI2C_VAR *v = &FMI2C_VARS[i];
+        int integer = v->type == FMI2C_INT;
+#ifdef FMI2C_BOOL
+        integer = integer || v->type == FMI2C_BOOL;
+#endif
+        if (v->kind == FMI2C_PAR && v->type == FMI2C_REAL)
+            c->rpar[v->index] = v->start;
+        else if ((v->kind == FMI2C_PAR || v->kind == FMI2C_CONST) && integer)
+            c->ipar[v->index] = (int)v->start;
+        else if (v->kind == FMI2C_OUT && outputs)
+            c->out[v->index] = v->start;
+        else if (v->kind == FMI2C_IN)
+            c->in[v->index] = v->start;
+    }
 }
 
 /* The state's doubles every FMU starts with: mode, t_start, valid; the index after them. */

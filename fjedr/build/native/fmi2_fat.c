@@ -35,6 +35,7 @@
 #define FMI2C_PAR FJV_PAR
 #define FMI2C_IN FJV_IN
 #define FMI2C_OUT FJV_OUT
+#define FMI2C_CONST FJV_CONST
 #define FMI2C_FINITE_START_TIME 0
 #define FMI2C_STATE_MAGIC "FJDRSTAT"
 #define FMI2C_STATE_WHAT "not a state of a native fjedr controller FMU"
@@ -66,21 +67,10 @@ typedef struct {
 /* ------------------------------------------------------------------ parameters */
 static void start_values(Comp *c)
 {
-    size_t i;
     c->warned_multi = 0;
     memset(c->in, 0, sizeof c->in);
     memset(c->out, 0, sizeof c->out);
-    for (i = 0; i < FJV_NVARS; ++i) {
-        const fjv_var *v = &FJV_VARS[i];
-        if (v->kind == FJV_PAR && v->type == FJV_REAL)
-            c->rpar[v->index] = v->start;
-        else if ((v->kind == FJV_PAR || v->kind == FJV_CONST) && (v->type == FJV_INT || v->type == FJV_BOOL))
-            c->ipar[v->index] = (int)v->start;
-        else if (v->kind == FJV_OUT)
-            c->out[v->index] = v->start;
-        else if (v->kind == FJV_IN)
-            c->in[v->index] = v->start;
-    }
+    table_start_values(c, 1);
 }
 
 /* Build the controller from the parameters: 1 if valid, else 0 with the message logged. */

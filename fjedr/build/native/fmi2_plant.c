@@ -46,6 +46,7 @@
 #define FMI2C_PAR FJP_PAR
 #define FMI2C_IN FJP_IN
 #define FMI2C_OUT FJP_OUT
+#define FMI2C_CONST FJP_CONST
 #if FJP_NSTRINGS
 #define FMI2C_STRING FJP_STRING
 #endif
@@ -117,19 +118,10 @@ static double u_applied(const Comp *c, int i)
 
 static void start_values(Comp *c)
 {
-    size_t i;
     c->warned_time = 0;
     memset(c->in, 0, sizeof c->in);
     memset(c->out, 0, sizeof c->out);
-    for (i = 0; i < FJP_NVARS; ++i) {
-        const fjp_var *v = &FJP_VARS[i];
-        if (v->kind == FJP_PAR && v->type == FJP_REAL)
-            c->rpar[v->index] = v->start;
-        else if ((v->kind == FJP_PAR || v->kind == FJP_CONST) && v->type == FJP_INT)
-            c->ipar[v->index] = (int)v->start;
-        else if (v->kind == FJP_IN)
-            c->in[v->index] = v->start;
-    }
+    table_start_values(c, 0);   /* the outputs follow from the state below */
     fjp_x0(c->rpar, c->x);
     c->k = 0;
     c->t = 0.0;
