@@ -15,7 +15,8 @@ disturbed one, for both sides alike); the load average is printed before and aft
   the process's CPU time (the time of the core, less disturbed by other processes on a shared machine);
 * under fmpy, the plant step with the loop I/O (``setReal(u) + doStep + getReal(theta, theta_m,
   dtheta)``): ``fjedr_plant_native_<model>.fmu`` against the pythonfmu ``fjedr_plant_<model>.fmu``
-  and the empty pass-through pythonfmu FMU with the same I/O (the floor of any pythonfmu FMU).
+  and the empty pass-through pythonfmu FMU with the same I/O (the floor of any pythonfmu FMU); beside
+  them the C ``plant_step`` alone (one ctypes call per interval: what the native FMU step computes).
 
 Aims (issue 18): the native engine >= 50x the in-process loop and >= 4000x real time on the rig;
 a campaign with the native engine >= 5x the batched engine's throughput per core; the native plant FMU
@@ -128,6 +129,25 @@ def fmu_step_costs(model: str, rounds: int, steps: int, work: Path) -> dict:
     return {k: min(v) for k, v in costs.items()}
 
 
+def plant_step_cost(model: str, rounds: int, steps: int) -> float:
+    """Best seconds per C ``plant_step`` (one 10 ms interval, the Python plan) called straight through ctypes."""
+    from fjedr.build.native.plant_lib import NativePlant
+    from fjedr.core.params import load_plant
+
+    plant = NativePlant(load_plant(model))
+    n, lib = plant.n, plant._lib
+    plant.use_plan(TS)
+    x, u = np.zeros(5 * n), 2.0 * np.sin(0.01 * np.arange(steps))[:, None] * np.ones((1, n))
+    xp, up, best = x.ctypes.data, [u.ctypes.data + u.strides[0] * k for k in range(steps)], float("inf")
+    for _ in range(rounds):
+        x[:] = 0.0
+        t0 = time.perf_counter()
+        for k in range(steps):
+            lib.plant_step(plant.handle, xp, TS, up[k], None)
+        best = min(best, (time.perf_counter() - t0) / steps)
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=5)
@@ -168,6 +188,8 @@ def main(argv=None) -> int:
             c = fmu_step_costs(model, args.rounds, args.steps, Path(tmp) / model)
             for k, v in c.items():
                 print(f"{model:<18} {k:<22} {1e6 * v:9.2f} {v / c['empty pythonfmu FMU']:18.2f}x")
+            v = plant_step_cost(model, args.rounds, args.steps)
+            print(f"{model:<18} {'C plant_step alone':<22} {1e6 * v:9.2f} {v / c['empty pythonfmu FMU']:18.2f}x")
     print(f"load average after: {os.getloadavg()[0]:.1f} (1 min)")
     return 0
 
