@@ -12,7 +12,8 @@
 #pragma STDC FP_CONTRACT OFF
 #endif
 
-/* the small vector helpers of the URDF chain, inlined where the compiler allows it (they run 68 times per step) */
+/* the small vector helpers of the URDF chain and the stage products, inlined where the compiler allows it
+ * (a chain is evaluated four times per substep) */
 #if defined(__GNUC__)
 #define SMALL static inline __attribute__((always_inline))
 #else
