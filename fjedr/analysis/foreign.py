@@ -204,7 +204,7 @@ def analyze_foreign(plant, ctrl=None, stop_time: float = 20.0, ts: float = 0.01,
         plant.release(tok)
     lin = [p for p in rows if not p["saturated"]]
     worst = _foreign_worst(lin)
-    how = (f"through the FMU's own state (fmi2GetFMUstate at each point, fmi2SetFMUstate before each pulse)"
+    how = ("through the FMU's own state (fmi2GetFMUstate at each point, fmi2SetFMUstate before each pulse)"
            if method == "state" else
            "by re-simulation from the start (the FMU cannot get/set its state): re-run with the recorded commands "
            "up to each point before each pulse")

@@ -160,7 +160,7 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
         "typedef struct { const char *name; int type; int kind; int index; double start; } fjp_var;", "",
         "/* indexed by value reference */", "static const fjp_var FJP_VARS[FJP_NVARS] = {", *rows, "};", "",
         "static void fjp_params(const double *rpar, const int *ipar, plant_params *p)", "{",
-        f"    plant_default_params(p, FJP_KIND);", f"    p->n = FJP_N;", *fill, "    (void)ipar;", "}", "",
+        "    plant_default_params(p, FJP_KIND);", "    p->n = FJP_N;", *fill, "    (void)ipar;", "}", "",
         "static void fjp_x0(const double *rpar, double *x)", "{", *x0, "}", "",
         f"static const char *const FJP_X0_NAMES[{5 * n}] = {{{x0_names}}};", "#define FJP_X0_NAME(i) (FJP_X0_NAMES[(i)])",
         "",

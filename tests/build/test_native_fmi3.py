@@ -231,7 +231,7 @@ def test_fmi3_c_host_runs_the_loop_with_an_empty_environment(fmus, model, stop_t
     """tests/chost/fjedr_host3.c (compiled against fmpy's fmi3Functions.h), env = {}: the FMI 3.0 native controller
     and plant for 20 s (arm3: 5 s in the fast suite), exit 0, theta within 1e-12 rad and u within 1e-10 V of
     fjedr simulate."""
-    from fjedr.build.native_fmu import fmi_headers_dir
+    from fjedr.build.native_common import fmi_headers_dir
     from fjedr.build.native.toolchain import compile_executable
 
     plant = load_plant(model)

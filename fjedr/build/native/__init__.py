@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import RunError
-from .toolchain import compile_shared, library_suffix, zig_available
+from .toolchain import CFLAGS, compile_shared, library_suffix, zig_available
 
 from ...core.controller import OBSERVER_KEYS
 
 __all__ = ["NativeFatController", "load_library", "library_path", "fat_params", "params_struct", "bundle",
-           "source_files", "files_hash", "SharedLibrary", "address", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
+           "source_files", "files_hash", "sources_hash", "SharedLibrary", "address", "unpack_diagnostics", "state_size", "diag_size", "DIAG_KEYS", "LAST_KEYS", "SOURCE_DIR", "C_SOURCES", "NativeError"]
 
 SOURCE_DIR = Path(__file__).resolve().parent
 C_SOURCES = ("fat.c", "fat.h")
@@ -91,6 +91,11 @@ def files_hash(paths) -> str:
     return h.hexdigest()
 
 
+def sources_hash(paths) -> str:
+    """The cache name's hash of a library: the compiler flags and the C files ``paths`` (16 hex digits)."""
+    return hashlib.sha256((" ".join(CFLAGS) + "\0" + files_hash(paths)).encode()).hexdigest()[:16]
+
+
 def cache_dir() -> Path:
     """$FJEDR_NATIVE_CACHE, else build/native/ of a source checkout, else ~/.cache/fjedr/native (or a temp dir)."""
     env = os.environ.get("FJEDR_NATIVE_CACHE")
@@ -125,7 +130,7 @@ def library_path(build: bool = True, target: str | None = None) -> Path:
     else:
         suffix = library_suffix(target)
     tag = "" if target is None else f"-{target}"
-    path = cache_dir() / f"libfjedr_fat-{files_hash(SOURCE_DIR / f for f in C_SOURCES)[:16]}{tag}{suffix}"
+    path = cache_dir() / f"libfjedr_fat-{sources_hash(SOURCE_DIR / f for f in C_SOURCES)}{tag}{suffix}"
     if not path.exists() and build:
         compile_shared([SOURCE_DIR / "fat.c"], path, target=target, include=[SOURCE_DIR])
     return path

@@ -35,12 +35,17 @@
 #define FMI2C_PAR FJV_PAR
 #define FMI2C_IN FJV_IN
 #define FMI2C_OUT FJV_OUT
+#define FMI2C_CONST FJV_CONST
 #define FMI2C_FINITE_START_TIME 0
 #define FMI2C_STATE_MAGIC "FJDRSTAT"
 #define FMI2C_STATE_WHAT "not a state of a native fjedr controller FMU"
 /* FMU state: the doubles [mode, t_start, valid, warned_multi, rpar, ipar, in, out, fat state] */
 #define STATE_FORMAT 2 /* 2: the controller state holds the eta observer memories */
 #define STATE_ND (4 + FJV_NRPAR + FJV_NIPAR + FJV_NIN + FJV_NOUT + FJV_FAT_STATE)
+#define FMI2C_NRPAR FJV_NRPAR
+#define FMI2C_NIPAR FJV_NIPAR
+#define FMI2C_NIN FJV_NIN
+#define FMI2C_NOUT FJV_NOUT
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -62,21 +67,10 @@ typedef struct {
 /* ------------------------------------------------------------------ parameters */
 static void start_values(Comp *c)
 {
-    size_t i;
     c->warned_multi = 0;
     memset(c->in, 0, sizeof c->in);
     memset(c->out, 0, sizeof c->out);
-    for (i = 0; i < FJV_NVARS; ++i) {
-        const fjv_var *v = &FJV_VARS[i];
-        if (v->kind == FJV_PAR && v->type == FJV_REAL)
-            c->rpar[v->index] = v->start;
-        else if ((v->kind == FJV_PAR || v->kind == FJV_CONST) && (v->type == FJV_INT || v->type == FJV_BOOL))
-            c->ipar[v->index] = (int)v->start;
-        else if (v->kind == FJV_OUT)
-            c->out[v->index] = v->start;
-        else if (v->kind == FJV_IN)
-            c->in[v->index] = v->start;
-    }
+    table_start_values(c, 1);
 }
 
 /* Build the controller from the parameters: 1 if valid, else 0 with the message logged. */
@@ -103,47 +97,8 @@ static int build(Comp *c)
     return 1;
 }
 
-/* ------------------------------------------------------------------ live instances
- * fmi2FreeInstance is null-safe and idempotent: an instance is freed only if it is
- * live (instantiated here and not yet freed); a second free, or a free of a pointer
- * this FMU never returned, does nothing.  A tiny lock guards the table: FMI lets a
- * host create and free instances from several threads. */
-#include <stdatomic.h>
-#define LIVE_MAX 1024
-static void *live[LIVE_MAX];
-static atomic_flag live_lock = ATOMIC_FLAG_INIT;
-
-static void live_acquire(void) { while (atomic_flag_test_and_set(&live_lock)) {} }
-static void live_release(void) { atomic_flag_clear(&live_lock); }
-
-/* 1 if p was recorded as live (a free slot was found), 0 if the table is full */
-static int live_add(void *p)
-{
-    int k, ok = 0;
-    live_acquire();
-    for (k = 0; k < LIVE_MAX && !ok; ++k)
-        if (!live[k]) {
-            live[k] = p;
-            ok = 1;
-        }
-    live_release();
-    return ok;
-}
-
-/* 1 if p was live (and is no longer), 0 if it was not */
-static int live_remove(void *p)
-{
-    int k, found = 0;
-    if (!p) return 0;
-    live_acquire();
-    for (k = 0; k < LIVE_MAX && !found; ++k)
-        if (live[k] == p) {
-            live[k] = NULL;
-            found = 1;
-        }
-    live_release();
-    return found;
-}
+/* ------------------------------------------------------------------ live instances */
+#include "fmi_live.h"   /* live_add(), live_remove(): fmi2FreeInstance is null-safe and idempotent */
 
 /* ------------------------------------------------------------------ life cycle */
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
@@ -224,15 +179,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real dt, fmi2Boolean n
 static void save(const Comp *c, State *s)
 {
     double d[STATE_ND];
-    int i, m = 0;
-    d[m++] = c->mode;
-    d[m++] = c->t_start;
-    d[m++] = c->valid;
+    int m = state_put_head(c, d);
     d[m++] = c->warned_multi;
-    for (i = 0; i < FJV_NRPAR; ++i) d[m++] = c->rpar[i];
-    for (i = 0; i < FJV_NIPAR; ++i) d[m++] = c->ipar[i];
-    for (i = 0; i < FJV_NIN; ++i) d[m++] = c->in[i];
-    for (i = 0; i < FJV_NOUT; ++i) d[m++] = c->out[i];
+    m = state_put_io(c, d, m);
     if (c->valid)
         fat_get_state(&c->ctrl, d + m);
     else
@@ -245,23 +194,15 @@ static int load(Comp *c, const unsigned char *b, size_t n, const char **why)
 {
     double d[STATE_ND];
     Comp tmp;
-    int i, m = 0;
+    int m;
     if (!state_check(b, n, why))
         return 0;
     memcpy(d, b + 24, sizeof d);
     tmp = *c;
-    tmp.mode = (int)d[m++];
-    tmp.t_start = d[m++];
-    tmp.valid = (int)d[m++];
-    tmp.warned_multi = (int)d[m++];
-    if (tmp.mode < M_INSTANTIATED || tmp.mode > M_TERMINATED) {
-        *why = "invalid mode in state";
+    if (!(m = state_get_head(&tmp, d, why)))
         return 0;
-    }
-    for (i = 0; i < FJV_NRPAR; ++i) tmp.rpar[i] = d[m++];
-    for (i = 0; i < FJV_NIPAR; ++i) tmp.ipar[i] = (int)d[m++];
-    for (i = 0; i < FJV_NIN; ++i) tmp.in[i] = d[m++];
-    for (i = 0; i < FJV_NOUT; ++i) tmp.out[i] = d[m++];
+    tmp.warned_multi = (int)d[m++];
+    m = state_get_io(&tmp, d, m);
     if (tmp.valid) {
         fat_params p;
         fjv_params(tmp.rpar, tmp.ipar, &p);

@@ -28,7 +28,7 @@ import numpy as np
 from ...core.integrate import SUBSTEP_PER_PERIOD, Integrator
 from ...core.params import ParamError
 from ...core.plant import Plant
-from . import SOURCE_DIR, NativeError, SharedLibrary, address, cache_dir, files_hash, LIB_SUFFIX
+from . import SOURCE_DIR, NativeError, SharedLibrary, address, cache_dir, sources_hash, LIB_SUFFIX
 from .toolchain import compile_shared
 from .urdf import CHAIN_NMAX, chain_tables
 
@@ -66,7 +66,7 @@ def _sources_present() -> list[Path]:
 
 def engine_library_path(build: bool = True) -> Path:
     """Path of ``libfjedr_engine-<hash>`` in the native build cache (compiled on first use if ``build``)."""
-    path = cache_dir() / f"libfjedr_engine-{files_hash(_sources_present())[:16]}{LIB_SUFFIX}"
+    path = cache_dir() / f"libfjedr_engine-{sources_hash(_sources_present())}{LIB_SUFFIX}"
     if not path.exists() and build:
 
         srcs = [p for p in _sources_present() if p.suffix == ".c"]
