@@ -46,6 +46,17 @@ __all__ = ["Fit", "fit", "equation_error_start", "simulate_log", "fit_percent", 
 CONTINUITY_WEIGHT = 1e3
 """Weight of a continuity gap (in state scales) relative to the signal-to-noise ratio of the outputs."""
 
+SOFT_CONTINUITY_WEIGHT = 1e-3
+"""The same weight in the first solve of :func:`fit`: a gap of one state scale then weighs about as much as
+one output sample off by its noise level, so the segments are nearly free and the solve is close to an
+equation-error fit (well conditioned); the solves at :data:`CONTINUITY_WEIGHT` start from its optimum.
+
+Started at :data:`CONTINUITY_WEIGHT` from states estimated from the log, the gaps of a wrong start
+dominate the cost a million-fold and the trust region crawls along them: on a 20 s 12-bit two-link log,
+started at the true combinations, 80 evaluations ended 2400 times above the optimum with errors up to
+33 %; with this first solve the fit from the log's own start values reached the optimum (1.5e-4 from the
+truth) in 42 evaluations."""
+
 Z95 = 1.959963984540054
 """Two-sided 95 % quantile of the standard normal distribution."""
 
@@ -189,10 +200,11 @@ class _Problem:
         self.k = len(st.names)
         self.size = int(self.mask.sum()) * 2 * n + (S - 1) * 5 * n
 
-    def set_sigma(self, sigma):
+    def set_sigma(self, sigma, weight: float = CONTINUITY_WEIGHT):
+        """Noise levels of the outputs and the continuity weight (relative to their signal-to-noise ratio)."""
         self.sigma = np.asarray(sigma, float)
         snr = float(np.min(self.y_scale / self.sigma))
-        self.w_cont = CONTINUITY_WEIGHT * snr / self.scale
+        self.w_cont = weight * snr / self.scale
 
     def split(self, v):
         k = self.k
@@ -277,26 +289,30 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
     k = prob.k
     nv = k + prob.S * 5 * st.n
     lo = np.concatenate((np.full(k, -BOUND), np.full(nv - k, -np.inf)))
-    hi = -lo
-    fun = prob.residual
 
     def jac(v):
         return prob.jacobian(v)[0]
 
-    v = np.zeros(nv)
-    total_nfev = total_njev = 0
-    res = None
-    for _ in range(2):          # second pass: noise levels from the first pass's residuals
-        res = least_squares(fun, v, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", ftol=TOL,
-                            xtol=TOL, gtol=TOL, max_nfev=max_nfev)
-        v = res.x
-        total_nfev += res.nfev
-        total_njev += res.njev or 0
-        c, X0 = prob.split(v)
+    counts = []
+
+    def solve(v0):
+        out = least_squares(prob.residual, v0, jac=jac, bounds=(lo, -lo), method="trf", x_scale="jac", ftol=TOL, xtol=TOL,
+                            gtol=TOL, max_nfev=max_nfev)
+        counts.append((out.nfev, out.njev or 0))
+        return out
+
+    prob.set_sigma(prob.sigma, SOFT_CONTINUITY_WEIGHT)
+    res = solve(np.zeros(nv))           # nearly free segments first (see SOFT_CONTINUITY_WEIGHT)
+    prob.set_sigma(prob.sigma)
+    for _ in range(2):                  # second pass: noise levels from the first pass's residuals
+        res = solve(res.x)
+        c, X0 = prob.split(res.x)
         Y, _ = simulate_segments(plans([prob.params_of(c)], log.ts, m), X0[None], prob.U)
         e = (prob.Ym - Y[0])[prob.mask]
         sigma = np.maximum(np.sqrt(np.mean(e ** 2, axis=0)), 1e-12 * prob.y_scale)
         prob.set_sigma(sigma)
+    v = res.x
+    total_nfev, total_njev = (int(x) for x in np.sum(counts, axis=0))
     Jm, r = prob.jacobian(v)
     n_out = int(prob.mask.sum()) * 2 * st.n
     period = input_period(log.u)
