@@ -13,6 +13,7 @@ from fjedr.identify import greybox as gb
 from fjedr.identify.experiment import Experiment, check_limits, excitation, log_of_result, run_in_process
 from fjedr.identify.log import Log, LogError, check_excitation
 from fjedr.identify.plantfile import plant_toml
+from fjedr.identify.run import SEGMENT
 from fjedr.identify.shooting import planar_link_acceleration, plans, simulate_segments, substeps_for
 from fjedr.identify.structure import structure_for, structure_of
 
@@ -107,10 +108,12 @@ def rig_logs():
     return p, make_log(p, seed=1), make_log(p, seed=2)
 
 
-def test_noise_free_log_gives_the_combinations_to_1e_6():
-    p = quantised("single_link_rig", q=0.0)
+@pytest.mark.parametrize("name", ("single_link_rig", pytest.param("quanser_rotflex", marks=pytest.mark.slow),
+                                  pytest.param("two_link_planar", marks=pytest.mark.slow)))
+def test_noise_free_log_gives_the_combinations_to_1e_6(name):
+    p = quantised(name, q=0.0)
     st = structure_of(p)
-    f = gb.fit(make_log(p), st, p)
+    f = gb.fit(make_log(p), st, p, segment=SEGMENT[p.kind])
     np.testing.assert_allclose(f.c, st.combinations(p), rtol=1e-6)
 
 
@@ -210,17 +213,15 @@ def test_interval_calibration_over_50_seeds():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured: on a 60 s 12-bit two-link log the solver stops at max_nfev (400 residual "
-                   "evaluations) with d/K[1] 5.9 %, b/K[1] 3.3 %, K Ra/Km[2] 2.5 % off the truth (validation fit "
-                   "99.7-99.9 % all the same); started at the true combinations it moves away from them just as far "
-                   "(d/K[1] -6.6 %, J Ra/Km[2] +3.9 %, b/K[1] +3.7 %, z-scores 3-8) and stops at max_nfev again, so "
-                   "start values are not the cause; the 2 % target is not met yet", strict=False)
 def test_planar_2link_within_2_percent_and_validates():
     p = quantised("two_link_planar")
     st = structure_of(p)
     truth = st.combinations(p)
-    f = gb.fit(make_log(p, seed=1), st, p, segment=2.0)
+    f = gb.fit(make_log(p, seed=1), st, p, segment=SEGMENT[p.kind])
     assert np.all(np.abs(f.c / truth - 1) < 0.02), dict(zip(st.names, f.c / truth - 1))
+    np.testing.assert_allclose(f.sigma, Q12 / np.sqrt(12), rtol=0.1)
+    inside = (f.ci[:, 0] <= truth) & (truth <= f.ci[:, 1])
+    assert inside.sum() >= 10, dict(zip(st.names, (f.c - truth) / f.sd))   # 95 % intervals: a miss or two may happen
     val = make_log(p, seed=2)
     fitp = gb.fit_percent(val.y, gb.simulate_log(st.plant(f.c, p, physical=False), val, m=f.substeps)[0])
     assert np.all(fitp >= 95.0), fitp
