@@ -1,4 +1,4 @@
-"""Cost of identifying a 60 s single-link log (fjedr identify's fit), against one forward simulation.
+"""Cost of identifying a 60 s log (fjedr identify's fit; single link by default), against one forward simulation.
 
 The log is the default experiment of ``fjedr excite`` (multisine 0.1-5 Hz, 25 % of u_max,
 Ts = 10 ms, 60 s) run on the plant with 12-bit quantisation of both angles.  Measured in
@@ -14,7 +14,7 @@ The target of the identification issue is <= 30 s for the whole identification; 
 ratio to one simulation says how many simulations' worth of work the fit is, which is
 what carries over to another machine.
 
-    PYTHONPATH=. python benchmarks/bench_identify.py [--plant single_link_rig] [--repeat 1]
+    PYTHONPATH=. python benchmarks/bench_identify.py [--plant single_link_rig|two_link_planar] [--repeat 1]
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from fjedr.identify import greybox as gb
-from fjedr.identify.run import run_identify
+from fjedr.identify.run import SEGMENT, run_identify
 from fjedr.identify.experiment import Experiment, excitation, log_of_result, run_in_process, write_log
 from fjedr.identify.log import Log
 from fjedr.identify.structure import structure_of
@@ -53,7 +53,7 @@ def main() -> None:
         log = Log(*log_of_result(res, p.n))
         st = structure_of(p)
         t0, c0 = time.perf_counter(), time.process_time()
-        f = gb.fit(log, st, p)
+        f = gb.fit(log, st, p, segment=SEGMENT[p.kind])
         fits.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         with tempfile.TemporaryDirectory() as tmp:
