@@ -10,7 +10,7 @@ this run, side by side:
   the whole log) and the whole ``identify`` computation with validation on the held-out
   last 25 % (:func:`fjedr.identify.run.run_identify`).
 
-The target of the identification issue is <= 30 s for the whole identification; the
+The target of the identification issue is <= 30 s for the whole identification of a single-link log; the
 ratio to one simulation says how many simulations' worth of work the fit is, which is
 what carries over to another machine.
 
@@ -70,7 +70,8 @@ def main() -> None:
     print(f"identify (fit 75 %, validate 25 %): {tot:8.3f} s  = {tot / sim:6.1f} simulations; validation fit % "
           + ", ".join(f"{x:.2f}" for x in out["validation"]["fit_percent"]))
     print(f"CPU time of the fit (this process): {min(cpu):8.3f} s (wall times above include waiting for a busy machine)")
-    print(f"target <= 30 s: {'met' if tot <= 30 else 'NOT met'}")
+    if p.kind == "single_link":        # the issue's target is for a single-link log
+        print(f"target <= 30 s: {'met' if tot <= 30 else 'NOT met'}")
 
 
 if __name__ == "__main__":
