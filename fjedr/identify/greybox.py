@@ -14,7 +14,9 @@ simulated from its own initial state by the ETDRK4 integrator of fjedr.sim,
   minima a single long simulation of a lightly damped arm has.
 
 ``scipy.optimize.least_squares`` (trust-region reflective, bounds c_start e^{+-ln 100})
-minimises their sum of squares with a Jacobian of batched forward differences.  Start
+minimises their sum of squares with a Jacobian of batched forward differences, first with
+the gaps weighted lightly (:data:`SOFT_CONTINUITY_WEIGHT`: nearly free segments), then at
+:data:`CONTINUITY_WEIGHT` from that optimum.  Start
 values come from the log itself: an equation-error regression of (1')-(2') on
 Savitzky-Golay derivatives of the measured angles (:func:`equation_error_start`); the
 noise levels sigma_c are re-estimated from the residuals of a first fit and the fit is
@@ -41,7 +43,7 @@ from .structure import Structure
 
 __all__ = ["Fit", "fit", "equation_error_start", "simulate_log", "fit_percent", "correlations", "covariance",
            "correlation_lags", "input_period",
-           "CONTINUITY_WEIGHT", "Z95"]
+           "CONTINUITY_WEIGHT", "SOFT_CONTINUITY_WEIGHT", "Z95"]
 
 CONTINUITY_WEIGHT = 1e3
 """Weight of a continuity gap (in state scales) relative to the signal-to-noise ratio of the outputs."""
