@@ -298,8 +298,8 @@ def fit(log: Log, st: Structure, nominal: PlantParams, fixed: dict | None = None
     counts = []
 
     def solve(v0):
-        out = least_squares(prob.residual, v0, jac=jac, bounds=(lo, -lo), method="trf", x_scale="jac", ftol=TOL, xtol=TOL,
-                            gtol=TOL, max_nfev=max_nfev)
+        out = least_squares(prob.residual, v0, jac=jac, bounds=(lo, -lo), method="trf", x_scale="jac", ftol=TOL,
+                            xtol=TOL, gtol=TOL, max_nfev=max_nfev)
         counts.append((out.nfev, out.njev or 0))
         return out
 
