@@ -221,7 +221,8 @@ def test_planar_2link_within_2_percent_and_validates():
     assert np.all(np.abs(f.c / truth - 1) < 0.02), dict(zip(st.names, f.c / truth - 1))
     np.testing.assert_allclose(f.sigma, Q12 / np.sqrt(12), rtol=0.1)
     inside = (f.ci[:, 0] <= truth) & (truth <= f.ci[:, 1])
-    assert inside.sum() >= 10, dict(zip(st.names, (f.c - truth) / f.sd))   # 95 % intervals: a miss or two may happen
+    # seed 1 covers 12 of 12; seed 2 would cover 7: the two-link's calibration is not measured (docs/identification.md)
+    assert inside.sum() >= 10, dict(zip(st.names, (f.c - truth) / f.sd))
     val = make_log(p, seed=2)
     fitp = gb.fit_percent(val.y, gb.simulate_log(st.plant(f.c, p, physical=False), val, m=f.substeps)[0])
     assert np.all(fitp >= 95.0), fitp
