@@ -85,11 +85,12 @@ def cluster(tmp_path_factory):
     finally:
         for p in reversed(procs):
             p.terminate()
-        for p in procs:
+        for p in procs:  # a worker whose scheduler went first can wait 20 s and more to reconnect: not kept waiting
             try:
-                p.wait(timeout=20)
+                p.wait(timeout=3)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
 
 
 def _campaign(study_file: Path, out: Path, address: str):
