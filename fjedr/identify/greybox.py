@@ -33,7 +33,6 @@ import math
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
 
 from ..core.params import ParamError, PlantParams
 from ..core.plant import Plant
@@ -111,6 +110,8 @@ class Fit:
 # --------------------------------------------------------------------------- derivatives and start values
 def _smooth(y, ts: float, deriv: int, window: int = 15):
     """Savitzky-Golay estimate (cubic, ``window`` samples) of y or its derivative ``deriv`` along axis 0."""
+    from scipy.signal import savgol_filter  # here: scipy.signal takes 0.6 s to import, and every fjedr command loads this module
+
     window = min(window, (y.shape[0] // 2) * 2 - 1)
     return savgol_filter(y, window, 3, deriv=deriv, delta=ts, axis=0)
 
