@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib.util
+import os
 import re
 import shutil
 import sys
@@ -19,6 +20,7 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ..core.atomic import atomic_open
@@ -26,7 +28,7 @@ from . import fmu_build
 from .native import SOURCE_DIR, files_hash
 from .native.toolchain import ZIG_TARGETS, compile_shared, library_suffix, lipo, zig_available
 
-__all__ = ["FMI_HEADERS", "NAME_GROUP", "fmi_headers_dir", "python_slave", "python_description", "source_hash",
+__all__ = ["build_parallel", "FMI_HEADERS", "NAME_GROUP", "fmi_headers_dir", "python_slave", "python_description", "source_hash",
            "content_guid", "native_fmi2_xml", "CVariable", "c_variables", "c_rows", "store_sizes", "c_str", "c_num",
            "stage_sources", "compile_platform", "write_fmu", "NATIVE_PLATFORMS", "default_platforms", "build_fmi2"]
 
@@ -232,3 +234,13 @@ def build_fmi2(fmu: Path, xml: bytes, files, generated: dict, main: str, platfor
         src = stage_sources(work, files, FMI_HEADERS, generated)
         binaries = {p: compile_platform(p, src, work / "bin", fmu.stem, main=main) for p in platforms}
         return write_fmu(fmu, xml, src, binaries)
+
+
+def build_parallel(jobs) -> list[Path]:
+    """Run the FMU builds ``jobs`` (callables returning the FMU's path) on every core, paths in the order given.
+
+    A build's time is its compiles (subprocesses, which run in parallel beside this process); each build stages
+    and zips in a temporary folder of its own and writes a file of its own."""
+    jobs = list(jobs)
+    with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+        return list(pool.map(lambda job: job(), jobs))

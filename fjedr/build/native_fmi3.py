@@ -16,13 +16,14 @@ them, and the plant needs neither.
 """
 from __future__ import annotations
 
+import functools
 import re
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from .._version import __version__
-from .native_common import FMI_HEADERS, NAME_GROUP, c_str, content_guid, fmi_headers_dir, source_hash, \
+from .native_common import FMI_HEADERS, NAME_GROUP, build_parallel, c_str, content_guid, fmi_headers_dir, source_hash, \
     stage_sources, write_fmu
 from .native_fmu import FMI_FUNCTIONS
 from .native.toolchain import compile_shared, library_suffix, zig_available
@@ -233,7 +234,7 @@ def build_native_controllers_fmi3(out_dir, n_values=(1, 2, 3), platforms=None) -
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = FMU_SOURCES + ("fmi3_fat.c", "fmi3_adapter.c")
     sh = source_hash(sources)
-    paths = []
+    jobs = []
     for n in n_values:
         _, _, root2 = model_description(n, sh)
         beta = int(next(sv for sv in root2.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
@@ -243,8 +244,9 @@ def build_native_controllers_fmi3(out_dir, n_values=(1, 2, 3), platforms=None) -
         xml, table = fmi3_description(root2, name, token)
         generated = {"fjv_vars.h": vars_header(root2, n, beta, token), "fj3_vars.h": _table_header(table, name),
                      "fmi3_glue.h": glue_header(prefix=f"{name}_", static=False)}
-        paths.append(_package(out_dir, name, xml, sources, generated, "fmi3_fat.c", _platforms(platforms)))
-    return paths
+        jobs.append(functools.partial(_package, out_dir, name, xml, sources, generated, "fmi3_fat.c",
+                                      _platforms(platforms)))
+    return build_parallel(jobs)
 
 
 def build_native_plants_fmi3(out_dir, models=None, platforms=None) -> list[Path]:
@@ -258,7 +260,7 @@ def build_native_plants_fmi3(out_dir, models=None, platforms=None) -> list[Path]
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = PLANT_FMU_SOURCES + ("fmi3_plant.c", "fmi3_adapter.c")
     sh = source_hash(sources)
-    paths = []
+    jobs = []
     for model in (native_plant_models() if models is None else models):
         params = load_plant(model)
         _, _, root2, spec = plant_model_description(model, sh)
@@ -269,5 +271,6 @@ def build_native_plants_fmi3(out_dir, models=None, platforms=None) -> list[Path]
         generated = {"fjp_vars.h": plant_vars_header(root2, model, params.n, params.kind, token,
                                                      float(spec.attrs["TS"])),
                      "fj3_vars.h": _table_header(table, name), "fmi3_glue.h": glue_header()}
-        paths.append(_package(out_dir, name, xml, sources, generated, "fmi3_plant.c", _platforms(platforms)))
-    return paths
+        jobs.append(functools.partial(_package, out_dir, name, xml, sources, generated, "fmi3_plant.c",
+                                      _platforms(platforms)))
+    return build_parallel(jobs)

@@ -18,14 +18,15 @@ with the FMI 2.0 headers, also shipped) and ``binaries/linux64`` (host C compile
 """
 from __future__ import annotations
 
+import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from .._version import __version__
 from . import fmu_build
 from .native import DIAG_KEYS, state_size
-from .native_common import (NATIVE_PLATFORMS, build_fmi2, c_rows, c_str, c_variables, content_guid,
-                            native_fmi2_xml, python_description, source_hash, store_sizes)
+from .native_common import (NATIVE_PLATFORMS, build_fmi2, build_parallel, c_rows, c_str, c_variables,
+                            content_guid, native_fmi2_xml, python_description, source_hash, store_sizes)
 from .native_common import fmi_headers_dir  # noqa: F401 - the FMI headers' folder, where it was
 
 __all__ = ["build_native", "model_description", "vars_header", "PARAM_FIELDS", "NATIVE_PLATFORMS", "FMI_FUNCTIONS"]
@@ -149,11 +150,11 @@ def vars_header(root: ET.Element, n: int, beta: int, guid: str) -> str:
 def build_native(out_dir, n_values=(1, 2, 3), platforms=None) -> list[Path]:
     """Build ``fjedr_controller_native_n<k>.fmu`` for each k in ``n_values`` into ``out_dir`` (``platforms``: the FMI
     binaries folders, default :func:`~fjedr.build.native_common.default_platforms`)."""
-    paths = []
+    jobs = []
     for n in n_values:
         xml, guid, root = model_description(n, source_hash(FMU_SOURCES))
         beta = int(next(sv for sv in root.find("ModelVariables") if sv.get("name") == "beta")[0].get("start"))
         generated = {"fjv_vars.h": vars_header(root, n, beta, guid)}
-        paths.append(build_fmi2(Path(out_dir) / f"{root.get('modelName')}.fmu", xml, FMU_SOURCES, generated,
-                                "fmi2_fat.c", platforms))
-    return paths
+        jobs.append(functools.partial(build_fmi2, Path(out_dir) / f"{root.get('modelName')}.fmu", xml, FMU_SOURCES,
+                                      generated, "fmi2_fat.c", platforms))
+    return build_parallel(jobs)

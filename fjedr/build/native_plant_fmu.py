@@ -18,13 +18,14 @@ accepts only that value (the tables are compiled in).
 """
 from __future__ import annotations
 
+import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
-from .native_common import (build_fmi2, c_rows, c_str, c_variables, content_guid, native_fmi2_xml,
+from .native_common import (build_fmi2, build_parallel, c_rows, c_str, c_variables, content_guid, native_fmi2_xml,
                             python_description, source_hash, store_sizes)
 from .native.plant_lib import PLANT_KINDS
 from .native.urdf import chain_tables
@@ -177,11 +178,11 @@ def plant_vars_header(root: ET.Element, model: str, n: int, kind: str, guid: str
 def build_native_plants(out_dir, models=None, platforms=None) -> list[Path]:
     """Build ``fjedr_plant_native_<model>.fmu`` for each of ``models`` (default: every shipped model the C plant has)
     into ``out_dir`` (``platforms``: as :func:`fjedr.build.native_fmu.build_native`)."""
-    paths = []
+    jobs = []
     for model in (native_plant_models() if models is None else models):
         params = load_plant(model)
         xml, guid, root, spec = plant_model_description(model, source_hash(PLANT_FMU_SOURCES))
         generated = {"fjp_vars.h": plant_vars_header(root, model, params.n, params.kind, guid, float(spec.attrs["TS"]))}
-        paths.append(build_fmi2(Path(out_dir) / f"{root.get('modelName')}.fmu", xml, PLANT_FMU_SOURCES, generated,
-                                "fmi2_plant.c", platforms))
-    return paths
+        jobs.append(functools.partial(build_fmi2, Path(out_dir) / f"{root.get('modelName')}.fmu", xml,
+                                      PLANT_FMU_SOURCES, generated, "fmi2_plant.c", platforms))
+    return build_parallel(jobs)
