@@ -43,7 +43,7 @@ def workers_ratio(runs: int, rounds: int = 2) -> tuple[float, float]:
     """Best wall time of ``runs`` per-run jobs on a LocalCluster of 1 and of 2 workers (s), alternating."""
     from dask.distributed import wait
 
-    from fjedr.campaign.execute import _client
+    from fjedr.campaign.execute import campaign_client
     from fjedr.campaign.runs import run_chunk
 
     s = study(runs, "perrun")
@@ -52,7 +52,7 @@ def workers_ratio(runs: int, rounds: int = 2) -> tuple[float, float]:
     for _ in range(rounds):
         for n in (1, 2):
             with tempfile.TemporaryDirectory() as tmp:
-                client, cluster, _ = _client(None, n, Path(tmp))
+                client, cluster, _ = campaign_client(None, n, Path(tmp))
                 try:
                     client.wait_for_workers(n)
                     wait([client.submit(run_chunk, s, [j], "perrun", pure=False) for j in jobs[:n]])   # warm-up

@@ -132,7 +132,7 @@ class Instance:
         self.fmu.freeInstance()
 
 
-def _inputs(total: int, width: int, n: int) -> np.ndarray:
+def loop_inputs(total: int, width: int, n: int) -> np.ndarray:
     """Smooth plausible angles (theta, theta_m per joint first), zeros for the other inputs."""
     t = np.arange(total)[:, None] * TS
     j = np.arange(1, n + 1)[None, :]
@@ -150,7 +150,7 @@ def library_cost(n: int, steps: int) -> float:
 
     params, _ = controller_defaults(n)
     ctrl = FatController(params, n, TS)
-    x = _inputs(steps, 2 * n, n)
+    x = loop_inputs(steps, 2 * n, n)
     t0 = time.perf_counter()
     for k in range(steps):
         ctrl.step(k * TS, x[k, :n], x[k, n:])
@@ -180,7 +180,7 @@ def bench(n: int, controller_fmu: Path, passthrough_fmu: Path, steps: int, round
     }
     # controller inputs in modelDescription order: theta[1..n], theta_m[1..n], then the others
     total = (rounds * len(patterns) + 1) * steps
-    xc = _inputs(total, n_in, n)
+    xc = loop_inputs(total, n_in, n)
     out = {"n": n, "inputs": n_in, "outputs": n_out}
     warm = steps // 4 or 1
     for inst, (vr_in, vr_out) in ((ctrl, patterns["all"][0]), (pt, patterns["all"][1])):

@@ -30,24 +30,24 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bench_fmu_step import TS, Instance, _inputs, build_passthrough  # noqa: E402 - one floor FMU, one timer
+from bench_fmu_step import TS, Instance, loop_inputs, build_passthrough  # noqa: E402 - one floor FMU, one timer
 
 
 def fmu_cost(path: Path, n: int, steps: int, rounds: int, start: dict | None = None) -> list:
     """One callable per round: seconds per step of the loop I/O on an initialised instance."""
-    inst = _instance_with(path, start or {})
+    inst = instance_with(path, start or {})
     names_in = [f"theta[{i + 1}]" for i in range(n)] + [f"theta_m[{i + 1}]" for i in range(n)]
     if "theta[1]" in inst.vars:
         vr_in = [inst.vars[v].valueReference for v in names_in]
         vr_out = [inst.vars[f"u[{i + 1}]"].valueReference for i in range(n)]
     else:  # pass-through: x[1..2n] -> y[1..n]
         vr_in, vr_out = inst.refs("input")[:2 * n], inst.refs("output")[:n]
-    x = _inputs((rounds + 1) * steps, 2 * n, n)
+    x = loop_inputs((rounds + 1) * steps, 2 * n, n)
     inst.run(steps // 4 or 1, vr_in, vr_out, x)
     return inst, vr_in, vr_out, x
 
 
-def _instance_with(path: Path, start: dict) -> Instance:
+def instance_with(path: Path, start: dict) -> Instance:
     """An initialised Instance (native or pythonfmu) whose Integer start values (step_impl) are set first."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
@@ -79,7 +79,7 @@ def inprocess_costs(n: int, steps: int, rounds: int) -> dict:
     from fjedr.build.native import NativeFatController
 
     params, _ = controller_defaults(n)
-    x = _inputs(steps, 2 * n, n)
+    x = loop_inputs(steps, 2 * n, n)
     py, nat = FatController(params, n, TS), NativeFatController(params, n, TS)
     buf_in, buf_out = np.zeros(6 * n), np.zeros(12 * n + 2 * n * n + 4)
     fn, c, p_in, p_out, bad = nat.io_call(buf_in, buf_out)

@@ -39,7 +39,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from bench_campaign import jobs_of, study  # noqa: E402 - the campaign benchmark's plants
 from bench_fmu_step import TS, Instance, build_passthrough  # noqa: E402 - one floor FMU, one timer
-from bench_native import _instance_with  # noqa: E402 - an Instance of a native or a pythonfmu FMU
+from bench_native import instance_with  # noqa: E402 - an Instance of a native or a pythonfmu FMU
 
 STOP = 20.0
 
@@ -114,8 +114,8 @@ def fmu_step_costs(model: str, rounds: int, steps: int, work: Path) -> dict:
     native = build_native_plants(work, models=[model], platforms=("linux64",))[0]
     _, python = build_all(work, docs=None, n_values=(n,), models=[model])
     floor = build_passthrough(n, 3 * n, work, f"plant{n}")
-    insts = {"native plant FMU": _instance_with(native, {}), "pythonfmu plant FMU": _instance_with(python, {}),
-             "empty pythonfmu FMU": _instance_with(floor, {})}
+    insts = {"native plant FMU": instance_with(native, {}), "pythonfmu plant FMU": instance_with(python, {}),
+             "empty pythonfmu FMU": instance_with(floor, {})}
     u = 2.0 * np.sin(0.01 * np.arange((rounds + 1) * steps))[:, None] * np.ones((1, n))
     costs = {k: [] for k in insts}
     for k, inst in insts.items():

@@ -63,6 +63,7 @@ __all__ = [
     "Case", "make_cases", "case_cost", "meets_bounds", "run_case", "evaluate", "search",
     "parse_delays", "compare_lines", "round_sig", "round_table", "prior_weights", "margin_penalty",
     "linear_check", "format_preset", "tune", "format_summary", "worst_summary",
+    "key_values", "set_key_values", "check_search",
 ]
 
 RMS, MAX, SAT = BOUNDS["rms_error"], BOUNDS["max_abs_error"], BOUNDS["saturation_fraction_after_2s"]
@@ -177,7 +178,7 @@ def joint_key(key: str) -> tuple[str, int | None]:
     return (m.group(1), int(m.group(2)) - 1) if m else (key, None)
 
 
-def _values(table: dict, key: str) -> np.ndarray:
+def key_values(table: dict, key: str) -> np.ndarray:
     base, j = joint_key(key)
     if base in table:
         full = np.atleast_1d(np.asarray(table[base], float))
@@ -192,11 +193,11 @@ def _values(table: dict, key: str) -> np.ndarray:
     return full[j:j + 1]
 
 
-def _set(table: dict, key: str, vals: np.ndarray) -> None:
+def set_key_values(table: dict, key: str, vals: np.ndarray) -> None:
     base, j = joint_key(key)
     vals = np.asarray(vals, float)
     if j is not None:
-        full = _values(table, base).copy()
+        full = key_values(table, base).copy()
         full[j] = vals[0]
         vals = full
     table[base] = float(vals[0]) if vals.size == 1 else [float(v) for v in vals]
@@ -230,17 +231,17 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
     """
     from scipy.optimize import minimize
 
-    _check_search(max_evals, keys)
+    check_search(max_evals, keys)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    v0 = {k: _values(start, k) for k in keys}
+    v0 = {k: key_values(start, k) for k in keys}
     keys = [k for k in keys if np.any(v0[k] != 0)]
     tie_C = ("Q_D" in keys and "Q_C" not in keys
-             and np.allclose(_values(start, "Q_C"), _values(start, "Q_D")))
+             and np.allclose(key_values(start, "Q_C"), key_values(start, "Q_D")))
 
     def table_of(x) -> dict:
         t = dict(start)
         for k, xi in zip(keys, x):
-            _set(t, k, v0[k] * math.exp(float(np.clip(xi, -30, 30))))
+            set_key_values(t, k, v0[k] * math.exp(float(np.clip(xi, -30, 30))))
         if tie_C:
             t["Q_C"] = t["Q_D"]
         return t
@@ -282,7 +283,7 @@ def search(start: dict, cases: Sequence[Case], keys: Sequence[str] = DEFAULT_KEY
             "keys": keys, "tie_Q_C": tie_C, "history": state["history"]}
 
 
-def _check_search(max_evals, keys: Sequence[str]) -> None:
+def check_search(max_evals, keys: Sequence[str]) -> None:
     """``max_evals`` an integer >= 1 and every key a positive gain of the FAT controller, else a ParamError."""
     if isinstance(max_evals, bool) or not isinstance(max_evals, (int, np.integer)) or max_evals < 1:
         raise ParamError("search()", "max_evals", max_evals, "must be an integer >= 1")
@@ -298,7 +299,7 @@ def _check_search(max_evals, keys: Sequence[str]) -> None:
 
 def _progress_line(state: dict, r: dict, t: dict, keys: Sequence[str]) -> str:
     """The search's progress line after an evaluation: its cost, the best so far and the best point's values."""
-    shown = ", ".join(f"{k} {_values(state['best'] or t, k)[0]:.4g}" for k in keys)
+    shown = ", ".join(f"{k} {key_values(state['best'] or t, k)[0]:.4g}" for k in keys)
     dec = f"  decay {r['decay']:.3g} 1/s" if "decay" in r else ""
     return (f"tune: eval {state['n']:4d}  cost {r['total']:8.4f}{dec}  best {state['best_total']:8.4f}  "
             f"({time.time() - state['t0']:.0f} s)  best: {shown}")
@@ -318,7 +319,7 @@ def round_table(table: dict, keys: Sequence[str], digits: int = 3) -> dict:
     t = dict(table)
     for k in keys:
         if joint_key(k)[0] in t:
-            _set(t, k, np.array([round_sig(a, digits) for a in _values(t, k)]))
+            set_key_values(t, k, np.array([round_sig(a, digits) for a in key_values(t, k)]))
     return t
 
 
@@ -346,8 +347,8 @@ def prior_weights(plant: PlantParams, table: dict, stop_time: float = 20.0, ts: 
     g_i = gm / (r * K)
     eta = Ra * r * gm / Km
     out = {}
-    _set(out, "g_hat0", np.array([round_sig(v, 3) for v in g_i]))
-    _set(out, "eta_hat0", np.array([round_sig(v, 3) for v in eta]))
+    set_key_values(out, "g_hat0", np.array([round_sig(v, 3) for v in g_i]))
+    set_key_values(out, "eta_hat0", np.array([round_sig(v, 3) for v in eta]))
     return out
 
 
@@ -448,7 +449,7 @@ def tune(plant: PlantParams, start: dict, *, robust: int = 3, max_evals: int = 1
     if use_prior:
         start.update(prior_weights(plant, start, stop_time, ts))
     for k in SIGMA_KEYS:
-        if k in keys and not np.any(_values(start, k) > 0):
+        if k in keys and not np.any(key_values(start, k) > 0):
             log(f"tune: {k} starts at 0 and is not searched (log space); set it > 0 in the start preset")
     cases = cases or make_cases(plant, robust, seed, rel, disturbance, delays)
     log(f"tune: {plant.name}: {len(cases)} cases ({', '.join(c.label for c in cases)}), "

@@ -27,7 +27,8 @@ from .store import ResultStore
 from ..core.params import ParamError
 from ..core.resources import PACKAGE_DIR, without_other_copies
 
-__all__ = ["run_campaign", "run_local", "ClusterError", "SCHEDULER_TIMEOUT", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME"]
+__all__ = ["run_campaign", "run_local", "ClusterError", "SCHEDULER_TIMEOUT", "CampaignOutcome", "plan_chunks", "resolve_engine", "STORE_NAME",
+           "campaign_client", "Progress"]
 
 STORE_NAME = "results.sqlite"
 
@@ -72,7 +73,7 @@ def plan_chunks(jobs: list, engine: str, batch_size: int) -> list[list]:
     return [js[i:i + batch_size] for js in by_ctrl.values() for i in range(0, len(js), batch_size)]
 
 
-class _Progress:
+class Progress:
     """One line on stderr: bar, runs done/total, rate, time left, counts per status."""
 
     def __init__(self, total: int, done: int, enabled: bool):
@@ -140,7 +141,7 @@ def _workers_import_this_fjedr():
         sys.path[:] = before
 
 
-def _client(scheduler: str | None, workers: int, scratch_parent: Path):
+def campaign_client(scheduler: str | None, workers: int, scratch_parent: Path):
     """(client, cluster or None, private scratch folder or None); :class:`ClusterError` if there is none."""
     import dask
     from dask.distributed import Client, LocalCluster
@@ -176,11 +177,11 @@ def _client(scheduler: str | None, workers: int, scratch_parent: Path):
 
 @contextlib.contextmanager
 def cluster_client(scheduler: str | None, workers: int, scratch_parent: Path, client=None):
-    """A dask client for the duration of the block: ``client`` as given, or one of :func:`_client` torn down after."""
+    """A dask client for the duration of the block: ``client`` as given, or one of :func:`campaign_client` torn down after."""
     if client is not None:
         yield client
         return
-    client, cluster, scratch = _client(scheduler, workers, scratch_parent)
+    client, cluster, scratch = campaign_client(scheduler, workers, scratch_parent)
     try:
         yield client
     finally:
@@ -288,7 +289,7 @@ def _compute(study, pending, engine, batch_size, store, total, stored_before, sc
              client):
     from dask.distributed import as_completed
 
-    bar = _Progress(total, stored_before, progress)
+    bar = Progress(total, stored_before, progress)
     futures = {}
     computed = 0
     try:

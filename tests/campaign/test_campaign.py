@@ -6,7 +6,7 @@ import pytest
 
 from fjedr.campaign import run_campaign, write_outputs
 from fjedr.core.acceptance import BOUNDS, violations
-from fjedr.campaign.execute import _Progress, plan_chunks, resolve_engine
+from fjedr.campaign.execute import Progress, plan_chunks, resolve_engine
 from fjedr.campaign.runs import run_chunk
 from fjedr.campaign.store import ResultStore
 from fjedr.cli import main
@@ -28,11 +28,11 @@ def small_study(tmp_path, **extra):
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """The product's own LocalCluster (fjedr.campaign.execute._client): 2 workers, private scratch folder."""
-    from fjedr.campaign.execute import _client
+    """The product's own LocalCluster (fjedr.campaign.execute.campaign_client): 2 workers, private scratch folder."""
+    from fjedr.campaign.execute import campaign_client
 
     parent = tmp_path_factory.mktemp("cluster")
-    client, local, scratch = _client(None, 2, parent)
+    client, local, scratch = campaign_client(None, 2, parent)
     yield client, parent, scratch
     client.close()
     local.close()
@@ -146,7 +146,7 @@ def test_chunks_engines_and_progress_line(tmp_path):
     for engine in ("batch", "native"):
         assert plan_chunks(jobs, engine, 4) == [[(0, "a"), (1, "a"), (2, "a"), (3, "a")], [(4, "a")],
                                                 [(0, "b"), (1, "b"), (2, "b"), (3, "b")], [(4, "b")]]
-    bar = _Progress(10, 2, enabled=False)
+    bar = Progress(10, 2, enabled=False)
     bar.update([{"status": "ok"}, {"status": "violation"}])
     line = bar.line(bar.t0 + 2.0)
     assert "4/10 runs" in line and "1.00 runs/s" in line and "left 0:06" in line and "violation 1" in line

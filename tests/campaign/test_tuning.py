@@ -116,15 +116,15 @@ def test_the_acceptance_term_adds_its_cost_without_a_second_transient():
 
 
 def test_a_per_joint_key_scales_one_entry():
-    from fjedr.tuning import _check_search, _set, _values, joint_key, round_table
+    from fjedr.tuning import check_search, set_key_values, key_values, joint_key, round_table
 
     t = {"K_D": [2.0, 4.0]}
     assert joint_key("K_D[2]") == ("K_D", 1) and joint_key("K_D") == ("K_D", None)
-    assert _values(t, "K_D[2]").tolist() == [4.0]
-    _set(t, "K_D[2]", np.array([5.0]))
+    assert key_values(t, "K_D[2]").tolist() == [4.0]
+    set_key_values(t, "K_D[2]", np.array([5.0]))
     assert t == {"K_D": [2.0, 5.0]}
     assert round_table({"K_D": [1.23456, 2.34567]}, ["K_D[2]"]) == {"K_D": [1.23456, 2.35]}
     with pytest.raises(ParamError, match="at least 2 entries"):
-        _values({"alpha": 3.0}, "alpha[2]")
+        key_values({"alpha": 3.0}, "alpha[2]")
     with pytest.raises(ParamError, match="K_D\\[2\\]"):
-        _check_search(3, ["nope[2]"])
+        check_search(3, ["nope[2]"])
