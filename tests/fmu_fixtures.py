@@ -11,6 +11,7 @@ import ctypes
 import fcntl
 import itertools
 import os
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -164,8 +165,10 @@ def refused(call, *args, name: str):
     """Run an fmpy call that must fail with fmi2Error; the ``FMICallException`` it raised."""
     from fmpy.fmi1 import FMICallException
 
-    with pytest.raises(FMICallException, match=rf"{name} failed with status 3 \(error\)") as info:
+    with pytest.raises(FMICallException) as info:
         call(*args)
+    # on a mismatch, what the FMUs of this process logged last (a fatal status says why only there)
+    assert re.search(rf"{name} failed with status 3 \(error\)", str(info.value)), (str(info.value), _LOG[-8:])
     return info.value
 
 
