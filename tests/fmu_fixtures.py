@@ -59,13 +59,11 @@ def _build_python_fmus(out: Path) -> None:
     proc = subprocess.run([sys.executable, str(REPO / "build_fmu.py"), "--out", str(out), "--docs",
                            str(out / "fmu.md")], capture_output=True, text=True, cwd=str(out))
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    (out / "build_output.txt").write_text(proc.stdout + proc.stderr)
 
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """Directory with every built FMU, the regenerated port reference ``fmu.md`` and the build's output
-    ``build_output.txt``."""
+    """Directory with every built FMU and the regenerated port reference ``fmu.md``."""
     if "dir" not in _cache:
         _cache["dir"] = shared_build(tmp_path_factory, "fmu", _build_python_fmus)
     return _cache["dir"]

@@ -30,11 +30,13 @@ from .native.toolchain import ZIG_TARGETS, compile_shared, library_suffix, lipo,
 
 __all__ = ["build_parallel", "FMI_HEADERS", "NAME_GROUP", "fmi_headers_dir", "python_slave", "python_description", "source_hash",
            "content_guid", "native_fmi2_xml", "CVariable", "c_variables", "c_rows", "store_sizes", "c_str", "c_num",
-           "stage_sources", "compile_platform", "write_fmu", "NATIVE_PLATFORMS", "default_platforms", "build_fmi2"]
+           "stage_sources", "compile_platform", "write_fmu", "NATIVE_PLATFORMS", "HOST_PLATFORM", "default_platforms", "build_fmi2"]
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 NATIVE_PLATFORMS = ("linux64", "win64", "darwin64")
 """The FMI 2.0 binaries folders a native FMU can hold (win64 and darwin64 cross-compiled with ziglang)."""
+HOST_PLATFORM = "linux64"
+"""The FMI 2.0 binaries folder of the host compiler's build (the only one without ziglang)."""
 NAME_GROUP = re.compile(r"^(?P<base>.*?)(\[(?P<idx>[0-9,]+)\])?$")
 
 
@@ -221,7 +223,7 @@ def default_platforms(platforms=None) -> tuple:
     """``platforms`` if given, else linux64, and win64, darwin64 when ``ziglang`` is installed."""
     if platforms is not None:
         return tuple(platforms)
-    return NATIVE_PLATFORMS if zig_available() else ("linux64",)
+    return NATIVE_PLATFORMS if zig_available() else (HOST_PLATFORM,)
 
 
 def build_fmi2(fmu: Path, xml: bytes, files, generated: dict, main: str, platforms=None) -> Path:

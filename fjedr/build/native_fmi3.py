@@ -31,13 +31,15 @@ from .native_fmu import FMU_SOURCES, model_description, vars_header
 from ..core.params import load_plant
 from .native_plant_fmu import PLANT_FMU_SOURCES, native_plant_models, plant_model_description, plant_vars_header
 
-__all__ = ["build_native_plants_fmi3", "build_native_controllers_fmi3", "fmi3_description", "glue_header", "stubs_header", "FMI3_PLATFORMS",
+__all__ = ["build_native_plants_fmi3", "build_native_controllers_fmi3", "fmi3_description", "glue_header", "stubs_header", "FMI3_PLATFORMS", "FMI3_HOST_PLATFORM",
            "FMI3_IMPLEMENTED"]
 
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 FMI3_PLATFORMS = {"x86_64-linux": None, "x86_64-windows": "x86_64-windows-gnu", "x86_64-darwin": "x86_64-macos",
                   "aarch64-darwin": "aarch64-macos"}
 """FMI 3.0 binaries folder -> zig target (None: the host compiler)."""
+FMI3_HOST_PLATFORM = "x86_64-linux"
+"""The FMI 3.0 binaries folder of the host compiler's build."""
 FMI3_IMPLEMENTED = (
     "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation", "fmi3FreeInstance",
     "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3Terminate", "fmi3Reset", "fmi3DoStep",
@@ -223,7 +225,7 @@ def _package(out_dir: Path, name: str, xml: bytes, sources, generated: dict, mai
 
 def _platforms(platforms):
     if platforms is None:
-        return tuple(FMI3_PLATFORMS) if zig_available() else ("x86_64-linux",)
+        return tuple(FMI3_PLATFORMS) if zig_available() else (FMI3_HOST_PLATFORM,)
     return platforms
 
 

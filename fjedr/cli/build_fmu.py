@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from ..build.fmu_build import build_all
-from ..build.native_fmi3 import build_native_controllers_fmi3, build_native_plants_fmi3
+from ..build.native_common import HOST_PLATFORM
+from ..build.native_fmi3 import FMI3_HOST_PLATFORM, build_native_controllers_fmi3, build_native_plants_fmi3
 from ..build.native_fmu import build_native
 from ..build.native_plant_fmu import build_native_plants
 from ..core.argtypes import out_dir
@@ -31,7 +32,7 @@ def cmd_build_fmu(args) -> int:
     if args.host_only and not args.native:
         raise InputError("--host-only applies to the native FMUs only: add --native")
     if args.native:
-        fmi2, fmi3 = (("linux64",), ("x86_64-linux",)) if args.host_only else (None, None)
+        fmi2, fmi3 = ((HOST_PLATFORM,), (FMI3_HOST_PLATFORM,)) if args.host_only else (None, None)
         paths = build_native(args.out, platforms=fmi2) + build_native_plants(args.out, platforms=fmi2)
         paths += build_native_controllers_fmi3(args.out, platforms=fmi3) + build_native_plants_fmi3(args.out, platforms=fmi3)
     else:
